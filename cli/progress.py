@@ -1,0 +1,47 @@
+"""A minimal progress bar on stderr, shown only for work that lasts more than a second."""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+SHOW_AFTER_S = 1.0
+"""Work shorter than this shows no bar [s]."""
+
+REDRAW_EVERY_S = 0.1
+"""Least time between two redraws [s]."""
+
+WIDTH = 30
+
+
+class Progress:
+    """``progress(done, total)`` callable; draws ``label [#####.....]  45%`` on a terminal."""
+
+    def __init__(self, label: str, stream: TextIO | None = None) -> None:
+        self.label = label
+        self.stream = stream if stream is not None else sys.stderr
+        self.start = time.monotonic()
+        self.last = 0.0
+        self.drawn = False
+        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled or total <= 0:
+            return
+        now = time.monotonic()
+        if now - self.start < SHOW_AFTER_S or now - self.last < REDRAW_EVERY_S:
+            return
+        self.last = now
+        frac = min(1.0, done / total)
+        bar = "#" * int(frac * WIDTH) + "." * (WIDTH - int(frac * WIDTH))
+        self.stream.write(f"\r{self.label} [{bar}] {100 * frac:3.0f}%")
+        self.stream.flush()
+        self.drawn = True
+
+    def close(self) -> None:
+        """Clear the bar line, if one was drawn."""
+        if self.drawn:
+            self.stream.write("\r" + " " * (len(self.label) + WIDTH + 8) + "\r")
+            self.stream.flush()
+            self.drawn = False

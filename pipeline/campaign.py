@@ -1,0 +1,430 @@
+"""The campaign file: what to test, on which arm, under which rig, with which settings.
+
+A campaign is a TOML file whose keys carry their units (``_m``, ``_s``, ``_rad``, ``_m_s``,
+``_m_s2``); paths are relative to the file. :func:`load_campaign` validates every key and returns a
+frozen :class:`Campaign`; any problem is an :class:`~pipeline.errors.InputError` naming the file, the
+key and what was expected. The embedded default campaign (Table 2 of the seed paper on the default
+7-DOF arm) is found by :func:`default_campaign_path`.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pipeline.errors import InputError
+from pipeline.files import sha256_file
+
+UNITS: tuple[int, ...] = (1, 3, 5)
+"""The suspension units, left to right in x: unit 1 on the left beam, 3 in the middle, 5 right."""
+
+TIMING_MODES: tuple[str, ...] = ("keyframes", "toppra")
+
+WHOLE_PERIODS_TOL = 1e-9
+"""Relative tolerance [-] when checking that the delay is a whole number of periods."""
+
+
+def default_campaign_path() -> Path:
+    """Path of the embedded default campaign (``examples/table2/campaign.toml``).
+
+    Looks inside the installed package first (the wheel carries it under ``pipeline/_data``),
+    then in the source tree of an editable install.
+    """
+    here = Path(__file__).resolve().parent
+    candidates = (
+        here / "_data" / "examples" / "table2" / "campaign.toml",
+        here.parent / "examples" / "table2" / "campaign.toml",
+    )
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    raise InputError(candidates[-1], "", "the embedded default campaign is missing from this install")
+
+
+# --------------------------------------------------------------------------- parameter types
+
+
+def _require(ok: bool, where: str, expected: str) -> None:
+    if not ok:
+        raise InputError("campaign", where, expected)
+
+
+@dataclass(frozen=True)
+class AxisLimits:
+    """Travel, speed and acceleration limits of one kind of rig axis.
+
+    Attributes:
+        travel_min_m, travel_max_m: position range [m] (beams and sliders in frame A, winch
+            offsets along their slider).
+        speed_max_m_s: speed limit [m/s], > 0.
+        accel_max_m_s2: acceleration limit [m/s²], > 0.
+    """
+
+    travel_min_m: float
+    travel_max_m: float
+    speed_max_m_s: float
+    accel_max_m_s2: float
+
+    def __post_init__(self) -> None:
+        _require(self.travel_min_m < self.travel_max_m, "travel_min_m",
+                 f"less than travel_max_m ({self.travel_min_m} >= {self.travel_max_m})")
+        _require(self.speed_max_m_s > 0, "speed_max_m_s", "a positive speed")
+        _require(self.accel_max_m_s2 > 0, "accel_max_m_s2", "a positive acceleration")
+
+
+@dataclass(frozen=True)
+class Interface:
+    """One suspension interface on the arm and the unit that carries it.
+
+    Attributes:
+        unit: 1, 3 or 5 (the suspension unit, left to right).
+        link: a URDF link name; the interface is at ``offset_m`` in that link's frame.
+        offset_m: (3,) offset [m] in the link frame.
+    """
+
+    unit: int
+    link: str
+    offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        _require(self.unit in UNITS, "unit", f"one of {UNITS}, got {self.unit}")
+        _require(bool(self.link), "link", "a URDF link name")
+        _require(len(self.offset_m) == 3, "offset_m", "three numbers [m]")
+
+
+@dataclass(frozen=True)
+class Mount:
+    """The arm base pose in frame A at the keyframes' zero base pose.
+
+    At every instant the base pose in A is
+    ``Trans(x_m + base_x, y_m, z_m + base_z) · RotY(yaw_rad + base_yaw)``.
+    """
+
+    x_m: float = 0.0
+    y_m: float = 0.0
+    z_m: float = 0.0
+    yaw_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class Rig:
+    """The suspension rig (seed paper Table 3 and Section 4.3.3, in SI).
+
+    Attributes:
+        period_s: control period T [s].
+        delay_s: axis transport delay τ [s], a whole number of periods.
+        collision_distance_m: fundamental collision distance G [m].
+        shape_factor: β of ``f(z, k) = G exp(-β k² z² / G²)`` [-]; ≤ 2.45 keeps f above the
+            triangular boundary.
+        avoid_speed_max_m_s: v_x,max, the beams' maximum separation speed [m/s].
+        close_speed_min_m_s: lower clamp of the sliders' closing speed in ``k = v_x,max / v_close``
+            [m/s] (the paper leaves k unbounded as v_close → 0; k is also clamped to ≥ 1).
+        slider_travel_m: winch offset travel B along each slider, ±B [m].
+        beam: X-axis bridge beams (global x). slider: Z-axis sliders (global z).
+        winch: winch units along their sliders (travel ±slider_travel_m).
+    """
+
+    period_s: float
+    delay_s: float
+    collision_distance_m: float
+    shape_factor: float
+    avoid_speed_max_m_s: float
+    close_speed_min_m_s: float
+    slider_travel_m: float
+    beam: AxisLimits
+    slider: AxisLimits
+    winch: AxisLimits
+
+    def __post_init__(self) -> None:
+        for name in ("period_s", "delay_s", "collision_distance_m", "shape_factor",
+                     "avoid_speed_max_m_s", "close_speed_min_m_s", "slider_travel_m"):
+            _require(getattr(self, name) > 0, name, "a positive number")
+        ratio = self.delay_s / self.period_s
+        _require(abs(ratio - round(ratio)) <= WHOLE_PERIODS_TOL * max(1.0, ratio),
+                 "delay_s", f"a whole number of periods ({self.period_s} s), got {self.delay_s}")
+        _require(self.winch.travel_min_m == -self.slider_travel_m
+                 and self.winch.travel_max_m == self.slider_travel_m,
+                 "winch", "travel of ±slider_travel_m")
+
+    @property
+    def delay_steps(self) -> int:
+        """τ / T, the delay in whole periods."""
+        return round(self.delay_s / self.period_s)
+
+
+@dataclass(frozen=True)
+class Timing:
+    """How the keyframes are timed.
+
+    Attributes:
+        mode: ``"keyframes"`` (each segment its CSV duration, rest to rest, quintic blend) or
+            ``"toppra"`` (time-optimal along a smooth path through the keyframes).
+        joint_accel_max_rad_s2: joint acceleration limit for toppra [rad/s²] (URDFs carry none).
+        base_speed_max_m_s, base_accel_max_m_s2: base translation limits for toppra, per axis.
+        base_yaw_rate_max_rad_s, base_yaw_accel_max_rad_s2: base rotation limits for toppra.
+        toppra_gridpoints: number of toppra gridpoints along the path.
+    """
+
+    mode: str = "keyframes"
+    joint_accel_max_rad_s2: float = 0.1
+    base_speed_max_m_s: float = 0.2
+    base_accel_max_m_s2: float = 0.1
+    base_yaw_rate_max_rad_s: float = 0.1
+    base_yaw_accel_max_rad_s2: float = 0.1
+    toppra_gridpoints: int = 4000
+
+    def __post_init__(self) -> None:
+        _require(self.mode in TIMING_MODES, "mode", f"one of {TIMING_MODES}, got {self.mode!r}")
+        for name in ("joint_accel_max_rad_s2", "base_speed_max_m_s", "base_accel_max_m_s2",
+                     "base_yaw_rate_max_rad_s", "base_yaw_accel_max_rad_s2"):
+            _require(getattr(self, name) > 0, name, "a positive number")
+        _require(self.toppra_gridpoints >= 10, "toppra_gridpoints", "an integer ≥ 10")
+
+
+N_STATES = 11
+N_INPUTS = 9
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """MPC settings (seed paper Table 3).
+
+    Attributes:
+        horizon_steps: prediction horizon N [periods].
+        q_diag: (11,) state weights; states 1–6 tracking, 7–9 winch offsets, 10–11 balance.
+        r_diag: (9,) input-increment weights, inputs ``[xa1, xb1, za1, xa3, xb3, za3, xa5, xb5, za5]``.
+    """
+
+    horizon_steps: int = 10
+    q_diag: tuple[float, ...] = (0.1,) * 6 + (0.01,) * 3 + (0.1,) * 2
+    r_diag: tuple[float, ...] = (10.0, 1.0, 10.0) * 3
+
+    def __post_init__(self) -> None:
+        _require(self.horizon_steps >= 1, "horizon_steps", "an integer ≥ 1")
+        _require(len(self.q_diag) == N_STATES and all(w >= 0 for w in self.q_diag),
+                 "q_diag", f"{N_STATES} non-negative weights")
+        _require(len(self.r_diag) == N_INPUTS and all(w > 0 for w in self.r_diag),
+                 "r_diag", f"{N_INPUTS} positive weights")
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """A validated campaign.
+
+    Attributes:
+        path: the campaign file (absolute). sha256: hex digest of its bytes.
+        name: campaign name. urdf_path, keyframes_path: resolved absolute paths.
+        joints: URDF joint names mapped to the keyframe columns j1..jn (empty: every actuated
+            joint of the URDF, in order).
+        interfaces: the three interfaces, ordered by unit (1, 3, 5).
+    """
+
+    path: Path
+    sha256: str
+    name: str
+    urdf_path: Path
+    keyframes_path: Path
+    joints: tuple[str, ...]
+    interfaces: tuple[Interface, Interface, Interface]
+    mount: Mount
+    rig: Rig
+    timing: Timing
+    controller: ControllerSettings = field(default_factory=ControllerSettings)
+
+    def __post_init__(self) -> None:
+        units = tuple(i.unit for i in self.interfaces)
+        _require(units == UNITS, "interfaces", f"one interface for each unit {UNITS}, got {units}")
+
+
+# --------------------------------------------------------------------------- TOML reading
+
+_REQUIRED = object()
+
+
+class _Table:
+    """Reads one TOML table with typed, unit-named keys and rejects unknown ones."""
+
+    def __init__(self, source: Path, name: str, data: Any) -> None:
+        self.source = source
+        self.name = name
+        if not isinstance(data, dict):
+            raise InputError(source, name, "a table")
+        self.data = data
+        self.seen: set[str] = set()
+
+    def _where(self, key: str) -> str:
+        return f"{self.name}.{key}" if self.name else key
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def raw(self, key: str, default: Any = _REQUIRED) -> Any:
+        self.seen.add(key)
+        if key not in self.data:
+            if default is _REQUIRED:
+                raise InputError(self.source, self._where(key), "missing (required key)")
+            return default
+        return self.data[key]
+
+    def number(self, key: str, default: Any = _REQUIRED, *, positive: bool = False) -> float:
+        value = self.raw(key, default)
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InputError(self.source, self._where(key), f"a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise InputError(self.source, self._where(key), f"a finite number, got {value!r}")
+        if positive and value <= 0:
+            raise InputError(self.source, self._where(key), f"a positive number, got {value!r}")
+        return value
+
+    def integer(self, key: str, default: Any = _REQUIRED) -> int:
+        value = self.raw(key, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(self.source, self._where(key), f"an integer, got {value!r}")
+        return value
+
+    def string(self, key: str, default: Any = _REQUIRED) -> str:
+        value = self.raw(key, default)
+        if not isinstance(value, str):
+            raise InputError(self.source, self._where(key), f"a string, got {value!r}")
+        return value
+
+    def numbers(self, key: str, length: int, default: Any = _REQUIRED) -> tuple[float, ...]:
+        value = self.raw(key, default)
+        ok = (isinstance(value, list | tuple) and len(value) == length
+              and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value))
+        if not ok or not all(math.isfinite(float(v)) for v in value):
+            raise InputError(self.source, self._where(key), f"a list of {length} finite numbers, got {value!r}")
+        return tuple(float(v) for v in value)
+
+    def strings(self, key: str, default: Any = _REQUIRED) -> tuple[str, ...]:
+        value = self.raw(key, default)
+        if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
+            raise InputError(self.source, self._where(key), f"a list of strings, got {value!r}")
+        return tuple(value)
+
+    def table(self, key: str, default: Any = _REQUIRED) -> _Table:
+        value = self.raw(key, default)
+        return _Table(self.source, self._where(key), value)
+
+    def path(self, key: str, base: Path) -> Path:
+        rel = self.string(key)
+        path = (base / rel).resolve()
+        if not path.is_file():
+            raise InputError(self.source, self._where(key), f"an existing file, {path} does not exist")
+        return path
+
+    def done(self) -> None:
+        unknown = sorted(set(self.data) - self.seen)
+        if unknown:
+            raise InputError(self.source, self._where(unknown[0]),
+                             f"unknown key (known: {', '.join(sorted(self.seen))})")
+
+
+def _build(source: Path, where: str, cls: type, **kwargs: Any) -> Any:
+    """Construct a parameter dataclass, re-labelling its validation errors with the file."""
+    try:
+        return cls(**kwargs)
+    except InputError as exc:
+        key = f"{where}.{exc.where}" if where else exc.where
+        raise InputError(source, key, exc.expected) from None
+
+
+def _axis(t: _Table, travel: tuple[float, float] | None = None) -> AxisLimits:
+    if travel is None:
+        travel = (t.number("travel_min_m"), t.number("travel_max_m"))
+    limits = _build(t.source, t.name, AxisLimits, travel_min_m=travel[0], travel_max_m=travel[1],
+                    speed_max_m_s=t.number("speed_max_m_s"), accel_max_m_s2=t.number("accel_max_m_s2"))
+    t.done()
+    return limits
+
+
+def load_campaign(path: str | Path) -> Campaign:
+    """Load and validate a campaign TOML file.
+
+    Raises:
+        InputError: the file is missing, is not valid TOML, or a key is unknown, missing, of the
+            wrong type or out of range; the message names the file and the key.
+    """
+    source = Path(path)
+    if not source.is_file():
+        raise InputError(source, "", "campaign file does not exist")
+    try:
+        with open(source, "rb") as fh:
+            doc = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(source, "", f"not valid TOML ({exc})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(source, "", f"cannot be read ({exc})") from None
+    base = source.resolve().parent
+    root = _Table(source, "", doc)
+
+    c = root.table("campaign")
+    name = c.string("name", source.stem)
+    urdf_path = c.path("urdf", base)
+    keyframes_path = c.path("keyframes", base)
+    joints = c.strings("joints", [])
+    c.done()
+
+    raw_interfaces = root.raw("interfaces")
+    if not isinstance(raw_interfaces, list):
+        raise InputError(source, "interfaces", "an array of tables [[interfaces]]")
+    interfaces = []
+    for i, item in enumerate(raw_interfaces):
+        t = _Table(source, f"interfaces[{i}]", item)
+        interfaces.append(_build(source, t.name, Interface, unit=t.integer("unit"), link=t.string("link"),
+                                 offset_m=t.numbers("offset_m", 3, [0.0, 0.0, 0.0])))
+        t.done()
+    interfaces.sort(key=lambda i: i.unit)
+
+    m = root.table("mount", {})
+    mount = Mount(x_m=m.number("x_m", 0.0), y_m=m.number("y_m", 0.0), z_m=m.number("z_m", 0.0),
+                  yaw_rad=m.number("yaw_rad", 0.0))
+    m.done()
+
+    r = root.table("rig")
+    slider_travel = r.number("slider_travel_m", positive=True)
+    rig_kwargs = dict(
+        period_s=r.number("period_s", positive=True),
+        delay_s=r.number("delay_s", positive=True),
+        collision_distance_m=r.number("collision_distance_m", positive=True),
+        shape_factor=r.number("shape_factor", positive=True),
+        avoid_speed_max_m_s=r.number("avoid_speed_max_m_s", positive=True),
+        close_speed_min_m_s=r.number("close_speed_min_m_s", positive=True),
+        slider_travel_m=slider_travel,
+        beam=_axis(r.table("beam")),
+        slider=_axis(r.table("slider")),
+        winch=_axis(r.table("winch"), (-slider_travel, slider_travel)),
+    )
+    r.done()
+    rig = _build(source, "rig", Rig, **rig_kwargs)
+
+    t = root.table("timing", {})
+    defaults = Timing()
+    timing = _build(source, "timing", Timing,
+                    mode=t.string("mode", defaults.mode),
+                    joint_accel_max_rad_s2=t.number("joint_accel_max_rad_s2", defaults.joint_accel_max_rad_s2),
+                    base_speed_max_m_s=t.number("base_speed_max_m_s", defaults.base_speed_max_m_s),
+                    base_accel_max_m_s2=t.number("base_accel_max_m_s2", defaults.base_accel_max_m_s2),
+                    base_yaw_rate_max_rad_s=t.number("base_yaw_rate_max_rad_s", defaults.base_yaw_rate_max_rad_s),
+                    base_yaw_accel_max_rad_s2=t.number("base_yaw_accel_max_rad_s2",
+                                                       defaults.base_yaw_accel_max_rad_s2),
+                    toppra_gridpoints=t.integer("toppra_gridpoints", defaults.toppra_gridpoints))
+    t.done()
+
+    k = root.table("controller", {})
+    cdef = ControllerSettings()
+    controller = _build(source, "controller", ControllerSettings,
+                        horizon_steps=k.integer("horizon_steps", cdef.horizon_steps),
+                        q_diag=k.numbers("q_diag", N_STATES, list(cdef.q_diag)),
+                        r_diag=k.numbers("r_diag", N_INPUTS, list(cdef.r_diag)))
+    k.done()
+    root.done()
+
+    return _build(source, "", Campaign, path=source.resolve(), sha256=sha256_file(source), name=name,
+                  urdf_path=urdf_path, keyframes_path=keyframes_path, joints=joints,
+                  interfaces=tuple(interfaces), mount=mount, rig=rig, timing=timing,
+                  controller=controller)

@@ -1,0 +1,46 @@
+"""Exception types of gravcomp.
+
+Every failure a user can cause or meet is one of these, so the CLI can print one line and exit 2
+(bad input) without a traceback. Library failures are wrapped in our own types that carry the
+library's data (toppra's return code, Clarabel's status).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class GravcompError(Exception):
+    """Base class of every error gravcomp raises on purpose."""
+
+
+class InputError(GravcompError):
+    """Bad input: a file, a row, a column or a key is not what was expected.
+
+    Attributes:
+        source: the file concerned (or a description such as ``"command line"``).
+        where: the row, column or key inside it, or ``""``.
+        expected: what was expected there, and what was found.
+    """
+
+    def __init__(self, source: str | Path, where: str, expected: str) -> None:
+        self.source = str(source)
+        self.where = where
+        self.expected = expected
+        location = f"{self.source}: {where}" if where else self.source
+        super().__init__(f"{location}: {expected}")
+
+
+class RetimingError(GravcompError):
+    """toppra could not parameterise the path (it returned no trajectory).
+
+    Attributes:
+        return_code: toppra's ``ParameterizationReturnCode`` as a string.
+        gridpoints: the number of gridpoints the problem was posed on.
+    """
+
+    def __init__(self, return_code: str, gridpoints: int, detail: str = "") -> None:
+        self.return_code = return_code
+        self.gridpoints = gridpoints
+        msg = f"toppra found no time parameterisation (return code {return_code}, {gridpoints} gridpoints)"
+        super().__init__(f"{msg}: {detail}" if detail else msg)

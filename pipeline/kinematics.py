@@ -1,0 +1,220 @@
+"""Pinocchio model of the arm hanging under the rig, and its suspension-interface kinematics.
+
+The URDF is loaded with a composite root joint ``PX · PZ · RY`` that carries the arm base in the
+rig's frame A (x, z horizontal, y up): the generalized coordinates are
+
+    q_full = [base_x_A, base_z_A, base_yaw_A, q_1 … q_n]   (m, m, rad, URDF joint units)
+
+so the base pose in A is ``Trans(base_x_A, mount_y, base_z_A) · RotY(base_yaw_A)`` and a frame
+Jacobian in ``LOCAL_WORLD_ALIGNED`` gives interface velocities in A with the base's own velocity
+included (its three columns), never by finite differences. Joints that the keyframes do not drive
+(a gripper's fingers, say) are locked at their neutral position. Each interface is a Pinocchio
+operational frame at ``offset_m`` in its URDF link.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from pipeline.campaign import Interface, Mount
+from pipeline.errors import InputError
+
+BASE_DOF = 3
+"""Generalized coordinates of the base in frame A: x [m], z [m], yaw about +y [rad]."""
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@dataclass(frozen=True)
+class InterfaceStates:
+    """Interface positions and velocities in frame A.
+
+    Attributes:
+        position: (N, 3, 3) ``[sample, interface (unit 1, 3, 5), (x, y, z)]`` [m].
+        velocity: (N, 3, 3) same layout [m/s].
+    """
+
+    position: np.ndarray
+    velocity: np.ndarray
+
+
+def _joint_kind(joint: pin.JointModel) -> str | None:
+    """``"revolute"``, ``"prismatic"`` or None for a joint gravcomp cannot drive from keyframes."""
+    name = joint.shortname()
+    if joint.nq != 1 or name.startswith("JointModelRUB"):
+        return None
+    if name.startswith("JointModelR"):
+        return "revolute"
+    if name.startswith("JointModelP"):
+        return "prismatic"
+    return None
+
+
+class ArmModel:
+    """The arm of a campaign, with its base in frame A and its three interface frames.
+
+    Args:
+        urdf_path: the URDF file.
+        interfaces: the three interfaces (units 1, 3, 5).
+        mount: the mount pose; ``mount.y_m`` is built into the model, x, z and yaw are added to
+            the keyframes' base coordinates by :meth:`full_coordinates`.
+        joints: URDF joint names driven by keyframe columns j1..jn; empty: every revolute or
+            prismatic joint, in model order.
+
+    Raises:
+        InputError: the URDF does not parse, a named joint or an interface link is missing, or a
+            driven joint is continuous or multi-DOF.
+    """
+
+    def __init__(self, urdf_path: str | Path, interfaces: tuple[Interface, ...], mount: Mount,
+                 joints: tuple[str, ...] = ()) -> None:
+        self.urdf_path = Path(urdf_path)
+        self.mount = mount
+        root = pin.JointModelComposite()
+        root.addJoint(pin.JointModelPX(), pin.SE3(np.eye(3), np.array([0.0, mount.y_m, 0.0])))
+        root.addJoint(pin.JointModelPZ())
+        root.addJoint(pin.JointModelRY())
+        try:
+            full = pin.buildModelFromUrdf(str(self.urdf_path), root)
+        except (ValueError, RuntimeError) as exc:
+            raise InputError(self.urdf_path, "", f"not a URDF that Pinocchio can parse ({exc})") from None
+
+        candidates = [j for j in range(2, full.njoints) if full.joints[j].nq > 0]
+        if joints:
+            driven = []
+            for name in joints:
+                if not full.existJointName(name):
+                    raise InputError(self.urdf_path, f"joint {name!r}", "a joint of this URDF "
+                                     f"(has: {', '.join(full.names[j] for j in candidates)})")
+                driven.append(full.getJointId(name))
+        else:
+            driven = [j for j in candidates if _joint_kind(full.joints[j]) is not None]
+        for j in driven:
+            if _joint_kind(full.joints[j]) is None:
+                raise InputError(self.urdf_path, f"joint {full.names[j]!r}",
+                                 "a revolute or prismatic joint with limits (continuous and multi-DOF "
+                                 "joints cannot be driven from keyframes)")
+        locked = [j for j in candidates if j not in driven]
+        if locked:
+            q_ref = np.clip(pin.neutral(full), full.lowerPositionLimit, full.upperPositionLimit)
+            full = pin.buildReducedModel(full, locked, q_ref)
+        self.model = full
+        self.data = self.model.createData()
+        arm = range(2, self.model.njoints)
+        self.joint_names: tuple[str, ...] = tuple(self.model.names[j] for j in arm)
+        self.joint_kinds: tuple[str, ...] = tuple(_joint_kind(self.model.joints[j]) for j in arm)
+        self.n = len(self.joint_names)
+        self.lower = np.array(self.model.lowerPositionLimit[BASE_DOF:])
+        self.upper = np.array(self.model.upperPositionLimit[BASE_DOF:])
+        self.velocity_limit = np.array(self.model.velocityLimit[BASE_DOF:])
+        # keyframe columns follow the order given in the campaign; the model orders by tree
+        order = [self.joint_names.index(full_name) for full_name in
+                 (joints if joints else self.joint_names)]
+        self.column_order = np.array(order, dtype=int)
+
+        self.interfaces = interfaces
+        self.frame_ids: list[int] = []
+        for itf in interfaces:
+            if not self.model.existFrame(itf.link):
+                links = [f.name for f in self.model.frames if f.type == pin.FrameType.BODY]
+                raise InputError(self.urdf_path, f"link {itf.link!r}",
+                                 f"a link of this URDF for interface of unit {itf.unit} "
+                                 f"(links: {', '.join(links)})")
+            parent = self.model.frames[self.model.getFrameId(itf.link)]
+            placement = parent.placement * pin.SE3(np.eye(3), np.asarray(itf.offset_m, dtype=float))
+            frame = pin.Frame(f"gravcomp_sp{itf.unit}", parent.parentJoint,
+                              self.model.getFrameId(itf.link), placement, pin.FrameType.OP_FRAME)
+            self.frame_ids.append(self.model.addFrame(frame))
+        self.data = self.model.createData()
+
+    # ------------------------------------------------------------------ coordinates
+
+    def arm_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) joint limits, each (n,), in the keyframes' column order [rad or m]."""
+        return self.lower[self.column_order], self.upper[self.column_order]
+
+    def column_kinds(self) -> list[str]:
+        """Joint kinds in the keyframes' column order."""
+        return [self.joint_kinds[i] for i in self.column_order]
+
+    def column_names(self) -> list[str]:
+        """URDF joint names in the keyframes' column order."""
+        return [self.joint_names[i] for i in self.column_order]
+
+    def base_in_frame_a(self, base: np.ndarray) -> np.ndarray:
+        """Keyframe base coordinates (…, 3) relative to the mount → (…, 3) in frame A."""
+        offset = np.array([self.mount.x_m, self.mount.z_m, self.mount.yaw_rad])
+        return np.asarray(base, dtype=float) + offset
+
+    def full_coordinates(self, q_columns: np.ndarray, base_a: np.ndarray) -> np.ndarray:
+        """(N, n) joints in column order and (N, 3) base in A → (N, 3 + n) ``q_full``."""
+        q_columns = np.atleast_2d(q_columns)
+        q_model = np.empty_like(q_columns)
+        q_model[:, self.column_order] = q_columns
+        return np.hstack([np.atleast_2d(base_a), q_model])
+
+    # ------------------------------------------------------------------ kinematics
+
+    def interface_states(self, q_full: np.ndarray, v_full: np.ndarray,
+                         progress: object | None = None) -> InterfaceStates:
+        """Interface positions and velocities in A for N samples.
+
+        Args:
+            q_full: (N, 3 + n) generalized coordinates (see :meth:`full_coordinates`).
+            v_full: (N, 3 + n) their time derivatives (base rates in A, then joint rates).
+            progress: optional callable ``progress(done, total)``.
+
+        Velocities are ``J(q) v`` with ``J`` from ``getFrameJacobian(..., LOCAL_WORLD_ALIGNED)``.
+        """
+        model, data = self.model, self.data
+        n_samples = q_full.shape[0]
+        position = np.empty((n_samples, 3, 3))
+        velocity = np.empty((n_samples, 3, 3))
+        fids = self.frame_ids
+        step = max(1, n_samples // 100)
+        for k in range(n_samples):
+            pin.computeJointJacobians(model, data, q_full[k])
+            pin.updateFramePlacements(model, data)
+            v = v_full[k]
+            for i, fid in enumerate(fids):
+                position[k, i] = data.oMf[fid].translation
+                velocity[k, i] = pin.getFrameJacobian(model, data, fid, _LWA)[:3] @ v
+            if progress is not None and k % step == 0:
+                progress(k, n_samples)
+        return InterfaceStates(position=position, velocity=velocity)
+
+    def interface_rates(self, q_full: np.ndarray, v_full: np.ndarray,
+                        a_full: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Interface velocities and classical accelerations in A for N samples.
+
+        Args: (N, 3 + n) positions, velocities and accelerations of the generalized coordinates.
+        Returns: velocity (N, 3, 3) [m/s] and acceleration (N, 3, 3) [m/s²],
+        ``[sample, unit 1/3/5, xyz]``, from Pinocchio's frame velocity and classical acceleration.
+        """
+        model, data = self.model, self.data
+        velocity = np.empty((len(q_full), 3, 3))
+        acceleration = np.empty((len(q_full), 3, 3))
+        for k in range(len(q_full)):
+            pin.forwardKinematics(model, data, q_full[k], v_full[k], a_full[k])
+            for i, fid in enumerate(self.frame_ids):
+                velocity[k, i] = pin.getFrameVelocity(model, data, fid, _LWA).linear
+                acceleration[k, i] = pin.getFrameClassicalAcceleration(model, data, fid, _LWA).linear
+        return velocity, acceleration
+
+    def interface_jacobians(self, q_full: np.ndarray) -> np.ndarray:
+        """(3, 3, 3 + n) translational Jacobians of the interfaces in A at one configuration."""
+        pin.computeJointJacobians(self.model, self.data, q_full)
+        pin.updateFramePlacements(self.model, self.data)
+        return np.stack([pin.getFrameJacobian(self.model, self.data, fid, _LWA)[:3]
+                         for fid in self.frame_ids])
+
+    def interface_accelerations(self, q_full: np.ndarray, v_full: np.ndarray,
+                                a_full: np.ndarray) -> np.ndarray:
+        """(3, 3) classical accelerations ``J a + J̇ v`` of the interfaces in A [m/s²]."""
+        pin.forwardKinematics(self.model, self.data, q_full, v_full, a_full)
+        return np.stack([pin.getFrameClassicalAcceleration(self.model, self.data, fid, _LWA).linear
+                         for fid in self.frame_ids])

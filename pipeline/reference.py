@@ -1,0 +1,272 @@
+"""The rig reference: interface trajectories ``x_P`` and the input feed-forward ``u_P``.
+
+For units i ∈ (1, 3, 5) with interface position ``(xc_i, zc_i)`` in frame A (model notes,
+"Error model"):
+
+    x_P = [xc1, zc1, xc3, zc3, xc5, zc5, 0, 0, 0, 0, 0]                      (11,)
+    u_P = [xc1 + τ ẋc1, 0, zc1 + τ żc1, xc3 + τ ẋc3, 0, zc3 + τ żc3, …]       (9,)
+
+i.e. the winch offsets are zero in the reference and each beam and slider is commanded ahead by
+the delay τ (velocity feed-forward). The CSV written by :func:`write_reference` has the columns of
+:func:`reference_columns`, SI units, and a ``<stem>.meta.json`` sidecar.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import platform
+from collections.abc import Callable
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.campaign import UNITS, Campaign
+from pipeline.errors import InputError
+from pipeline.files import atomic_writer, sha256_file
+from pipeline.keyframes import Keyframes, load_keyframes
+from pipeline.kinematics import ArmModel
+from pipeline.timing import Motion, quintic_motion, toppra_motion
+
+UNIFORM_STEP_TOL_S = 1e-7
+"""Largest deviation of a reference CSV's time step from its period [s]."""
+
+CSV_FORMAT = "%.12g"
+"""Number format of the reference CSV (12 significant digits: well below 1 nm over 10 km)."""
+
+AXES = ("xa", "xb", "za")
+"""Input order within one unit: beam x, winch offset, slider z."""
+
+
+def reference_columns(n_joints: int) -> list[str]:
+    """The reference CSV header for an arm with ``n_joints`` driven joints."""
+    cols = ["t_s", *[f"q{j + 1}_rad" for j in range(n_joints)], "base_x_m", "base_z_m", "base_yaw_rad"]
+    cols += [f"sp{u}_{c}_m" for u in UNITS for c in "xyz"]
+    cols += [f"sp{u}_v{c}_m_s" for u in UNITS for c in "xyz"]
+    cols += [f"up_{a}{u}_m" for a in AXES for u in UNITS]
+    return cols
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A suspension-interface reference sampled at the rig period.
+
+    Attributes:
+        t_s: (N,) sample times [s].
+        q: (N, n) joint positions in the keyframes' (= URDF's) convention [rad or m].
+        base: (N, 3) base x [m], z [m], yaw [rad] in frame A (mount pose included).
+        position: (N, 3, 3) interface positions ``[sample, unit 1/3/5, xyz]`` in frame A [m].
+        velocity: (N, 3, 3) interface velocities in frame A [m/s].
+        period_s: T [s]. delay_s: τ [s]. mode: timing mode.
+    """
+
+    t_s: np.ndarray
+    q: np.ndarray
+    base: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    period_s: float
+    delay_s: float
+    mode: str
+
+    @property
+    def samples(self) -> int:
+        return len(self.t_s)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_s[-1] - self.t_s[0])
+
+    @property
+    def x_P(self) -> np.ndarray:
+        """(N, 11) state reference ``[xc1, zc1, xc3, zc3, xc5, zc5, 0 × 5]`` [m]."""
+        out = np.zeros((self.samples, 11))
+        out[:, 0:6] = self.position[:, :, [0, 2]].reshape(self.samples, 6)
+        return out
+
+    @property
+    def xd_P(self) -> np.ndarray:
+        """(N, 11) time derivative of :attr:`x_P` (states 7–11 are zero in the reference) [m/s]."""
+        out = np.zeros((self.samples, 11))
+        out[:, 0:6] = self.velocity[:, :, [0, 2]].reshape(self.samples, 6)
+        return out
+
+    @property
+    def u_P(self) -> np.ndarray:
+        """(N, 9) input feed-forward ``[xa1, xb1, za1, xa3, …]``: ``xc + τ ẋc``, 0, ``zc + τ żc`` [m]."""
+        ahead = self.position + self.delay_s * self.velocity
+        out = np.zeros((self.samples, 9))
+        out[:, 0::3] = ahead[:, :, 0]
+        out[:, 2::3] = ahead[:, :, 2]
+        return out
+
+    def table(self) -> np.ndarray:
+        """(N, columns) the CSV body, in :func:`reference_columns` order."""
+        u = self.u_P
+        inputs = np.column_stack([u[:, 3 * i + AXES.index(a)] for a in AXES for i in range(3)])
+        return np.column_stack([self.t_s, self.q, self.base,
+                                self.position.reshape(self.samples, 9),
+                                self.velocity.reshape(self.samples, 9), inputs])
+
+
+def compute_reference(model: ArmModel, motion: Motion, period_s: float, delay_s: float,
+                      progress: Callable[[int, int], None] | None = None) -> Reference:
+    """Interface trajectories of a motion, through Pinocchio FK and frame Jacobians."""
+    base_a = model.base_in_frame_a(motion.base)
+    q_full = model.full_coordinates(motion.q, base_a)
+    v_full = model.full_coordinates(motion.qd, motion.based)
+    states = model.interface_states(q_full, v_full, progress=progress)
+    return Reference(t_s=motion.t_s, q=motion.q, base=base_a, position=states.position,
+                     velocity=states.velocity, period_s=period_s, delay_s=delay_s, mode=motion.mode)
+
+
+def campaign_model(campaign: Campaign) -> ArmModel:
+    """The campaign's arm model (URDF, driven joints, interfaces, mount)."""
+    return ArmModel(campaign.urdf_path, campaign.interfaces, campaign.mount, campaign.joints)
+
+
+def campaign_keyframes(campaign: Campaign, model: ArmModel) -> Keyframes:
+    """The campaign's keyframes, checked against the model's joints and their limits."""
+    return load_keyframes(campaign.keyframes_path, model.column_kinds(), model.arm_limits(),
+                          model.column_names())
+
+
+def build_reference(campaign: Campaign, mode: str | None = None,
+                    progress: Callable[[int, int], None] | None = None) -> Reference:
+    """Keyframes → timed motion → interface reference, for a whole campaign.
+
+    Args:
+        campaign: the campaign.
+        mode: ``"keyframes"`` or ``"toppra"``; default the campaign's ``timing.mode``.
+        progress: optional callable ``progress(done, total)`` for the FK sweep.
+    """
+    model = campaign_model(campaign)
+    keyframes = campaign_keyframes(campaign, model)
+    mode = mode or campaign.timing.mode
+    if mode == "keyframes":
+        motion = quintic_motion(keyframes, campaign.rig.period_s)
+    elif mode == "toppra":
+        motion = toppra_motion(keyframes, model, campaign.rig, campaign.timing)
+    else:
+        raise InputError("command line", "--retime", f"keyframes or toppra, got {mode!r}")
+    return compute_reference(model, motion, campaign.rig.period_s, campaign.rig.delay_s, progress)
+
+
+# --------------------------------------------------------------------------- files
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of gravcomp and the libraries that shape a reference."""
+    out = {"python": platform.python_version()}
+    for dist in ("gravcomp", "pin", "numpy", "scipy", "toppra", "example-robot-data"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = "not installed"
+    return out
+
+
+def meta_path(csv_path: str | Path) -> Path:
+    """``<stem>.meta.json`` beside a reference CSV."""
+    p = Path(csv_path)
+    return p.with_name(p.stem + ".meta.json")
+
+
+def reference_meta(reference: Reference, campaign: Campaign) -> dict:
+    """The sidecar of a reference CSV: provenance and sampling."""
+    return {
+        "campaign": str(campaign.path),
+        "campaign_sha256": campaign.sha256,
+        "urdf": str(campaign.urdf_path),
+        "urdf_sha256": sha256_file(campaign.urdf_path),
+        "keyframes_sha256": sha256_file(campaign.keyframes_path),
+        "period_s": reference.period_s,
+        "delay_s": reference.delay_s,
+        "timing_mode": reference.mode,
+        "duration_s": reference.duration_s,
+        "samples": reference.samples,
+        "joints": len(reference.q[0]),
+        "versions": package_versions(),
+    }
+
+
+def write_reference(reference: Reference, path: str | Path, meta: dict) -> Path:
+    """Write the reference CSV and its ``.meta.json`` sidecar, both atomically.
+
+    Both files are written to temporary files first; the CSV is renamed into place only after
+    the sidecar is complete, so a failure leaves neither new file and no earlier output damaged.
+    """
+    path = Path(path)
+    header = ",".join(reference_columns(reference.q.shape[1]))
+    sidecar = meta_path(path)
+    with atomic_writer(sidecar) as meta_fh, atomic_writer(path) as csv_fh:
+        np.savetxt(csv_fh, reference.table(), delimiter=",", header=header, comments="",
+                   fmt=CSV_FORMAT)
+        json.dump(meta, meta_fh, indent=2)
+        meta_fh.write("\n")
+    return path
+
+
+def load_reference(path: str | Path, delay_s: float) -> Reference:
+    """Read a reference CSV written by :func:`write_reference`.
+
+    Args:
+        path: the CSV.
+        delay_s: τ of the campaign it will be used with [s] (``u_P`` is recomputed from it).
+
+    Raises:
+        InputError: missing or reordered columns, a non-numeric or non-finite cell, fewer than
+            two rows, or a non-uniform time step.
+    """
+    source = Path(path)
+    try:
+        with open(source, newline="", encoding="utf-8") as fh:
+            header = next(csv.reader(fh), None)
+    except FileNotFoundError:
+        raise InputError(source, "", "reference file does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(source, "", f"cannot be read ({exc})") from None
+    if not header:
+        raise InputError(source, "", "empty file; expected a reference CSV header")
+    header = [h.strip() for h in header]
+    n = sum(1 for h in header if h.startswith("q") and h.endswith("_rad"))
+    expected = reference_columns(n)
+    if header != expected:
+        missing = [c for c in expected if c not in header]
+        if missing:
+            raise InputError(source, "header", f"missing column {missing[0]!r} (expected {len(expected)} "
+                             f"columns: {', '.join(expected)})")
+        for i, (got, want) in enumerate(zip(header, expected, strict=False)):
+            if got != want:
+                raise InputError(source, f"column {i + 1}", f"{want!r}, got {got!r}")
+        raise InputError(source, "header", f"{len(expected)} columns, got {len(header)}")
+    try:
+        body = np.loadtxt(source, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as exc:
+        raise InputError(source, "", f"numbers in every cell ({exc})") from None
+    if body.shape[0] < 2:
+        raise InputError(source, "", f"at least two rows, found {body.shape[0]}")
+    bad = np.argwhere(~np.isfinite(body))
+    if bad.size:
+        r, c = bad[0]
+        raise InputError(source, f"row {r + 2}, column {header[c]!r}", "a finite number")
+    t = body[:, 0]
+    steps = np.diff(t)
+    period = float(np.median(steps))
+    off = np.nonzero(np.abs(steps - period) > UNIFORM_STEP_TOL_S)[0]
+    if period <= 0 or off.size:
+        r = int(off[0]) + 3 if off.size else 3
+        raise InputError(source, f"row {r}, column 't_s'",
+                         f"a uniform time step of {period:.6g} s, got {steps[r - 3]:.6g} s")
+    c = 1
+    q = body[:, c:c + n]
+    c += n
+    base = body[:, c:c + 3]
+    c += 3
+    position = body[:, c:c + 9].reshape(-1, 3, 3)
+    c += 9
+    velocity = body[:, c:c + 9].reshape(-1, 3, 3)
+    return Reference(t_s=t, q=q, base=base, position=position, velocity=velocity,
+                     period_s=round(period, 9), delay_s=delay_s, mode="file")

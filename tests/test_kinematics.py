@@ -1,0 +1,165 @@
+"""Interface kinematics: Pinocchio against hand-computed poses, against yourdfpy, and Jacobians
+against central differences."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yourdfpy
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pipeline.campaign import Interface, Mount
+from pipeline.errors import InputError
+from pipeline.kinematics import ArmModel
+from tests.conftest import panda_urdf
+
+POSITION_TOL_M = 1e-9
+"""Agreement of two exact FK implementations [m]."""
+
+FD_STEP_S = 1e-6
+"""Central-difference step [s]."""
+
+FD_TOL_M_S = 1e-6
+"""Agreement of Jacobian velocities and central differences [m/s]."""
+
+# zero offsets of the default arm (urdf/README.md): joint angle + offset = 0 aligns every link
+OFFSETS_DEG = np.array([75.0, 55.0, 240.0, 300.0, 130.0, 0.0, 0.0])
+AXIS_SIGN = np.array([-1.0, -1.0, 1.0, 1.0, -1.0])  # J1..J5 about ∓y
+LINKS_M = np.array([0.30, 0.55, 1.30, 1.30, 0.48])
+
+
+def rot_y(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def planar_interfaces(q_deg: np.ndarray, base_xz: tuple[float, float], yaw_rad: float) -> np.ndarray:
+    """Hand model of the default arm: J1–J5 turn about the vertical, links along their x.
+
+    Returns (3, 3) positions of sp1, sp3, sp5 in frame A. Heading φ accumulates
+    ``sign · (q + offset)``; a link of length L along x adds ``L (cos φ, 0, −sin φ)``.
+    """
+    heading = np.cumsum(AXIS_SIGN * np.radians(q_deg[:5] + OFFSETS_DEG[:5]))
+    steps = [LINKS_M[i] * np.array([math.cos(heading[i]), 0.0, -math.sin(heading[i])]) for i in range(5)]
+    joint3 = steps[0] + steps[1]
+    sp1 = joint3 + 0.65 / 1.30 * steps[2]
+    sp3 = joint3 + steps[2] + 0.65 / 1.30 * steps[3]
+    sp5 = joint3 + steps[2] + steps[3] + steps[4]
+    rot = rot_y(yaw_rad)
+    origin = np.array([base_xz[0], 0.0, base_xz[1]])
+    return np.stack([origin + rot @ p for p in (sp1, sp3, sp5)])
+
+
+def test_aligned_pose_by_hand(model: ArmModel) -> None:
+    # every joint at minus its offset: the arm is a straight line along base x, yawed 20° in A
+    q = -np.radians(OFFSETS_DEG)
+    pos = model.interface_states(model.full_coordinates(q[None], model.base_in_frame_a(np.zeros((1, 3)))),
+                                 np.zeros((1, 10))).position[0]
+    c, s = math.cos(math.radians(20)), math.sin(math.radians(20))
+    for i, reach in enumerate((1.50, 2.80, 3.93)):  # 0.30+0.55+0.65, +0.65+0.65, +1.30−0.65+0.48
+        np.testing.assert_allclose(pos[i], [reach * c, 0.0, -reach * s], atol=POSITION_TOL_M)
+
+
+def test_table2_first_row_by_hand(model: ArmModel) -> None:
+    q_deg = np.array([0, 0, 90, 180, -30, -90, 0], dtype=float)
+    base = np.array([[0.0, 0.0, 0.0]])
+    pos = model.interface_states(model.full_coordinates(np.radians(q_deg)[None], model.base_in_frame_a(base)),
+                                 np.zeros((1, 10))).position[0]
+    np.testing.assert_allclose(pos, planar_interfaces(q_deg, (0.0, 0.0), math.radians(20)),
+                               atol=POSITION_TOL_M)
+
+
+angles = st.lists(st.floats(-180, 180), min_size=7, max_size=7)
+
+
+@settings(max_examples=60, deadline=None)
+@given(q=angles, bx=st.floats(-2, 2), bz=st.floats(-2, 2), yaw=st.floats(-4, 4))
+def test_random_poses_against_hand_model(model: ArmModel, q: list[float], bx: float, bz: float,
+                                         yaw: float) -> None:
+    q_deg = np.array(q)
+    base = np.array([[bx, bz, yaw]])
+    pos = model.interface_states(model.full_coordinates(np.radians(q_deg)[None], model.base_in_frame_a(base)),
+                                 np.zeros((1, 10))).position[0]
+    expected = planar_interfaces(q_deg, (bx, bz), yaw + math.radians(20))
+    np.testing.assert_allclose(pos, expected, atol=POSITION_TOL_M)
+
+
+def yourdfpy_interfaces(urdf: Path, joint_names: list[str], q: np.ndarray, base_a: np.ndarray,
+                        interfaces: tuple[Interface, ...], mount_y: float = 0.0) -> np.ndarray:
+    """Interface positions in A from yourdfpy's FK of the same URDF, base pose applied by hand."""
+    robot = yourdfpy.URDF.load(str(urdf), load_meshes=False, load_collision_meshes=False)
+    robot.update_cfg(dict(zip(joint_names, q, strict=True)))
+    out = []
+    for itf in interfaces:
+        t = robot.get_transform(frame_to=itf.link, frame_from=robot.base_link)
+        p_base = t[:3, :3] @ np.asarray(itf.offset_m) + t[:3, 3]
+        out.append(np.array([base_a[0], mount_y, base_a[1]]) + rot_y(base_a[2]) @ p_base)
+    return np.stack(out)
+
+
+def test_default_arm_against_yourdfpy(model: ArmModel, campaign) -> None:
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        q = rng.uniform(model.lower, model.upper)
+        base_a = rng.uniform(-2, 2, size=3)
+        pos = model.interface_states(model.full_coordinates(q[None], base_a[None]), np.zeros((1, 10))).position[0]
+        expected = yourdfpy_interfaces(campaign.urdf_path, model.column_names(), q, base_a, campaign.interfaces)
+        np.testing.assert_allclose(pos, expected, atol=POSITION_TOL_M)
+
+
+PANDA_INTERFACES = (Interface(1, "panda_link3", (0.0, 0.0, 0.1)),
+                    Interface(3, "panda_link5", (0.0, 0.05, -0.1)),
+                    Interface(5, "panda_link7", (0.02, 0.0, 0.1)))
+PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+
+
+@pytest.fixture(scope="module")
+def panda() -> ArmModel:
+    return ArmModel(panda_urdf(), PANDA_INTERFACES, Mount(x_m=0.5, y_m=1.2, z_m=-0.3, yaw_rad=0.4),
+                    PANDA_JOINTS)
+
+
+def test_panda_locks_fingers_and_matches_yourdfpy(panda: ArmModel) -> None:
+    assert panda.joint_names == PANDA_JOINTS  # finger joints locked out of the model
+    assert panda.model.nq == 3 + 7
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.uniform(panda.lower, panda.upper)
+        base = rng.uniform(-1, 1, size=3)
+        base_a = panda.base_in_frame_a(base)
+        pos = panda.interface_states(panda.full_coordinates(q[None], base_a[None]), np.zeros((1, 10))).position[0]
+        expected = yourdfpy_interfaces(panda_urdf(), list(PANDA_JOINTS), q, base_a, PANDA_INTERFACES, mount_y=1.2)
+        np.testing.assert_allclose(pos, expected, atol=POSITION_TOL_M)
+
+
+@pytest.mark.parametrize("arm", ["default", "panda"])
+def test_jacobian_velocity_matches_central_differences(arm: str, model: ArmModel, panda: ArmModel) -> None:
+    m = model if arm == "default" else panda
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        q0 = np.concatenate([rng.uniform(-1, 1, 3), rng.uniform(m.lower, m.upper) * 0.9])
+        v = rng.uniform(-1, 1, q0.size)
+        states = m.interface_states(np.stack([q0 - FD_STEP_S * v, q0, q0 + FD_STEP_S * v]),
+                                    np.stack([v, v, v]))
+        fd = (states.position[2] - states.position[0]) / (2 * FD_STEP_S)
+        np.testing.assert_allclose(states.velocity[1], fd, atol=FD_TOL_M_S)
+        # the accelerations path of Pinocchio agrees with the Jacobian path on velocity
+        vel, _ = m.interface_rates(q0[None], v[None], np.zeros((1, q0.size)))
+        np.testing.assert_allclose(vel[0], states.velocity[1], atol=POSITION_TOL_M)
+
+
+def test_missing_interface_link_is_bad_input(campaign) -> None:
+    bad = (Interface(1, "sp1"), Interface(3, "no_such_link"), Interface(5, "sp5"))
+    with pytest.raises(InputError, match="no_such_link"):
+        ArmModel(campaign.urdf_path, bad, campaign.mount)
+
+
+def test_unparsable_urdf_is_bad_input(tmp_path: Path, campaign) -> None:
+    broken = tmp_path / "broken.urdf"
+    broken.write_text("<robot name='x'><link name='a'></robot>")
+    with pytest.raises(InputError, match=r"broken\.urdf"):
+        ArmModel(broken, campaign.interfaces, campaign.mount)
