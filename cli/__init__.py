@@ -40,6 +40,30 @@ def build_parser() -> argparse.ArgumentParser:
     ref.add_argument("--retime", choices=("keyframes", "toppra"),
                      help="timing mode (default: the campaign's timing.mode)")
     ref.set_defaults(func=_cmd_reference)
+
+    chk = sub.add_parser("check", help="can the rig follow the reference without its mechanisms colliding?")
+    chk.add_argument("campaign", nargs="?", type=Path,
+                     help="campaign TOML (default: the embedded Table 2 campaign)")
+    chk.add_argument("--reference", type=Path, help="a reference CSV (from gravcomp reference) to check "
+                     "instead of computing one; needs --campaign")
+    chk.add_argument("--campaign", dest="campaign_opt", type=Path, help="the campaign of --reference")
+    chk.add_argument("-o", "--output", type=Path, default=Path("gravcomp-out/check"),
+                     help="directory for report.md, report.json and figures (default: %(default)s)")
+    chk.add_argument("--retime", choices=("keyframes", "toppra"),
+                     help="timing mode (default: the campaign's timing.mode)")
+    chk.set_defaults(func=_cmd_check)
+
+    plc = sub.add_parser("place", help="search the arm's mount pose (yaw, x, z) for the largest worst margin")
+    plc.add_argument("campaign", nargs="?", type=Path,
+                     help="campaign TOML (default: the embedded Table 2 campaign)")
+    plc.add_argument("--yaw-steps", type=int, default=360, help="yaw angles over a full turn (default: %(default)s)")
+    plc.add_argument("--grid", type=int, default=5, help="x and z positions per axis (default: %(default)s)")
+    plc.add_argument("--span-m", type=float, default=1.0,
+                     help="x and z searched within ± this of the campaign's mount [m] (default: %(default)s)")
+    plc.add_argument("--top", type=int, default=5, help="candidates to print (default: %(default)s)")
+    plc.add_argument("--write", type=Path, metavar="OUT.toml",
+                     help="write a copy of the campaign with the best mount")
+    plc.set_defaults(func=_cmd_place)
     return parser
 
 
@@ -108,3 +132,66 @@ def summarise_reference(reference, path: Path) -> str:
     return (f"reference ({reference.mode}): {reference.duration_s:.2f} s, {reference.samples} samples; "
             f"workspace mm: {'; '.join(parts)}; peak interface speed {1e3 * speed[k, i]:.0f} mm/s "
             f"(sp{UNITS[i]} at {reference.t_s[k]:.2f} s) -> {path}")
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    from cli.progress import Progress
+    from pipeline.errors import InputError
+    from pipeline.feasibility import check_feasibility
+    from pipeline.feasibility_report import verdict_line, write_report
+    from pipeline.reference import build_reference, load_reference
+
+    if args.reference is not None:
+        if args.campaign_opt is None or args.campaign is not None:
+            raise InputError("command line", "--reference", "together with --campaign CAMPAIGN (and no positional "
+                             "campaign)")
+        campaign = _load_campaign(args.campaign_opt)
+        reference = load_reference(args.reference, campaign.rig.delay_s)
+        if abs(reference.period_s - campaign.rig.period_s) > 1e-9:
+            raise InputError(args.reference, "column 't_s'", f"a time step of the campaign's period "
+                             f"{campaign.rig.period_s} s, got {reference.period_s} s")
+    else:
+        if args.campaign_opt is not None and args.campaign is not None:
+            raise InputError("command line", "--campaign", "either a positional campaign or --campaign, not both")
+        campaign = _load_campaign(args.campaign if args.campaign is not None else args.campaign_opt)
+        bar = Progress("reference")
+        try:
+            reference = build_reference(campaign, args.retime, progress=bar)
+        finally:
+            bar.close()
+    _prepare_output_dir(args.output / "report.json")
+    result = check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig)
+    data = write_report(result, campaign, args.output, args.reference)
+    print(verdict_line(data))
+    print(f"report: {args.output / 'report.md'}")
+    return EXIT_OK if result.feasible else EXIT_FAILED_CHECK
+
+
+def _cmd_place(args: argparse.Namespace) -> int:
+    import math
+
+    from cli.progress import Progress
+    from pipeline.placement import search_placement, write_placed_campaign
+
+    campaign = _load_campaign(args.campaign)
+    bar = Progress("place")
+    try:
+        search = search_placement(campaign, args.yaw_steps, args.grid, args.span_m, progress=bar)
+    finally:
+        bar.close()
+    print(f"{len(search.candidates)} mount poses ({search.yaw_steps} yaws x {search.grid}x{search.grid} x, z) "
+          f"in {search.wall_time_s:.1f} s; best first:")
+    print("  yaw [deg]   x [mm]   z [mm]   worst margin [mm]   balance deficit [mm]   travel left [mm]")
+    for c in search.candidates[: max(1, args.top)]:
+        print(f"  {math.degrees(c.yaw_rad):9.1f} {1e3 * c.x_m:8.0f} {1e3 * c.z_m:8.0f} {1e3 * c.min_margin_m:19.1f} "
+              f"{1e3 * c.balance_deficit_m:22.1f} {1e3 * c.travel_margin_m:18.0f}")
+    current = [c for c in search.candidates
+               if abs(c.x_m - campaign.mount.x_m) < 1e-12 and abs(c.z_m - campaign.mount.z_m) < 1e-12]
+    here = min(current, key=lambda c: abs(math.remainder(c.yaw_rad - campaign.mount.yaw_rad, 2 * math.pi)))
+    print(f"  current mount (yaw {math.degrees(campaign.mount.yaw_rad):.1f} deg): worst margin "
+          f"{1e3 * here.min_margin_m:.1f} mm (nearest searched yaw {math.degrees(here.yaw_rad):.1f} deg)")
+    if args.write is not None:
+        _prepare_output_dir(args.write)
+        write_placed_campaign(campaign, search.best, args.write)
+        print(f"wrote {args.write}")
+    return EXIT_OK

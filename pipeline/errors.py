@@ -44,3 +44,20 @@ class RetimingError(GravcompError):
         self.gridpoints = gridpoints
         msg = f"toppra found no time parameterisation (return code {return_code}, {gridpoints} gridpoints)"
         super().__init__(f"{msg}: {detail}" if detail else msg)
+
+
+class SolverError(GravcompError):
+    """A QP solver did not reach a solution.
+
+    Attributes:
+        solver: the solver's name (``"clarabel"``).
+        status: its status, as a string (e.g. ``"PrimalInfeasible"``, ``"MaxIterations"``).
+        iterations: iterations taken.
+    """
+
+    def __init__(self, solver: str, status: str, iterations: int, detail: str = "") -> None:
+        self.solver = solver
+        self.status = status
+        self.iterations = iterations
+        msg = f"{solver} returned {status} after {iterations} iterations"
+        super().__init__(f"{msg}: {detail}" if detail else msg)

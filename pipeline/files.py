@@ -40,26 +40,52 @@ def atomic_writer(path: str | Path, mode: str = "w") -> Iterator[IO]:
     Raises:
         InputError: the destination directory does not exist or cannot be written.
     """
-    dest = Path(path)
-    directory = dest.parent if str(dest.parent) else Path(".")
-    if not directory.is_dir():
-        raise InputError(dest, "", f"output directory {directory} does not exist")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=directory)
-    except OSError as exc:
-        raise InputError(dest, "", f"cannot write to directory {directory} ({exc.strerror})") from exc
-    try:
-        os.chmod(tmp, 0o666 & ~_umask())
-        with os.fdopen(fd, mode, newline="" if "b" not in mode else None) as fh:
-            yield fh
-        os.replace(tmp, dest)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    with AtomicBatch() as batch:
+        yield batch.open(path, mode)
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically (temporary file, then rename)."""
     with atomic_writer(path, "w") as fh:
         fh.write(text)
+
+
+class AtomicBatch:
+    """Several output files that appear together or not at all.
+
+    ``batch.open(path, mode)`` returns a temporary file beside ``path``; when the ``with`` block
+    ends without an exception every temporary file is renamed onto its destination, otherwise all
+    are deleted and no destination is touched.
+    """
+
+    def __init__(self) -> None:
+        self._pending: list[tuple[str, Path, IO]] = []
+
+    def __enter__(self) -> AtomicBatch:
+        return self
+
+    def open(self, path: str | Path, mode: str = "w") -> IO:
+        dest = Path(path)
+        directory = dest.parent if str(dest.parent) else Path(".")
+        if not directory.is_dir():
+            raise InputError(dest, "", f"output directory {directory} does not exist")
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=directory)
+            os.chmod(tmp, 0o666 & ~_umask())
+        except OSError as exc:
+            raise InputError(dest, "", f"cannot write to directory {directory} ({exc.strerror})") from exc
+        fh = os.fdopen(fd, mode, newline="" if "b" not in mode else None)
+        self._pending.append((tmp, dest, fh))
+        return fh
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        for _, _, fh in self._pending:
+            fh.close()
+        if exc_type is None:
+            for tmp, dest, _ in self._pending:
+                os.replace(tmp, dest)
+        else:
+            for tmp, _, _ in self._pending:
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp)
+        self._pending.clear()

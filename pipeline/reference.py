@@ -25,7 +25,7 @@ import numpy as np
 
 from pipeline.campaign import UNITS, Campaign
 from pipeline.errors import InputError
-from pipeline.files import atomic_writer, sha256_file
+from pipeline.files import AtomicBatch, sha256_file
 from pipeline.keyframes import Keyframes, load_keyframes
 from pipeline.kinematics import ArmModel
 from pipeline.timing import Motion, quintic_motion, toppra_motion
@@ -195,13 +195,14 @@ def reference_meta(reference: Reference, campaign: Campaign) -> dict:
 def write_reference(reference: Reference, path: str | Path, meta: dict) -> Path:
     """Write the reference CSV and its ``.meta.json`` sidecar, both atomically.
 
-    Both files are written to temporary files first; the CSV is renamed into place only after
-    the sidecar is complete, so a failure leaves neither new file and no earlier output damaged.
+    Both files are written to temporary files first and renamed into place together, so a
+    failure leaves neither new file and no earlier output damaged.
     """
     path = Path(path)
     header = ",".join(reference_columns(reference.q.shape[1]))
     sidecar = meta_path(path)
-    with atomic_writer(sidecar) as meta_fh, atomic_writer(path) as csv_fh:
+    with AtomicBatch() as batch:
+        csv_fh, meta_fh = batch.open(path), batch.open(sidecar)
         np.savetxt(csv_fh, reference.table(), delimiter=",", header=header, comments="",
                    fmt=CSV_FORMAT)
         json.dump(meta, meta_fh, indent=2)

@@ -1,0 +1,544 @@
+"""Pre-campaign feasibility: can the rig follow a reference without its mechanisms colliding?
+
+Given a reference (each unit's global x ``xc_i`` and the sliders' z ``zc_i``, which the rig must
+follow exactly), the free quantities are the winch offsets ``xb_i``; beam i sits at
+``xa_i = xc_i − xb_i``. With ``d31 = xc3 − xc1 − f31`` and ``d53 = xc5 − xc3 − f53`` the margins of
+:mod:`pipeline.collision` become
+
+    a1 = d31 + xb1 − xb3     a2 = d53 + xb3 − xb5     b1 = d31 + xb1     b2 = d53 − xb5
+
+**Closed form.** Over offsets within the slider travel ``|xb_i| ≤ B`` the best worst margin is
+
+    m* = B + min(d31, d53),   at  xb1 = +B, xb3 = 0, xb5 = −B,
+
+because ``min(a1, b1) = d31 + xb1 − max(xb3, 0)`` and ``min(a2, b2) = d53 − xb5 + min(xb3, 0)``:
+both rise with ``xb1 = B`` and ``xb5 = −B``, and any ``xb3 ≠ 0`` lowers one without raising the
+other. A sample is avoidable iff ``m* ≥ 0``, i.e. ``xc3 − xc1 ≥ f31 − B`` and ``xc5 − xc3 ≥ f53 − B``.
+
+**Balance.** The paper's optimal state ``a1 = a2, b1 = b2, xb3 = 0`` needs
+``xb1 + xb5 = d53 − d31``, reachable iff ``|d53 − d31| ≤ 2B``; the deficit is
+``max(0, |d53 − d31| − 2B)``. Where it is positive the paper's weights trade tracking for balance.
+
+**Schedule.** One sparse QP (Clarabel) over the whole campaign finds offsets that keep every
+margin ≥ 0 and respect the winches' travel, speed and acceleration and the beams' travel, speed and
+acceleration (rates as per-period differences), while keeping the offsets small and smooth. Since
+``b1`` and ``b2`` bind ``xb1`` and ``xb5`` whatever ``xb3`` is, ``xb3 = 0`` is optimal unless beam 3
+alone breaks a limit; then ``xb3`` is a variable too. Rows that cannot bind are left out and
+the rest are added where the current solution breaks them (constraint generation), until the
+solution keeps every row at every sample; it is then the optimum of the full QP. If no schedule
+exists, an elastic QP (penalised slack on the margin and beam rows) locates the windows.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from pipeline.campaign import UNITS, AxisLimits, Rig
+from pipeline.collision import Boundaries, boundaries, margins
+from pipeline.errors import SolverError
+from pipeline.qp import solve_qp
+
+SCHEDULE_CLEARANCE_M = 1e-6
+"""The schedule keeps each margin at least this far above zero, so that the solver's tolerance
+cannot leave one negative [m]."""
+
+RATE_WEIGHT_S2 = 0.01
+"""Weight of the offsets' speed in the schedule cost, relative to their size [s²]."""
+
+ACCEL_WEIGHT_S4 = 1e-6
+"""Weight of the offsets' acceleration in the schedule cost, relative to their size [s⁴]."""
+
+LAZY_TOL_M = 1e-9
+"""A row left out of the QP is added when the solution breaks it by more than this [m]."""
+
+LAZY_WINDOW = 100
+"""Samples on each side of a broken row that are added with it."""
+
+LAZY_ROUNDS = 12
+"""Most constraint-generation rounds."""
+
+ELASTIC_PENALTY = 1e3
+"""Cost of one metre of slack on one row of the elastic QP (per sample) [1/m]."""
+
+WINDOW_TOL_M = 1e-6
+"""Slack or shortfall below this does not open a window [m]."""
+
+RATE_TOL = 1e-9
+"""Relative allowance on a rate limit for rounding when checking the reference [-]."""
+
+LIMIT_BACKOFF = 1e-6
+"""The schedule QP uses every travel, speed and acceleration limit reduced by this fraction, so
+that the solver's tolerance cannot put the schedule over a limit [-]."""
+
+
+# --------------------------------------------------------------------------- closed form
+
+
+@dataclass(frozen=True)
+class Pointwise:
+    """Per-sample feasibility of a reference.
+
+    Attributes:
+        best_margin_m: (N,) best achievable worst margin over offsets within travel [m].
+        limiting_pair: (N,) 0 where the pair 31 (a1/b1) limits, 1 where the pair 53 (a2/b2) does.
+        zero_offset_margins_m: (N, 4) margins ``[a1, a2, b1, b2]`` with every offset at 0 [m].
+        balance_deficit_m: (N,) how far the balanced state is out of reach [m].
+        d31_m, d53_m: (N,) ``xc3 − xc1 − f31`` and ``xc5 − xc3 − f53`` [m].
+    """
+
+    best_margin_m: np.ndarray
+    limiting_pair: np.ndarray
+    zero_offset_margins_m: np.ndarray
+    balance_deficit_m: np.ndarray
+    d31_m: np.ndarray
+    d53_m: np.ndarray
+
+
+def pointwise(xc: np.ndarray, bounds: Boundaries, travel_m: float) -> Pointwise:
+    """Closed-form feasibility at every sample (see the module docstring).
+
+    Args:
+        xc: (N, 3) units' global x [m]. bounds: f31, f53. travel_m: slider travel B [m].
+    """
+    d31 = xc[:, 1] - xc[:, 0] - bounds.f31
+    d53 = xc[:, 2] - xc[:, 1] - bounds.f53
+    best = travel_m + np.minimum(d31, d53)
+    return Pointwise(best_margin_m=best, limiting_pair=(d53 < d31).astype(int),
+                     zero_offset_margins_m=np.column_stack([d31, d53, d31, d53]),
+                     balance_deficit_m=np.maximum(0.0, np.abs(d53 - d31) - 2.0 * travel_m),
+                     d31_m=d31, d53_m=d53)
+
+
+def best_margin_lp(xc: np.ndarray, f31: float, f53: float, travel_m: float) -> tuple[float, np.ndarray]:
+    """The best worst margin at one sample as an LP (Clarabel), for cross-checking the closed form.
+
+    ``max t  s.t.  t ≤ a1, a2, b1, b2;  |xb_i| ≤ B``. Returns ``(t, xb)``.
+    """
+    d31 = xc[1] - xc[0] - f31
+    d53 = xc[2] - xc[1] - f53
+    # variables [xb1, xb3, xb5, t]; rows: t − margin ≤ 0, ±xb ≤ B
+    A = np.array([[-1.0, 1.0, 0.0, 1.0],    # t ≤ d31 + xb1 − xb3
+                  [0.0, -1.0, 1.0, 1.0],    # t ≤ d53 + xb3 − xb5
+                  [-1.0, 0.0, 0.0, 1.0],    # t ≤ d31 + xb1
+                  [0.0, 0.0, 1.0, 1.0]])    # t ≤ d53 − xb5
+    b = np.array([d31, d53, d31, d53])
+    box = np.hstack([np.vstack([np.eye(3), -np.eye(3)]), np.zeros((6, 1))])
+    sol = solve_qp(sp.csc_matrix((4, 4)), np.array([0.0, 0.0, 0.0, -1.0]),
+                   sp.csc_matrix(np.vstack([A, box])), np.concatenate([b, np.full(6, travel_m)]))
+    return float(sol.x[3]), sol.x[:3]
+
+
+# --------------------------------------------------------------------------- windows
+
+
+@dataclass(frozen=True)
+class Window:
+    """A time window where a constraint cannot be kept.
+
+    Attributes:
+        start_s, end_s: first and last sample time [s].
+        constraint: ``a1/b1``, ``a2/b2`` (no offsets within travel avoid it), ``a1`` … ``b2``,
+            ``xa1_travel`` … (the schedule had to break it), ``za3_speed`` … (the reference itself
+            exceeds a slider limit) or ``balance`` (the balanced state is out of reach).
+        shortfall_m: the worst shortfall in the window [m]; for speed and acceleration rows, the
+            excess of the per-period difference (``speed · T``, ``accel · T²``) [m].
+        excess: the worst excess in the constraint's own unit (see ``excess_unit``).
+        excess_unit: ``m``, ``m/s`` or ``m/s^2``.
+    """
+
+    start_s: float
+    end_s: float
+    constraint: str
+    shortfall_m: float
+    excess: float
+    excess_unit: str
+
+    def as_dict(self) -> dict:
+        return {"start_s": self.start_s, "end_s": self.end_s, "constraint": self.constraint,
+                "shortfall_m": self.shortfall_m, "excess": self.excess, "excess_unit": self.excess_unit}
+
+
+def windows_of(t_s: np.ndarray, shortfall: np.ndarray, constraint: str, scale: float = 1.0,
+               unit: str = "m") -> list[Window]:
+    """Contiguous runs where ``shortfall > WINDOW_TOL_M``; ``excess = shortfall / scale``."""
+    bad = shortfall > WINDOW_TOL_M
+    if not bad.any():
+        return []
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(np.int8), [0]])))
+    out = []
+    for a, b in zip(edges[0::2], edges[1::2], strict=True):
+        worst = float(shortfall[a:b].max())
+        out.append(Window(float(t_s[a]), float(t_s[min(b, len(t_s)) - 1]), constraint, worst,
+                          worst / scale, unit))
+    return out
+
+
+# --------------------------------------------------------------------------- schedule QP
+
+
+@dataclass(frozen=True)
+class _Family:
+    """Rows ``Σ coef · (Δ^order xb_unit)[k] ≤ rhs[k]``, k = 0 … N − 1 − order."""
+
+    name: str
+    terms: tuple[tuple[int, float], ...]
+    order: int
+    rhs: np.ndarray
+    soft: bool
+    scale: float = 1.0
+    unit: str = "m"
+
+    def values(self, xb: np.ndarray) -> np.ndarray:
+        return sum(coef * np.diff(xb[:, u], self.order) for u, coef in self.terms)
+
+
+_STENCIL = {0: (1.0,), 1: (-1.0, 1.0), 2: (1.0, -2.0, 1.0)}
+
+
+def _families(xc: np.ndarray, point: Pointwise, rig: Rig, free: tuple[int, ...]) -> list[_Family]:
+    """Every row family of the schedule QP, for the free units (indices into (1, 3, 5))."""
+    T = rig.period_s * (1.0 - LIMIT_BACKOFF)  # per-period steps slightly inside the limits
+    c = SCHEDULE_CLEARANCE_M
+    d31, d53 = point.d31_m, point.d53_m
+    shrink = 1.0 - LIMIT_BACKOFF
+
+    def terms(*pairs: tuple[int, float]) -> tuple[tuple[int, float], ...]:
+        return tuple(p for p in pairs if p[0] in free)
+
+    fams = [_Family("b1", terms((0, -1.0)), 0, d31 - c, True),
+            _Family("b2", terms((2, 1.0)), 0, d53 - c, True)]
+    if 1 in free:  # with xb3 = 0, a1 ≡ b1 and a2 ≡ b2
+        fams += [_Family("a1", terms((0, -1.0), (1, 1.0)), 0, d31 - c, True),
+                 _Family("a2", terms((1, -1.0), (2, 1.0)), 0, d53 - c, True)]
+    n = len(xc)
+    for u in free:
+        name = f"xb{UNITS[u]}"
+        w: AxisLimits = rig.winch
+        fams += [_Family(f"{name}_travel", ((u, 1.0),), 0, np.full(n, w.travel_max_m * shrink), False),
+                 _Family(f"{name}_travel", ((u, -1.0),), 0, np.full(n, -w.travel_min_m * shrink), False),
+                 _Family(f"{name}_speed", ((u, 1.0),), 1, np.full(n - 1, w.speed_max_m_s * T), False, T, "m/s"),
+                 _Family(f"{name}_speed", ((u, -1.0),), 1, np.full(n - 1, w.speed_max_m_s * T), False, T, "m/s"),
+                 _Family(f"{name}_accel", ((u, 1.0),), 2, np.full(n - 2, w.accel_max_m_s2 * T * T), False,
+                         T * T, "m/s^2"),
+                 _Family(f"{name}_accel", ((u, -1.0),), 2, np.full(n - 2, w.accel_max_m_s2 * T * T), False,
+                         T * T, "m/s^2")]
+        beam = rig.beam
+        x = xc[:, u]
+        name = f"xa{UNITS[u]}"
+        dx, ddx = np.diff(x), np.diff(x, 2)
+        # xa = xc − xb within the beam's travel, speed and acceleration limits
+        lo, hi = beam.travel_min_m, beam.travel_max_m
+        lo, hi = lo + LIMIT_BACKOFF * (hi - lo), hi - LIMIT_BACKOFF * (hi - lo)
+        fams += [_Family(f"{name}_travel", ((u, -1.0),), 0, hi - x, True),
+                 _Family(f"{name}_travel", ((u, 1.0),), 0, x - lo, True),
+                 _Family(f"{name}_speed", ((u, 1.0),), 1, beam.speed_max_m_s * T + dx, True, T, "m/s"),
+                 _Family(f"{name}_speed", ((u, -1.0),), 1, beam.speed_max_m_s * T - dx, True, T, "m/s"),
+                 _Family(f"{name}_accel", ((u, 1.0),), 2, beam.accel_max_m_s2 * T * T + ddx, True, T * T,
+                         "m/s^2"),
+                 _Family(f"{name}_accel", ((u, -1.0),), 2, beam.accel_max_m_s2 * T * T - ddx, True, T * T,
+                         "m/s^2")]
+    return fams
+
+
+def _initial_mask(fam: _Family, B: float) -> np.ndarray:
+    """Rows of the family that could bind within the travel box (the rest are implied)."""
+    reach = sum(abs(coef) for _, coef in fam.terms) * B * (2.0 ** fam.order)
+    if fam.order == 0 and fam.name[0] in "ab":
+        return fam.rhs < reach
+    return np.zeros(len(fam.rhs), dtype=bool)
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """An offset schedule over the whole campaign.
+
+    Attributes:
+        xb: (N, 3) winch offsets [m] (units 1, 3, 5). xa: (N, 3) beam x [m].
+        margins: (N, 4) ``[a1, a2, b1, b2]`` along the schedule [m].
+        found: True when every constraint is kept (no slack was needed).
+        windows: where the elastic schedule needed slack (empty when found).
+        free_units: units whose offset was a variable.
+        rounds: constraint-generation rounds. rows: rows in the last QP. variables: its size.
+        iterations: Clarabel iterations summed over rounds. solve_time_s: Clarabel time [s].
+        wall_time_s: schedule time including assembly [s].
+        worst_violation: largest excess of any row over its bound in the final schedule [m].
+    """
+
+    xb: np.ndarray
+    xa: np.ndarray
+    margins: np.ndarray
+    found: bool
+    windows: list[Window]
+    free_units: tuple[int, ...]
+    rounds: int
+    rows: int
+    variables: int
+    iterations: int
+    solve_time_s: float
+    wall_time_s: float
+    worst_violation: float
+
+
+def _assemble(fams: list[_Family], masks: list[np.ndarray], free: tuple[int, ...], n: int,
+              elastic: bool) -> tuple[sp.csc_matrix, np.ndarray, list[tuple[int, np.ndarray]]]:
+    """Stack the active rows; in elastic mode, one slack column per active soft row."""
+    col = {u: j * n for j, u in enumerate(free)}
+    rows, cols, vals, rhs = [], [], [], []
+    soft_rows: list[tuple[int, np.ndarray]] = []  # (family index, k) for each slack column
+    r0 = 0
+    for fi, (fam, mask) in enumerate(zip(fams, masks, strict=True)):
+        ks = np.flatnonzero(mask)
+        if ks.size == 0 or not fam.terms:
+            continue
+        m = ks.size
+        for u, coef in fam.terms:
+            for offset, s in enumerate(_STENCIL[fam.order]):
+                rows.append(r0 + np.arange(m))
+                cols.append(col[u] + ks + offset)
+                vals.append(np.full(m, coef * s))
+        rhs.append(fam.rhs[ks])
+        if elastic and fam.soft:
+            soft_rows.append((fi, ks, r0))
+        r0 += m
+    nvar = len(free) * n
+    A = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r0, nvar))
+    b = np.concatenate(rhs)
+    if soft_rows:
+        ns = sum(ks.size for _, ks, _ in soft_rows)
+        srow = np.concatenate([r + np.arange(ks.size) for _, ks, r in soft_rows])
+        S = sp.csc_matrix((-np.ones(ns), (srow, np.arange(ns))), shape=(r0, ns))
+        A = sp.vstack([sp.hstack([A, S]), sp.hstack([sp.csc_matrix((ns, nvar)), -sp.identity(ns)])], format="csc")
+        b = np.concatenate([b, np.zeros(ns)])
+    return A, b, [(fi, ks) for fi, ks, _ in soft_rows]
+
+
+def _cost(n: int, count: int, T: float) -> sp.csc_matrix:
+    """P of ``Σ xb² + w_v Σ (Δxb/T)² + w_a Σ (Δ²xb/T²)²`` for ``count`` unit blocks of n samples."""
+    d1 = sp.diags([-np.ones(n - 1), np.ones(n - 1)], [0, 1], shape=(n - 1, n))
+    d2 = sp.diags([np.ones(n - 2), -2 * np.ones(n - 2), np.ones(n - 2)], [0, 1, 2], shape=(n - 2, n))
+    block = 2.0 * (sp.identity(n) + RATE_WEIGHT_S2 / T**2 * (d1.T @ d1) + ACCEL_WEIGHT_S4 / T**4 * (d2.T @ d2))
+    return sp.block_diag([block] * count, format="csc")
+
+
+def _extract(x: np.ndarray, free: tuple[int, ...], n: int) -> np.ndarray:
+    """(N, 3) offsets from the QP's variables (units not free stay at 0)."""
+    xb = np.zeros((n, 3))
+    for j, u in enumerate(free):
+        xb[:, u] = x[j * n:(j + 1) * n]
+    return xb
+
+
+def _generate(fams: list[_Family], free: tuple[int, ...], n: int, rig: Rig, elastic: bool):
+    """Constraint generation: solve, add the rows the solution breaks, until it breaks none.
+
+    Returns ``(solution, offsets, masks, soft rows, shape of A, rounds, iterations, solve_time_s)``.
+
+    Raises:
+        SolverError: Clarabel failed (``PrimalInfeasible`` when the hard rows admit no schedule).
+    """
+    masks = [_initial_mask(f, rig.slider_travel_m) for f in fams]
+    P0 = _cost(n, len(free), rig.period_s)
+    iterations, solve_time = 0, 0.0
+    for rounds in range(1, LAZY_ROUNDS + 1):  # noqa: B007 (returned)
+        A, b, soft = _assemble(fams, masks, free, n, elastic)
+        ns = A.shape[1] - P0.shape[0]
+        P = sp.block_diag([P0, sp.csc_matrix((ns, ns))], format="csc") if ns else P0
+        q = np.concatenate([np.zeros(P0.shape[0]), np.full(ns, ELASTIC_PENALTY)])
+        sol = solve_qp(P, q, A, b)
+        iterations += sol.iterations
+        solve_time += sol.solve_time_s
+        xb = _extract(sol.x, free, n)
+        grown = False
+        for fam, mask in zip(fams, masks, strict=True):
+            broken = (fam.values(xb) - fam.rhs > LAZY_TOL_M) & ~mask
+            if broken.any():
+                grown = True
+                mask |= np.convolve(broken, np.ones(2 * LAZY_WINDOW + 1), mode="same") > 0
+        if not grown:
+            break
+    return sol, xb, masks, soft, A.shape, rounds, iterations, solve_time
+
+
+def offset_schedule(t_s: np.ndarray, xc: np.ndarray, point: Pointwise, rig: Rig) -> Schedule:
+    """The offset schedule QP (see the module docstring).
+
+    Args:
+        t_s: (N,) sample times [s]. xc: (N, 3) units' global x [m]. point: the closed form.
+    """
+    start = time.perf_counter()
+    n = len(xc)
+    zero = np.zeros((n, 3))
+    beam3 = [f for f in _families(xc, point, rig, (1,)) if f.name.startswith("xa3")]
+    free = (0, 1, 2) if any(np.any(f.values(zero) > f.rhs + LAZY_TOL_M) for f in beam3) else (0, 2)
+    fams = _families(xc, point, rig, free)
+    elastic = bool(np.any(point.best_margin_m < SCHEDULE_CLEARANCE_M))
+    try:
+        result = _generate(fams, free, n, rig, elastic)
+    except SolverError as exc:
+        if elastic or exc.status not in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
+            raise
+        elastic = True
+        result = _generate(fams, free, n, rig, elastic)
+    sol, xb, masks, soft, shape, rounds, iterations, solve_time = result
+
+    # what the schedule breaks: slack on the soft rows of the elastic QP, any row left broken
+    shortfall: dict[str, np.ndarray] = {}
+    units: dict[str, tuple[float, str]] = {}
+    worst = 0.0
+    slack = sol.x[len(free) * n:]
+    pos = 0
+    for fi, ks in soft:
+        fam = fams[fi]
+        full = shortfall.setdefault(fam.name, np.zeros(n))
+        full[ks] = np.maximum(full[ks], slack[pos:pos + ks.size])
+        units[fam.name] = (fam.scale, fam.unit)
+        pos += ks.size
+    for fi, fam in enumerate(fams):
+        excess = fam.values(xb) - fam.rhs
+        if elastic and fam.soft:
+            excess = np.where(masks[fi], 0.0, excess)  # covered by slack
+        worst = max(worst, float(excess.max(initial=0.0)))
+        if np.any(excess > WINDOW_TOL_M):
+            full = shortfall.setdefault(fam.name, np.zeros(n))
+            full[: len(excess)] = np.maximum(full[: len(excess)], excess)
+            units[fam.name] = (fam.scale, fam.unit)
+    windows = [w for name, values in shortfall.items() for w in windows_of(t_s, values, name, *units[name])]
+    windows.sort(key=lambda w: (w.start_s, w.constraint))
+    xa = xc - xb
+    return Schedule(xb=xb, xa=xa, margins=margins(xa, xb, point_f31(point, xc), point_f53(point, xc)),
+                    found=not windows, windows=windows, free_units=free, rounds=rounds, rows=shape[0],
+                    variables=shape[1], iterations=iterations, solve_time_s=solve_time,
+                    wall_time_s=time.perf_counter() - start, worst_violation=worst)
+
+
+def point_f31(point: Pointwise, xc: np.ndarray) -> np.ndarray:
+    """f31 recovered from the closed form: ``xc3 − xc1 − d31`` [m]."""
+    return xc[:, 1] - xc[:, 0] - point.d31_m
+
+
+def point_f53(point: Pointwise, xc: np.ndarray) -> np.ndarray:
+    """f53 recovered from the closed form: ``xc5 − xc3 − d53`` [m]."""
+    return xc[:, 2] - xc[:, 1] - point.d53_m
+
+
+# --------------------------------------------------------------------------- the whole check
+
+AXIS_NAMES: tuple[str, ...] = tuple(f"{a}{u}" for a in ("xa", "za", "xb") for u in UNITS)
+"""The nine rig axes: beams ``xa``, sliders ``za``, winches ``xb``, for units 1, 3, 5."""
+
+
+def _axis_limits(rig: Rig, axis: str) -> AxisLimits:
+    return {"xa": rig.beam, "za": rig.slider, "xb": rig.winch}[axis[:2]]
+
+
+@dataclass(frozen=True)
+class Feasibility:
+    """The feasibility of a reference on a rig (what ``gravcomp check`` reports).
+
+    Attributes:
+        feasible: every margin can be kept ≥ 0 along one schedule within every axis limit.
+        t_s: (N,) sample times [s]. xc, zc: (N, 3) units' x and z [m]. bounds: f31, f53.
+        point: the closed form per sample. schedule: the offset schedule.
+        windows: where the reference cannot be followed (closed form, schedule slack, or a
+            slider limit broken by the reference itself).
+        balance_windows: where the balanced state is out of reach (tracking would be traded).
+        zero_offset_windows: where offsets held at zero would collide (avoidance is needed).
+        peak_speed_m_s, peak_accel_m_s2: per axis along the schedule (per-period differences).
+    """
+
+    feasible: bool
+    t_s: np.ndarray
+    xc: np.ndarray
+    zc: np.ndarray
+    bounds: Boundaries
+    point: Pointwise
+    schedule: Schedule
+    windows: list[Window]
+    balance_windows: list[Window]
+    zero_offset_windows: list[Window]
+    peak_speed_m_s: dict[str, float]
+    peak_accel_m_s2: dict[str, float]
+    limits: dict[str, AxisLimits]
+    travel_used_m: dict[str, float]
+    wall_time_s: float = field(default=0.0)
+
+    @property
+    def min_margin_m(self) -> float:
+        return float(self.point.best_margin_m.min())
+
+    @property
+    def min_margin_index(self) -> int:
+        return int(np.argmin(self.point.best_margin_m))
+
+    @property
+    def min_margin_constraint(self) -> str:
+        return ("a1/b1", "a2/b2")[int(self.point.limiting_pair[self.min_margin_index])]
+
+    @property
+    def schedule_min_margin_m(self) -> float:
+        return float(self.schedule.margins.min())
+
+
+def axis_positions(xc: np.ndarray, zc: np.ndarray, xb: np.ndarray) -> dict[str, np.ndarray]:
+    """(N,) position of every axis: beams ``xc − xb``, sliders ``zc``, winches ``xb`` [m]."""
+    out = {}
+    for i, u in enumerate(UNITS):
+        out[f"xa{u}"] = xc[:, i] - xb[:, i]
+        out[f"za{u}"] = zc[:, i]
+        out[f"xb{u}"] = xb[:, i]
+    return {name: out[name] for name in AXIS_NAMES}
+
+
+def _slider_windows(t_s: np.ndarray, zc: np.ndarray, rig: Rig) -> list[Window]:
+    """Windows where the reference's own slider motion breaks a slider limit."""
+    T = rig.period_s
+    lim = rig.slider
+    out: list[Window] = []
+    for i, u in enumerate(UNITS):
+        z = zc[:, i]
+        travel = np.maximum(z - lim.travel_max_m, lim.travel_min_m - z)
+        out += windows_of(t_s, travel, f"za{u}_travel")
+        speed = np.abs(np.diff(z)) - lim.speed_max_m_s * T * (1 + RATE_TOL)
+        out += windows_of(t_s[1:], speed, f"za{u}_speed", T, "m/s")
+        accel = np.abs(np.diff(z, 2)) - lim.accel_max_m_s2 * T * T * (1 + RATE_TOL)
+        out += windows_of(t_s[1:-1], accel, f"za{u}_accel", T * T, "m/s^2")
+    return out
+
+
+def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarray, rig: Rig) -> Feasibility:
+    """Feasibility of a reference: closed form per sample, offset schedule, axis limits.
+
+    Args:
+        t_s: (N,) sample times [s], uniform at the rig period.
+        position, velocity: (N, 3, 3) interface positions [m] and velocities [m/s] in frame A
+            (units 1, 3, 5; x, y, z). The sliders follow z exactly, the units follow x exactly.
+    """
+    start = time.perf_counter()
+    xc = position[:, :, 0]
+    zc = position[:, :, 2]
+    bounds = boundaries(zc, velocity[:, :, 2], rig)
+    point = pointwise(xc, bounds, rig.slider_travel_m)
+    schedule = offset_schedule(t_s, xc, point, rig)
+    windows = []
+    for pair, name in ((0, "a1/b1"), (1, "a2/b2")):
+        short = np.where(point.limiting_pair == pair, -point.best_margin_m, 0.0)
+        windows += windows_of(t_s, short, name)
+    windows += schedule.windows + _slider_windows(t_s, zc, rig)
+    windows.sort(key=lambda w: (w.start_s, w.constraint))
+    zero_short = np.maximum(0.0, -point.zero_offset_margins_m.min(axis=1))
+    positions = axis_positions(xc, zc, schedule.xb)
+    T = rig.period_s
+    peak_speed = {a: float(np.abs(np.diff(p)).max() / T) for a, p in positions.items()}
+    peak_accel = {a: float(np.abs(np.diff(p, 2)).max() / T**2) for a, p in positions.items()}
+    return Feasibility(
+        feasible=not windows, t_s=t_s, xc=xc, zc=zc, bounds=bounds, point=point, schedule=schedule,
+        windows=windows, balance_windows=windows_of(t_s, point.balance_deficit_m, "balance"),
+        zero_offset_windows=windows_of(t_s, zero_short, "zero offsets"),
+        peak_speed_m_s=peak_speed, peak_accel_m_s2=peak_accel,
+        limits={a: _axis_limits(rig, a) for a in AXIS_NAMES},
+        travel_used_m={f"xb{u}": float(np.abs(schedule.xb[:, i]).max()) for i, u in enumerate(UNITS)},
+        wall_time_s=time.perf_counter() - start)

@@ -1,0 +1,253 @@
+"""The feasibility report: ``report.md`` for people, ``report.json`` for programs, PNG figures.
+
+``report.json`` schema (SI units; every key always present):
+
+- ``schema``: ``"gravcomp.feasibility/1"``; ``feasible`` (bool);
+- ``min_margin_m``: the campaign's minimum over samples of the best achievable worst margin (over
+  the winch offsets within slider travel); ``min_margin_t_s``, ``min_margin_constraint``
+  (``"a1/b1"`` or ``"a2/b2"``, the limiting pair);
+- ``schedule_min_margin_m``: the smallest margin along the offset schedule;
+- ``margins``: per constraint ``a1, a2, b1, b2`` → ``{schedule_min_m, schedule_p5_m,
+  schedule_median_m, zero_offset_min_m, zero_offset_negative_share}``;
+- ``windows``: list of ``{start_s, end_s, constraint, shortfall_m, excess, excess_unit}`` where the
+  reference cannot be followed (empty when feasible);
+- ``balance_deficit_max_m``, ``balance_windows`` (same fields, constraint ``"balance"``);
+- ``zero_offset_windows``: where offsets held at zero would collide (same fields);
+- ``crossings``: per pair ``31``/``53`` → ``{count, crossed_share}`` (units reordered in x);
+- ``peak_speed_m_s``, ``peak_accel_m_s2``: per axis ``xa1 … xb5`` along the schedule;
+- ``limits``: per axis → ``{travel_min_m, travel_max_m, speed_max_m_s, accel_max_m_s2}``;
+- ``slider_travel_used_m``: per winch ``xb1, xb3, xb5``, the largest |offset|;
+- ``schedule``: ``{found, free_units, rounds, rows, variables, iterations, solve_time_s}``;
+- ``samples``, ``duration_s``, ``period_s``; ``campaign``, ``campaign_sha256``, ``urdf``,
+  ``urdf_sha256``, ``reference`` (the reference CSV, or ``null`` when computed), ``reference_sha256``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.campaign import UNITS, Campaign
+from pipeline.collision import MARGINS
+from pipeline.feasibility import AXIS_NAMES, Feasibility, Window
+from pipeline.files import AtomicBatch, sha256_file
+
+SCHEMA = "gravcomp.feasibility/1"
+FIGURES = ("margins.png", "topview.png", "boundaries.png", "schedule.png")
+
+
+def _crossings(xc: np.ndarray) -> dict[str, dict]:
+    out = {}
+    for name, (i, j) in (("31", (0, 1)), ("53", (1, 2))):
+        crossed = xc[:, i] > xc[:, j]
+        out[name] = {"count": int(np.count_nonzero(np.diff(crossed.astype(np.int8)))),
+                     "crossed_share": float(crossed.mean())}
+    return out
+
+
+def report_dict(result: Feasibility, campaign: Campaign, reference_path: Path | None) -> dict:
+    """The ``report.json`` content (schema in the module docstring)."""
+    sched = result.schedule.margins
+    zero = result.point.zero_offset_margins_m
+    margins = {}
+    for j, name in enumerate(MARGINS):
+        margins[name] = {"schedule_min_m": float(sched[:, j].min()),
+                         "schedule_p5_m": float(np.percentile(sched[:, j], 5)),
+                         "schedule_median_m": float(np.median(sched[:, j])),
+                         "zero_offset_min_m": float(zero[:, j].min()),
+                         "zero_offset_negative_share": float((zero[:, j] < 0).mean())}
+    s = result.schedule
+    return {
+        "schema": SCHEMA,
+        "feasible": result.feasible,
+        "min_margin_m": result.min_margin_m,
+        "min_margin_t_s": float(result.t_s[result.min_margin_index]),
+        "min_margin_constraint": result.min_margin_constraint,
+        "schedule_min_margin_m": result.schedule_min_margin_m,
+        "margins": margins,
+        "windows": [w.as_dict() for w in result.windows],
+        "balance_deficit_max_m": float(result.point.balance_deficit_m.max()),
+        "balance_windows": [w.as_dict() for w in result.balance_windows],
+        "zero_offset_windows": [w.as_dict() for w in result.zero_offset_windows],
+        "crossings": _crossings(result.xc),
+        "peak_speed_m_s": result.peak_speed_m_s,
+        "peak_accel_m_s2": result.peak_accel_m_s2,
+        "limits": {a: asdict(lim) for a, lim in result.limits.items()},
+        "slider_travel_used_m": result.travel_used_m,
+        "schedule": {"found": s.found, "free_units": [UNITS[u] for u in s.free_units], "rounds": s.rounds,
+                     "rows": s.rows, "variables": s.variables, "iterations": s.iterations,
+                     "solve_time_s": s.solve_time_s},
+        "samples": len(result.t_s),
+        "duration_s": float(result.t_s[-1] - result.t_s[0]),
+        "period_s": float(result.t_s[1] - result.t_s[0]),
+        "campaign": str(campaign.path),
+        "campaign_sha256": campaign.sha256,
+        "urdf": str(campaign.urdf_path),
+        "urdf_sha256": sha256_file(campaign.urdf_path),
+        "reference": str(reference_path) if reference_path else None,
+        "reference_sha256": sha256_file(reference_path) if reference_path else None,
+    }
+
+
+def _mm(x: float) -> str:
+    return f"{1e3 * x:.1f} mm"
+
+
+def _window_rows(windows: list[Window]) -> list[str]:
+    rows = ["| from [s] | to [s] | constraint | shortfall | excess |", "|---|---|---|---|---|"]
+    for w in windows:
+        excess = _mm(w.excess) if w.excess_unit == "m" else f"{w.excess:.4g} {w.excess_unit}"
+        rows.append(f"| {w.start_s:.2f} | {w.end_s:.2f} | {w.constraint} | {_mm(w.shortfall_m)} | {excess} |")
+    return rows
+
+
+def verdict_line(data: dict) -> str:
+    """The report's first line."""
+    if data["feasible"]:
+        return (f"FEASIBLE: worst achievable margin {_mm(data['min_margin_m'])} at {data['min_margin_t_s']:.2f} s "
+                f"({data['min_margin_constraint']}); one offset schedule keeps every margin ≥ 0 within every "
+                f"axis limit.")
+    return (f"NOT FEASIBLE: {len(data['windows'])} window(s) where the rig cannot follow the reference; worst "
+            f"achievable margin {_mm(data['min_margin_m'])} at {data['min_margin_t_s']:.2f} s "
+            f"({data['min_margin_constraint']}).")
+
+
+def report_markdown(data: dict) -> str:
+    """``report.md`` from the ``report.json`` content."""
+    lines = [verdict_line(data), "", "# Feasibility report", ""]
+    lines += [f"- campaign: `{data['campaign']}` (sha256 `{data['campaign_sha256']}`)",
+              f"- URDF: `{data['urdf']}` (sha256 `{data['urdf_sha256']}`)"]
+    if data["reference"]:
+        lines.append(f"- reference: `{data['reference']}` (sha256 `{data['reference_sha256']}`)")
+    lines += [f"- {data['samples']} samples over {data['duration_s']:.2f} s at T = {data['period_s']:g} s", ""]
+    lines += ["## Margins", "",
+              f"Best achievable worst margin (offsets within travel): minimum {_mm(data['min_margin_m'])} at "
+              f"{data['min_margin_t_s']:.2f} s, pair {data['min_margin_constraint']}. Along the offset schedule: "
+              f"minimum {_mm(data['schedule_min_margin_m'])}.", "",
+              "| constraint | schedule min | schedule 5 % | schedule median | zero offsets min | "
+              "zero offsets < 0 |", "|---|---|---|---|---|---|"]
+    for name, m in data["margins"].items():
+        lines.append(f"| {name} | {_mm(m['schedule_min_m'])} | {_mm(m['schedule_p5_m'])} | "
+                     f"{_mm(m['schedule_median_m'])} | {_mm(m['zero_offset_min_m'])} | "
+                     f"{100 * m['zero_offset_negative_share']:.1f} % |")
+    zero = data["zero_offset_windows"]
+    lines += ["", f"Offsets held at zero would collide in {len(zero)} window(s), "
+              f"{sum(w['end_s'] - w['start_s'] for w in zero):.1f} s in all: avoidance is "
+              f"{'needed' if zero else 'not needed'}.",
+              "Crossings in x: " + ", ".join(f"pair {k}: {v['count']} crossing(s), crossed "
+                                             f"{100 * v['crossed_share']:.1f} % of the time"
+                                             for k, v in data["crossings"].items()) + ".", ""]
+    lines += ["## Where the reference cannot be followed", ""]
+    if data["windows"]:
+        lines += _window_rows([Window(**w) for w in data["windows"]])
+    else:
+        lines.append("Nowhere.")
+    lines += ["", "## Balance (a1 = a2, b1 = b2, xb3 = 0)", ""]
+    if data["balance_windows"]:
+        lines += [f"The balanced state is out of reach in {len(data['balance_windows'])} window(s), deficit up to "
+                  f"{_mm(data['balance_deficit_max_m'])}. There the paper's weights give up tracking for "
+                  f"balance (errors of the order of the deficit) unless tracking is made a constraint.", ""]
+        lines += _window_rows([Window(**w) for w in data["balance_windows"]])
+    else:
+        lines.append("Reachable at every sample (largest deficit 0 mm).")
+    lines += ["", "## Axes along the offset schedule", "",
+              "| axis | peak speed | limit | peak accel | limit | travel |", "|---|---|---|---|---|---|"]
+    for a in AXIS_NAMES:
+        lim = data["limits"][a]
+        lines.append(f"| {a} | {1e3 * data['peak_speed_m_s'][a]:.0f} mm/s | {1e3 * lim['speed_max_m_s']:.0f} mm/s | "
+                     f"{1e3 * data['peak_accel_m_s2'][a]:.0f} mm/s² | {1e3 * lim['accel_max_m_s2']:.0f} mm/s² | "
+                     f"[{1e3 * lim['travel_min_m']:.0f}, {1e3 * lim['travel_max_m']:.0f}] mm |")
+    lines += ["", "Slider travel used: " + ", ".join(f"{k} {_mm(v)}" for k, v in data["slider_travel_used_m"].items())
+              + ".", ""]
+    s = data["schedule"]
+    lines += [f"Schedule QP (Clarabel): {s['variables']} variables, {s['rows']} rows, {s['rounds']} round(s), "
+              f"{s['iterations']} iterations, {s['solve_time_s']:.2f} s; free offsets: units "
+              f"{', '.join(map(str, s['free_units']))}.", "",
+              "Figures: " + ", ".join(f"`{f}`" for f in FIGURES) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def _shade(ax, windows: list[Window], color: str, label: str) -> None:
+    for k, w in enumerate(windows):
+        ax.axvspan(w.start_s, w.end_s, color=color, alpha=0.25, lw=0, label=label if k == 0 else None)
+
+
+def _figures(result: Feasibility) -> dict[str, object]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = result.t_s
+    figs = {}
+    fig, ax = plt.subplots(figsize=(11, 4.5))
+    for j, name in enumerate(MARGINS):
+        ax.plot(t, 1e3 * result.schedule.margins[:, j], lw=0.8, label=f"{name} (schedule)")
+    ax.plot(t, 1e3 * result.point.best_margin_m, "k", lw=1.2, label="best achievable")
+    ax.plot(t, 1e3 * result.point.zero_offset_margins_m.min(axis=1), color="0.6", lw=0.6, label="zero offsets (min)")
+    ax.axhline(0, color="r", lw=0.8)
+    _shade(ax, result.windows, "red", "cannot be followed")
+    _shade(ax, result.balance_windows, "orange", "balance out of reach")
+    ax.set(xlabel="t [s]", ylabel="margin [mm]", title="Collision margins")
+    ax.legend(fontsize=7, ncol=4, loc="upper right")
+    figs["margins.png"] = fig
+
+    fig, ax = plt.subplots(figsize=(7, 7))
+    for i, u in enumerate(UNITS):
+        ax.plot(1e3 * result.xc[:, i], 1e3 * result.zc[:, i], lw=0.9, label=f"sp{u}")
+    for name, (i, j) in (("31", (0, 1)), ("53", (1, 2))):
+        crossed = result.xc[:, i] > result.xc[:, j]
+        k = np.flatnonzero(np.diff(crossed.astype(np.int8))) + 1
+        if k.size:
+            ax.plot(1e3 * result.xc[k, i], 1e3 * result.zc[k, i], "x", ms=7, label=f"x crossing {name}")
+    ax.set(xlabel="x [mm]", ylabel="z [mm]", title="Interface paths, top view (frame A)", aspect="equal")
+    ax.legend(fontsize=8)
+    figs["topview.png"] = fig
+
+    fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+    axes[0].plot(t, 1e3 * result.bounds.f31, lw=0.8, label="f31")
+    axes[0].plot(t, 1e3 * result.bounds.f53, lw=0.8, label="f53")
+    axes[0].set(ylabel="f [mm]", title="Collision boundaries")
+    axes[0].legend(fontsize=8)
+    axes[1].plot(t, 1e3 * result.bounds.z31, lw=0.8, label="z31 = za3 − za1")
+    axes[1].plot(t, 1e3 * result.bounds.z53, lw=0.8, label="z53 = za5 − za3")
+    axes[1].set(xlabel="t [s]", ylabel="z distance [mm]")
+    axes[1].legend(fontsize=8)
+    figs["boundaries.png"] = fig
+
+    fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+    for i, u in enumerate(UNITS):
+        axes[0].plot(t, 1e3 * result.schedule.xb[:, i], lw=0.9, label=f"xb{u}")
+        axes[1].plot(t, 1e3 * result.schedule.xa[:, i], lw=0.9, label=f"xa{u}")
+    travel = 1e3 * result.limits["xb1"].travel_max_m
+    for y in (travel, -travel):
+        axes[0].axhline(y, color="r", lw=0.6)
+    axes[0].set(ylabel="winch offset [mm]", title="Offset schedule")
+    axes[1].set(xlabel="t [s]", ylabel="beam x [mm]")
+    for ax in axes:
+        ax.legend(fontsize=8)
+    figs["schedule.png"] = fig
+    for fig in figs.values():
+        fig.tight_layout()
+    return figs
+
+
+def write_report(result: Feasibility, campaign: Campaign, out_dir: Path, reference_path: Path | None = None) -> dict:
+    """Write ``report.md``, ``report.json`` and the figures into ``out_dir``, all or nothing."""
+    import matplotlib.pyplot as plt
+
+    data = report_dict(result, campaign, reference_path)
+    figs = _figures(result)
+    try:
+        with AtomicBatch() as batch:
+            json.dump(data, batch.open(out_dir / "report.json"), indent=2)
+            batch.open(out_dir / "report.md").write(report_markdown(data))
+            for name, fig in figs.items():
+                fig.savefig(batch.open(out_dir / name, "wb"), format="png", dpi=110)
+    finally:
+        for fig in figs.values():
+            plt.close(fig)
+    return data
