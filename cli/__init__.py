@@ -64,6 +64,24 @@ def build_parser() -> argparse.ArgumentParser:
     plc.add_argument("--write", type=Path, metavar="OUT.toml",
                      help="write a copy of the campaign with the best mount")
     plc.set_defaults(func=_cmd_place)
+
+    mdl = sub.add_parser("model", help="design review of the state-extended model and the MPC")
+    mdl.add_argument("campaign", nargs="?", type=Path,
+                     help="campaign TOML (default: the embedded Table 2 campaign)")
+    mdl.add_argument("--json", action="store_true", help="print JSON (default: a readable summary)")
+    mdl.add_argument("--preset", choices=("tracking-priority", "paper"), help="default: the campaign's")
+    mdl.set_defaults(func=_cmd_model)
+
+    reh = sub.add_parser("rehearse", help="closed-loop rehearsal of the whole campaign")
+    reh.add_argument("campaign", nargs="?", type=Path,
+                     help="campaign TOML (default: the embedded Table 2 campaign)")
+    reh.add_argument("-o", "--output", type=Path, default=Path("gravcomp-out"),
+                     help="output directory; the MPC writes into DIR/mpc/, the check into DIR/check/ "
+                     "(default: %(default)s)")
+    reh.add_argument("--preset", choices=("tracking-priority", "paper"), help="default: the campaign's")
+    reh.add_argument("--retime", choices=("keyframes", "toppra"),
+                     help="timing mode (default: the campaign's timing.mode)")
+    reh.set_defaults(func=_cmd_rehearse)
     return parser
 
 
@@ -195,3 +213,72 @@ def _cmd_place(args: argparse.Namespace) -> int:
         write_placed_campaign(campaign, search.best, args.write)
         print(f"wrote {args.write}")
     return EXIT_OK
+
+
+def _cmd_model(args: argparse.Namespace) -> int:
+    import json
+
+    from mpc.review import design_review
+
+    campaign = _load_campaign(args.campaign)
+    review = design_review(campaign, args.preset)
+    if args.json:
+        print(json.dumps(review, indent=1))
+    else:
+        ranks = review["controllability_rank"]
+        eig = review["closed_loop_eigenvalues_abs_max"]
+        print(f"state-extended model: {review['nx']} states, {review['nu']} inputs, N = {review['horizon']}, "
+              f"T = {review['period_s']} s, tau = {review['delay_s']} s, preset {review['preset']}")
+        print(f"controllability rank: extended {ranks['extended']} of {ranks['extended_states']}, original "
+              f"{ranks['original']} of {ranks['original_states']} (states 10-11 are outputs of states 1-9 and f)")
+        print(f"QP: {review['qp_variables']} variables, {review['qp_rows']} inequality rows; "
+              f"unconstrained closed loop: largest |eigenvalue| {eig:.6f}")
+        print("use --json for A, B, Ad, Bd, the disturbance gain, H and every eigenvalue")
+    return EXIT_OK
+
+
+def _cmd_rehearse(args: argparse.Namespace) -> int:
+    from cli.progress import Progress
+    from mpc.controller import MPCController
+    from mpc.outputs import write_rehearsal
+    from mpc.plant import Plant
+    from mpc.rehearsal import initial_positions, run
+    from pipeline.feasibility import check_feasibility
+    from pipeline.feasibility_report import verdict_line, write_report
+    from pipeline.reference import build_reference
+
+    campaign = _load_campaign(args.campaign)
+    _prepare_output_dir(args.output / "mpc" / "metrics.json")
+    _prepare_output_dir(args.output / "check" / "report.json")
+    reference = build_reference(campaign, args.retime)
+    check = check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig)
+    check_data = write_report(check, campaign, args.output / "check")
+    verdict = verdict_line(check_data)
+    print(f"check: {verdict}")
+    controller = MPCController(campaign, reference, preset=args.preset)
+    start = initial_positions(reference, check)
+    controller.reset(start)
+    plant = Plant.for_campaign(campaign, start)
+    bar = Progress("rehearse")
+    try:
+        result = run(campaign, reference, controller, plant, check.bounds.f31, check.bounds.f53, progress=bar)
+    finally:
+        bar.close()
+    metrics = write_rehearsal(result, args.output / "mpc", {**check_data, "verdict": verdict})
+    print(summarise_rehearsal(metrics, args.output / "mpc"))
+    return EXIT_OK
+
+
+def summarise_rehearsal(metrics: dict, out_dir: Path) -> str:
+    """One line: steps, wall time, worst tracking errors, worst margin, solver use."""
+    err = metrics["tracking_error_mm"]
+    ex = max(err[k]["max"] for k in ("xc1", "xc3", "xc5"))
+    ez = max(err[k]["max"] for k in ("zc1", "zc3", "zc5"))
+    s = metrics["solver"]
+    traded = " TRACKING TRADED (see report.md);" if metrics["tracking_traded"] else ""
+    return (f"rehearsal ({metrics['preset']}): {metrics['steps']} steps in {metrics['wall_time_s']:.1f} s;{traded} "
+            f"max tracking error x {ex:.4f} mm, z {ez:.4f} mm; min margin "
+            f"{min(metrics['min_margin_mm'].values()):.1f} mm, {metrics['negative_margin_samples']} negative samples; "
+            f"fast path {100 * s['fast_path_share']:.0f} %, {s['fallbacks']} fallbacks, "
+            f"{s['safety_corrections']} safety corrections; step p50 {metrics['step_time_ms']['p50']:.3f} ms "
+            f"-> {out_dir}")

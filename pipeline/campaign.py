@@ -187,27 +187,72 @@ class Timing:
 N_STATES = 11
 N_INPUTS = 9
 
+PRESETS: tuple[str, ...] = ("tracking-priority", "paper")
+QP_SOLVERS: tuple[str, ...] = ("daqp", "clarabel")
+
 
 @dataclass(frozen=True)
 class ControllerSettings:
-    """MPC settings (seed paper Table 3).
+    """MPC settings (seed paper Table 3, and what gravcomp adds).
 
     Attributes:
         horizon_steps: prediction horizon N [periods].
         q_diag: (11,) state weights; states 1–6 tracking, 7–9 winch offsets, 10–11 balance.
         r_diag: (9,) input-increment weights, inputs ``[xa1, xb1, za1, xa3, xb3, za3, xa5, xb5, za5]``.
+        preset: ``tracking-priority`` (units' global x, z follow the reference by construction; the
+            QP moves the offsets alone) or ``paper`` (Table 3's Q and R on all nine inputs).
+        clearance_m: every margin is kept ≥ this in the QP, where the reference allows it [m].
+        solver: QP solver when the unconstrained optimum breaks a constraint: ``daqp``
+            (active set, warm-started) or ``clarabel`` (interior point).
+        tracking_gain: integral gain of the tracking feedback of ``tracking-priority`` [1/period];
+            checked for stability against the delay.
     """
 
     horizon_steps: int = 10
     q_diag: tuple[float, ...] = (0.1,) * 6 + (0.01,) * 3 + (0.1,) * 2
     r_diag: tuple[float, ...] = (10.0, 1.0, 10.0) * 3
+    preset: str = "tracking-priority"
+    clearance_m: float = 0.02
+    solver: str = "daqp"
+    tracking_gain: float = 0.5
 
     def __post_init__(self) -> None:
         _require(self.horizon_steps >= 1, "horizon_steps", "an integer ≥ 1")
+        _require(self.preset in PRESETS, "preset", f"one of {PRESETS}, got {self.preset!r}")
+        _require(self.solver in QP_SOLVERS, "solver", f"one of {QP_SOLVERS}, got {self.solver!r}")
+        _require(self.clearance_m >= 0, "clearance_m", "a clearance ≥ 0 [m]")
+        _require(0 < self.tracking_gain <= 1, "tracking_gain", "a gain in (0, 1] [per period]")
         _require(len(self.q_diag) == N_STATES and all(w >= 0 for w in self.q_diag),
                  "q_diag", f"{N_STATES} non-negative weights")
         _require(len(self.r_diag) == N_INPUTS and all(w > 0 for w in self.r_diag),
                  "r_diag", f"{N_INPUTS} positive weights")
+
+
+@dataclass(frozen=True)
+class PlantSettings:
+    """The simulated rig of a rehearsal: nine axes, each with these imperfections.
+
+    Attributes:
+        delay_s: transport delay of every axis [s], a whole number of periods (default τ).
+        servo_lag_s: first-order servo time constant [s]; 0 = none.
+        saturate: whether each axis saturates at its speed and acceleration limits.
+        encoder_resolution_m: quantisation of the measured positions [m]; 0 = none.
+        noise_std_m: standard deviation of the Gaussian measurement noise [m]; 0 = none.
+        seed: seed of the noise generator.
+    """
+
+    delay_s: float | None = None
+    servo_lag_s: float = 0.002
+    saturate: bool = True
+    encoder_resolution_m: float = 1e-6
+    noise_std_m: float = 2e-6
+    seed: int = 1
+
+    def __post_init__(self) -> None:
+        _require(self.delay_s is None or self.delay_s >= 0, "delay_s", "a delay ≥ 0 [s]")
+        _require(self.servo_lag_s >= 0, "servo_lag_s", "a time constant ≥ 0 [s]")
+        _require(self.encoder_resolution_m >= 0, "encoder_resolution_m", "a resolution ≥ 0 [m]")
+        _require(self.noise_std_m >= 0, "noise_std_m", "a standard deviation ≥ 0 [m]")
 
 
 @dataclass(frozen=True)
@@ -233,10 +278,20 @@ class Campaign:
     rig: Rig
     timing: Timing
     controller: ControllerSettings = field(default_factory=ControllerSettings)
+    plant: PlantSettings = field(default_factory=PlantSettings)
 
     def __post_init__(self) -> None:
         units = tuple(i.unit for i in self.interfaces)
         _require(units == UNITS, "interfaces", f"one interface for each unit {UNITS}, got {units}")
+        delay = self.plant_delay_s
+        ratio = delay / self.rig.period_s
+        _require(abs(ratio - round(ratio)) <= WHOLE_PERIODS_TOL * max(1.0, ratio) and round(ratio) >= 1,
+                 "plant.delay_s", f"a whole number ≥ 1 of periods ({self.rig.period_s} s), got {delay}")
+
+    @property
+    def plant_delay_s(self) -> float:
+        """The simulated axes' delay: ``plant.delay_s``, or the rig's τ when not set [s]."""
+        return self.rig.delay_s if self.plant.delay_s is None else self.plant.delay_s
 
 
 # --------------------------------------------------------------------------- TOML reading
@@ -284,6 +339,12 @@ class _Table:
         value = self.raw(key, default)
         if isinstance(value, bool) or not isinstance(value, int):
             raise InputError(self.source, self._where(key), f"an integer, got {value!r}")
+        return value
+
+    def boolean(self, key: str, default: Any = _REQUIRED) -> bool:
+        value = self.raw(key, default)
+        if not isinstance(value, bool):
+            raise InputError(self.source, self._where(key), f"true or false, got {value!r}")
         return value
 
     def string(self, key: str, default: Any = _REQUIRED) -> str:
@@ -420,11 +481,26 @@ def load_campaign(path: str | Path) -> Campaign:
     controller = _build(source, "controller", ControllerSettings,
                         horizon_steps=k.integer("horizon_steps", cdef.horizon_steps),
                         q_diag=k.numbers("q_diag", N_STATES, list(cdef.q_diag)),
-                        r_diag=k.numbers("r_diag", N_INPUTS, list(cdef.r_diag)))
+                        r_diag=k.numbers("r_diag", N_INPUTS, list(cdef.r_diag)),
+                        preset=k.string("preset", cdef.preset),
+                        clearance_m=k.number("clearance_m", cdef.clearance_m),
+                        solver=k.string("solver", cdef.solver),
+                        tracking_gain=k.number("tracking_gain", cdef.tracking_gain))
     k.done()
+
+    pl = root.table("plant", {})
+    pdef = PlantSettings()
+    plant = _build(source, "plant", PlantSettings,
+                   delay_s=pl.number("delay_s", None) if pl.has("delay_s") else None,
+                   servo_lag_s=pl.number("servo_lag_s", pdef.servo_lag_s),
+                   saturate=pl.boolean("saturate", pdef.saturate),
+                   encoder_resolution_m=pl.number("encoder_resolution_m", pdef.encoder_resolution_m),
+                   noise_std_m=pl.number("noise_std_m", pdef.noise_std_m),
+                   seed=pl.integer("seed", pdef.seed))
+    pl.done()
     root.done()
 
     return _build(source, "", Campaign, path=source.resolve(), sha256=sha256_file(source), name=name,
                   urdf_path=urdf_path, keyframes_path=keyframes_path, joints=joints,
                   interfaces=tuple(interfaces), mount=mount, rig=rig, timing=timing,
-                  controller=controller)
+                  controller=controller, plant=plant)

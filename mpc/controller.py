@@ -1,0 +1,388 @@
+"""The state-extended MPC: ``command = controller.step(measurement)``.
+
+Built once per campaign from the model (:mod:`mpc.model`), the reference and the rig limits;
+each step only forms the state, the linear term ``g`` and the right-hand sides ``b``.
+
+Per step k (``λ = [x̃_k; ũ_{k−1}]``, ``D`` = the reference disturbance over the horizon):
+
+1. **Fast path** — the unconstrained minimiser ``z* = −H⁻¹ g`` (one matrix–vector product with a
+   precomputed inverse) is taken when it satisfies every constraint: it is then the QP's optimum.
+2. **QP** — otherwise DAQP or Clarabel (campaign setting) on the same H and A.
+3. **Fallback** — a solver status other than solved is never passed on: the step takes the
+   previous plan shifted by one step, clipped to the travel and increment limits, and counts it.
+4. **Safety layer** — independent of the optimiser, a command whose margins at the time it takes
+   effect (k + delay) would be negative is corrected before it leaves (winch offsets moved, the
+   units' global x unchanged), and the event is counted.
+
+Constraints over the horizon: inputs within travel, input increments within ``speed · T``, their
+changes within ``accel · T²`` (so the drives never saturate on a planned move), and the
+four margins of the predicted states ≥ ``clearance_m`` (f from the reference), lowered to what the
+reference allows where the reference itself leaves less (those samples are reported).
+
+Presets:
+
+- ``tracking-priority`` (default): each unit's commanded global x ``xa_i + xb_i`` and slider z
+  ``za_i`` are the feed-forward ``u_P`` plus an integral tracking feedback on the measured error,
+  as equalities eliminated from the QP: the variables are the winch-offset increments alone
+  (``ΔU = M z + c``), with Table 3's weights on states 7–11 and R on the offsets.
+- ``paper``: Table 3's Q and R on the full nine-input problem, margins as hard constraints.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from mpc.model import C_MARGIN, NU, NX, Prediction, build_prediction, reference_disturbance
+from mpc.qp import DenseQP
+from pipeline.campaign import Campaign
+from pipeline.collision import boundaries
+from pipeline.errors import InputError
+from pipeline.feasibility import pointwise
+from pipeline.reference import Reference
+
+XA = (0, 3, 6)
+"""Input indices of the beams (units 1, 3, 5)."""
+XB = (1, 4, 7)
+"""Input indices of the winch offsets."""
+ZA = (2, 5, 8)
+"""Input indices of the sliders."""
+
+FAST_PATH_TOL = 1e-9
+"""A constraint row counts as satisfied by the unconstrained minimiser within this [m]."""
+
+MARGIN_TARGET_BACKOFF_M = 1e-3
+"""Where the reference allows less than the clearance, margins are held ≥ the best achievable
+minus this [m]."""
+
+TRACKING_FEEDBACK_LIMIT_M = 0.01
+"""Anti-windup: the integral tracking feedback is clamped to ± this [m] (a saturated axis cannot
+wind it up; a larger correction means the rig is not following and the report shows it)."""
+
+PATHS = ("fast", "qp", "fallback")
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What the rig reports at one sample.
+
+    Attributes:
+        t_s: sample time [s].
+        positions_m: (9,) measured axis positions ``[xa1, xb1, za1, xa3, xb3, za3, xa5, xb5, za5]``
+            [m], beams and sliders in frame A, winches along their sliders.
+    """
+
+    t_s: float
+    positions_m: np.ndarray
+
+
+@dataclass
+class StepRecord:
+    """How one controller step went (the rehearsal logs it).
+
+    ``path``: fast, qp or fallback; ``status``: solver status (``unconstrained`` on the fast path);
+    ``iterations``; ``solve_ms``: QP time [ms]; ``step_ms``: whole step [ms]; ``corrected``: the
+    safety layer changed the command; ``unsafe``: not even the corrected command keeps every
+    margin ≥ 0; ``relaxed``: the margin target was lowered because the reference allows less.
+    """
+
+    path: str = "fast"
+    status: str = "unconstrained"
+    iterations: int = 0
+    solve_ms: float = 0.0
+    step_ms: float = 0.0
+    corrected: bool = False
+    unsafe: bool = False
+    relaxed: bool = False
+
+
+def tracking_gain_is_stable(gain: float, delay_steps: int) -> bool:
+    """Integral feedback ``fb += gain · e`` through a pure delay of d periods is stable iff every
+    root of ``z^{d+1} − z^d + gain`` lies inside the unit circle."""
+    coeffs = np.zeros(delay_steps + 2)
+    coeffs[0], coeffs[1], coeffs[-1] = 1.0, -1.0, gain
+    return bool(np.max(np.abs(np.roots(coeffs))) < 1.0)
+
+
+class MPCController:
+    """The state-extended MPC for one campaign and its reference.
+
+    Args:
+        campaign: settings (rig, controller). reference: the reference to track.
+        preset: override of ``campaign.controller.preset``.
+        q_diag, r_diag: overrides of the weights (11,) and (9,).
+        solver: override of ``campaign.controller.solver``.
+        fast_path: take the unconstrained minimiser when it satisfies every constraint.
+        eliminate: (tracking-priority) eliminate the tracking equalities, leaving the offsets as
+            the only variables; False hands the full nine-input QP with its equalities to the
+            solver (the benchmark's baseline; same optimum).
+    """
+
+    def __init__(self, campaign: Campaign, reference: Reference, preset: str | None = None,
+                 q_diag: np.ndarray | None = None, r_diag: np.ndarray | None = None,
+                 solver: str | None = None, fast_path: bool = True, eliminate: bool = True) -> None:
+        self.fast_path = fast_path
+        self.eliminate = eliminate
+        rig, settings = campaign.rig, campaign.controller
+        self.preset = preset or settings.preset
+        if self.preset not in ("tracking-priority", "paper"):
+            raise InputError("command line", "--preset", f"tracking-priority or paper, got {self.preset!r}")
+        self.solver_name = solver or settings.solver
+        self.rig = rig
+        self.T = rig.period_s
+        self.delay_steps = rig.delay_steps
+        self.N = N = settings.horizon_steps
+        self.gain = settings.tracking_gain
+        if self.preset == "tracking-priority" and not tracking_gain_is_stable(self.gain, self.delay_steps):
+            raise InputError(campaign.path, "controller.tracking_gain",
+                             f"a gain that is stable through a delay of {self.delay_steps} period(s), "
+                             f"got {self.gain}")
+        self.model: Prediction = build_prediction(rig.delay_s, rig.period_s, N)
+        Q = np.diag(np.asarray(settings.q_diag if q_diag is None else q_diag, dtype=float))
+        R = np.diag(np.asarray(settings.r_diag if r_diag is None else r_diag, dtype=float))
+        self._prepare_reference(reference, rig, settings.clearance_m)
+        self._prepare_qp(Q, R)
+        self.records: list[StepRecord] = []
+        self.counts = {"fast": 0, "qp": 0, "fallback": 0, "failures": 0, "safety_corrections": 0,
+                       "unsafe": 0, "relaxed": 0}
+        self.reset(self.u_P[0])
+
+    # ------------------------------------------------------------------ set-up
+
+    def _prepare_reference(self, reference: Reference, rig, clearance_m: float) -> None:
+        """Per-sample arrays over the whole campaign (padded by the horizon)."""
+        K = reference.samples
+        pad = self.N + self.delay_steps + 1
+        idx = np.minimum(np.arange(K + pad), K - 1)
+        self.K = K
+        x_P, u_P, xd_P = reference.x_P, reference.u_P, reference.xd_P
+        xc = reference.position[:, :, 0]
+        bounds = boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], rig)
+        self.f31, self.f53 = bounds.f31[idx], bounds.f53[idx]
+        f31_rate = np.gradient(bounds.f31, self.T)
+        f53_rate = np.gradient(bounds.f53, self.T)
+        w = reference_disturbance(xd_P, f31_rate, f53_rate)
+        self.x_P = x_P[idx]
+        self.u_P = u_P[idx]
+        self.du_P = np.vstack([np.zeros((1, NU)), np.diff(self.u_P, axis=0)])
+        self.d = (w @ self.model.Gamma.T)[idx]                     # (K+pad, 11) d_k = Γ (E + F)_k
+        dx31 = xc[:, 1] - xc[:, 0]
+        dx53 = xc[:, 2] - xc[:, 1]
+        self.r_margin = np.column_stack([dx31 - bounds.f31, dx53 - bounds.f53,
+                                         dx31 - bounds.f31, dx53 - bounds.f53])[idx]
+        best = pointwise(xc, bounds, rig.slider_travel_m).best_margin_m[idx]
+        target = np.minimum(clearance_m, best - MARGIN_TARGET_BACKOFF_M)
+        self.relaxed = target < clearance_m
+        self.clearance = np.repeat(target[:, None], 4, axis=1)
+        lim = {XA: rig.beam, XB: rig.winch, ZA: rig.slider}
+        self.u_min = np.zeros(NU)
+        self.u_max = np.zeros(NU)
+        self.du_max = np.zeros(NU)
+        self.ddu_max = np.zeros(NU)
+        for axes, ax in lim.items():
+            self.u_min[list(axes)] = ax.travel_min_m
+            self.u_max[list(axes)] = ax.travel_max_m
+            self.du_max[list(axes)] = ax.speed_max_m_s * self.T
+            self.ddu_max[list(axes)] = ax.accel_max_m_s2 * self.T**2
+        # second differences of u_P over the horizon (the i = 0 row uses the last command's step)
+        self.ddu_P = np.vstack([np.zeros((1, NU)), np.diff(self.du_P, axis=0)])
+
+    def _prepare_qp(self, Q: np.ndarray, R: np.ndarray) -> None:
+        """H, A, the gains of g and of b: everything that does not change per step."""
+        m, N = self.model, self.N
+        Qb = np.kron(np.eye(N), Q)
+        Rb = np.kron(np.eye(N), R)
+        H = 2.0 * (m.W.T @ Qb @ m.W + Rb)
+        G_lam = 2.0 * m.W.T @ Qb @ m.V           # g = G_lam λ + G_D D
+        G_D = 2.0 * m.W.T @ Qb @ m.Z
+        L = np.kron(np.tril(np.ones((N, N))), np.eye(NU))
+        eye = np.eye(NU * N)
+        Dif = np.kron(np.eye(N) - np.eye(N, k=-1), np.eye(NU))   # Δũ_{k+i} − Δũ_{k+i−1}
+        CM = np.kron(np.eye(N), C_MARGIN)
+        A_full = np.vstack([L, -L, eye, -eye, Dif, -Dif, -CM @ m.W])
+        self._CM_V, self._CM_Z = CM @ m.V, CM @ m.Z
+        if self.preset == "tracking-priority":
+            M = np.zeros((NU * N, 3 * N))
+            for j in range(N):
+                for i in range(3):
+                    M[NU * j + XB[i], 3 * j + i] = 1.0
+                    M[NU * j + XA[i], 3 * j + i] = -1.0
+            self._c_cols = np.array([XA[0], XA[1], XA[2], ZA[0], ZA[1], ZA[2]])  # step-0 entries of c
+            self.M = M
+            Hb = M.T @ H @ M
+            self._g_lam, self._g_D = M.T @ G_lam, M.T @ G_D
+            self._g_c = (M.T @ H)[:, self._c_cols]
+            Ab = A_full @ M
+            self._A_c = A_full[:, self._c_cols]          # b_b = b − A_full c
+            keep = np.any(np.abs(Ab) > 0, axis=1)        # slider rows do not depend on the offsets
+            self._keep = keep
+            self.H, self.A = Hb, Ab[keep]
+        else:
+            self.M = None
+            self._g_lam, self._g_D = G_lam, G_D
+            self._keep = np.ones(A_full.shape[0], dtype=bool)
+            self.H, self.A = H, A_full
+        self.A_full = A_full
+        self.A_eq = None
+        if self.M is not None and not self.eliminate:
+            # the full nine-input QP with the tracking equalities: Δũ_xa + Δũ_xb = c_x, Δũ_za = c_z
+            A_eq = np.zeros((6 * N, NU * N))
+            for j in range(N):
+                for i in range(3):
+                    A_eq[6 * j + i, [NU * j + XA[i], NU * j + XB[i]]] = 1.0
+                    A_eq[6 * j + 3 + i, NU * j + ZA[i]] = 1.0
+            self.A_eq = A_eq
+            self.H, self.A, self._keep = H, A_full, np.ones(A_full.shape[0], dtype=bool)
+            self._g_lam, self._g_D = G_lam, G_D
+            self.fast_path = False
+        self.H_inv_neg = -np.linalg.inv(self.H)
+        self.K_lam = self.H_inv_neg @ self._g_lam        # z* = K_lam λ + K_D D (+ K_c c)
+        self.K_D = self.H_inv_neg @ self._g_D
+        self.K_c = self.H_inv_neg @ self._g_c if self.M is not None and self.eliminate else None
+        self.qp = DenseQP(self.H, self.A, self.solver_name, self.A_eq)
+        self.solver_fault = None  # callable t_s -> bool: the optimisation reports failure (faults)
+
+    def reset(self, command: np.ndarray) -> None:
+        """Start from a known previous command (9,) (the rig's initial positions)."""
+        self.u_prev = np.asarray(command, dtype=float).copy()
+        self.du_prev = np.zeros(NU)
+        self.fb = np.zeros(6)
+        self.plan = np.tile(self.u_prev, (self.N, 1))
+        self.k = 0
+
+    # ------------------------------------------------------------------ one step
+
+    def state(self, positions: np.ndarray, k: int) -> np.ndarray:
+        """(11,) extended state from measured axis positions (9,) at sample k."""
+        p = positions
+        x = np.empty(NX)
+        x[0:6:2] = p[list(XA)] + p[list(XB)]
+        x[1:6:2] = p[list(ZA)]
+        x[6:9] = p[list(XB)]
+        xa = p[list(XA)]
+        x[9] = (2 * xa[1] - xa[0] - xa[2]) - (self.f31[k] - self.f53[k])
+        x[10] = x[9] + 2 * p[XB[1]]
+        return x
+
+    def _rhs(self, k: int, u_tilde_prev: np.ndarray, lam: np.ndarray, D: np.ndarray) -> np.ndarray:
+        """b of ``A_full ΔU ≤ b`` at sample k."""
+        N = self.N
+        uP = self.u_P[k:k + N]
+        upper = (self.u_max - uP - u_tilde_prev).ravel()
+        lower = (-(self.u_min - uP) + u_tilde_prev).ravel()
+        duP = self.du_P[k:k + N]
+        inc_up = (self.du_max - duP).ravel()
+        inc_lo = (self.du_max + duP).ravel()
+        # Δu_{k+i} − Δu_{k+i−1} within ± a T², with Δu = Δũ + Δu_P and Δu_{k−1} the last step taken
+        jerk = self.ddu_P[k:k + N].copy()
+        jerk[0] = duP[0] - self.du_prev
+        acc_up = (self.ddu_max - jerk).ravel()
+        acc_lo = (self.ddu_max + jerk).ravel()
+        margins = (self.r_margin[k + 1:k + N + 1] - self.clearance[k + 1:k + N + 1]).ravel() \
+            + self._CM_V @ lam + self._CM_Z @ D
+        return np.concatenate([upper, lower, inc_up, inc_lo, acc_up, acc_lo, margins])
+
+    def step(self, measurement: Measurement) -> np.ndarray:
+        """One control period: the command (9,) ``[xa1, xb1, za1, …]`` [m] for the rig."""
+        start = time.perf_counter()
+        k = min(round(measurement.t_s / self.T), self.K - 1)
+        rec = StepRecord(relaxed=bool(self.relaxed[min(k + 1, len(self.relaxed) - 1)]))
+        x = self.state(np.asarray(measurement.positions_m, dtype=float), k)
+        x_t = x - self.x_P[k]
+        u_t_prev = self.u_prev - self.u_P[max(k - 1, 0)]
+        lam = np.concatenate([x_t, u_t_prev])
+        D = self.d[k:k + self.N].ravel()
+        c_vals = b_eq = None
+        if self.M is not None:
+            self.fb = np.clip(self.fb + self.gain * (self.x_P[k, :6] - x[:6]),
+                              -TRACKING_FEEDBACK_LIMIT_M, TRACKING_FEEDBACK_LIMIT_M)
+            c_vals = np.concatenate([self.fb[0::2] - (u_t_prev[list(XA)] + u_t_prev[list(XB)]),
+                                     self.fb[1::2] - u_t_prev[list(ZA)]])
+        b = self._rhs(k, u_t_prev, lam, D)
+        if self.A_eq is not None:
+            b_eq = np.zeros(self.A_eq.shape[0])
+            b_eq[:6] = c_vals
+            c_vals = None  # the solver returns the full ΔU
+        elif c_vals is not None:
+            b = (b - self._A_c @ c_vals)[self._keep]
+        fault = self.solver_fault is not None and self.solver_fault(measurement.t_s)
+        z = None
+        if fault:
+            rec.path, rec.status = "fallback", "InjectedFailure"
+        elif self.fast_path and np.all(self.A @ (z_star := self._unconstrained(lam, D, c_vals)) <= b + FAST_PATH_TOL):
+            z = z_star
+        else:
+            g = self._g_lam @ lam + self._g_D @ D
+            if c_vals is not None:
+                g += self._g_c @ c_vals
+            res = self.qp.solve(g, b, b_eq)
+            rec.iterations, rec.solve_ms, rec.status = res.iterations, 1e3 * res.solve_time_s, res.status
+            if res.solved:
+                rec.path = "qp"
+                z = res.x
+            else:
+                rec.path = "fallback"
+        if z is not None:
+            dU = self.M @ z if self.M is not None and self.A_eq is None else z.copy()
+            if c_vals is not None:
+                dU[self._c_cols] += c_vals
+            u_tilde = u_t_prev + np.cumsum(dU.reshape(self.N, NU), axis=0)
+            plan = u_tilde + self.u_P[k:k + self.N]
+            command = plan[0].copy()
+        else:
+            self.counts["failures"] += 1
+            plan = np.vstack([self.plan[1:], self.plan[-1:]])
+            step = np.clip(plan[0] - self.u_prev, self.du_prev - self.ddu_max, self.du_prev + self.ddu_max)
+            command = np.clip(self.u_prev + np.clip(step, -self.du_max, self.du_max), self.u_min, self.u_max)
+        self.counts[rec.path] += 1
+        command = self._safety(command, k, rec)
+        self.plan = plan
+        self.du_prev = command - self.u_prev
+        self.u_prev = command
+        self.k = k + 1
+        rec.step_ms = 1e3 * (time.perf_counter() - start)
+        self.records.append(rec)
+        if rec.relaxed:
+            self.counts["relaxed"] += 1
+        return command
+
+    def _unconstrained(self, lam: np.ndarray, D: np.ndarray, c_vals: np.ndarray | None) -> np.ndarray:
+        """``z* = −H⁻¹ g``, through the precomputed gains."""
+        z = self.K_lam @ lam + self.K_D @ D
+        return z + self.K_c @ c_vals if c_vals is not None else z
+
+    def _safety(self, command: np.ndarray, k: int, rec: StepRecord) -> np.ndarray:
+        """Correct a command whose margins would be negative when it takes effect."""
+        j = min(k + self.delay_steps, len(self.f31) - 1)
+        xa, xb = command[list(XA)], command[list(XB)]
+        X = xa + xb
+        d31 = X[1] - X[0] - self.f31[j]
+        d53 = X[2] - X[1] - self.f53[j]
+        m = safety_margins(xa, xb, self.f31[j], self.f53[j])
+        if m.min() >= 0.0:
+            return command
+        rec.corrected = True
+        self.counts["safety_corrections"] += 1
+        B = self.rig.slider_travel_m
+        new = xb.copy()
+        new[0] = max(new[0], -d31 + max(new[1], 0.0))
+        new[2] = min(new[2], d53 + min(new[1], 0.0))
+        if new[0] > B or new[2] < -B:  # centre unit 3 and use the full travel of 1 and 5
+            new[1] = 0.0
+            new[0] = min(max(xb[0], -d31), B)
+            new[2] = max(min(xb[2], d53), -B)
+        out = command.copy()
+        out[list(XB)] = new
+        out[list(XA)] = X - new
+        if safety_margins(out[list(XA)], new, self.f31[j], self.f53[j]).min() < 0.0:
+            rec.unsafe = True
+            self.counts["unsafe"] += 1
+        return out
+
+
+def safety_margins(xa: np.ndarray, xb: np.ndarray, f31: float, f53: float) -> np.ndarray:
+    """(4,) ``[a1, a2, b1, b2]`` of one set of beam x (3,) and winch offsets (3,) [m]."""
+    return np.array([xa[1] - xa[0] - f31, xa[2] - xa[1] - f53,
+                     xa[1] + xb[1] - xa[0] - f31, xa[2] - xa[1] - xb[1] - f53])

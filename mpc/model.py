@@ -1,0 +1,169 @@
+"""The state-extended model of the seed paper (§2.1.3–3.2), with its signs (model notes).
+
+State (11), all at t − τ: ``[X1, Z1, X3, Z3, X5, Z5, xb1, xb3, xb5, s10, s11]`` with
+``X_i = xa_i + xb_i``, ``Z_i = za_i``, ``s10 = a1 − a2 = (2xa3 − xa1 − xa5) − (f31 − f53)`` and
+``s11 = b1 − b2 = s10 + 2 xb3``. Input (9): ``[xa1, xb1, za1, xa3, xb3, za3, xa5, xb5, za5]``.
+The delay is the first-order Padé ``d/dt p(t − τ) = (p(t) − p(t − τ)) / τ``:
+
+    ẋ = A x + B u + E,   A = [[−I9/τ, 0], [S, 0]],   B = [I3⊗B1; I3⊗B2; B3]
+    S = (1/τ) [[1, 0, −2, 0, 1, 0, −1, 2, −1], [1, 0, −2, 0, 1, 0, −1, 0, −1]]
+    B1 = (1/τ) [[1, 1, 0], [0, 0, 1]],  B2 = (1/τ) [0, 1, 0]
+    B3 = (1/τ) [[−1, 0, 0, 2, 0, 0, −1, 0, 0], [−1, 0, 0, 2, 2, 0, −1, 0, 0]]
+    E = [0 (9); −(ḟ31 − ḟ53); −(ḟ31 − ḟ53)]
+
+Error model about the reference ``x_P``, ``u_P`` (:mod:`pipeline.reference`):
+``dx̃/dt = A x̃ + B ũ + E + F`` with ``F = A x_P + B u_P − ẋ_P = [0 (9); 2ẋc3 − ẋc1 − ẋc5 (×2)]``.
+ZOH with period T by one augmented matrix exponential gives ``Ad``, ``Bd`` and
+``Γ = ∫₀ᵀ e^{Aσ} dσ``, ``d_k = Γ (E + F)_k``. The Δu model on ``λ_k = [x̃_k; ũ_{k−1}]`` (20) is
+``λ_{k+1} = Ã λ_k + B̃ Δũ_k + d̃_k`` with ``Ã = [[Ad, Bd], [0, I]]``, ``B̃ = [Bd; I]``,
+``d̃ = [d; 0]``; stacked over N steps ``Ŷ = V λ_k + W ΔU + Z D`` where ``D`` stacks
+``d_k … d_{k+N−1}`` (the disturbance is known from the reference; the paper's constant ``d̃_k`` is
+the special case of equal blocks).
+
+Controllability: the paper prints rank 11; these matrices give 9 — states 10–11 are fixed linear
+combinations of states 1–9 plus the f terms (outputs, not independent states). The original
+6-state tracking system has rank 6. :func:`controllability_ranks` computes both.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+NX = 11
+NU = 9
+NX_TRACK = 6
+
+S_ROWS = np.array([[1, 0, -2, 0, 1, 0, -1, 2, -1],
+                   [1, 0, -2, 0, 1, 0, -1, 0, -1]], dtype=float)
+B3_ROWS = np.array([[-1, 0, 0, 2, 0, 0, -1, 0, 0],
+                    [-1, 0, 0, 2, 2, 0, -1, 0, 0]], dtype=float)
+
+# margins as functions of the state: margin = C_MARGIN[m] · x (+ xc differences − f)
+# state indices: X1 0, Z1 1, X3 2, Z3 3, X5 4, Z5 5, xb1 6, xb3 7, xb5 8
+C_MARGIN = np.zeros((4, NX))
+C_MARGIN[0, [2, 7, 0, 6]] = [1, -1, -1, 1]   # a1 = (X3 − xb3) − (X1 − xb1) − f31
+C_MARGIN[1, [4, 8, 2, 7]] = [1, -1, -1, 1]   # a2 = (X5 − xb5) − (X3 − xb3) − f53
+C_MARGIN[2, [2, 0, 6]] = [1, -1, 1]          # b1 = X3 − X1 + xb1 − f31
+C_MARGIN[3, [4, 8, 2]] = [1, -1, -1]         # b2 = X5 − xb5 − X3 − f53
+
+
+def continuous_matrices(delay_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """``A`` (11, 11) and ``B`` (11, 9) of the continuous model for delay τ [s]."""
+    if delay_s <= 0:
+        raise ValueError("delay_s must be positive")
+    inv = 1.0 / delay_s
+    A = np.zeros((NX, NX))
+    A[:9, :9] = -inv * np.eye(9)
+    A[9:, :9] = inv * S_ROWS
+    B1 = inv * np.array([[1.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    B2 = inv * np.array([[0.0, 1.0, 0.0]])
+    B = np.vstack([np.kron(np.eye(3), B1), np.kron(np.eye(3), B2), inv * B3_ROWS])
+    return A, B
+
+
+def discretize(A: np.ndarray, B: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ZOH by one augmented matrix exponential: ``Ad``, ``Bd`` and ``Γ = ∫₀ᵀ e^{Aσ} dσ``.
+
+    ``expm(T [[A, B, I], [0, 0, 0], [0, 0, 0]]) = [[Ad, Bd, Γ], [0, I, 0], [0, 0, I]]``.
+    """
+    n, m = B.shape
+    M = np.zeros((2 * n + m, 2 * n + m))
+    M[:n, :n] = A
+    M[:n, n:n + m] = B
+    M[:n, n + m:] = np.eye(n)
+    Phi = expm(M * period_s)
+    return Phi[:n, :n], Phi[:n, n:n + m], Phi[:n, n + m:]
+
+
+def reference_disturbance(x_P_rate: np.ndarray, f31_rate: np.ndarray, f53_rate: np.ndarray) -> np.ndarray:
+    """(N, 11) ``E + F`` along a reference.
+
+    Args:
+        x_P_rate: (N, 11) ``ẋ_P`` (rates of ``[xc1, zc1, xc3, zc3, xc5, zc5, 0…]``) [m/s].
+        f31_rate, f53_rate: (N,) ``ḟ31``, ``ḟ53`` [m/s].
+    """
+    out = np.zeros((len(x_P_rate), NX))
+    f_term = -(f31_rate - f53_rate)
+    balance = 2.0 * x_P_rate[:, 2] - x_P_rate[:, 0] - x_P_rate[:, 4]
+    out[:, 9] = f_term + balance
+    out[:, 10] = f_term + balance
+    return out
+
+
+def controllability_rank(A: np.ndarray, B: np.ndarray, tol: float | None = None) -> int:
+    """Rank of ``[B, AB, …, A^{n−1}B]``."""
+    n = A.shape[0]
+    blocks = [B]
+    for _ in range(n - 1):
+        blocks.append(A @ blocks[-1])
+    return int(np.linalg.matrix_rank(np.hstack(blocks), tol=tol))
+
+
+def controllability_ranks(delay_s: float) -> dict[str, int]:
+    """Ranks of the extended (11-state) and the original 6-state tracking systems."""
+    A, B = continuous_matrices(delay_s)
+    A6 = -np.eye(NX_TRACK) / delay_s
+    B6 = np.kron(np.eye(3), np.array([[1.0, 1.0, 0.0], [0.0, 0.0, 1.0]])) / delay_s
+    return {"extended": controllability_rank(A, B), "extended_states": NX,
+            "original": controllability_rank(A6, B6), "original_states": NX_TRACK}
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """The Δu model and its stacked prediction over N steps.
+
+    Attributes:
+        A, B: continuous matrices. Ad, Bd, Gamma: discrete (ZOH), ``Γ = ∫₀ᵀ e^{Aσ} dσ``.
+        At, Bt: ``Ã`` (20, 20), ``B̃`` (20, 9).
+        V: (11N, 20), W: (11N, 9N), Z: (11N, 11N) with ``Ŷ = V λ + W ΔU + Z D``, D = (d_k … d_{k+N−1}).
+        Z_held: (11N, 20) the paper's ``Z_j = C̃ Σ_{i<j} Ã^i`` for a disturbance held at ``d̃_k``.
+        N: horizon. period_s, delay_s.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    Ad: np.ndarray
+    Bd: np.ndarray
+    Gamma: np.ndarray
+    At: np.ndarray
+    Bt: np.ndarray
+    V: np.ndarray
+    W: np.ndarray
+    Z: np.ndarray
+    Z_held: np.ndarray
+    N: int
+    period_s: float
+    delay_s: float
+
+
+
+def build_prediction(delay_s: float, period_s: float, horizon: int) -> Prediction:
+    """Build every model matrix once for a campaign (τ, T, N)."""
+    A, B = continuous_matrices(delay_s)
+    Ad, Bd, Gamma = discretize(A, B, period_s)
+    nl = NX + NU
+    At = np.zeros((nl, nl))
+    At[:NX, :NX] = Ad
+    At[:NX, NX:] = Bd
+    At[NX:, NX:] = np.eye(NU)
+    Bt = np.vstack([Bd, np.eye(NU)])
+    powers = [np.eye(nl)]
+    for _ in range(horizon):
+        powers.append(At @ powers[-1])
+    N = horizon
+    V = np.zeros((NX * N, nl))
+    W = np.zeros((NX * N, NU * N))
+    Z = np.zeros((NX * N, NX * N))
+    Z_held = np.zeros((NX * N, nl))
+    for j in range(1, N + 1):
+        rows = slice(NX * (j - 1), NX * j)
+        V[rows] = powers[j][:NX]
+        for i in range(j):
+            W[rows, NU * i:NU * (i + 1)] = (powers[j - 1 - i] @ Bt)[:NX]
+            Z[rows, NX * i:NX * (i + 1)] = powers[j - 1 - i][:NX, :NX]
+            Z_held[rows] += powers[i][:NX]
+    return Prediction(A=A, B=B, Ad=Ad, Bd=Bd, Gamma=Gamma, At=At, Bt=Bt, V=V, W=W, Z=Z, Z_held=Z_held, N=N,
+                      period_s=period_s, delay_s=delay_s)

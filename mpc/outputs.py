@@ -1,0 +1,174 @@
+"""Rehearsal outputs, written atomically into ``DIR/<controller>/``.
+
+``metrics.json`` schema (lengths in mm where the key says so):
+
+- ``steps``, ``wall_time_s`` (closed loop), ``preset``, ``qp_solver``;
+- ``tracking_error_mm`` → ``xc1, xc3, xc5, zc1, zc3, zc5`` → ``{max, std}``: the units' true global
+  x and z minus the reference (the paper's Table 4 layout; max of |error|, std of the error);
+- ``states_mm`` → ``s7 … s11`` → ``{max, std}``: winch offsets and the balance states
+  ``s10 = a1 − a2``, ``s11 = b1 − b2``;
+- ``min_margin_mm`` → ``{a1, a2, b1, b2}`` along the true positions (f of the reference);
+- ``negative_margin_samples``;
+- ``solver`` → ``{fast_path_share, qp_solves, failures, fallbacks, safety_corrections,
+  unsafe_commands, relaxed_margin_steps}``;
+- ``step_time_ms`` → ``{p50, p99, max}`` of the controller step;
+- ``feasibility`` → ``{feasible, min_margin_m}`` of the pre-campaign check;
+- ``tracking_traded``: true when some unit's max tracking error exceeds
+  :data:`TRACKING_TRADE_MM` (the preset gave up tracking for balance).
+
+``log.csv``, one row per step: ``t_s; ref_x{1,3,5}_m, ref_z{1,3,5}_m; cmd_{xa,xb,za}{1,3,5}_m;
+pos_{xa,xb,za}{1,3,5}_m; s7_m … s11_m; a1_m, a2_m, b1_m, b2_m; path, status, step_ms``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from mpc.controller import XA, XB, ZA
+from mpc.rehearsal import Rehearsal
+from pipeline.campaign import UNITS
+from pipeline.collision import MARGINS
+from pipeline.files import AtomicBatch
+
+TRACKING_TRADE_MM = 1.0
+"""A max tracking error above this means tracking was traded for something else [mm]."""
+
+FIGURES = ("fig10_x.png", "fig11_z.png", "fig12_xz.png", "fig13_error_x.png", "fig14_error_z.png",
+           "fig17_states_7_9.png", "fig18_states_10_11.png", "fig21_inputs_xa.png", "fig22_inputs_xb.png",
+           "fig23_inputs_za.png")
+
+
+def log_columns() -> list[str]:
+    cols = ["t_s", *[f"ref_x{u}_m" for u in UNITS], *[f"ref_z{u}_m" for u in UNITS]]
+    cols += [f"cmd_{a}{u}_m" for a in ("xa", "xb", "za") for u in UNITS]
+    cols += [f"pos_{a}{u}_m" for a in ("xa", "xb", "za") for u in UNITS]
+    cols += [f"s{j}_m" for j in range(7, 12)] + [f"{m}_m" for m in MARGINS] + ["path", "status", "step_ms"]
+    return cols
+
+
+def _by_axis(values: np.ndarray) -> np.ndarray:
+    """(K, 9) in input order → (K, 9) as ``xa1, xa3, xa5, xb1, xb3, xb5, za1, za3, za5``."""
+    return values[:, [*XA, *XB, *ZA]]
+
+
+def log_csv(result: Rehearsal) -> str:
+    log = result.log
+    numeric = np.column_stack([log.t_s, log.ref_x, log.ref_z, _by_axis(log.command), _by_axis(log.position),
+                               log.states, log.margins])
+    buf = io.StringIO()
+    np.savetxt(buf, numeric, delimiter=",", fmt="%.10g")
+    lines = buf.getvalue().splitlines()
+    rows = [f"{line},{p},{s},{ms:.4f}" for line, p, s, ms in zip(lines, log.path, log.status, log.step_ms,
+                                                                   strict=True)]
+    return ",".join(log_columns()) + "\n" + "\n".join(rows) + "\n"
+
+
+def traded(metrics: dict) -> list[str]:
+    """The trajectories whose max tracking error exceeds :data:`TRACKING_TRADE_MM`."""
+    return [k for k, v in metrics["tracking_error_mm"].items() if v["max"] > TRACKING_TRADE_MM]
+
+
+def report_markdown(result: Rehearsal, feasibility_line: str) -> str:
+    m = result.metrics
+    lines = [f"# Rehearsal: {result.name} (preset {m['preset']})", "", f"Feasibility check: {feasibility_line}", ""]
+    trade = traded(m)
+    if trade:
+        worst = max(trade, key=lambda k: m["tracking_error_mm"][k]["max"])
+        lines += [f"**Tracking was traded:** the max error exceeds {TRACKING_TRADE_MM} mm on {', '.join(trade)} "
+                  f"(worst {worst}: {m['tracking_error_mm'][worst]['max']:.1f} mm). This preset gives up tracking "
+                  f"for balance where the balanced state needs it; gravity compensation needs tracking.", ""]
+    lines += [f"{m['steps']} steps in {m['wall_time_s']:.1f} s; controller step p50 {m['step_time_ms']['p50']:.3f} ms, "
+              f"p99 {m['step_time_ms']['p99']:.3f} ms, max {m['step_time_ms']['max']:.3f} ms.", "",
+              "## Tracking error (paper Table 4 layout)", "", "| trajectory | max [mm] | std [mm] |", "|---|---|---|"]
+    for k, v in m["tracking_error_mm"].items():
+        lines.append(f"| {k} | {v['max']:.4f} | {v['std']:.4f} |")
+    lines += ["", "## States 7–11", "", "| state | max [mm] | std [mm] |", "|---|---|---|"]
+    for k, v in m["states_mm"].items():
+        lines.append(f"| {k} | {v['max']:.2f} | {v['std']:.2f} |")
+    lines += ["", "## Safety", "", "| margin | min [mm] |", "|---|---|"]
+    for k, v in m["min_margin_mm"].items():
+        lines.append(f"| {k} | {v:.2f} |")
+    s = m["solver"]
+    lines += ["", f"Samples with a negative margin: {m['negative_margin_samples']}.",
+              f"Steps: fast path {100 * s['fast_path_share']:.1f} %, QP ({m['qp_solver']}) {s['qp_solves']}, "
+              f"solver failures {s['failures']}, fallbacks {s['fallbacks']}, safety-layer corrections "
+              f"{s['safety_corrections']} (of which still unsafe {s['unsafe_commands']}), steps with the margin "
+              f"target lowered because the reference allows less {s['relaxed_margin_steps']}.", "",
+              "Figures: " + ", ".join(f"`{f}`" for f in FIGURES) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def _figures(result: Rehearsal) -> dict:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    log = result.log
+    t = log.t_s
+    X = log.position[:, list(XA)] + log.position[:, list(XB)]
+    Z = log.position[:, list(ZA)]
+    figs = {}
+
+    def series(name: str, title: str, ylabel: str, curves: list[tuple[np.ndarray, str, dict]]) -> None:
+        fig, ax = plt.subplots(figsize=(11, 4))
+        for y, label, style in curves:
+            ax.plot(t, y, label=label, **style)
+        ax.set(xlabel="t [s]", ylabel=ylabel, title=title)
+        ax.legend(fontsize=8, ncol=3)
+        fig.tight_layout()
+        figs[name] = fig
+
+    series("fig10_x.png", "Reference and actual x of the units (Fig. 10)", "x [mm]",
+           [c for i, u in enumerate(UNITS) for c in ((1e3 * log.ref_x[:, i], f"xc{u} ref", {"lw": 2, "alpha": 0.4}),
+                                                     (1e3 * X[:, i], f"X{u}", {"lw": 0.8}))])
+    series("fig11_z.png", "Reference and actual z of the units (Fig. 11)", "z [mm]",
+           [c for i, u in enumerate(UNITS) for c in ((1e3 * log.ref_z[:, i], f"zc{u} ref", {"lw": 2, "alpha": 0.4}),
+                                                     (1e3 * Z[:, i], f"Z{u}", {"lw": 0.8}))])
+    fig, ax = plt.subplots(figsize=(7, 7))
+    for i, u in enumerate(UNITS):
+        ax.plot(1e3 * log.ref_x[:, i], 1e3 * log.ref_z[:, i], lw=2, alpha=0.4, label=f"sp{u} ref")
+        ax.plot(1e3 * X[:, i], 1e3 * Z[:, i], lw=0.8, label=f"unit {u}")
+    ax.set(xlabel="x [mm]", ylabel="z [mm]", title="x–z paths (Fig. 12)", aspect="equal")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    figs["fig12_xz.png"] = fig
+    series("fig13_error_x.png", "Tracking error in x (Fig. 13)", "error [mm]",
+           [(1e3 * log.error_x[:, i], f"xc{u}", {"lw": 0.7}) for i, u in enumerate(UNITS)])
+    series("fig14_error_z.png", "Tracking error in z (Fig. 14)", "error [mm]",
+           [(1e3 * log.error_z[:, i], f"zc{u}", {"lw": 0.7}) for i, u in enumerate(UNITS)])
+    series("fig17_states_7_9.png", "Winch offsets, states 7–9 (Fig. 17)", "offset [mm]",
+           [(1e3 * log.states[:, j], f"s{7 + j} (xb{u})", {"lw": 0.8}) for j, u in enumerate(UNITS)])
+    series("fig18_states_10_11.png", "Balance states 10–11 (Fig. 18)", "[mm]",
+           [(1e3 * log.states[:, 3], "s10 = a1 − a2", {"lw": 0.8}),
+            (1e3 * log.states[:, 4], "s11 = b1 − b2", {"lw": 0.8})])
+    for name, axes, label in (("fig21_inputs_xa.png", XA, "xa"), ("fig22_inputs_xb.png", XB, "xb"),
+                              ("fig23_inputs_za.png", ZA, "za")):
+        series(name, f"Inputs {label} (Figs. 21–23)", f"{label} command [mm]",
+               [(1e3 * log.command[:, a], f"{label}{u}", {"lw": 0.8}) for a, u in zip(axes, UNITS, strict=True)])
+    return figs
+
+
+def write_rehearsal(result: Rehearsal, out_dir: Path, feasibility: dict) -> dict:
+    """Write ``metrics.json``, ``log.csv``, ``report.md`` and the figures into ``out_dir``."""
+    import matplotlib.pyplot as plt
+
+    metrics = dict(result.metrics)
+    metrics["feasibility"] = {"feasible": feasibility["feasible"], "min_margin_m": feasibility["min_margin_m"]}
+    metrics["tracking_traded"] = bool(traded(metrics))
+    figs = _figures(result)
+    try:
+        with AtomicBatch() as batch:
+            json.dump(metrics, batch.open(out_dir / "metrics.json"), indent=2)
+            batch.open(out_dir / "log.csv").write(log_csv(result))
+            batch.open(out_dir / "report.md").write(report_markdown(result, feasibility["verdict"]))
+            for name, fig in figs.items():
+                fig.savefig(batch.open(out_dir / name, "wb"), format="png", dpi=100)
+    finally:
+        for fig in figs.values():
+            plt.close(fig)
+    return metrics

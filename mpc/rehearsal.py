@@ -1,0 +1,153 @@
+"""The closed-loop rehearsal of a whole campaign: the controller wired to the plant.
+
+``measurement = plant.step(command)``, ``command = controller.step(measurement)``, every period
+from the first sample to the last; the rehearsal only wires them and logs what happened.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mpc.controller import XA, XB, ZA, MPCController
+from mpc.plant import Plant
+from pipeline.campaign import UNITS, Campaign
+from pipeline.collision import MARGINS, margins
+from pipeline.feasibility import Feasibility
+from pipeline.reference import Reference
+
+AXIS_LABELS = tuple(f"{a}{u}" for u in UNITS for a in ("xa", "xb", "za"))
+"""Input order ``[xa1, xb1, za1, xa3, xb3, za3, xa5, xb5, za5]``."""
+
+
+@dataclass(frozen=True)
+class RehearsalLog:
+    """Everything a rehearsal records, one row per step.
+
+    Attributes:
+        t_s: (K,) [s]. ref_x, ref_z: (K, 3) the reference of the units [m].
+        command: (K, 9) commands sent [m]. position: (K, 9) true axis positions at t (before
+            noise) [m]. states: (K, 5) ``s7 … s11`` from the true positions [m].
+        margins: (K, 4) ``[a1, a2, b1, b2]`` from the true positions, f of the reference [m].
+        path, status: (K,) per step. step_ms: (K,) controller step time [ms].
+    """
+
+    t_s: np.ndarray
+    ref_x: np.ndarray
+    ref_z: np.ndarray
+    command: np.ndarray
+    position: np.ndarray
+    states: np.ndarray
+    margins: np.ndarray
+    path: list[str]
+    status: list[str]
+    step_ms: np.ndarray
+
+    @property
+    def error_x(self) -> np.ndarray:
+        """(K, 3) global x of the units minus the reference [m]."""
+        return self.position[:, list(XA)] + self.position[:, list(XB)] - self.ref_x
+
+    @property
+    def error_z(self) -> np.ndarray:
+        """(K, 3) slider z minus the reference [m]."""
+        return self.position[:, list(ZA)] - self.ref_z
+
+
+@dataclass(frozen=True)
+class Rehearsal:
+    """A finished rehearsal: its log, metrics and the controller's counters."""
+
+    name: str
+    preset: str
+    log: RehearsalLog
+    metrics: dict
+    counts: dict = field(default_factory=dict)
+
+
+def initial_positions(reference: Reference, feasibility: Feasibility | None) -> np.ndarray:
+    """(9,) the rig at rest on the reference's first sample, offsets from the feasibility
+    schedule (zero without one)."""
+    xb = feasibility.schedule.xb[0] if feasibility is not None else np.zeros(3)
+    out = np.zeros(9)
+    out[list(XB)] = xb
+    out[list(XA)] = reference.position[0, :, 0] - xb
+    out[list(ZA)] = reference.position[0, :, 2]
+    return out
+
+
+def state_log(position: np.ndarray, f31: np.ndarray, f53: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(K, 5) states 7–11 and (K, 4) margins from axis positions (K, 9) and f."""
+    xa, xb = position[:, list(XA)], position[:, list(XB)]
+    m = margins(xa, xb, f31, f53)
+    s10 = m[:, 0] - m[:, 1]
+    s11 = m[:, 2] - m[:, 3]
+    return np.column_stack([xb, s10, s11]), m
+
+
+def run(campaign: Campaign, reference: Reference, controller: MPCController, plant: Plant,
+        f31: np.ndarray, f53: np.ndarray, name: str = "mpc",
+        progress: Callable[[int, int], None] | None = None, steps: int | None = None) -> Rehearsal:
+    """Run the closed loop over the reference (or its first ``steps`` samples)."""
+    K = reference.samples if steps is None else min(steps, reference.samples)
+    command = np.zeros((K, 9))
+    position = np.zeros((K, 9))
+    measurement = plant.measure()
+    every = max(1, K // 200)
+    start = time.perf_counter()
+    for k in range(K):
+        position[k] = plant.position
+        command[k] = controller.step(measurement)
+        measurement = plant.step(command[k])
+        if progress is not None and k % every == 0:
+            progress(k, K)
+    wall = time.perf_counter() - start
+    records = controller.records[-K:]
+    states, m = state_log(position, f31[:K], f53[:K])
+    log = RehearsalLog(t_s=reference.t_s[:K], ref_x=reference.position[:K, :, 0], ref_z=reference.position[:K, :, 2],
+                       command=command, position=position, states=states, margins=m,
+                       path=[r.path for r in records], status=[r.status for r in records],
+                       step_ms=np.array([r.step_ms for r in records]))
+    counts = dict(controller.counts)
+    return Rehearsal(name=name, preset=controller.preset, log=log,
+                     metrics=metrics(log, wall, controller.preset, counts, controller.solver_name), counts=counts)
+
+
+def _max_std(values: np.ndarray) -> dict[str, float]:
+    return {"max": float(np.abs(values).max() * 1e3), "std": float(values.std() * 1e3)}
+
+
+def metrics(log: RehearsalLog, wall_time_s: float, preset: str, counts: dict, solver: str) -> dict:
+    """The ``metrics.json`` content (schema in :mod:`mpc.outputs`)."""
+    K = len(log.t_s)
+    err = {}
+    for i, u in enumerate(UNITS):
+        err[f"xc{u}"] = _max_std(log.error_x[:, i])
+    for i, u in enumerate(UNITS):
+        err[f"zc{u}"] = _max_std(log.error_z[:, i])
+    states = {f"s{7 + j}": _max_std(log.states[:, j]) for j in range(5)}
+    steps = np.asarray(log.step_ms)
+    return {
+        "steps": K,
+        "wall_time_s": wall_time_s,
+        "preset": preset,
+        "qp_solver": solver,
+        "tracking_error_mm": err,
+        "states_mm": states,
+        "min_margin_mm": {name: float(log.margins[:, j].min() * 1e3) for j, name in enumerate(MARGINS)},
+        "negative_margin_samples": int(np.count_nonzero(log.margins.min(axis=1) < 0)),
+        "solver": {
+            "fast_path_share": counts.get("fast", 0) / K if K else 0.0,
+            "qp_solves": counts.get("qp", 0),
+            "failures": counts.get("failures", 0),
+            "fallbacks": counts.get("fallback", 0),
+            "safety_corrections": counts.get("safety_corrections", 0),
+            "unsafe_commands": counts.get("unsafe", 0),
+            "relaxed_margin_steps": counts.get("relaxed", 0),
+        },
+        "step_time_ms": {"p50": float(np.percentile(steps, 50)), "p99": float(np.percentile(steps, 99)),
+                         "max": float(steps.max())},
+    }

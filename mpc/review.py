@@ -1,0 +1,55 @@
+"""``gravcomp model``: a design review of the model and the MPC an engineer can read first."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mpc.controller import NU, MPCController
+from mpc.model import NX, controllability_ranks
+from pipeline.campaign import Campaign
+from pipeline.reference import build_reference
+
+
+def _m(a: np.ndarray) -> list:
+    return np.round(np.asarray(a, dtype=float), 12).tolist()
+
+
+def closed_loop_matrix(ctl: MPCController) -> np.ndarray:
+    """(20, 20) ``λ_{k+1} = (Ã + B̃ G) λ_k`` of the unconstrained controller, disturbance and the
+    tracking integrator held at zero; G maps λ to the first input increment."""
+    n = NX + NU
+    G = np.zeros((NU, n))
+    zero_D = np.zeros(NX * ctl.N)
+    for j in range(n):
+        lam = np.zeros(n)
+        lam[j] = 1.0
+        u_prev = lam[NX:]
+        c_vals = None
+        if ctl.M is not None and ctl.A_eq is None:
+            c_vals = np.concatenate([-(u_prev[[0, 3, 6]] + u_prev[[1, 4, 7]]), -u_prev[[2, 5, 8]]])
+        z = ctl._unconstrained(lam, zero_D, c_vals)
+        dU = ctl.M @ z if ctl.M is not None and ctl.A_eq is None else z
+        if c_vals is not None:
+            dU = dU.copy()
+            dU[ctl._c_cols] += c_vals
+        G[:, j] = dU[:NU]
+    return ctl.model.At + ctl.model.Bt @ G
+
+
+def design_review(campaign: Campaign, preset: str | None = None) -> dict:
+    """Matrices, ranks and closed-loop eigenvalues for a campaign (JSON-ready)."""
+    ref = build_reference(campaign)
+    ctl = MPCController(campaign, ref, preset=preset)
+    m = ctl.model
+    eig = np.linalg.eigvals(closed_loop_matrix(ctl))
+    eig = eig[np.argsort(-np.abs(eig))]
+    return {
+        "preset": ctl.preset, "nx": NX, "nu": NU, "horizon": ctl.N, "period_s": m.period_s, "delay_s": m.delay_s,
+        "A": _m(m.A), "B": _m(m.B), "Ad": _m(m.Ad), "Bd": _m(m.Bd), "disturbance_gain": _m(m.Gamma),
+        "H": _m(ctl.H), "qp_variables": int(ctl.H.shape[0]), "qp_rows": int(ctl.A.shape[0]),
+        "controllability_rank": controllability_ranks(m.delay_s),
+        "closed_loop_eigenvalues": [{"re": float(e.real), "im": float(e.imag), "abs": float(abs(e))} for e in eig],
+        "closed_loop_eigenvalues_abs_max": float(np.abs(eig).max()),
+        "notes": ("states 10-11 are fixed combinations of states 1-9 plus the f terms, so the extended system has "
+                  "rank 9, not the paper's 11; their modes stay at 1 in the closed loop (they are outputs)"),
+    }
