@@ -7,17 +7,23 @@ Per step k (``λ = [x̃_k; ũ_{k−1}]``, ``D`` = the reference disturbance over
 
 1. **Fast path** — the unconstrained minimiser ``z* = −H⁻¹ g`` (one matrix–vector product with a
    precomputed inverse) is taken when it satisfies every constraint: it is then the QP's optimum.
-2. **QP** — otherwise DAQP or Clarabel (campaign setting) on the same H and A.
+2. **QP** — otherwise DAQP or Clarabel (campaign setting) on the same H and A; if it is
+   infeasible because the rig starts below the clearance, once more with the margin bounds
+   funnelled up from the measured margins, and if no plan keeps the margins, once more without
+   the margin rows (counted; the safety layer then holds the margins).
 3. **Fallback** — a solver status other than solved is never passed on: the step takes the
-   previous plan shifted by one step, clipped to the travel and increment limits, and counts it.
+   previous plan shifted by one step (extended past its end by the feed-forward with the offsets
+   held), clipped to the travel, increment and acceleration limits, and counts it.
 4. **Safety layer** — independent of the optimiser, a command whose margins at the time it takes
    effect (k + delay) would be negative is corrected before it leaves (winch offsets moved, the
    units' global x unchanged), and the event is counted.
 
 Constraints over the horizon: inputs within travel, input increments within ``speed · T``, their
-changes within ``accel · T²`` (so the drives never saturate on a planned move), and the
-four margins of the predicted states ≥ ``clearance_m`` (f from the reference), lowered to what the
-reference allows where the reference itself leaves less (those samples are reported).
+changes within ``accel · T²`` (so the drives never saturate on a planned move), braking rows
+(``u + v v_max / a_b`` within travel, ``a_b`` 80 % of the axis's acceleration: an invariant set,
+so no axis runs into a stop it cannot brake for beyond the horizon), and the four margins of the predicted states ≥ ``clearance_m`` (f from the reference),
+lowered to what the reference allows where the reference itself leaves less, and funnelled up
+from the measured margins where the rig starts below the clearance (both reported as relaxed).
 
 Presets:
 
@@ -57,9 +63,14 @@ MARGIN_TARGET_BACKOFF_M = 1e-3
 """Where the reference allows less than the clearance, margins are held ≥ the best achievable
 minus this [m]."""
 
-TRACKING_FEEDBACK_LIMIT_M = 0.01
-"""Anti-windup: the integral tracking feedback is clamped to ± this [m] (a saturated axis cannot
-wind it up; a larger correction means the rig is not following and the report shows it)."""
+TRACKING_STEP_LIMIT_M = 2e-4
+"""The tracking feedback changes by at most this per period [m] (20 mm/s): µm errors are corrected
+at once, a large deviation (after a fallback, a fault) is recovered smoothly. The feedback starts
+each step from the last command actually sent, so it cannot wind up."""
+
+BRAKE_ACCEL_SHARE = 0.8
+"""Share of an axis's acceleration limit its braking rows count on [-]; the rest is headroom for
+the reference's own acceleration."""
 
 PATHS = ("fast", "qp", "fallback")
 
@@ -83,18 +94,44 @@ class StepRecord:
     """How one controller step went (the rehearsal logs it).
 
     ``path``: fast, qp or fallback; ``status``: solver status (``unconstrained`` on the fast path);
+    ``violation``: largest excess of a QP row at the solution [m] (≤ the solver's tolerance);
     ``iterations``; ``solve_ms``: QP time [ms]; ``step_ms``: whole step [ms]; ``corrected``: the
     safety layer changed the command; ``unsafe``: not even the corrected command keeps every
-    margin ≥ 0; ``relaxed``: the margin target was lowered because the reference allows less.
+    margin ≥ 0; ``relaxed``: the margin target was lowered because the reference allows less;
+    ``margins_dropped``: no plan kept the margins, the QP ran without its margin rows.
     """
 
     path: str = "fast"
     status: str = "unconstrained"
+    violation: float = 0.0
     iterations: int = 0
     solve_ms: float = 0.0
     step_ms: float = 0.0
     corrected: bool = False
     unsafe: bool = False
+    relaxed: bool = False
+    margins_dropped: bool = False
+
+
+@dataclass(frozen=True)
+class Formulation:
+    """One step's QP ``min ½ zᵀ H z + gᵀ z  s.t.  A z ≤ b (, A_eq z = b_eq)`` and its inputs.
+
+    ``k``: sample; ``lam``: λ (20,); ``D``: disturbance over the horizon (11N,); ``fb``: tracking
+    feedback after this step's update (6,); ``c_vals``: the eliminated equalities' step-0 terms
+    (tracking-priority) or None; ``u_t_prev``: ũ_{k−1} (9,); ``relaxed``: a margin bound is below
+    the clearance (the reference allows less, or the rig starts below it).
+    """
+
+    k: int
+    lam: np.ndarray
+    D: np.ndarray
+    fb: np.ndarray
+    c_vals: np.ndarray | None
+    g: np.ndarray
+    b: np.ndarray
+    b_eq: np.ndarray | None
+    u_t_prev: np.ndarray
     relaxed: bool = False
 
 
@@ -118,13 +155,19 @@ class MPCController:
         eliminate: (tracking-priority) eliminate the tracking equalities, leaving the offsets as
             the only variables; False hands the full nine-input QP with its equalities to the
             solver (the benchmark's baseline; same optimum).
+        hard_margins: keep the margins as QP constraints (False: the paper's formulation, where
+            only the balance weights act on collision avoidance).
+        safety_layer: correct commands that would collide (False only to study the optimiser alone).
     """
 
     def __init__(self, campaign: Campaign, reference: Reference, preset: str | None = None,
                  q_diag: np.ndarray | None = None, r_diag: np.ndarray | None = None,
-                 solver: str | None = None, fast_path: bool = True, eliminate: bool = True) -> None:
+                 solver: str | None = None, fast_path: bool = True, eliminate: bool = True,
+                 hard_margins: bool = True, safety_layer: bool = True) -> None:
+        self.safety_layer = safety_layer
         self.fast_path = fast_path
         self.eliminate = eliminate
+        self.hard_margins = hard_margins
         rig, settings = campaign.rig, campaign.controller
         self.preset = preset or settings.preset
         if self.preset not in ("tracking-priority", "paper"):
@@ -146,7 +189,7 @@ class MPCController:
         self._prepare_qp(Q, R)
         self.records: list[StepRecord] = []
         self.counts = {"fast": 0, "qp": 0, "fallback": 0, "failures": 0, "safety_corrections": 0,
-                       "unsafe": 0, "relaxed": 0}
+                       "unsafe": 0, "relaxed": 0, "margins_dropped": 0}
         self.reset(self.u_P[0])
 
     # ------------------------------------------------------------------ set-up
@@ -176,6 +219,8 @@ class MPCController:
         target = np.minimum(clearance_m, best - MARGIN_TARGET_BACKOFF_M)
         self.relaxed = target < clearance_m
         self.clearance = np.repeat(target[:, None], 4, axis=1)
+        steps = np.arange(1, self.N + 1) * self.T
+        self._recovery = 0.25 * rig.winch.accel_max_m_s2 * steps**2
         lim = {XA: rig.beam, XB: rig.winch, ZA: rig.slider}
         self.u_min = np.zeros(NU)
         self.u_max = np.zeros(NU)
@@ -186,6 +231,9 @@ class MPCController:
             self.u_max[list(axes)] = ax.travel_max_m
             self.du_max[list(axes)] = ax.speed_max_m_s * self.T
             self.ddu_max[list(axes)] = ax.accel_max_m_s2 * self.T**2
+        self.brake_gain = np.zeros(NU)   # v_max / (a_b T) [-]
+        for axes, ax in lim.items():
+            self.brake_gain[list(axes)] = ax.speed_max_m_s / (BRAKE_ACCEL_SHARE * ax.accel_max_m_s2 * self.T)
         # second differences of u_P over the horizon (the i = 0 row uses the last command's step)
         self.ddu_P = np.vstack([np.zeros((1, NU)), np.diff(self.du_P, axis=0)])
 
@@ -201,7 +249,14 @@ class MPCController:
         eye = np.eye(NU * N)
         Dif = np.kron(np.eye(N) - np.eye(N, k=-1), np.eye(NU))   # Δũ_{k+i} − Δũ_{k+i−1}
         CM = np.kron(np.eye(N), C_MARGIN)
-        A_full = np.vstack([L, -L, eye, -eye, Dif, -Dif, -CM @ m.W])
+        # braking: u + (v_max / a_b) · Δu/T within travel, a_b = BRAKE_ACCEL_SHARE · a. The set is
+        # invariant under braking at a_b (Δ' = Δ − a_b T² keeps u' + gΔ' ≤ u + gΔ whenever
+        # Δ ≤ v_max T), so an axis heading for a stop can always brake in time and the next QP
+        # stays feasible; the rest of a is left to the reference's own acceleration (a beam must
+        # mirror its winch's braking on top of following the unit)
+        brake = L + np.kron(np.eye(N), np.diag(self.brake_gain))
+        blocks = [L, -L, eye, -eye, Dif, -Dif, brake, -brake] + ([-CM @ m.W] if self.hard_margins else [])
+        A_full = np.vstack(blocks)
         self._CM_V, self._CM_Z = CM @ m.V, CM @ m.Z
         if self.preset == "tracking-priority":
             M = np.zeros((NU * N, 3 * N))
@@ -242,6 +297,12 @@ class MPCController:
         self.K_D = self.H_inv_neg @ self._g_D
         self.K_c = self.H_inv_neg @ self._g_c if self.M is not None and self.eliminate else None
         self.qp = DenseQP(self.H, self.A, self.solver_name, self.A_eq)
+        n_margin = 4 * N if self.hard_margins else 0
+        self._n_margin_rows = n_margin
+        # the last resort before the fallback: the same QP without its margin rows (the safety
+        # layer then keeps the margins)
+        self.qp_limits = DenseQP(self.H, self.A[: self.A.shape[0] - n_margin], self.solver_name, self.A_eq) \
+            if n_margin else None
         self.solver_fault = None  # callable t_s -> bool: the optimisation reports failure (faults)
 
     def reset(self, command: np.ndarray) -> None:
@@ -266,8 +327,9 @@ class MPCController:
         x[10] = x[9] + 2 * p[XB[1]]
         return x
 
-    def _rhs(self, k: int, u_tilde_prev: np.ndarray, lam: np.ndarray, D: np.ndarray) -> np.ndarray:
-        """b of ``A_full ΔU ≤ b`` at sample k."""
+    def _rhs(self, k: int, u_tilde_prev: np.ndarray, lam: np.ndarray, D: np.ndarray,
+             target: np.ndarray) -> np.ndarray:
+        """b of ``A_full ΔU ≤ b`` at sample k; ``target`` (N, 4) the margins' lower bounds."""
         N = self.N
         uP = self.u_P[k:k + N]
         upper = (self.u_max - uP - u_tilde_prev).ravel()
@@ -277,67 +339,114 @@ class MPCController:
         inc_lo = (self.du_max + duP).ravel()
         # Δu_{k+i} − Δu_{k+i−1} within ± a T², with Δu = Δũ + Δu_P and Δu_{k−1} the last step taken
         jerk = self.ddu_P[k:k + N].copy()
-        jerk[0] = duP[0] - self.du_prev
+        # the last step as the drives could take it (a safety correction may have jumped)
+        jerk[0] = duP[0] - np.clip(self.du_prev, -self.du_max, self.du_max)
         acc_up = (self.ddu_max - jerk).ravel()
         acc_lo = (self.ddu_max + jerk).ravel()
-        margins = (self.r_margin[k + 1:k + N + 1] - self.clearance[k + 1:k + N + 1]).ravel() \
-            + self._CM_V @ lam + self._CM_Z @ D
-        return np.concatenate([upper, lower, inc_up, inc_lo, acc_up, acc_lo, margins])
+        # braking rows: ũ + g (Δũ + Δu_P) within [u_min − u_P, u_max − u_P]
+        gain_duP = self.brake_gain * duP
+        brake_up = upper - gain_duP.ravel()
+        brake_lo = lower + gain_duP.ravel()
+        rows = [upper, lower, inc_up, inc_lo, acc_up, acc_lo, brake_up, brake_lo]
+        if self.hard_margins:
+            rows.append((self.r_margin[k + 1:k + N + 1] - target).ravel() + self._CM_V @ lam + self._CM_Z @ D)
+        return np.concatenate(rows)
 
-    def step(self, measurement: Measurement) -> np.ndarray:
-        """One control period: the command (9,) ``[xa1, xb1, za1, …]`` [m] for the rig."""
-        start = time.perf_counter()
+    def formulate(self, measurement: Measurement, funnel: bool = False) -> Formulation:
+        """This step's QP data (no controller state is changed); ``funnel``: bound the margins
+        from the measured ones up to the clearance (the retry after an infeasible QP)."""
         k = min(round(measurement.t_s / self.T), self.K - 1)
-        rec = StepRecord(relaxed=bool(self.relaxed[min(k + 1, len(self.relaxed) - 1)]))
         x = self.state(np.asarray(measurement.positions_m, dtype=float), k)
-        x_t = x - self.x_P[k]
         u_t_prev = self.u_prev - self.u_P[max(k - 1, 0)]
-        lam = np.concatenate([x_t, u_t_prev])
+        lam = np.concatenate([x - self.x_P[k], u_t_prev])
         D = self.d[k:k + self.N].ravel()
+        fb = self.fb
         c_vals = b_eq = None
         if self.M is not None:
-            self.fb = np.clip(self.fb + self.gain * (self.x_P[k, :6] - x[:6]),
-                              -TRACKING_FEEDBACK_LIMIT_M, TRACKING_FEEDBACK_LIMIT_M)
-            c_vals = np.concatenate([self.fb[0::2] - (u_t_prev[list(XA)] + u_t_prev[list(XB)]),
-                                     self.fb[1::2] - u_t_prev[list(ZA)]])
-        b = self._rhs(k, u_t_prev, lam, D)
+            # bumpless: the feedback starts from where the last command actually was relative to
+            # the feed-forward (after a fallback or a safety correction too), and moves at most
+            # TRACKING_STEP_LIMIT_M per period
+            last = np.empty(6)
+            last[0::2] = u_t_prev[list(XA)] + u_t_prev[list(XB)]
+            last[1::2] = u_t_prev[list(ZA)]
+            fb = last + np.clip(self.gain * (self.x_P[k, :6] - x[:6]), -TRACKING_STEP_LIMIT_M,
+                                TRACKING_STEP_LIMIT_M)
+            c_vals = np.concatenate([fb[0::2] - last[0::2], fb[1::2] - last[1::2]])
+        if funnel:
+            target, funnel = self.margin_target(x, k)
+        else:
+            target = self.clearance[k + 1:k + self.N + 1]
+        b = self._rhs(k, u_t_prev, lam, D, target)
         if self.A_eq is not None:
             b_eq = np.zeros(self.A_eq.shape[0])
             b_eq[:6] = c_vals
             c_vals = None  # the solver returns the full ΔU
         elif c_vals is not None:
             b = (b - self._A_c @ c_vals)[self._keep]
-        fault = self.solver_fault is not None and self.solver_fault(measurement.t_s)
+        g = self._g_lam @ lam + self._g_D @ D
+        if c_vals is not None:
+            g += self._g_c @ c_vals
+        return Formulation(k=k, lam=lam, D=D, fb=fb, c_vals=c_vals, g=g, b=b, b_eq=b_eq, u_t_prev=u_t_prev,
+                           relaxed=funnel or bool(self.relaxed[min(k + 1, len(self.relaxed) - 1)]))
+
+    def margin_target(self, x: np.ndarray, k: int) -> tuple[np.ndarray, bool]:
+        """(N, 4) lower bounds of the margins over the horizon, and whether any is below the
+        clearance because the rig starts below it (a funnel back up to the clearance).
+
+        ``min(clearance_{k+j}, m_now + ¼ a_winch (jT)²)``: from the margins measured now, the
+        bound rises no faster than half the winches' acceleration can open them.
+        """
+        now = C_MARGIN @ x - np.array([self.f31[k], self.f53[k], self.f31[k], self.f53[k]])
+        cap = self.clearance[k + 1:k + self.N + 1]
+        funnel = now[None, :] + self._recovery[:, None]
+        return np.minimum(cap, funnel), bool(np.any(funnel < cap))
+
+    def step(self, measurement: Measurement) -> np.ndarray:
+        """One control period: the command (9,) ``[xa1, xb1, za1, …]`` [m] for the rig."""
+        start = time.perf_counter()
+        f = self.formulate(measurement)
+        k = f.k
+        self.fb = f.fb
+        rec = StepRecord(relaxed=f.relaxed)
         z = None
-        if fault:
+        if self.solver_fault is not None and self.solver_fault(measurement.t_s):
             rec.path, rec.status = "fallback", "InjectedFailure"
-        elif self.fast_path and np.all(self.A @ (z_star := self._unconstrained(lam, D, c_vals)) <= b + FAST_PATH_TOL):
+        elif self.fast_path and np.all(self.A @ (z_star := self._unconstrained(f.lam, f.D, f.c_vals))
+                                       <= f.b + FAST_PATH_TOL):
             z = z_star
         else:
-            g = self._g_lam @ lam + self._g_D @ D
-            if c_vals is not None:
-                g += self._g_c @ c_vals
-            res = self.qp.solve(g, b, b_eq)
+            res = self.qp.solve(f.g, f.b, f.b_eq)
+            if not res.solved and self.hard_margins:
+                retry = self.formulate(measurement, funnel=True)
+                if retry.relaxed and not f.relaxed:
+                    f = retry
+                    rec.relaxed = True
+                    res = self.qp.solve(f.g, f.b, f.b_eq)
+                if not res.solved:
+                    res = self.qp_limits.solve(f.g, f.b[: len(f.b) - self._n_margin_rows], f.b_eq)
+                    if res.solved:
+                        rec.relaxed = True
+                        rec.margins_dropped = True
+                        self.counts["margins_dropped"] += 1
             rec.iterations, rec.solve_ms, rec.status = res.iterations, 1e3 * res.solve_time_s, res.status
             if res.solved:
                 rec.path = "qp"
                 z = res.x
+                rows = len(f.b) - (self._n_margin_rows if rec.margins_dropped else 0)
+                rec.violation = float(np.max(self.A[:rows] @ z - f.b[:rows]))
             else:
                 rec.path = "fallback"
         if z is not None:
-            dU = self.M @ z if self.M is not None and self.A_eq is None else z.copy()
-            if c_vals is not None:
-                dU[self._c_cols] += c_vals
-            u_tilde = u_t_prev + np.cumsum(dU.reshape(self.N, NU), axis=0)
-            plan = u_tilde + self.u_P[k:k + self.N]
+            plan = self.plan_of(f, z)
             command = plan[0].copy()
         else:
             self.counts["failures"] += 1
-            plan = np.vstack([self.plan[1:], self.plan[-1:]])
+            plan = np.vstack([self.plan[1:], self._feed_forward(k + self.N, self.plan[-1])])
             step = np.clip(plan[0] - self.u_prev, self.du_prev - self.ddu_max, self.du_prev + self.ddu_max)
             command = np.clip(self.u_prev + np.clip(step, -self.du_max, self.du_max), self.u_min, self.u_max)
         self.counts[rec.path] += 1
-        command = self._safety(command, k, rec)
+        if self.safety_layer:
+            command = self._safety(command, k, rec)
         self.plan = plan
         self.du_prev = command - self.u_prev
         self.u_prev = command
@@ -347,6 +456,25 @@ class MPCController:
         if rec.relaxed:
             self.counts["relaxed"] += 1
         return command
+
+    def _feed_forward(self, k: int, last: np.ndarray) -> np.ndarray:
+        """(9,) a command beyond the plan: the units on their feed-forward (plus the tracking
+        feedback), the winch offsets held where the plan left them."""
+        k = min(k, len(self.u_P) - 1)
+        out = self.u_P[k].copy()
+        xb = last[list(XB)]
+        out[list(XB)] = xb
+        out[list(XA)] += self.fb[0::2] - xb
+        out[list(ZA)] += self.fb[1::2]
+        return out
+
+    def plan_of(self, f: Formulation, z: np.ndarray) -> np.ndarray:
+        """(N, 9) absolute commands over the horizon from the QP's variables z."""
+        dU = self.M @ z if self.M is not None and self.A_eq is None else z.copy()
+        if f.c_vals is not None:
+            dU[self._c_cols] += f.c_vals
+        u_tilde = f.u_t_prev + np.cumsum(dU.reshape(self.N, NU), axis=0)
+        return u_tilde + self.u_P[f.k:f.k + self.N]
 
     def _unconstrained(self, lam: np.ndarray, D: np.ndarray, c_vals: np.ndarray | None) -> np.ndarray:
         """``z* = −H⁻¹ g``, through the precomputed gains."""
@@ -373,6 +501,11 @@ class MPCController:
             new[1] = 0.0
             new[0] = min(max(xb[0], -d31), B)
             new[2] = max(min(xb[2], d53), -B)
+        # no faster than the winches can move from where they are heading
+        prev = self.u_prev[list(XB)]
+        step = np.clip(new - prev, self.du_prev[list(XB)] - self.ddu_max[list(XB)],
+                       self.du_prev[list(XB)] + self.ddu_max[list(XB)])
+        new = prev + np.clip(step, -self.du_max[list(XB)], self.du_max[list(XB)])
         out = command.copy()
         out[list(XB)] = new
         out[list(XA)] = X - new

@@ -96,7 +96,7 @@ class Plant:
         target = self.queue.pop(0)
         if self.stuck is not None:
             target = np.where(self.stuck, self.position, target)
-        new = self.position + self.alpha * (target - self.position)
+        new = target.copy() if self.alpha == 1.0 else self.position + self.alpha * (target - self.position)
         if self.settings.saturate:
             T = self.T
             lim = self.limits

@@ -24,6 +24,12 @@ import scipy.sparse as sp
 
 DAQP_STATUS = {1: "Solved", 2: "SolvedSoft", -1: "PrimalInfeasible", -2: "Cycling", -3: "Unbounded",
                -4: "MaxIterations", -5: "NonConvex", -6: "OverdeterminedInitialActiveSet"}
+CLARABEL_TOL = 1e-10
+"""Clarabel's gap, feasibility and KKT-ratio tolerances for the controller's QP [-]."""
+
+DAQP_PRIMAL_TOL = 1e-10
+"""DAQP's primal feasibility tolerance for the controller's QP [m]."""
+
 INFINITY = 1e30
 """Bound used for rows without a lower bound (DAQP) [-]."""
 
@@ -59,6 +65,7 @@ class DenseQP:
             self._sense = np.concatenate([np.full(self.p, 5), np.zeros(m)]).astype(np.int32)
             self._daqp.setup(self.H, np.zeros(n), np.ascontiguousarray(A_all), np.zeros(self.p + m), self._lower,
                              self._sense)
+            self._daqp.settings = {**self._daqp.settings, "primal_tol": DAQP_PRIMAL_TOL}
         elif solver == "clarabel":
             import clarabel
 
@@ -66,6 +73,9 @@ class DenseQP:
             settings.verbose = False
             settings.presolve_enable = False
             settings.input_sparse_dropzeros = False
+            # the variables are position increments of µm to mm: ask for solutions to ~1e-9 m
+            settings.tol_gap_abs = settings.tol_gap_rel = CLARABEL_TOL
+            settings.tol_feas = settings.tol_ktratio = CLARABEL_TOL
             P = sp.triu(sp.csc_matrix(self.H), format="csc")
             Asp = sp.csc_matrix(self.A if A_eq is None else np.vstack([A_eq, self.A]))
             cones = ([clarabel.ZeroConeT(self.p)] if self.p else []) + [clarabel.NonnegativeConeT(m)]

@@ -147,6 +147,7 @@ def metrics(log: RehearsalLog, wall_time_s: float, preset: str, counts: dict, so
             "safety_corrections": counts.get("safety_corrections", 0),
             "unsafe_commands": counts.get("unsafe", 0),
             "relaxed_margin_steps": counts.get("relaxed", 0),
+            "margins_dropped_steps": counts.get("margins_dropped", 0),
         },
         "step_time_ms": {"p50": float(np.percentile(steps, 50)), "p99": float(np.percentile(steps, 99)),
                          "max": float(steps.max())},

@@ -1,0 +1,250 @@
+"""The MPC controller and the closed loop: fast path against Clarabel, DAQP against Clarabel,
+constraints at every step, perfect-plant tracking, fallback on solver failure, the safety layer."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from mpc.controller import XA, XB, ZA, Measurement, MPCController, safety_margins, tracking_gain_is_stable
+from mpc.plant import Plant
+from mpc.qp import CLARABEL_TOL, DenseQP
+from mpc.rehearsal import initial_positions, run
+from pipeline.campaign import PlantSettings
+from pipeline.collision import boundaries
+from pipeline.feasibility import check_feasibility
+from pipeline.reference import Reference
+from tests.test_feasibility import _crossing, synthetic
+
+PERFECT = PlantSettings(servo_lag_s=0.0, saturate=False, encoder_resolution_m=0.0, noise_std_m=0.0)
+SOLVER_TOL = 1e-6
+"""DAQP, Clarabel and the closed form agree on a QP solution to this [m]."""
+
+ROW_TOL_M = 1e-7
+"""A QP row may exceed its bound by the solver's tolerance [m]."""
+
+
+@pytest.fixture(scope="module")
+def check(reference, campaign):
+    return check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig)
+
+
+def loop(campaign, reference, check, steps=None, plant=None, **kwargs):
+    camp = dataclasses.replace(campaign, plant=plant) if plant is not None else campaign
+    ctl = MPCController(camp, reference, **kwargs)
+    start = initial_positions(reference, check)
+    ctl.reset(start)
+    result = run(camp, reference, ctl, Plant.for_campaign(camp, start), check.bounds.f31, check.bounds.f53,
+                 steps=steps)
+    return ctl, result
+
+
+def test_fast_path_equals_clarabel_and_clarabel_is_used_when_a_constraint_binds(campaign, reference, check) -> None:
+    ctl = MPCController(campaign, reference)
+    start = initial_positions(reference, check)
+    ctl.reset(start)
+    plant = Plant.for_campaign(dataclasses.replace(campaign, plant=PERFECT), start)
+    clarabel = DenseQP(ctl.H, ctl.A, "clarabel")
+    meas = plant.measure()
+    seen = set()
+    for _ in range(1500):
+        f = ctl.formulate(meas)
+        command = ctl.step(meas)
+        rec = ctl.records[-1]
+        ref = clarabel.solve(f.g, f.b)
+        assert ref.solved
+        plan = ctl.plan_of(f, ref.x)
+        np.testing.assert_allclose(command, plan[0], atol=SOLVER_TOL)  # the step took the QP's optimum
+        if rec.path == "qp":
+            assert np.any(ctl.A @ ref.x > f.b - 1e-6)  # some constraint binds: the fast path was not exact
+        seen.add(rec.path)
+        meas = plant.step(command)
+    assert seen == {"fast", "qp"}
+
+
+def test_daqp_and_clarabel_agree_on_the_paper_preset(campaign, reference, check) -> None:
+    camp = dataclasses.replace(campaign, plant=PERFECT)
+    ctl = MPCController(camp, reference, preset="paper", solver="daqp")
+    start = initial_positions(reference, check)
+    ctl.reset(start)
+    clarabel = DenseQP(ctl.H, ctl.A, "clarabel")
+    plant = Plant.for_campaign(camp, start)
+    meas = plant.measure()
+    for _ in range(1500):
+        f = ctl.formulate(meas)
+        daqp = ctl.qp.solve(f.g, f.b)
+        ref = clarabel.solve(f.g, f.b)
+        assert daqp.solved and ref.solved
+        # the same optimum: equal cost, and for a strongly convex QP two feasible points with
+        # costs within δ of the optimum lie within ½‖x − y‖²_H ≤ 2δ of each other
+        cost = [0.5 * x @ ctl.H @ x + f.g @ x for x in (daqp.x, ref.x)]
+        gap = CLARABEL_TOL * (1 + abs(cost[1]))   # Clarabel stops within this of the optimum
+        assert abs(cost[0] - cost[1]) <= gap
+        d = daqp.x - ref.x
+        assert 0.5 * d @ ctl.H @ d <= 2 * gap
+        meas = plant.step(ctl.step(meas))
+    assert ctl.counts["qp"] > 0
+
+
+def test_eliminated_equals_full_qp_with_equalities(campaign, reference, check) -> None:
+    # the full nine-input QP with the tracking equalities, posed on the same state at every step
+    camp = dataclasses.replace(campaign, plant=PERFECT)
+    elim = MPCController(camp, reference, solver="daqp")
+    full = MPCController(camp, reference, solver="clarabel", eliminate=False)
+    start = initial_positions(reference, check)
+    elim.reset(start)
+    plant = Plant.for_campaign(camp, start)
+    meas = plant.measure()
+    for _ in range(600):
+        full.u_prev, full.du_prev, full.fb = elim.u_prev.copy(), elim.du_prev.copy(), elim.fb.copy()
+        expected = full.step(meas)
+        command = elim.step(meas)
+        np.testing.assert_allclose(command, expected, atol=SOLVER_TOL)
+        meas = plant.step(command)
+    assert elim.counts["qp"] > 0 and full.counts["qp"] == 600
+
+
+def test_every_constraint_holds_at_every_step(campaign, reference, check) -> None:
+    ctl, res = loop(campaign, reference, check, steps=6000)
+    rig = campaign.rig
+    T = rig.period_s
+    cmd = res.log.command
+    assert max(r.violation for r in ctl.records) <= ROW_TOL_M
+    assert res.counts["qp"] > 100 and res.counts["fallback"] == 0
+    for axes, lim in ((XA, rig.beam), (XB, rig.winch), (ZA, rig.slider)):
+        c = cmd[:, list(axes)]
+        assert np.all(c >= lim.travel_min_m - ROW_TOL_M) and np.all(c <= lim.travel_max_m + ROW_TOL_M)
+        assert np.abs(np.diff(c, axis=0)).max() <= lim.speed_max_m_s * T + ROW_TOL_M
+        assert np.abs(np.diff(c, 2, axis=0)).max() <= lim.accel_max_m_s2 * T * T + ROW_TOL_M
+    assert res.log.margins.min() >= 0.0
+    assert res.metrics["negative_margin_samples"] == 0
+
+
+def test_perfect_plant_tracks_below_a_micrometre_with_weights_on_states_1_to_6(campaign, reference, check) -> None:
+    # Table 3's weights on states 1–6, none on 7–11; pure delay, no noise: the tracking alone
+    # (without the balance weights a 10-step horizon cannot open the margins in time, so the
+    # margin rows and the safety layer are off here; the default weights keep them: next tests)
+    q = np.array(campaign.controller.q_diag)
+    q[6:] = 0.0
+    _, res = loop(campaign, reference, check, plant=PERFECT, q_diag=q, hard_margins=False, safety_layer=False)
+    worst = max(v["max"] for v in res.metrics["tracking_error_mm"].values())
+    assert worst < 1e-3  # mm
+    assert res.counts["fallback"] == 0
+
+
+def test_paper_preset_tracks_within_the_feed_forward_error_on_a_perfect_plant(campaign, reference, check) -> None:
+    # the paper's own tracking problem (its full QP, weights on states 1–6, no margin rows, no
+    # safety layer): the error stays below that of the bare feed-forward u_P = xc + τ ẋc through
+    # a pure delay, ½ τ² max|ẍc|
+    q = np.array(campaign.controller.q_diag)
+    q[6:] = 0.0
+    _, res = loop(campaign, reference, check, plant=PERFECT, preset="paper", q_diag=q, hard_margins=False,
+                  safety_layer=False)
+    accel = np.abs(np.diff(reference.velocity[:, :, [0, 2]], axis=0) / reference.period_s).max()
+    bound_mm = 0.5 * reference.delay_s**2 * accel * 1e3
+    worst = max(v["max"] for v in res.metrics["tracking_error_mm"].values())
+    assert worst < bound_mm
+    assert res.counts["fallback"] == 0
+
+
+def test_default_plant_meets_the_tracking_target(campaign, reference, check) -> None:
+    _, res = loop(campaign, reference, check)
+    m = res.metrics
+    assert all(v["max"] <= 1.0 for v in m["tracking_error_mm"].values())
+    assert m["negative_margin_samples"] == 0 and m["solver"]["fallbacks"] == 0
+
+
+def test_paper_preset_trades_tracking_and_says_so(campaign, reference, check) -> None:
+    from mpc.outputs import report_markdown, traded
+
+    _, res = loop(campaign, reference, check, steps=12000, preset="paper")
+    assert traded(res.metrics)  # x errors of tens of mm where balance pulls
+    assert "Tracking was traded" in report_markdown(res, "FEASIBLE")
+
+
+def test_forced_solver_failure_falls_back_and_is_counted(campaign, reference, check) -> None:
+    camp = dataclasses.replace(campaign, plant=PERFECT)
+    ctl = MPCController(camp, reference)
+    ctl.solver_fault = lambda t: 1.0 <= t < 1.5
+    start = initial_positions(reference, check)
+    ctl.reset(start)
+    res = run(camp, reference, ctl, Plant.for_campaign(camp, start), check.bounds.f31, check.bounds.f53, steps=300)
+    assert res.counts["failures"] == 50 and res.counts["fallback"] == 50
+    assert res.log.path[100:150] == ["fallback"] * 50 and res.log.status[120] == "InjectedFailure"
+    assert np.all(np.isfinite(res.log.command))
+    assert res.metrics["solver"]["fallbacks"] == 50
+    assert np.abs(res.log.error_x[-50:]).max() < 1e-5  # back on track after the window
+
+
+def test_avoidance_reference_is_held_safe(campaign) -> None:
+    # unit 3 passes 0.6 m left of unit 1 (avoidable with 0.7 m travel; zero offsets would collide)
+    t, pos, vel = synthetic(*_crossing(0.6))
+    ref = Reference(t_s=t, q=np.zeros((len(t), 7)), base=np.zeros((len(t), 3)), position=pos, velocity=vel,
+                    period_s=0.01, delay_s=0.01, mode="synthetic")
+    chk = check_feasibility(t, pos, vel, campaign.rig)
+    assert chk.feasible and chk.point.zero_offset_margins_m.min() < -0.5
+    _, res = loop(campaign, ref, chk)
+    assert res.metrics["negative_margin_samples"] == 0 and res.log.margins.min() > 0
+    assert res.log.states[:, 0].max() > 0.5  # unit 1's winch moved out of the way
+
+
+def test_infeasible_reference_is_reported_not_hidden(campaign) -> None:
+    t, pos, vel = synthetic(*_crossing(0.9))
+    ref = Reference(t_s=t, q=np.zeros((len(t), 7)), base=np.zeros((len(t), 3)), position=pos, velocity=vel,
+                    period_s=0.01, delay_s=0.01, mode="synthetic")
+    chk = check_feasibility(t, pos, vel, campaign.rig)
+    _, res = loop(campaign, ref, chk)
+    s = res.metrics["solver"]
+    # the collision cannot be avoided while tracking: it is counted, never hidden
+    assert s["relaxed_margin_steps"] > 0
+    assert res.metrics["negative_margin_samples"] > 0 and s["unsafe_commands"] > 0
+    rig = campaign.rig
+    assert np.all(np.isfinite(res.log.command))
+    xb = res.log.command[:, list(XB)]
+    assert np.all(np.abs(xb) <= rig.slider_travel_m + 1e-9)
+
+
+def test_safety_layer_corrects_a_colliding_command(campaign, reference) -> None:
+    from mpc.controller import StepRecord
+
+    ctl = MPCController(campaign, reference)
+    k = 2000
+    j = k + ctl.delay_steps
+    ctl.f31[j], ctl.f53[j] = 1.0, 0.0   # unit 3 level with unit 1 …
+    X = np.array([0.0, 0.9995, 2.0])     # … and 0.5 mm short of G to its right
+    command = np.zeros(9)
+    command[list(XA)], command[list(ZA)] = X, [0.0, 0.0, 3.0]
+    ctl.u_prev = command.copy()
+    ctl.du_prev = np.zeros(9)
+    ctl.du_prev[XB[0]] = 0.5e-3          # winch 1 already moving out at 0.05 m/s
+    assert safety_margins(X, np.zeros(3), 1.0, 0.0).min() < 0
+    rec = StepRecord()
+    out = ctl._safety(command, k, rec)
+    assert rec.corrected and not rec.unsafe and ctl.counts["safety_corrections"] == 1
+    np.testing.assert_allclose(out[list(XA)] + out[list(XB)], X, atol=1e-15)  # units stay on the reference
+    assert safety_margins(out[list(XA)], out[list(XB)], 1.0, 0.0).min() >= -1e-15
+    # a correction beyond what the winch can reach in one period is applied as far as it can go, and flagged
+    deep = command.copy()
+    deep[XA[1]] = 0.9
+    rec = StepRecord()
+    out = ctl._safety(deep, k, rec)
+    assert rec.corrected and rec.unsafe and ctl.counts["unsafe"] == 1
+    assert out[XB[0]] - ctl.u_prev[XB[0]] <= ctl.du_prev[XB[0]] + ctl.ddu_max[XB[0]] + 1e-15
+
+
+def test_tracking_gain_stability_bound() -> None:
+    assert tracking_gain_is_stable(0.5, 1) and tracking_gain_is_stable(0.99, 1)
+    assert not tracking_gain_is_stable(1.0, 2)  # z³ − z² + 1 has a root outside the unit circle
+    assert tracking_gain_is_stable(0.3, 3)
+
+
+def test_measurement_state_uses_the_reference_f(campaign, reference) -> None:
+    ctl = MPCController(campaign, reference)
+    p = np.arange(9, dtype=float) / 10
+    x = ctl.state(p, 10)
+    xa = p[list(XA)]
+    b = boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], campaign.rig)
+    assert x[9] == pytest.approx((2 * xa[1] - xa[0] - xa[2]) - (b.f31[10] - b.f53[10]))
+    assert Measurement(0.0, p).positions_m is p

@@ -1,0 +1,103 @@
+"""Model identities of the state-extended model, derived independently of its matrices."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.signal import cont2discrete
+
+from mpc.model import (
+    C_MARGIN,
+    NU,
+    NX,
+    build_prediction,
+    continuous_matrices,
+    controllability_ranks,
+    discretize,
+    reference_disturbance,
+)
+
+TAU = 0.01
+T = 0.01
+MATRIX_TOL = 1e-12
+"""Two computations of the same matrix agree to rounding [-]."""
+
+
+def states_from_positions(p: np.ndarray, f31: float = 0.0, f53: float = 0.0) -> np.ndarray:
+    """The 11 states from delayed axis positions p = [xa1, xb1, za1, xa3, …] by their definitions."""
+    xa, xb, za = p[[0, 3, 6]], p[[1, 4, 7]], p[[2, 5, 8]]
+    s10 = (2 * xa[1] - xa[0] - xa[2]) - (f31 - f53)
+    return np.array([xa[0] + xb[0], za[0], xa[1] + xb[1], za[1], xa[2] + xb[2], za[2], *xb, s10, s10 + 2 * xb[1]])
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_a_and_b_match_the_state_definitions_through_pade(seed: int) -> None:
+    # d/dt p(t − τ) = (u − p(t − τ)) / τ for every axis; the states are fixed functions of p
+    rng = np.random.default_rng(seed)
+    p, u = rng.uniform(-2, 2, 9), rng.uniform(-2, 2, 9)
+    A, B = continuous_matrices(TAU)
+    p_rate = (u - p) / TAU
+    h = 1e-6
+    numeric = (states_from_positions(p + h * p_rate) - states_from_positions(p - h * p_rate)) / (2 * h)
+    np.testing.assert_allclose(A @ states_from_positions(p) + B @ u, numeric, atol=1e-6)
+
+
+def test_f_rows_1_to_9_vanish_along_the_reference(reference) -> None:
+    A, B = continuous_matrices(reference.delay_s)
+    F = reference.x_P @ A.T + reference.u_P @ B.T - reference.xd_P
+    assert np.abs(F[:, :9]).max() <= 1e-9
+    v = reference.velocity[:, :, 0]
+    np.testing.assert_allclose(F[:, 9], 2 * v[:, 1] - v[:, 0] - v[:, 2], atol=1e-9)
+    np.testing.assert_allclose(F[:, 10], F[:, 9], atol=1e-12)
+    w = reference_disturbance(reference.xd_P, np.zeros(reference.samples), np.zeros(reference.samples))
+    np.testing.assert_allclose(w, F, atol=1e-9)
+
+
+def test_controllability_rank_is_nine_not_the_papers_eleven() -> None:
+    ranks = controllability_ranks(TAU)
+    assert ranks == {"extended": 9, "extended_states": 11, "original": 6, "original_states": 6}
+
+
+def test_zoh_against_scipy_cont2discrete() -> None:
+    A, B = continuous_matrices(TAU)
+    Ad, Bd, Gamma = discretize(A, B, T)
+    ref_Ad, ref_Bd, *_ = cont2discrete((A, B, np.eye(NX), np.zeros((NX, NU))), T, method="zoh")
+    np.testing.assert_allclose(Ad, ref_Ad, atol=MATRIX_TOL)
+    np.testing.assert_allclose(Bd, ref_Bd, atol=MATRIX_TOL)
+    _, ref_Gamma, *_ = cont2discrete((A, np.eye(NX), np.eye(NX), np.zeros((NX, NX))), T, method="zoh")
+    np.testing.assert_allclose(Gamma, ref_Gamma, atol=MATRIX_TOL)
+    assert Ad[0, 0] == pytest.approx(np.exp(-T / TAU))
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), horizon=st.integers(1, 12))
+def test_stacked_prediction_equals_stepping_the_delta_u_model(seed: int, horizon: int) -> None:
+    rng = np.random.default_rng(seed)
+    m = build_prediction(TAU, T, horizon)
+    lam = rng.normal(size=NX + NU)
+    dU = rng.normal(size=(horizon, NU))
+    d = rng.normal(size=(horizon, NX))
+    Y = m.V @ lam + m.W @ dU.ravel() + m.Z @ d.ravel()
+    x = lam[:NX].copy()
+    u = lam[NX:].copy()
+    for j in range(horizon):
+        u = u + dU[j]                       # ũ_k = ũ_{k−1} + Δũ_k
+        x = m.Ad @ x + m.Bd @ u + d[j]      # x̃_{k+1} = Ad x̃ + Bd ũ + d_k
+        np.testing.assert_allclose(Y[NX * j:NX * (j + 1)], x, atol=1e-9)
+    # the paper's Z for a disturbance held at d̃_k is the special case of equal blocks
+    held = np.tile(d[0], horizon)
+    np.testing.assert_allclose(m.Z @ held, m.Z_held @ np.concatenate([d[0], np.zeros(NU)]), atol=1e-9)
+
+
+def test_margin_rows_are_the_margin_definitions() -> None:
+    rng = np.random.default_rng(5)
+    p = rng.uniform(-2, 2, 9)
+    x = states_from_positions(p)
+    xa, xb = p[[0, 3, 6]], p[[1, 4, 7]]
+    expected = [xa[1] - xa[0], xa[2] - xa[1], xa[1] + xb[1] - xa[0], xa[2] - xa[1] - xb[1]]
+    np.testing.assert_allclose(C_MARGIN @ x, expected, atol=MATRIX_TOL)
+    # and states 10, 11 are the margin differences a1 − a2, b1 − b2 (f = 0 here)
+    np.testing.assert_allclose(x[9:], [expected[0] - expected[1], expected[2] - expected[3]], atol=MATRIX_TOL)
