@@ -21,9 +21,10 @@ Per step k (``λ = [x̃_k; ũ_{k−1}]``, ``D`` = the reference disturbance over
 Constraints over the horizon: inputs within travel, input increments within ``speed · T``, their
 changes within ``accel · T²`` (so the drives never saturate on a planned move), braking rows
 (``u + v v_max / a_b`` within travel, ``a_b`` 80 % of the axis's acceleration: an invariant set,
-so no axis runs into a stop it cannot brake for beyond the horizon), and the four margins of the predicted states ≥ ``clearance_m`` (f from the reference),
-lowered to what the reference allows where the reference itself leaves less, and funnelled up
-from the measured margins where the rig starts below the clearance (both reported as relaxed).
+so no axis runs into a stop it cannot brake for beyond the horizon), and the four margins of the
+predicted states ≥ ``clearance_m`` (f from the reference), lowered to what the reference allows
+where the reference itself leaves less, and funnelled up from the measured margins where the rig
+starts below the clearance (both reported as relaxed).
 
 Presets:
 

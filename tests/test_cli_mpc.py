@@ -1,0 +1,78 @@
+"""``gravcomp model`` and ``gravcomp rehearse`` end to end on the default campaign."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from cli import main
+from mpc.outputs import FIGURES, log_columns
+
+
+def test_model_json_is_a_design_review(capsys) -> None:
+    assert main(["model", "--json"]) == 0
+    review = json.loads(capsys.readouterr().out)
+    assert review["controllability_rank"]["extended"] == 9 and review["controllability_rank"]["original"] == 6
+    assert len(review["A"]) == 11 and len(review["B"][0]) == 9 and len(review["disturbance_gain"]) == 11
+    assert review["qp_variables"] == 30  # tracking-priority: the offsets' increments over N = 10
+    eig = [e["abs"] for e in review["closed_loop_eigenvalues"]]
+    # the two output modes (states 10-11) stay at 1; every other mode is strictly stable
+    assert sorted(eig)[-2:] == pytest.approx([1.0, 1.0], abs=1e-9) and sorted(eig)[-3] < 1.0
+
+
+def test_model_readable_summary(capsys) -> None:
+    assert main(["model", "--preset", "paper"]) == 0
+    out = capsys.readouterr().out
+    assert "controllability rank: extended 9 of 11" in out and "90 variables" in out
+
+
+@pytest.fixture(scope="module")
+def rehearsal(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rehearse")
+    code = main(["rehearse", "-o", str(out)])
+    return code, out
+
+
+def test_rehearse_default_campaign_meets_its_targets(rehearsal) -> None:
+    code, out = rehearsal
+    assert code == 0
+    metrics = json.loads((out / "mpc" / "metrics.json").read_text())
+    assert metrics["steps"] == 33_201 and metrics["preset"] == "tracking-priority"
+    assert set(metrics["tracking_error_mm"]) == {"xc1", "xc3", "xc5", "zc1", "zc3", "zc5"}
+    assert all(v["max"] <= 1.0 for v in metrics["tracking_error_mm"].values())
+    assert metrics["negative_margin_samples"] == 0 and metrics["tracking_traded"] is False
+    assert set(metrics["states_mm"]) == {"s7", "s8", "s9", "s10", "s11"}
+    assert set(metrics["solver"]) >= {"fast_path_share", "qp_solves", "failures", "fallbacks", "safety_corrections"}
+    assert set(metrics["step_time_ms"]) == {"p50", "p99", "max"}
+    assert metrics["feasibility"]["feasible"] is True
+
+
+def test_rehearse_log_and_figures(rehearsal) -> None:
+    _, out = rehearsal
+    with open(out / "mpc" / "log.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == log_columns() and len(rows) == 33_202
+    assert {r[-3] for r in rows[1:]} <= {"fast", "qp", "fallback"}
+    metrics = json.loads((out / "mpc" / "metrics.json").read_text())
+    # the metrics are the log's: recompute the worst margin from the CSV
+    a1 = min(float(r[rows[0].index("a1_m")]) for r in rows[1:])
+    assert a1 * 1e3 == pytest.approx(metrics["min_margin_mm"]["a1"], abs=1e-6)
+    for name in FIGURES:
+        assert (out / "mpc" / name).read_bytes()[:4] == b"\x89PNG"
+    assert (out / "check" / "report.json").is_file()
+    report = (out / "mpc" / "report.md").read_text()
+    assert "Feasibility check: FEASIBLE" in report and "| xc1 |" in report
+
+
+def test_rehearse_refuses_a_bad_campaign_and_writes_nothing(campaign_copy: Path, tmp_path: Path, capsys) -> None:
+    from tests.conftest import replace_in
+
+    replace_in(campaign_copy, 'preset = "tracking-priority"', 'preset = "fastest"')
+    out = tmp_path / "out"
+    assert main(["rehearse", str(campaign_copy), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "controller.preset" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
