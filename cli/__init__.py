@@ -25,6 +25,15 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"gravcomp: error: command line: {message}\n")
 
 
+def _campaign_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("campaign", nargs="?", type=Path, help="campaign TOML (default: the embedded Table 2 campaign)")
+
+
+def _retime_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--retime", choices=("keyframes", "toppra"),
+                   help="timing mode (default: the campaign's timing.mode)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``gravcomp`` argument parser with all its subcommands."""
     parser = _Parser(prog="gravcomp", description="Ground-test toolkit for a multi-point "
@@ -33,29 +42,24 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     ref = sub.add_parser("reference", help="keyframes → suspension-interface reference CSV")
-    ref.add_argument("campaign", nargs="?", type=Path,
-                     help="campaign TOML (default: the embedded Table 2 campaign)")
+    _campaign_arg(ref)
     ref.add_argument("-o", "--output", type=Path, default=Path("gravcomp-out/reference.csv"),
                      help="reference CSV to write (default: %(default)s); a .meta.json goes beside it")
-    ref.add_argument("--retime", choices=("keyframes", "toppra"),
-                     help="timing mode (default: the campaign's timing.mode)")
+    _retime_arg(ref)
     ref.set_defaults(func=_cmd_reference)
 
     chk = sub.add_parser("check", help="can the rig follow the reference without its mechanisms colliding?")
-    chk.add_argument("campaign", nargs="?", type=Path,
-                     help="campaign TOML (default: the embedded Table 2 campaign)")
+    _campaign_arg(chk)
     chk.add_argument("--reference", type=Path, help="a reference CSV (from gravcomp reference) to check "
                      "instead of computing one; needs --campaign")
     chk.add_argument("--campaign", dest="campaign_opt", type=Path, help="the campaign of --reference")
     chk.add_argument("-o", "--output", type=Path, default=Path("gravcomp-out/check"),
                      help="directory for report.md, report.json and figures (default: %(default)s)")
-    chk.add_argument("--retime", choices=("keyframes", "toppra"),
-                     help="timing mode (default: the campaign's timing.mode)")
+    _retime_arg(chk)
     chk.set_defaults(func=_cmd_check)
 
     plc = sub.add_parser("place", help="search the arm's mount pose (yaw, x, z) for the largest worst margin")
-    plc.add_argument("campaign", nargs="?", type=Path,
-                     help="campaign TOML (default: the embedded Table 2 campaign)")
+    _campaign_arg(plc)
     plc.add_argument("--yaw-steps", type=int, default=360, help="yaw angles over a full turn (default: %(default)s)")
     plc.add_argument("--grid", type=int, default=5, help="x and z positions per axis (default: %(default)s)")
     plc.add_argument("--span-m", type=float, default=1.0,
@@ -66,21 +70,18 @@ def build_parser() -> argparse.ArgumentParser:
     plc.set_defaults(func=_cmd_place)
 
     mdl = sub.add_parser("model", help="design review of the state-extended model and the MPC")
-    mdl.add_argument("campaign", nargs="?", type=Path,
-                     help="campaign TOML (default: the embedded Table 2 campaign)")
+    _campaign_arg(mdl)
     mdl.add_argument("--json", action="store_true", help="print JSON (default: a readable summary)")
     mdl.add_argument("--preset", choices=("tracking-priority", "paper"), help="default: the campaign's")
     mdl.set_defaults(func=_cmd_model)
 
     reh = sub.add_parser("rehearse", help="closed-loop rehearsal of the whole campaign")
-    reh.add_argument("campaign", nargs="?", type=Path,
-                     help="campaign TOML (default: the embedded Table 2 campaign)")
+    _campaign_arg(reh)
     reh.add_argument("-o", "--output", type=Path, default=Path("gravcomp-out"),
                      help="output directory; the MPC writes into DIR/mpc/, the check into DIR/check/ "
                      "(default: %(default)s)")
     reh.add_argument("--preset", choices=("tracking-priority", "paper"), help="default: the campaign's")
-    reh.add_argument("--retime", choices=("keyframes", "toppra"),
-                     help="timing mode (default: the campaign's timing.mode)")
+    _retime_arg(reh)
     reh.set_defaults(func=_cmd_rehearse)
     return parser
 

@@ -32,7 +32,7 @@ from mpc.controller import XA, XB, ZA
 from mpc.rehearsal import Rehearsal
 from pipeline.campaign import UNITS
 from pipeline.collision import MARGINS
-from pipeline.files import AtomicBatch
+from pipeline.files import write_outputs
 
 TRACKING_TRADE_MM = 1.0
 """A max tracking error above this means tracking was traded for something else [mm]."""
@@ -155,20 +155,9 @@ def _figures(result: Rehearsal) -> dict:
 
 def write_rehearsal(result: Rehearsal, out_dir: Path, feasibility: dict) -> dict:
     """Write ``metrics.json``, ``log.csv``, ``report.md`` and the figures into ``out_dir``."""
-    import matplotlib.pyplot as plt
-
     metrics = dict(result.metrics)
     metrics["feasibility"] = {"feasible": feasibility["feasible"], "min_margin_m": feasibility["min_margin_m"]}
     metrics["tracking_traded"] = bool(traded(metrics))
-    figs = _figures(result)
-    try:
-        with AtomicBatch() as batch:
-            json.dump(metrics, batch.open(out_dir / "metrics.json"), indent=2)
-            batch.open(out_dir / "log.csv").write(log_csv(result))
-            batch.open(out_dir / "report.md").write(report_markdown(result, feasibility["verdict"]))
-            for name, fig in figs.items():
-                fig.savefig(batch.open(out_dir / name, "wb"), format="png", dpi=100)
-    finally:
-        for fig in figs.values():
-            plt.close(fig)
+    write_outputs(out_dir, {"metrics.json": json.dumps(metrics, indent=2) + "\n", "log.csv": log_csv(result),
+                            "report.md": report_markdown(result, feasibility["verdict"])}, _figures(result), dpi=100)
     return metrics

@@ -33,7 +33,7 @@ import numpy as np
 from pipeline.campaign import UNITS, Campaign
 from pipeline.collision import MARGINS
 from pipeline.feasibility import AXIS_NAMES, Feasibility, Window
-from pipeline.files import AtomicBatch, sha256_file
+from pipeline.files import sha256_file, write_outputs
 
 SCHEMA = "gravcomp.feasibility/1"
 FIGURES = ("margins.png", "topview.png", "boundaries.png", "schedule.png")
@@ -237,17 +237,7 @@ def _figures(result: Feasibility) -> dict[str, object]:
 
 def write_report(result: Feasibility, campaign: Campaign, out_dir: Path, reference_path: Path | None = None) -> dict:
     """Write ``report.md``, ``report.json`` and the figures into ``out_dir``, all or nothing."""
-    import matplotlib.pyplot as plt
-
     data = report_dict(result, campaign, reference_path)
-    figs = _figures(result)
-    try:
-        with AtomicBatch() as batch:
-            json.dump(data, batch.open(out_dir / "report.json"), indent=2)
-            batch.open(out_dir / "report.md").write(report_markdown(data))
-            for name, fig in figs.items():
-                fig.savefig(batch.open(out_dir / name, "wb"), format="png", dpi=110)
-    finally:
-        for fig in figs.values():
-            plt.close(fig)
+    write_outputs(out_dir, {"report.json": json.dumps(data, indent=2) + "\n", "report.md": report_markdown(data)},
+                  _figures(result), dpi=110)
     return data

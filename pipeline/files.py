@@ -89,3 +89,19 @@ class AtomicBatch:
                 with contextlib.suppress(OSError):
                     os.unlink(tmp)
         self._pending.clear()
+
+
+def write_outputs(out_dir: Path, texts: dict[str, str], figures: dict[str, object], dpi: int = 100) -> None:
+    """Write text files and matplotlib figures (as PNG) into ``out_dir``, all or none; the
+    figures are closed afterwards either way."""
+    import matplotlib.pyplot as plt
+
+    try:
+        with AtomicBatch() as batch:
+            for name, text in texts.items():
+                batch.open(out_dir / name).write(text)
+            for name, fig in figures.items():
+                fig.savefig(batch.open(out_dir / name, "wb"), format="png", dpi=dpi)
+    finally:
+        for fig in figures.values():
+            plt.close(fig)
