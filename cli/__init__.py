@@ -81,6 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="output directory; the MPC writes into DIR/mpc/, the check into DIR/check/ "
                      "(default: %(default)s)")
     reh.add_argument("--preset", choices=("tracking-priority", "paper"), help="default: the campaign's")
+    reh.add_argument("--controllers", default="mpc,pid,reactive",
+                     help="comma-separated, of mpc, pid, reactive (default: %(default)s)")
+    reh.add_argument("--animate", action="store_true", help="also write topview.gif (the first controller)")
     _retime_arg(reh)
     reh.set_defaults(func=_cmd_rehearse)
     return parser
@@ -238,46 +241,70 @@ def _cmd_model(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+CONTROLLERS = ("mpc", "pid", "reactive")
+
+
 def _cmd_rehearse(args: argparse.Namespace) -> int:
     from cli.progress import Progress
+    from mpc.comparison import animate, write_comparison
     from mpc.controller import MPCController
     from mpc.outputs import write_rehearsal
+    from mpc.pid import PIDController
     from mpc.plant import Plant
+    from mpc.reactive import ReactiveController
     from mpc.rehearsal import initial_positions, run
+    from pipeline.errors import InputError
     from pipeline.feasibility import check_feasibility
     from pipeline.feasibility_report import verdict_line, write_report
     from pipeline.reference import build_reference
 
+    names = [n.strip() for n in args.controllers.split(",") if n.strip()]
+    unknown = [n for n in names if n not in CONTROLLERS]
+    if not names or unknown or len(set(names)) != len(names):
+        raise InputError("command line", "--controllers", f"distinct names from {', '.join(CONTROLLERS)}, "
+                         f"got {args.controllers!r}")
     campaign = _load_campaign(args.campaign)
-    _prepare_output_dir(args.output / "mpc" / "metrics.json")
-    _prepare_output_dir(args.output / "check" / "report.json")
+    for name in [*names, "check"]:
+        _prepare_output_dir(args.output / name / "metrics.json")
     reference = build_reference(campaign, args.retime)
     check = check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig)
     check_data = write_report(check, campaign, args.output / "check")
     verdict = verdict_line(check_data)
     print(f"check: {verdict}")
-    controller = MPCController(campaign, reference, preset=args.preset)
     start = initial_positions(reference, check)
-    controller.reset(start)
-    plant = Plant.for_campaign(campaign, start)
-    bar = Progress("rehearse")
-    try:
-        result = run(campaign, reference, controller, plant, check.bounds.f31, check.bounds.f53, progress=bar)
-    finally:
-        bar.close()
-    metrics = write_rehearsal(result, args.output / "mpc", {**check_data, "verdict": verdict})
-    print(summarise_rehearsal(metrics, args.output / "mpc"))
+    make = {"mpc": lambda: MPCController(campaign, reference, preset=args.preset),
+            "pid": lambda: PIDController(campaign, reference),
+            "reactive": lambda: ReactiveController(campaign, reference)}
+    results, metrics = {}, {}
+    for name in names:
+        controller = make[name]()
+        controller.reset(start)
+        plant = Plant.for_campaign(campaign, start)
+        bar = Progress(f"rehearse {name}")
+        try:
+            results[name] = run(campaign, reference, controller, plant, check.bounds.f31, check.bounds.f53,
+                                name=name, progress=bar)
+        finally:
+            bar.close()
+        metrics[name] = write_rehearsal(results[name], args.output / name, {**check_data, "verdict": verdict})
+        print(summarise_rehearsal(metrics[name], args.output / name, name))
+    write_comparison(results, metrics, args.output, verdict, {n: args.output / n for n in names})
+    print(f"comparison: {args.output / 'comparison.md'}, {args.output / 'report.html'}")
+    if args.animate:
+        frames = animate(results[names[0]], check.bounds.f31, check.bounds.f53, args.output / "topview.gif")
+        print(f"animation: {args.output / 'topview.gif'} ({frames} frames)")
     return EXIT_OK
 
 
-def summarise_rehearsal(metrics: dict, out_dir: Path) -> str:
+def summarise_rehearsal(metrics: dict, out_dir: Path, name: str = "mpc") -> str:
     """One line: steps, wall time, worst tracking errors, worst margin, solver use."""
     err = metrics["tracking_error_mm"]
     ex = max(err[k]["max"] for k in ("xc1", "xc3", "xc5"))
     ez = max(err[k]["max"] for k in ("zc1", "zc3", "zc5"))
     s = metrics["solver"]
-    traded = " TRACKING TRADED (see report.md);" if metrics["tracking_traded"] else ""
-    return (f"rehearsal ({metrics['preset']}): {metrics['steps']} steps in {metrics['wall_time_s']:.1f} s;{traded} "
+    traded = " TRACKING ABOVE 1 MM (see report.md);" if metrics["tracking_traded"] else ""
+    return (f"rehearsal {name} ({metrics['preset']}): {metrics['steps']} steps in "
+            f"{metrics['wall_time_s']:.1f} s;{traded} "
             f"max tracking error x {ex:.4f} mm, z {ez:.4f} mm; min margin "
             f"{min(metrics['min_margin_mm'].values()):.1f} mm, {metrics['negative_margin_samples']} negative samples; "
             f"fast path {100 * s['fast_path_share']:.0f} %, {s['fallbacks']} fallbacks, "

@@ -42,20 +42,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mpc.interface import XA, XB, ZA, AxisArrays, Measurement, StepRecord, new_counts
 from mpc.model import C_MARGIN, NU, NX, Prediction, build_prediction, reference_disturbance
 from mpc.qp import DenseQP
+from mpc.safety import SafetyLayer
 from pipeline.campaign import Campaign
 from pipeline.collision import boundaries
 from pipeline.errors import InputError
 from pipeline.feasibility import pointwise
 from pipeline.reference import Reference
-
-XA = (0, 3, 6)
-"""Input indices of the beams (units 1, 3, 5)."""
-XB = (1, 4, 7)
-"""Input indices of the winch offsets."""
-ZA = (2, 5, 8)
-"""Input indices of the sliders."""
 
 FAST_PATH_TOL = 1e-9
 """A constraint row counts as satisfied by the unconstrained minimiser within this [m]."""
@@ -74,44 +69,6 @@ BRAKE_ACCEL_SHARE = 0.8
 the reference's own acceleration."""
 
 PATHS = ("fast", "qp", "fallback")
-
-
-@dataclass(frozen=True)
-class Measurement:
-    """What the rig reports at one sample.
-
-    Attributes:
-        t_s: sample time [s].
-        positions_m: (9,) measured axis positions ``[xa1, xb1, za1, xa3, xb3, za3, xa5, xb5, za5]``
-            [m], beams and sliders in frame A, winches along their sliders.
-    """
-
-    t_s: float
-    positions_m: np.ndarray
-
-
-@dataclass
-class StepRecord:
-    """How one controller step went (the rehearsal logs it).
-
-    ``path``: fast, qp or fallback; ``status``: solver status (``unconstrained`` on the fast path);
-    ``violation``: largest excess of a QP row at the solution [m] (≤ the solver's tolerance);
-    ``iterations``; ``solve_ms``: QP time [ms]; ``step_ms``: whole step [ms]; ``corrected``: the
-    safety layer changed the command; ``unsafe``: not even the corrected command keeps every
-    margin ≥ 0; ``relaxed``: the margin target was lowered because the reference allows less;
-    ``margins_dropped``: no plan kept the margins, the QP ran without its margin rows.
-    """
-
-    path: str = "fast"
-    status: str = "unconstrained"
-    violation: float = 0.0
-    iterations: int = 0
-    solve_ms: float = 0.0
-    step_ms: float = 0.0
-    corrected: bool = False
-    unsafe: bool = False
-    relaxed: bool = False
-    margins_dropped: bool = False
 
 
 @dataclass(frozen=True)
@@ -189,8 +146,8 @@ class MPCController:
         self._prepare_reference(reference, rig, settings.clearance_m)
         self._prepare_qp(Q, R)
         self.records: list[StepRecord] = []
-        self.counts = {"fast": 0, "qp": 0, "fallback": 0, "failures": 0, "safety_corrections": 0,
-                       "unsafe": 0, "relaxed": 0, "margins_dropped": 0}
+        self.counts = new_counts()
+        self.safety = SafetyLayer(rig, self.f31, self.f53, self.delay_steps)
         self.reset(self.u_P[0])
 
     # ------------------------------------------------------------------ set-up
@@ -222,19 +179,11 @@ class MPCController:
         self.clearance = np.repeat(target[:, None], 4, axis=1)
         steps = np.arange(1, self.N + 1) * self.T
         self._recovery = 0.25 * rig.winch.accel_max_m_s2 * steps**2
-        lim = {XA: rig.beam, XB: rig.winch, ZA: rig.slider}
-        self.u_min = np.zeros(NU)
-        self.u_max = np.zeros(NU)
-        self.du_max = np.zeros(NU)
-        self.ddu_max = np.zeros(NU)
-        for axes, ax in lim.items():
-            self.u_min[list(axes)] = ax.travel_min_m
-            self.u_max[list(axes)] = ax.travel_max_m
-            self.du_max[list(axes)] = ax.speed_max_m_s * self.T
-            self.ddu_max[list(axes)] = ax.accel_max_m_s2 * self.T**2
-        self.brake_gain = np.zeros(NU)   # v_max / (a_b T) [-]
-        for axes, ax in lim.items():
-            self.brake_gain[list(axes)] = ax.speed_max_m_s / (BRAKE_ACCEL_SHARE * ax.accel_max_m_s2 * self.T)
+        lim = AxisArrays.of(rig)
+        self.u_min, self.u_max = lim.lower, lim.upper
+        self.du_max = lim.speed * self.T
+        self.ddu_max = lim.accel * self.T**2
+        self.brake_gain = lim.speed / (BRAKE_ACCEL_SHARE * lim.accel * self.T)   # v_max / (a_b T) [-]
         # second differences of u_P over the horizon (the i = 0 row uses the last command's step)
         self.ddu_P = np.vstack([np.zeros((1, NU)), np.diff(self.du_P, axis=0)])
 
@@ -447,7 +396,9 @@ class MPCController:
             command = np.clip(self.u_prev + np.clip(step, -self.du_max, self.du_max), self.u_min, self.u_max)
         self.counts[rec.path] += 1
         if self.safety_layer:
-            command = self._safety(command, k, rec)
+            command = self.safety.correct(command, k, self.u_prev, self.du_prev, rec)
+            self.counts["safety_corrections"] += rec.corrected
+            self.counts["unsafe"] += rec.unsafe
         self.plan = plan
         self.du_prev = command - self.u_prev
         self.u_prev = command
@@ -481,42 +432,3 @@ class MPCController:
         """``z* = −H⁻¹ g``, through the precomputed gains."""
         z = self.K_lam @ lam + self.K_D @ D
         return z + self.K_c @ c_vals if c_vals is not None else z
-
-    def _safety(self, command: np.ndarray, k: int, rec: StepRecord) -> np.ndarray:
-        """Correct a command whose margins would be negative when it takes effect."""
-        j = min(k + self.delay_steps, len(self.f31) - 1)
-        xa, xb = command[list(XA)], command[list(XB)]
-        X = xa + xb
-        d31 = X[1] - X[0] - self.f31[j]
-        d53 = X[2] - X[1] - self.f53[j]
-        m = safety_margins(xa, xb, self.f31[j], self.f53[j])
-        if m.min() >= 0.0:
-            return command
-        rec.corrected = True
-        self.counts["safety_corrections"] += 1
-        B = self.rig.slider_travel_m
-        new = xb.copy()
-        new[0] = max(new[0], -d31 + max(new[1], 0.0))
-        new[2] = min(new[2], d53 + min(new[1], 0.0))
-        if new[0] > B or new[2] < -B:  # centre unit 3 and use the full travel of 1 and 5
-            new[1] = 0.0
-            new[0] = min(max(xb[0], -d31), B)
-            new[2] = max(min(xb[2], d53), -B)
-        # no faster than the winches can move from where they are heading
-        prev = self.u_prev[list(XB)]
-        step = np.clip(new - prev, self.du_prev[list(XB)] - self.ddu_max[list(XB)],
-                       self.du_prev[list(XB)] + self.ddu_max[list(XB)])
-        new = prev + np.clip(step, -self.du_max[list(XB)], self.du_max[list(XB)])
-        out = command.copy()
-        out[list(XB)] = new
-        out[list(XA)] = X - new
-        if safety_margins(out[list(XA)], new, self.f31[j], self.f53[j]).min() < 0.0:
-            rec.unsafe = True
-            self.counts["unsafe"] += 1
-        return out
-
-
-def safety_margins(xa: np.ndarray, xb: np.ndarray, f31: float, f53: float) -> np.ndarray:
-    """(4,) ``[a1, a2, b1, b2]`` of one set of beam x (3,) and winch offsets (3,) [m]."""
-    return np.array([xa[1] - xa[0] - f31, xa[2] - xa[1] - f53,
-                     xa[1] + xb[1] - xa[0] - f31, xa[2] - xa[1] - xb[1] - f53])

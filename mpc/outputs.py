@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mpc.controller import XA, XB, ZA
+from mpc.interface import XA, XB, ZA
 from mpc.rehearsal import Rehearsal
 from pipeline.campaign import UNITS
 from pipeline.collision import MARGINS
@@ -78,9 +78,12 @@ def report_markdown(result: Rehearsal, feasibility_line: str) -> str:
     trade = traded(m)
     if trade:
         worst = max(trade, key=lambda k: m["tracking_error_mm"][k]["max"])
+        why = ("This preset gives up tracking for balance where the balanced state needs it; gravity "
+               "compensation needs tracking." if m["preset"] in ("tracking-priority", "paper") else
+               "This controller tracks each axis on its own; where its winches move out of the way, the "
+               "beams must mirror them and reach their limits.")
         lines += [f"**Tracking was traded:** the max error exceeds {TRACKING_TRADE_MM} mm on {', '.join(trade)} "
-                  f"(worst {worst}: {m['tracking_error_mm'][worst]['max']:.1f} mm). This preset gives up tracking "
-                  f"for balance where the balanced state needs it; gravity compensation needs tracking.", ""]
+                  f"(worst {worst}: {m['tracking_error_mm'][worst]['max']:.1f} mm). {why}", ""]
     lines += [f"{m['steps']} steps in {m['wall_time_s']:.1f} s; controller step p50 {m['step_time_ms']['p50']:.3f} ms, "
               f"p99 {m['step_time_ms']['p99']:.3f} ms, max {m['step_time_ms']['max']:.3f} ms.", "",
               "## Tracking error (paper Table 4 layout)", "", "| trajectory | max [mm] | std [mm] |", "|---|---|---|"]

@@ -19,33 +19,11 @@ With every imperfection off the plant is a pure delay.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from mpc.controller import XA, XB, ZA, Measurement
+from mpc.interface import AxisArrays, Measurement
 from pipeline.campaign import Campaign, PlantSettings, Rig
-
-
-@dataclass(frozen=True)
-class AxisArrays:
-    """Per-axis limits in input order (9,): travel, speed, acceleration."""
-
-    lower: np.ndarray
-    upper: np.ndarray
-    speed: np.ndarray
-    accel: np.ndarray
-
-    @classmethod
-    def of(cls, rig: Rig) -> AxisArrays:
-        arr = {k: np.zeros(9) for k in ("lower", "upper", "speed", "accel")}
-        for axes, lim in ((XA, rig.beam), (XB, rig.winch), (ZA, rig.slider)):
-            idx = list(axes)
-            arr["lower"][idx] = lim.travel_min_m
-            arr["upper"][idx] = lim.travel_max_m
-            arr["speed"][idx] = lim.speed_max_m_s
-            arr["accel"][idx] = lim.accel_max_m_s2
-        return cls(**arr)
 
 
 class Plant:

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mpc.controller import XA, XB, ZA, MPCController
+from mpc.interface import XA, XB, ZA, Controller
 from mpc.plant import Plant
 from pipeline.campaign import UNITS, Campaign
 from pipeline.collision import MARGINS, margins
@@ -88,10 +88,11 @@ def state_log(position: np.ndarray, f31: np.ndarray, f53: np.ndarray) -> tuple[n
     return np.column_stack([xb, s10, s11]), m
 
 
-def run(campaign: Campaign, reference: Reference, controller: MPCController, plant: Plant,
+def run(campaign: Campaign, reference: Reference, controller: Controller, plant: Plant,
         f31: np.ndarray, f53: np.ndarray, name: str = "mpc",
         progress: Callable[[int, int], None] | None = None, steps: int | None = None) -> Rehearsal:
-    """Run the closed loop over the reference (or its first ``steps`` samples)."""
+    """Run the closed loop over the reference (or its first ``steps`` samples); any controller
+    with ``step(measurement) -> command`` (:class:`mpc.interface.Controller`)."""
     K = reference.samples if steps is None else min(steps, reference.samples)
     command = np.zeros((K, 9))
     position = np.zeros((K, 9))

@@ -206,6 +206,8 @@ class ControllerSettings:
             (active set, warm-started) or ``clarabel`` (interior point).
         tracking_gain: integral gain of the tracking feedback of ``tracking-priority`` [1/period];
             checked for stability against the delay.
+        reactive_threshold_m, reactive_hysteresis_m: the reactive baseline moves its offsets when a
+            margin falls below the threshold and backs off above threshold + hysteresis [m].
     """
 
     horizon_steps: int = 10
@@ -215,6 +217,8 @@ class ControllerSettings:
     clearance_m: float = 0.02
     solver: str = "daqp"
     tracking_gain: float = 0.5
+    reactive_threshold_m: float = 0.1
+    reactive_hysteresis_m: float = 0.05
 
     def __post_init__(self) -> None:
         _require(self.horizon_steps >= 1, "horizon_steps", "an integer ≥ 1")
@@ -222,6 +226,8 @@ class ControllerSettings:
         _require(self.solver in QP_SOLVERS, "solver", f"one of {QP_SOLVERS}, got {self.solver!r}")
         _require(self.clearance_m >= 0, "clearance_m", "a clearance ≥ 0 [m]")
         _require(0 < self.tracking_gain <= 1, "tracking_gain", "a gain in (0, 1] [per period]")
+        _require(self.reactive_threshold_m > 0, "reactive_threshold_m", "a positive threshold [m]")
+        _require(self.reactive_hysteresis_m >= 0, "reactive_hysteresis_m", "a hysteresis ≥ 0 [m]")
         _require(len(self.q_diag) == N_STATES and all(w >= 0 for w in self.q_diag),
                  "q_diag", f"{N_STATES} non-negative weights")
         _require(len(self.r_diag) == N_INPUTS and all(w > 0 for w in self.r_diag),
@@ -485,7 +491,9 @@ def load_campaign(path: str | Path) -> Campaign:
                         preset=k.string("preset", cdef.preset),
                         clearance_m=k.number("clearance_m", cdef.clearance_m),
                         solver=k.string("solver", cdef.solver),
-                        tracking_gain=k.number("tracking_gain", cdef.tracking_gain))
+                        tracking_gain=k.number("tracking_gain", cdef.tracking_gain),
+                        reactive_threshold_m=k.number("reactive_threshold_m", cdef.reactive_threshold_m),
+                        reactive_hysteresis_m=k.number("reactive_hysteresis_m", cdef.reactive_hysteresis_m))
     k.done()
 
     pl = root.table("plant", {})

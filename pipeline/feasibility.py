@@ -40,7 +40,7 @@ import scipy.sparse as sp
 from pipeline.campaign import UNITS, AxisLimits, Rig
 from pipeline.collision import Boundaries, boundaries, margins
 from pipeline.errors import SolverError
-from pipeline.qp import solve_qp
+from pipeline.qp import QPSolution, solve_qp
 
 SCHEDULE_CLEARANCE_M = 1e-6
 """The schedule keeps each margin at least this far above zero, so that the solver's tolerance
@@ -305,6 +305,8 @@ def _assemble(fams: list[_Family], masks: list[np.ndarray], free: tuple[int, ...
             soft_rows.append((fi, ks, r0))
         r0 += m
     nvar = len(free) * n
+    if not rows:
+        return sp.csc_matrix((0, nvar)), np.zeros(0), []
     A = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r0, nvar))
     b = np.concatenate(rhs)
     if soft_rows:
@@ -348,7 +350,11 @@ def _generate(fams: list[_Family], free: tuple[int, ...], n: int, rig: Rig, elas
         ns = A.shape[1] - P0.shape[0]
         P = sp.block_diag([P0, sp.csc_matrix((ns, ns))], format="csc") if ns else P0
         q = np.concatenate([np.zeros(P0.shape[0]), np.full(ns, ELASTIC_PENALTY)])
-        sol = solve_qp(P, q, A, b)
+        if A.shape[0] == 0:  # nothing can bind: the smallest offsets are none at all
+            sol = QPSolution(x=np.zeros(P.shape[0]), z=np.zeros(0), status="Solved", iterations=0,
+                             solve_time_s=0.0, objective=0.0)
+        else:
+            sol = solve_qp(P, q, A, b)
         iterations += sol.iterations
         solve_time += sol.solve_time_s
         xb = _extract(sol.x, free, n)

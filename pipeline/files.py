@@ -64,19 +64,25 @@ class AtomicBatch:
     def __enter__(self) -> AtomicBatch:
         return self
 
-    def open(self, path: str | Path, mode: str = "w") -> IO:
+    def open(self, path: str | Path, mode: str = "w", suffix: str = ".tmp") -> IO:
         dest = Path(path)
         directory = dest.parent if str(dest.parent) else Path(".")
         if not directory.is_dir():
             raise InputError(dest, "", f"output directory {directory} does not exist")
         try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=directory)
+            fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=suffix, dir=directory)
             os.chmod(tmp, 0o666 & ~_umask())
         except OSError as exc:
             raise InputError(dest, "", f"cannot write to directory {directory} ({exc.strerror})") from exc
         fh = os.fdopen(fd, mode, newline="" if "b" not in mode else None)
         self._pending.append((tmp, dest, fh))
         return fh
+
+    def path(self, path: str | Path) -> Path:
+        """A temporary file's path beside ``path`` (same extension), for writers that want a name."""
+        fh = self.open(path, "wb", suffix=".tmp" + Path(path).suffix)
+        fh.close()
+        return Path(self._pending[-1][0])
 
     def __exit__(self, exc_type, exc, tb) -> None:
         for _, _, fh in self._pending:

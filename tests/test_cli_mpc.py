@@ -32,7 +32,7 @@ def test_model_readable_summary(capsys) -> None:
 @pytest.fixture(scope="module")
 def rehearsal(tmp_path_factory):
     out = tmp_path_factory.mktemp("rehearse")
-    code = main(["rehearse", "-o", str(out)])
+    code = main(["rehearse", "-o", str(out)])   # mpc, pid and reactive
     return code, out
 
 
@@ -76,3 +76,23 @@ def test_rehearse_refuses_a_bad_campaign_and_writes_nothing(campaign_copy: Path,
     err = capsys.readouterr().err
     assert "controller.preset" in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_rehearse_compares_the_three_controllers(rehearsal) -> None:
+    _, out = rehearsal
+    table = json.loads((out / "comparison.json").read_text())
+    assert list(table) == ["mpc", "pid", "reactive"]
+    for name in table:
+        assert table[name] == json.loads((out / name / "metrics.json").read_text())
+        assert (out / name / "log.csv").is_file()
+        assert table[name]["negative_margin_samples"] == 0   # the baselines keep the safety layer
+    # the paper's expectation, checked on this campaign: the MPC tracks better than both
+    for other in ("pid", "reactive"):
+        for traj, v in table["mpc"]["tracking_error_mm"].items():
+            assert v["max"] < table[other]["tracking_error_mm"][traj]["max"], (other, traj)
+    assert (out / "report.html").stat().st_size > 0 and "The MPC beats pid" in (out / "comparison.md").read_text()
+
+
+def test_rehearse_bad_controllers_option(tmp_path: Path, capsys) -> None:
+    assert main(["rehearse", "--controllers", "mpc,lqr", "-o", str(tmp_path / "o")]) == 2
+    assert "--controllers" in capsys.readouterr().err and not (tmp_path / "o").exists()

@@ -8,10 +8,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from mpc.controller import XA, XB, ZA, Measurement, MPCController, safety_margins, tracking_gain_is_stable
+from mpc.controller import MPCController, tracking_gain_is_stable
+from mpc.interface import XA, XB, ZA, Measurement, StepRecord
 from mpc.plant import Plant
 from mpc.qp import CLARABEL_TOL, DenseQP
 from mpc.rehearsal import initial_positions, run
+from mpc.safety import safety_margins
 from pipeline.campaign import PlantSettings
 from pipeline.collision import boundaries
 from pipeline.feasibility import check_feasibility
@@ -207,8 +209,6 @@ def test_infeasible_reference_is_reported_not_hidden(campaign) -> None:
 
 
 def test_safety_layer_corrects_a_colliding_command(campaign, reference) -> None:
-    from mpc.controller import StepRecord
-
     ctl = MPCController(campaign, reference)
     k = 2000
     j = k + ctl.delay_steps
@@ -221,16 +221,16 @@ def test_safety_layer_corrects_a_colliding_command(campaign, reference) -> None:
     ctl.du_prev[XB[0]] = 0.5e-3          # winch 1 already moving out at 0.05 m/s
     assert safety_margins(X, np.zeros(3), 1.0, 0.0).min() < 0
     rec = StepRecord()
-    out = ctl._safety(command, k, rec)
-    assert rec.corrected and not rec.unsafe and ctl.counts["safety_corrections"] == 1
+    out = ctl.safety.correct(command, k, ctl.u_prev, ctl.du_prev, rec)
+    assert rec.corrected and not rec.unsafe
     np.testing.assert_allclose(out[list(XA)] + out[list(XB)], X, atol=1e-15)  # units stay on the reference
     assert safety_margins(out[list(XA)], out[list(XB)], 1.0, 0.0).min() >= -1e-15
     # a correction beyond what the winch can reach in one period is applied as far as it can go, and flagged
     deep = command.copy()
     deep[XA[1]] = 0.9
     rec = StepRecord()
-    out = ctl._safety(deep, k, rec)
-    assert rec.corrected and rec.unsafe and ctl.counts["unsafe"] == 1
+    out = ctl.safety.correct(deep, k, ctl.u_prev, ctl.du_prev, rec)
+    assert rec.corrected and rec.unsafe
     assert out[XB[0]] - ctl.u_prev[XB[0]] <= ctl.du_prev[XB[0]] + ctl.ddu_max[XB[0]] + 1e-15
 
 

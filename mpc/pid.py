@@ -1,0 +1,168 @@
+"""The paper's comparison controller (§4.3.1): per-axis PID tracking through the same plant.
+
+Each of the nine axes follows its own reference: the beams the interfaces' x with the winch
+offsets held at zero, the sliders the interfaces' z, the winches zero. Per axis
+
+    u_k = u_ff,k + Kp e_k + I_k − Kd (y_k − y_{k−1}) / T,     I_{k+1} = I_k + Ki T e_k
+
+with ``e = r − y`` on the measurement ``y``, the velocity feed-forward ``u_ff = r + τ ṙ`` (the
+reference's ``u_P``), derivative on the measurement (no kick on reference steps) and anti-windup by
+back-calculation (where the command sent differs from the PID's — clipped by the axis's speed or
+acceleration, or moved by the safety layer — the integral takes up the difference instead of
+integrating further). The
+paper's safety layer stays active, with its look-ahead (:mod:`mpc.safety`), so the PID run
+cannot collide; its corrections are counted.
+
+Tuning (:func:`tune`) is the SIMC rule (Skogestad 2003) for a first-order-plus-dead-time axis
+``e^{−θs} / (τ₁ s + 1)`` with θ the campaign's delay and τ₁ the plant's servo lag, tight closed-loop
+time constant τ_c = θ: ``Kp = τ₁ / (τ_c + θ)``, ``Ti = min(τ₁, 4 (τ_c + θ))``, ``Ki = Kp / Ti`` — for
+τ₁ → 0 the limit ``Kp = 0``, ``Ki = 1 / (τ_c + θ)`` (integral action on a pure delay). SIMC gives no
+derivative for a first-order axis (``Kd = 0``); the term is there for campaigns that set one.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from mpc.interface import XA, XB, ZA, AxisArrays, Measurement, StepRecord, new_counts
+from mpc.safety import SafetyLayer
+from pipeline.campaign import Campaign
+from pipeline.collision import boundaries
+from pipeline.reference import Reference
+
+WINDUP_TOL_M = 1e-9
+"""A sent command further than this from the PID's own stops the integral from winding up [m]."""
+
+BACK_OFF_SPEED_SHARE = 0.5
+"""Offsets the safety layer moved return to zero at this share of the winch speed [-]."""
+
+
+@dataclass(frozen=True)
+class PIDGains:
+    """Gains of one axis: ``kp`` [-], ``ki`` [1/s], ``kd`` [s]."""
+
+    kp: float
+    ki: float
+    kd: float = 0.0
+
+
+def tune(delay_s: float, servo_lag_s: float) -> PIDGains:
+    """SIMC PI(D) gains for a first-order-plus-dead-time axis (see the module docstring)."""
+    theta = delay_s
+    tau_c = theta
+    if servo_lag_s <= 0.0:
+        return PIDGains(kp=0.0, ki=1.0 / (tau_c + theta))
+    kp = servo_lag_s / (tau_c + theta)
+    ti = min(servo_lag_s, 4.0 * (tau_c + theta))
+    return PIDGains(kp=kp, ki=kp / ti)
+
+
+class PIDController:
+    """Per-axis PID with velocity feed-forward and the safety layer.
+
+    The controlled variables are the units' global x (``xa + xb``, commanded through the beam) and
+    the sliders' z; the winch offsets are commanded directly (:meth:`offsets` — zero here).
+
+    Args:
+        campaign, reference. gains: override of the tuned gains. feed_forward: use ``u_P`` (True)
+        or the bare reference (False, for tests of the loop).
+    """
+
+    preset = "pid"
+    solver_name = "none"
+
+    def __init__(self, campaign: Campaign, reference: Reference, gains: PIDGains | None = None,
+                 feed_forward: bool = True) -> None:
+        rig = campaign.rig
+        self.T = rig.period_s
+        self.gains = gains or tune(rig.delay_s, campaign.plant.servo_lag_s)
+        self.K = reference.samples
+        self.r = np.zeros((self.K, 6))                 # [X1, Z1, X3, Z3, X5, Z5]
+        self.r[:, 0::2] = reference.position[:, :, 0]
+        self.r[:, 1::2] = reference.position[:, :, 2]
+        self.u_ff = reference.u_P[:, [0, 2, 3, 5, 6, 8]] if feed_forward else self.r.copy()
+        lim = AxisArrays.of(rig)
+        self.u_min, self.u_max = lim.lower, lim.upper
+        self.du_max, self.ddu_max = lim.speed * self.T, lim.accel * self.T**2
+        bounds = boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], rig)
+        self.safety = SafetyLayer(rig, bounds.f31, bounds.f53, rig.delay_steps, reference.position[:, :, 0],
+                                  clearance_m=campaign.controller.clearance_m)
+        self.records: list[StepRecord] = []
+        self.counts = new_counts()
+        start = np.zeros(9)
+        start[list(XA)], start[list(ZA)] = self.u_ff[0, 0::2], self.u_ff[0, 1::2]
+        self.reset(start)
+
+    def reset(self, command: np.ndarray) -> None:
+        self.u_prev = np.asarray(command, dtype=float).copy()
+        self.du_prev = np.zeros(9)
+        self.integral = np.zeros(6)
+        self.cv_prev: np.ndarray | None = None
+
+    def _limit(self, u: np.ndarray) -> np.ndarray:
+        step = np.clip(u - self.u_prev, self.du_prev - self.ddu_max, self.du_prev + self.ddu_max)
+        return np.clip(self.u_prev + np.clip(step, -self.du_max, self.du_max), self.u_min, self.u_max)
+
+    def _offset_step(self, xb: np.ndarray, X: np.ndarray) -> np.ndarray:
+        """Move the offsets toward ``xb`` (3,) only as fast as both the winch and its beam allow,
+        the beam carrying ``X − xb`` (speed per period, acceleration per period²)."""
+        a, b = list(XA), list(XB)
+        prev, dprev = self.u_prev[b], self.du_prev[b]
+        dX = X - (self.u_prev[a] + prev)
+        dxa_prev = self.du_prev[a]
+        lo = np.maximum.reduce([-self.du_max[b], dX - self.du_max[a], dprev - self.ddu_max[b],
+                                dX - dxa_prev - self.ddu_max[a]])
+        hi = np.minimum.reduce([self.du_max[b], dX + self.du_max[a], dprev + self.ddu_max[b],
+                                dX - dxa_prev + self.ddu_max[a]])
+        return prev + np.clip(xb - prev, lo, np.maximum(lo, hi))
+
+    def offsets(self, k: int, X_command: np.ndarray) -> np.ndarray:
+        """(3,) winch offset commands [m]: zero; where the safety layer has moved them, they return
+        to zero at :data:`BACK_OFF_SPEED_SHARE` of the winch speed."""
+        xb = self.u_prev[list(XB)]
+        rate = BACK_OFF_SPEED_SHARE * self.du_max[XB[0]]
+        return xb - np.clip(xb, -rate, rate)
+
+    def step(self, measurement: Measurement) -> np.ndarray:
+        """One control period: the command (9,) [m]."""
+        start = time.perf_counter()
+        k = min(round(measurement.t_s / self.T), self.K - 1)
+        rec = StepRecord(path=self.preset, status=self.preset)
+        y = np.asarray(measurement.positions_m, dtype=float)
+        cv = np.empty(6)
+        cv[0::2] = y[list(XA)] + y[list(XB)]
+        cv[1::2] = y[list(ZA)]
+        e = self.r[k] - cv
+        dcv = np.zeros(6) if self.cv_prev is None else (cv - self.cv_prev) / self.T
+        self.cv_prev = cv
+        g = self.gains
+        out6 = self.u_ff[k] + g.kp * e + self.integral - g.kd * dcv
+        xb = self.offsets(k, out6[0::2])
+        # the safety layer's look-ahead floors, applied here so that the offsets never fight it
+        low1, high5 = self.safety.floors(k)
+        xb[0], xb[2] = max(xb[0], min(low1, self.u_max[XB[0]])), min(xb[2], max(high5, self.u_min[XB[2]]))
+        xb = self._offset_step(xb, out6[0::2])
+        command = np.empty(9)
+        command[list(XB)] = xb
+        command[list(XA)] = out6[0::2] - xb
+        command[list(ZA)] = out6[1::2]
+        command = self.safety.correct(command, k, self.u_prev, self.du_prev, rec)
+        command = self._limit(command)
+        # anti-windup by back-calculation: where what was sent differs from the PID's own command,
+        # the integral takes up the difference instead of integrating the error further
+        sent = np.empty(6)
+        sent[0::2] = command[list(XA)] + command[list(XB)]
+        sent[1::2] = command[list(ZA)]
+        gap = sent - out6
+        self.integral = self.integral + np.where(np.abs(gap) > WINDUP_TOL_M, gap, g.ki * self.T * e)
+        self.counts[self.preset] = self.counts.get(self.preset, 0) + 1
+        self.counts["safety_corrections"] += rec.corrected
+        self.counts["unsafe"] += rec.unsafe
+        self.du_prev = command - self.u_prev
+        self.u_prev = command
+        rec.step_ms = 1e3 * (time.perf_counter() - start)
+        self.records.append(rec)
+        return command

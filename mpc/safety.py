@@ -1,0 +1,100 @@
+"""The independent safety layer (seed paper §4.3.4): no command leaves a controller that would
+make a margin negative when it takes effect.
+
+A command is checked at the sample it takes effect (k + delay), against f of the reference there,
+and — because a winch needs time to get out of the way — against the reference's own needs over
+the next :data:`LOOK_AHEAD_S` too: winch 1 is kept at least where it can still reach, at 80 % of
+its acceleration, every offset the pair 31 will need (``xb1 ≥ −d31`` with ``d31 = xc3 − xc1 − f31``),
+winch 5 likewise for the pair 53. If a margin would be negative or a winch is behind its floor,
+the offsets are moved — unit 1's out to the left, unit 5's out to the right, unit 3 centred if
+that is not enough — with each unit's global x unchanged (tracking is not touched) and no faster
+than the winches can move from where they are heading (speed and acceleration per period). A
+command that even so cannot be made safe is flagged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mpc.interface import XA, XB, StepRecord
+from pipeline.campaign import Rig
+
+
+def safety_margins(xa: np.ndarray, xb: np.ndarray, f31: float, f53: float) -> np.ndarray:
+    """(4,) ``[a1, a2, b1, b2]`` of one set of beam x (3,) and winch offsets (3,) [m]."""
+    return np.array([xa[1] - xa[0] - f31, xa[2] - xa[1] - f53,
+                     xa[1] + xb[1] - xa[0] - f31, xa[2] - xa[1] - xb[1] - f53])
+
+
+LOOK_AHEAD_S = 1.0
+"""How far ahead the safety layer looks at the reference's needs [s] (≥ the winches' stopping
+time v_max / a)."""
+
+REACH_ACCEL_SHARE = 0.8
+"""Share of a winch's acceleration the look-ahead counts on to reach a later need [-]."""
+
+
+class SafetyLayer:
+    """Args: rig; f31, f53: (K,) boundaries of the reference [m]; delay_steps: τ / T;
+    xc: (K, 3) the units' reference x [m] (for the look-ahead; None: check k + delay only);
+    clearance_m: what the look-ahead floors keep the margins above [m]."""
+
+    def __init__(self, rig: Rig, f31: np.ndarray, f53: np.ndarray, delay_steps: int,
+                 xc: np.ndarray | None = None, clearance_m: float = 0.0) -> None:
+        self.travel = rig.slider_travel_m
+        self.f31, self.f53 = f31, f53
+        self.delay_steps = delay_steps
+        self.du_max = rig.winch.speed_max_m_s * rig.period_s
+        self.ddu_max = rig.winch.accel_max_m_s2 * rig.period_s**2
+        self.need1 = self.need5 = None
+        if xc is not None:
+            K = len(xc)
+            f31, f53 = np.asarray(f31)[:K], np.asarray(f53)[:K]
+            # xb1 ≥ need1 keeps a1, b1 ≥ clearance (xb3 = 0); xb5 ≤ need5 keeps a2, b2 ≥ clearance
+            self.need1 = -(xc[:, 1] - xc[:, 0] - f31) + clearance_m
+            self.need5 = xc[:, 2] - xc[:, 1] - f53 - clearance_m
+            L = int(np.ceil(LOOK_AHEAD_S / rig.period_s))
+            t = np.arange(L + 1) * rig.period_s
+            a = REACH_ACCEL_SHARE * rig.winch.accel_max_m_s2
+            v = rig.winch.speed_max_m_s
+            self.reach = np.where(t <= v / a, 0.5 * a * t**2, v * t - v * v / (2 * a))
+
+    def floors(self, k: int) -> tuple[float, float]:
+        """The least xb1 and the largest xb5 [m] from which the next second's needs stay reachable."""
+        if self.need1 is None:
+            return -np.inf, np.inf
+        j0 = min(k + self.delay_steps, len(self.need1) - 1)
+        j1 = min(j0 + len(self.reach), len(self.need1))
+        reach = self.reach[: j1 - j0]
+        return float(np.max(self.need1[j0:j1] - reach)), float(np.min(self.need5[j0:j1] + reach))
+
+    def correct(self, command: np.ndarray, k: int, u_prev: np.ndarray, du_prev: np.ndarray,
+                rec: StepRecord) -> np.ndarray:
+        """The command (9,), corrected if needed; ``rec.corrected`` / ``rec.unsafe`` say what happened."""
+        j = min(k + self.delay_steps, len(self.f31) - 1)
+        f31, f53 = self.f31[j], self.f53[j]
+        xa, xb = command[list(XA)], command[list(XB)]
+        low1, high5 = self.floors(k)
+        B = self.travel
+        low1, high5 = min(low1, B), max(high5, -B)
+        if safety_margins(xa, xb, f31, f53).min() >= 0.0 and xb[0] >= low1 and xb[2] <= high5:
+            return command
+        rec.corrected = True
+        X = xa + xb
+        d31 = X[1] - X[0] - f31
+        d53 = X[2] - X[1] - f53
+        new = xb.copy()
+        new[0] = max(new[0], -d31 + max(new[1], 0.0), low1)
+        new[2] = min(new[2], d53 + min(new[1], 0.0), high5)
+        if new[0] > B or new[2] < -B:  # centre unit 3 and use the full travel of 1 and 5
+            new[1] = 0.0
+            new[0] = min(max(xb[0], -d31), B)
+            new[2] = max(min(xb[2], d53), -B)
+        prev, dprev = u_prev[list(XB)], du_prev[list(XB)]
+        step = np.clip(new - prev, dprev - self.ddu_max, dprev + self.ddu_max)
+        new = prev + np.clip(step, -self.du_max, self.du_max)
+        out = command.copy()
+        out[list(XB)] = new
+        out[list(XA)] = X - new
+        rec.unsafe = bool(safety_margins(out[list(XA)], new, f31, f53).min() < 0.0)
+        return out
