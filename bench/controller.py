@@ -61,7 +61,7 @@ def main() -> None:
           f"(target >= 10x); fast+clarabel / fast+daqp: {walls['fast+clarabel'] / walls['fast+daqp']:.1f}x")
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        code = gravcomp(["rehearse", "-o", str(Path(tmp))])
+        code = gravcomp(["rehearse", "-o", str(Path(tmp)), "--controllers", "mpc"])
         wall = time.perf_counter() - t0
     print(f"gravcomp rehearse (reference, check, loop, outputs): {wall:.1f} s, exit {code} (target <= 30 s)")
 
