@@ -113,10 +113,27 @@ def _load_campaign(path: Path | None):
     return load_campaign(path if path is not None else default_campaign_path())
 
 
-def _prepare_output_dir(path: Path) -> None:
-    """Create the directory that will hold ``path``; an unwritable place is bad input."""
+def _check_output_dir(path: Path) -> None:
+    """Fail early, before any work, if the directory that will hold ``path`` cannot be made or
+    written: its nearest existing ancestor must be a writable directory. Nothing is created."""
+    import os
+
     from pipeline.errors import InputError
 
+    ancestor = path.parent if str(path.parent) else Path(".")
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise InputError(path, "", f"cannot create its directory: {ancestor} is not a directory")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise InputError(path, "", f"cannot write in {ancestor} (permission denied)")
+
+
+def _prepare_output_dir(path: Path) -> None:
+    """Create the directory that will hold ``path`` (just before writing)."""
+    from pipeline.errors import InputError
+
+    _check_output_dir(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -128,12 +145,13 @@ def _cmd_reference(args: argparse.Namespace) -> int:
     from pipeline.reference import build_reference, reference_meta, write_reference
 
     campaign = _load_campaign(args.campaign)
-    _prepare_output_dir(args.output)
+    _check_output_dir(args.output)
     bar = Progress("reference")
     try:
         reference = build_reference(campaign, args.retime, progress=bar)
     finally:
         bar.close()
+    _prepare_output_dir(args.output)
     write_reference(reference, args.output, reference_meta(reference, campaign))
     print(summarise_reference(reference, args.output))
     return EXIT_OK
@@ -181,8 +199,9 @@ def _cmd_check(args: argparse.Namespace) -> int:
             reference = build_reference(campaign, args.retime, progress=bar)
         finally:
             bar.close()
-    _prepare_output_dir(args.output / "report.json")
+    _check_output_dir(args.output / "report.json")
     result = check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig)
+    _prepare_output_dir(args.output / "report.json")
     data = write_report(result, campaign, args.output, args.reference)
     print(verdict_line(data))
     print(f"report: {args.output / 'report.md'}")
@@ -265,19 +284,22 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
                          f"got {args.controllers!r}")
     campaign = _load_campaign(args.campaign)
     for name in [*names, "check"]:
-        _prepare_output_dir(args.output / name / "metrics.json")
+        _check_output_dir(args.output / name / "metrics.json")
     reference = build_reference(campaign, args.retime)
     check = check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig)
+    make = {"mpc": lambda: MPCController(campaign, reference, preset=args.preset),
+            "pid": lambda: PIDController(campaign, reference),
+            "reactive": lambda: ReactiveController(campaign, reference)}
+    controllers = {name: make[name]() for name in names}   # every setting checked before any output
+    for name in [*names, "check"]:
+        _prepare_output_dir(args.output / name / "metrics.json")
     check_data = write_report(check, campaign, args.output / "check")
     verdict = verdict_line(check_data)
     print(f"check: {verdict}")
     start = initial_positions(reference, check)
-    make = {"mpc": lambda: MPCController(campaign, reference, preset=args.preset),
-            "pid": lambda: PIDController(campaign, reference),
-            "reactive": lambda: ReactiveController(campaign, reference)}
     results, metrics = {}, {}
     for name in names:
-        controller = make[name]()
+        controller = controllers[name]
         controller.reset(start)
         plant = Plant.for_campaign(campaign, start)
         bar = Progress(f"rehearse {name}")

@@ -14,8 +14,14 @@ operational frame at ``offset_m`` in its URDF link.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from xml.etree import ElementTree
 
 import numpy as np
 import pinocchio as pin
@@ -40,6 +46,45 @@ class InterfaceStates:
 
     position: np.ndarray
     velocity: np.ndarray
+
+
+@contextlib.contextmanager
+def _native_stderr_captured() -> Iterator[list[str]]:
+    """Capture what native code (urdfdom) writes to file descriptor 2 while the block runs."""
+    lines: list[str] = []
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            lines += [ln.strip() for ln in tmp.read().decode(errors="replace").splitlines() if ln.strip()]
+
+
+def _parse_urdf(path: Path, root: pin.JointModel) -> pin.Model:
+    """Pinocchio model of a URDF under the root joint; a file that is not one is bad input.
+
+    The XML is checked first (line and column of the first error); urdfdom's own messages, which
+    it prints on the process's stderr, are captured and become part of our one-line error.
+    """
+    try:
+        ElementTree.parse(path)
+    except FileNotFoundError:
+        raise InputError(path, "", "URDF file does not exist") from None
+    except ElementTree.ParseError as exc:
+        line, col = exc.position
+        raise InputError(path, f"line {line}, column {col}", f"well-formed XML ({exc})") from None
+    with _native_stderr_captured() as native:
+        try:
+            return pin.buildModelFromUrdf(str(path), root)
+        except (ValueError, RuntimeError) as exc:
+            error = exc
+    detail = "; ".join(native[:2]) or str(error)
+    raise InputError(path, "", f"a URDF that Pinocchio can parse ({detail})")
 
 
 def _joint_kind(joint: pin.JointModel) -> str | None:
@@ -78,10 +123,7 @@ class ArmModel:
         root.addJoint(pin.JointModelPX(), pin.SE3(np.eye(3), np.array([0.0, mount.y_m, 0.0])))
         root.addJoint(pin.JointModelPZ())
         root.addJoint(pin.JointModelRY())
-        try:
-            full = pin.buildModelFromUrdf(str(self.urdf_path), root)
-        except (ValueError, RuntimeError) as exc:
-            raise InputError(self.urdf_path, "", f"not a URDF that Pinocchio can parse ({exc})") from None
+        full = _parse_urdf(self.urdf_path, root)
 
         candidates = [j for j in range(2, full.njoints) if full.joints[j].nq > 0]
         if joints:
