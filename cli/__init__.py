@@ -84,6 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
     reh.add_argument("--controllers", default="mpc,pid,reactive",
                      help="comma-separated, of mpc, pid, reactive (default: %(default)s)")
     reh.add_argument("--animate", action="store_true", help="also write topview.gif (the first controller)")
+    reh.add_argument("--fault", action="append", default=[], metavar="NAME[@START_S[:END_S]]",
+                     help="inject a fault (repeatable): dropout, noise-burst, stuck-axis, delay-mismatch, "
+                     "slow-axis, solver-fail, reference-jump; also [[faults]] in the campaign")
     _retime_arg(reh)
     reh.set_defaults(func=_cmd_rehearse)
     return parser
@@ -267,11 +270,13 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     from cli.progress import Progress
     from mpc.comparison import animate, write_comparison
     from mpc.controller import MPCController
+    from mpc.faults import jumped_reference
     from mpc.outputs import write_rehearsal
     from mpc.pid import PIDController
     from mpc.plant import Plant
     from mpc.reactive import ReactiveController
     from mpc.rehearsal import initial_positions, run
+    from pipeline.campaign import parse_fault
     from pipeline.errors import InputError
     from pipeline.feasibility import check_feasibility
     from pipeline.feasibility_report import verdict_line, write_report
@@ -282,10 +287,12 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     if not names or unknown or len(set(names)) != len(names):
         raise InputError("command line", "--controllers", f"distinct names from {', '.join(CONTROLLERS)}, "
                          f"got {args.controllers!r}")
+    faults_given = [parse_fault(spec) for spec in args.fault]
     campaign = _load_campaign(args.campaign)
+    faults = (*campaign.faults, *faults_given)
     for name in [*names, "check"]:
         _check_output_dir(args.output / name / "metrics.json")
-    reference = build_reference(campaign, args.retime)
+    reference = jumped_reference(build_reference(campaign, args.retime), faults)
     check = check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig)
     make = {"mpc": lambda: MPCController(campaign, reference, preset=args.preset),
             "pid": lambda: PIDController(campaign, reference),
@@ -305,11 +312,18 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
         bar = Progress(f"rehearse {name}")
         try:
             results[name] = run(campaign, reference, controller, plant, check.bounds.f31, check.bounds.f53,
-                                name=name, progress=bar)
+                                name=name, progress=bar, faults=faults)
         finally:
             bar.close()
         metrics[name] = write_rehearsal(results[name], args.output / name, {**check_data, "verdict": verdict})
         print(summarise_rehearsal(metrics[name], args.output / name, name))
+        for f in metrics[name]["faults"]:
+            rec = "not within the run" if f["recovery_time_s"] is None else f"{f['recovery_time_s']:.2f} s"
+            print(f"  fault {f['name']} {f['start_s']:g}-{f['end_s']:g} s: {f['what_happened']}; worst margin "
+                  f"{f['worst_margin_mm']:.1f} mm; error during {f['tracking_error_during_mm']:.3f} mm; recovery {rec}")
+        if metrics[name]["protective_stop"]:
+            stop = metrics[name]["protective_stop"]
+            print(f"  PROTECTIVE STOP at {stop['t_s']:.2f} s: {stop['reason']}")
     write_comparison(results, metrics, args.output, verdict, {n: args.output / n for n in names})
     print(f"comparison: {args.output / 'comparison.md'}, {args.output / 'report.html'}")
     if args.animate:

@@ -30,10 +30,20 @@ class Measurement:
         t_s: sample time [s].
         positions_m: (9,) measured axis positions ``[xa1, xb1, za1, xa3, xb3, za3, xa5, xb5, za5]``
             [m], beams and sliders in frame A, winches along their sliders.
+        valid: (9,) which axes reported this sample (None: all).
     """
 
     t_s: float
     positions_m: np.ndarray
+    valid: np.ndarray | None = None
+
+    def filled(self, estimate: np.ndarray) -> tuple[np.ndarray, bool]:
+        """(9,) positions with the axes that did not report replaced by ``estimate``; and whether
+        any was (a dropout: the controller runs on its estimate and says so)."""
+        positions = np.asarray(self.positions_m, dtype=float)
+        if self.valid is None or bool(np.all(self.valid)):
+            return positions, False
+        return np.where(self.valid, positions, estimate), True
 
 
 @dataclass
@@ -45,7 +55,8 @@ class StepRecord:
     solution [m]; ``iterations``; ``solve_ms``: QP time [ms]; ``step_ms``: whole step [ms];
     ``corrected``: the safety layer changed the command; ``unsafe``: not even the corrected
     command keeps every margin ≥ 0; ``relaxed``: a margin bound was below the clearance;
-    ``margins_dropped``: no plan kept the margins, the QP ran without its margin rows.
+    ``margins_dropped``: no plan kept the margins, the QP ran without its margin rows;
+    ``estimated``: some axes did not report, the controller used its own estimate for them.
     """
 
     path: str = "fast"
@@ -58,6 +69,7 @@ class StepRecord:
     unsafe: bool = False
     relaxed: bool = False
     margins_dropped: bool = False
+    estimated: bool = False
 
 
 @dataclass(frozen=True)
@@ -84,7 +96,23 @@ class AxisArrays:
 def new_counts() -> dict[str, int]:
     """The counters every controller keeps."""
     return {"fast": 0, "qp": 0, "fallback": 0, "failures": 0, "safety_corrections": 0, "unsafe": 0,
-            "relaxed": 0, "margins_dropped": 0}
+            "relaxed": 0, "margins_dropped": 0, "estimated": 0}
+
+
+class CommandHistory:
+    """The last commands sent: the estimate of where an axis is when it does not report is the
+    command issued one delay ago (the plant's nominal response)."""
+
+    def __init__(self, delay_steps: int, command: np.ndarray) -> None:
+        self.delay_steps = delay_steps
+        self.sent = [np.asarray(command, dtype=float).copy()] * max(delay_steps, 1)
+
+    def push(self, command: np.ndarray) -> None:
+        self.sent.append(np.asarray(command, dtype=float).copy())
+        del self.sent[: -max(self.delay_steps, 1)]
+
+    def estimate(self) -> np.ndarray:
+        return self.sent[0]
 
 
 class Controller(Protocol):

@@ -13,6 +13,10 @@
   unsafe_commands, relaxed_margin_steps}``;
 - ``step_time_ms`` → ``{p50, p99, max}`` of the controller step;
 - ``feasibility`` → ``{feasible, min_margin_m}`` of the pre-campaign check;
+- ``faults``: per injected fault ``{name, start_s, end_s, axis, what_happened, worst_margin_mm,
+  negative_margin, tracking_error_during_mm, tracking_error_after_mm, recovery_time_s, fallbacks,
+  estimated, safety_corrections, unsafe}``;
+- ``protective_stop``: null, or ``{t_s, reason, last_safe_state_m}`` when no safe command existed;
 - ``tracking_traded``: true when some unit's max tracking error exceeds
   :data:`TRACKING_TRADE_MM` (the preset gave up tracking for balance).
 
@@ -102,6 +106,18 @@ def report_markdown(result: Rehearsal, feasibility_line: str) -> str:
               f"{s['safety_corrections']} (of which still unsafe {s['unsafe_commands']}), steps with the margin "
               f"target lowered because the reference allows less {s['relaxed_margin_steps']}.", "",
               "Figures: " + ", ".join(f"`{f}`" for f in FIGURES) + "."]
+    stop = m.get("protective_stop")
+    if stop:
+        lines += ["", f"**Protective stop at {stop['t_s']:.2f} s:** {stop['reason']}. The rehearsal ended there; "
+                  f"the last safe state is in `metrics.json`."]
+    if m.get("faults"):
+        lines += ["", "## Faults", "", "| fault | window [s] | what happened | worst margin [mm] | negative | "
+                  "error during [mm] | error after [mm] | recovery [s] |", "|---|---|---|---|---|---|---|---|"]
+        for f in m["faults"]:
+            rec = "—" if f["recovery_time_s"] is None else f"{f['recovery_time_s']:.2f}"
+            lines.append(f"| {f['name']} | {f['start_s']:g}–{f['end_s']:g} | {f['what_happened']} | "
+                         f"{f['worst_margin_mm']:.1f} | {'yes' if f['negative_margin'] else 'no'} | "
+                         f"{f['tracking_error_during_mm']:.3f} | {f['tracking_error_after_mm']:.3f} | {rec} |")
     return "\n".join(lines) + "\n"
 
 

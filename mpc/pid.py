@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mpc.interface import XA, XB, ZA, AxisArrays, Measurement, StepRecord, new_counts
+from mpc.interface import XA, XB, ZA, AxisArrays, CommandHistory, Measurement, StepRecord, new_counts
 from mpc.safety import SafetyLayer
 from pipeline.campaign import Campaign
 from pipeline.collision import boundaries
@@ -101,6 +101,7 @@ class PIDController:
         self.du_prev = np.zeros(9)
         self.integral = np.zeros(6)
         self.cv_prev: np.ndarray | None = None
+        self.history = CommandHistory(self.safety.delay_steps, self.u_prev)
 
     def _limit(self, u: np.ndarray) -> np.ndarray:
         step = np.clip(u - self.u_prev, self.du_prev - self.ddu_max, self.du_prev + self.ddu_max)
@@ -131,7 +132,8 @@ class PIDController:
         start = time.perf_counter()
         k = min(round(measurement.t_s / self.T), self.K - 1)
         rec = StepRecord(path=self.preset, status=self.preset)
-        y = np.asarray(measurement.positions_m, dtype=float)
+        y, rec.estimated = measurement.filled(self.history.estimate())
+        self.counts["estimated"] += rec.estimated
         cv = np.empty(6)
         cv[0::2] = y[list(XA)] + y[list(XB)]
         cv[1::2] = y[list(ZA)]
@@ -163,6 +165,7 @@ class PIDController:
         self.counts["unsafe"] += rec.unsafe
         self.du_prev = command - self.u_prev
         self.u_prev = command
+        self.history.push(command)
         rec.step_ms = 1e3 * (time.perf_counter() - start)
         self.records.append(rec)
         return command

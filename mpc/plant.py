@@ -53,6 +53,15 @@ class Plant:
         self.speed_scale = np.ones(9)               # per-axis fraction of the speed limit (faults)
         self.noise_scale = 1.0                      # multiplies noise_std_m (faults)
 
+    def set_delay_steps(self, steps: int) -> None:
+        """Change the axes' delay (a fault): a longer one holds the oldest command in flight, a
+        shorter one drops the oldest."""
+        steps = max(1, int(steps))
+        while len(self.queue) < steps - 1:
+            self.queue.insert(0, self.queue[0].copy() if self.queue else self.position.copy())
+        del self.queue[: len(self.queue) - (steps - 1)]
+        self.delay_steps = steps
+
     @classmethod
     def for_campaign(cls, campaign: Campaign, initial_m: np.ndarray) -> Plant:
         return cls(campaign.rig, campaign.plant, campaign.plant_delay_s, initial_m)

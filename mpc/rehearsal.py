@@ -14,7 +14,7 @@ import numpy as np
 
 from mpc.interface import XA, XB, ZA, Controller
 from mpc.plant import Plant
-from pipeline.campaign import UNITS, Campaign
+from pipeline.campaign import UNITS, Campaign, Fault
 from pipeline.collision import MARGINS, margins
 from pipeline.feasibility import Feasibility
 from pipeline.reference import Reference
@@ -90,18 +90,38 @@ def state_log(position: np.ndarray, f31: np.ndarray, f53: np.ndarray) -> tuple[n
 
 def run(campaign: Campaign, reference: Reference, controller: Controller, plant: Plant,
         f31: np.ndarray, f53: np.ndarray, name: str = "mpc",
-        progress: Callable[[int, int], None] | None = None, steps: int | None = None) -> Rehearsal:
+        progress: Callable[[int, int], None] | None = None, steps: int | None = None,
+        faults: tuple[Fault, ...] = ()) -> Rehearsal:
     """Run the closed loop over the reference (or its first ``steps`` samples); any controller
-    with ``step(measurement) -> command`` (:class:`mpc.interface.Controller`)."""
+    with ``step(measurement) -> command`` (:class:`mpc.interface.Controller`).
+
+    ``faults`` are injected (:mod:`mpc.faults`). When the controller's safety layer reports that
+    no safe command exists, the rehearsal records a protective stop (time, reason, last safe
+    state) and ends there, rather than drive the rig into a collision.
+    """
+    from mpc.faults import FaultInjector, fault_figures
+
     K = reference.samples if steps is None else min(steps, reference.samples)
     command = np.zeros((K, 9))
     position = np.zeros((K, 9))
+    injector = FaultInjector(faults, plant, controller) if faults else None
     measurement = plant.measure()
     every = max(1, K // 200)
+    stop = None
     start = time.perf_counter()
     for k in range(K):
         position[k] = plant.position
+        if injector is not None:
+            injector.before_step(measurement.t_s)
+            measurement = injector.measurement(measurement)
         command[k] = controller.step(measurement)
+        if controller.records[-1].unsafe:
+            stop = {"t_s": float(reference.t_s[k]), "reason": "no safe command exists: the safety layer could not "
+                    "keep every margin ≥ 0", "last_safe_state_m": dict(zip(AXIS_LABELS, map(float, position[k]),
+                                                                          strict=True))}
+            K = k + 1
+            command, position = command[:K], position[:K]
+            break
         measurement = plant.step(command[k])
         if progress is not None and k % every == 0:
             progress(k, K)
@@ -113,8 +133,11 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
                        path=[r.path for r in records], status=[r.status for r in records],
                        step_ms=np.array([r.step_ms for r in records]))
     counts = dict(controller.counts)
-    return Rehearsal(name=name, preset=controller.preset, log=log,
-                     metrics=metrics(log, wall, controller.preset, counts, controller.solver_name), counts=counts)
+    result = metrics(log, wall, controller.preset, counts, controller.solver_name)
+    worst_error = np.maximum(np.abs(log.error_x).max(axis=1), np.abs(log.error_z).max(axis=1))
+    result["faults"] = [fault_figures(f, log.t_s, worst_error, m, records) for f in faults]
+    result["protective_stop"] = stop
+    return Rehearsal(name=name, preset=controller.preset, log=log, metrics=result, counts=counts)
 
 
 def _max_std(values: np.ndarray) -> dict[str, float]:

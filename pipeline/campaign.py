@@ -261,6 +261,68 @@ class PlantSettings:
         _require(self.noise_std_m >= 0, "noise_std_m", "a standard deviation ≥ 0 [m]")
 
 
+FAULT_NAMES: tuple[str, ...] = ("dropout", "noise-burst", "stuck-axis", "delay-mismatch", "slow-axis",
+                                 "solver-fail", "reference-jump")
+AXIS_NAMES: tuple[str, ...] = tuple(f"{a}{u}" for u in UNITS for a in ("xa", "xb", "za"))
+DEFAULT_FAULT_DURATION_S = 2.0
+"""A fault given with a start and no end lasts this long [s]."""
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A fault injected into a rehearsal (``--fault`` or the campaign's ``[[faults]]``).
+
+    Attributes:
+        name: one of :data:`FAULT_NAMES`.
+        start_s, end_s: the window [s] (``end_s`` > ``start_s``).
+        axis: the axis concerned (``xa1`` … ``za5``) or ``all`` (dropout, stuck-axis, slow-axis).
+        factor: noise-burst: noise multiplier; slow-axis: the remaining share of the speed limit.
+        delay_s: delay-mismatch: the plant's delay during the window [s], whole periods.
+        jump_m: reference-jump: how far unit 3's reference steps in x [m].
+    """
+
+    name: str
+    start_s: float = 0.0
+    end_s: float = DEFAULT_FAULT_DURATION_S
+    axis: str = ""
+    factor: float = 0.0
+    delay_s: float = 0.02
+    jump_m: float = 0.3
+
+    def __post_init__(self) -> None:
+        _require(self.name in FAULT_NAMES, "name", f"one of {', '.join(FAULT_NAMES)}, got {self.name!r}")
+        _require(0 <= self.start_s < self.end_s, "start_s", f"a window with 0 ≤ start < end, got "
+                 f"{self.start_s}..{self.end_s}")
+        _require(self.axis in ("", "all", *AXIS_NAMES), "axis", f"all or one of {', '.join(AXIS_NAMES)}")
+        _require(self.factor >= 0, "factor", "a factor ≥ 0")
+        _require(self.delay_s > 0, "delay_s", "a positive delay [s]")
+
+    @property
+    def axis_or_default(self) -> str:
+        return self.axis or {"dropout": "all", "stuck-axis": "xb1", "slow-axis": "xb1"}.get(self.name, "all")
+
+    @property
+    def factor_or_default(self) -> float:
+        return self.factor or {"noise-burst": 20.0, "slow-axis": 0.2}.get(self.name, 1.0)
+
+    def active(self, t_s: float) -> bool:
+        return self.start_s <= t_s < self.end_s
+
+
+def parse_fault(spec: str) -> Fault:
+    """``NAME[@START_S[:END_S]]`` → :class:`Fault` (bad input names the option)."""
+    name, _, window = spec.partition("@")
+    try:
+        start_text, _, end_text = window.partition(":")
+        start = float(start_text) if start_text else 0.0
+        end = float(end_text) if end_text else start + DEFAULT_FAULT_DURATION_S
+        return Fault(name=name.strip(), start_s=start, end_s=end)
+    except ValueError:
+        raise InputError("command line", f"--fault {spec}", "NAME[@START_S[:END_S]] with numbers in seconds") from None
+    except InputError as exc:
+        raise InputError("command line", f"--fault {spec}", exc.expected) from None
+
+
 @dataclass(frozen=True)
 class Campaign:
     """A validated campaign.
@@ -285,6 +347,7 @@ class Campaign:
     timing: Timing
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     plant: PlantSettings = field(default_factory=PlantSettings)
+    faults: tuple[Fault, ...] = ()
 
     def __post_init__(self) -> None:
         units = tuple(i.unit for i in self.interfaces)
@@ -506,9 +569,23 @@ def load_campaign(path: str | Path) -> Campaign:
                    noise_std_m=pl.number("noise_std_m", pdef.noise_std_m),
                    seed=pl.integer("seed", pdef.seed))
     pl.done()
+
+    raw_faults = root.raw("faults", [])
+    if not isinstance(raw_faults, list):
+        raise InputError(source, "faults", "an array of tables [[faults]]")
+    faults = []
+    for i, item in enumerate(raw_faults):
+        t = _Table(source, f"faults[{i}]", item)
+        fdef = Fault(name="dropout")
+        faults.append(_build(source, t.name, Fault, name=t.string("name"), start_s=t.number("start_s", 0.0),
+                             end_s=t.number("end_s", None) if t.has("end_s")
+                             else t.number("start_s", 0.0) + DEFAULT_FAULT_DURATION_S,
+                             axis=t.string("axis", ""), factor=t.number("factor", 0.0),
+                             delay_s=t.number("delay_s", fdef.delay_s), jump_m=t.number("jump_m", fdef.jump_m)))
+        t.done()
     root.done()
 
     return _build(source, "", Campaign, path=source.resolve(), sha256=sha256_file(source), name=name,
                   urdf_path=urdf_path, keyframes_path=keyframes_path, joints=joints,
                   interfaces=tuple(interfaces), mount=mount, rig=rig, timing=timing,
-                  controller=controller, plant=plant)
+                  controller=controller, plant=plant, faults=tuple(faults))

@@ -199,9 +199,14 @@ def test_infeasible_reference_is_reported_not_hidden(campaign) -> None:
     chk = check_feasibility(t, pos, vel, campaign.rig)
     _, res = loop(campaign, ref, chk)
     s = res.metrics["solver"]
-    # the collision cannot be avoided while tracking: it is counted, never hidden
-    assert s["relaxed_margin_steps"] > 0
-    assert res.metrics["negative_margin_samples"] > 0 and s["unsafe_commands"] > 0
+    # the collision cannot be avoided while tracking: the margin target was lowered (counted), and
+    # when no safe command existed the rehearsal stopped the rig rather than drive it into collision
+    assert s["relaxed_margin_steps"] > 0 and s["unsafe_commands"] == 1
+    stop = res.metrics["protective_stop"]
+    assert stop is not None and "no safe command" in stop["reason"]
+    assert 1.0 < stop["t_s"] < 10.0 and len(res.log.t_s) == round(stop["t_s"] / 0.01) + 1
+    assert set(stop["last_safe_state_m"]) == {f"{a}{u}" for u in (1, 3, 5) for a in ("xa", "xb", "za")}
+    assert res.metrics["negative_margin_samples"] == 0
     rig = campaign.rig
     assert np.all(np.isfinite(res.log.command))
     xb = res.log.command[:, list(XB)]

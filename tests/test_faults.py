@@ -1,0 +1,89 @@
+"""Faults in the rehearsal: each one injected on a short campaign, its figures reported."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from cli import main
+from mpc.controller import MPCController
+from mpc.faults import jumped_reference
+from mpc.plant import Plant
+from mpc.rehearsal import initial_positions, run
+from pipeline.campaign import FAULT_NAMES, parse_fault
+from pipeline.errors import InputError
+from pipeline.feasibility import check_feasibility
+
+STEPS = 3500
+"""The short campaign: the first 35 s of Table 2."""
+
+WINDOW = "@20:22"
+
+
+@pytest.fixture(scope="module")
+def check(reference, campaign):
+    return check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig)
+
+
+def rehearse(campaign, reference, check, spec: str):
+    fault = parse_fault(spec)
+    ref = jumped_reference(reference, (fault,))
+    ctl = MPCController(campaign, ref)
+    start = initial_positions(ref, check)
+    ctl.reset(start)
+    res = run(campaign, ref, ctl, Plant.for_campaign(campaign, start), check.bounds.f31, check.bounds.f53,
+              steps=STEPS, faults=(fault,))
+    return res, res.metrics["faults"][0]
+
+
+# faults after which the rig can still avoid and track: margins stay ≥ 0, tracking recovers
+RECOVERING = ("dropout", "noise-burst", "solver-fail", "reference-jump", "stuck-axis")
+
+
+@pytest.mark.parametrize("name", FAULT_NAMES)
+def test_every_fault_is_reported(campaign, reference, check, name: str) -> None:
+    res, f = rehearse(campaign, reference, check, name + WINDOW)
+    assert f["name"] == name and (f["start_s"], f["end_s"]) == (20.0, 22.0) and f["what_happened"]
+    assert math.isfinite(f["worst_margin_mm"]) and f["tracking_error_during_mm"] >= 0
+    if name in RECOVERING:
+        assert not f["negative_margin"] and f["worst_margin_mm"] > 0
+        assert res.metrics["protective_stop"] is None and f["recovery_time_s"] is not None
+    if name == "dropout":
+        assert f["estimated"] == 200 and res.counts["estimated"] == 200
+    if name == "solver-fail":
+        assert f["fallbacks"] == 200
+    if name == "reference-jump":
+        assert f["tracking_error_during_mm"] == pytest.approx(300.0, abs=1.0)
+    if name == "noise-burst":
+        assert f["tracking_error_during_mm"] < 1.0
+    if res.metrics["protective_stop"] is not None:   # the faults the rig cannot ride out stop it
+        assert res.metrics["protective_stop"]["t_s"] >= 20.0
+
+
+def test_fault_specs_are_checked() -> None:
+    assert parse_fault("noise-burst@3.5:4").end_s == 4.0
+    for bad in ("melt@1", "dropout@x", "dropout@5:3"):
+        with pytest.raises(InputError, match="--fault"):
+            parse_fault(bad)
+
+
+def test_rehearse_with_a_fault_from_the_command_line(tmp_path, capsys) -> None:
+    out = tmp_path / "o"
+    assert main(["rehearse", "--controllers", "mpc", "-o", str(out), "--fault", "solver-fail@20:22"]) == 0
+    printed = capsys.readouterr().out
+    assert "fault solver-fail 20-22 s" in printed
+    assert "| solver-fail | 20–22 |" in (out / "mpc" / "report.md").read_text()
+
+
+def test_faults_in_the_campaign_file(campaign_copy, tmp_path, capsys) -> None:
+    with open(campaign_copy, "a") as fh:
+        fh.write('\n[[faults]]\nname = "noise-burst"\nstart_s = 5.0\nend_s = 6.0\nfactor = 10.0\n')
+    from pipeline.campaign import load_campaign
+
+    faults = load_campaign(campaign_copy).faults
+    assert len(faults) == 1 and faults[0].factor_or_default == 10.0
+    with open(campaign_copy, "a") as fh:
+        fh.write('\n[[faults]]\nname = "overheat"\n')
+    assert main(["model", str(campaign_copy)]) == 2
+    assert "faults[1].name" in capsys.readouterr().err
