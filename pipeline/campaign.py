@@ -9,8 +9,10 @@ key and what was expected. The embedded default campaign (Table 2 of the seed pa
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -463,6 +465,34 @@ def _build(source: Path, where: str, cls: type, **kwargs: Any) -> Any:
         raise InputError(source, key, exc.expected) from None
 
 
+def _read(t: _Table, cls: type, **given: Any) -> Any:
+    """A parameter dataclass from a table: each field read by its type, with its default when the
+    key is absent (``given`` fields are not read); unknown keys are refused."""
+    hints = typing.get_type_hints(cls)
+    kwargs = dict(given)
+    for f in dataclasses.fields(cls):
+        if f.name in kwargs:
+            continue
+        default = f.default if f.default is not dataclasses.MISSING else _REQUIRED
+        hint = hints[f.name]
+        if hint is bool:
+            kwargs[f.name] = t.boolean(f.name, default)
+        elif hint is int:
+            kwargs[f.name] = t.integer(f.name, default)
+        elif hint is float:
+            kwargs[f.name] = t.number(f.name, default)
+        elif hint is str:
+            kwargs[f.name] = t.string(f.name, default)
+        elif hint == tuple[float, ...]:
+            kwargs[f.name] = t.numbers(f.name, len(default), list(default))
+        elif hint == float | None:
+            kwargs[f.name] = t.number(f.name) if t.has(f.name) else default
+        else:  # pragma: no cover - a field type this reader does not know is a programming error
+            raise TypeError(f"{cls.__name__}.{f.name}: {hint}")
+    t.done()
+    return _build(t.source, t.name, cls, **kwargs)
+
+
 def _axis(t: _Table, travel: tuple[float, float] | None = None) -> AxisLimits:
     if travel is None:
         travel = (t.number("travel_min_m"), t.number("travel_max_m"))
@@ -510,10 +540,7 @@ def load_campaign(path: str | Path) -> Campaign:
         t.done()
     interfaces.sort(key=lambda i: i.unit)
 
-    m = root.table("mount", {})
-    mount = Mount(x_m=m.number("x_m", 0.0), y_m=m.number("y_m", 0.0), z_m=m.number("z_m", 0.0),
-                  yaw_rad=m.number("yaw_rad", 0.0))
-    m.done()
+    mount = _read(root.table("mount", {}), Mount)
 
     r = root.table("rig")
     slider_travel = r.number("slider_travel_m", positive=True)
@@ -532,43 +559,9 @@ def load_campaign(path: str | Path) -> Campaign:
     r.done()
     rig = _build(source, "rig", Rig, **rig_kwargs)
 
-    t = root.table("timing", {})
-    defaults = Timing()
-    timing = _build(source, "timing", Timing,
-                    mode=t.string("mode", defaults.mode),
-                    joint_accel_max_rad_s2=t.number("joint_accel_max_rad_s2", defaults.joint_accel_max_rad_s2),
-                    base_speed_max_m_s=t.number("base_speed_max_m_s", defaults.base_speed_max_m_s),
-                    base_accel_max_m_s2=t.number("base_accel_max_m_s2", defaults.base_accel_max_m_s2),
-                    base_yaw_rate_max_rad_s=t.number("base_yaw_rate_max_rad_s", defaults.base_yaw_rate_max_rad_s),
-                    base_yaw_accel_max_rad_s2=t.number("base_yaw_accel_max_rad_s2",
-                                                       defaults.base_yaw_accel_max_rad_s2),
-                    toppra_gridpoints=t.integer("toppra_gridpoints", defaults.toppra_gridpoints))
-    t.done()
-
-    k = root.table("controller", {})
-    cdef = ControllerSettings()
-    controller = _build(source, "controller", ControllerSettings,
-                        horizon_steps=k.integer("horizon_steps", cdef.horizon_steps),
-                        q_diag=k.numbers("q_diag", N_STATES, list(cdef.q_diag)),
-                        r_diag=k.numbers("r_diag", N_INPUTS, list(cdef.r_diag)),
-                        preset=k.string("preset", cdef.preset),
-                        clearance_m=k.number("clearance_m", cdef.clearance_m),
-                        solver=k.string("solver", cdef.solver),
-                        tracking_gain=k.number("tracking_gain", cdef.tracking_gain),
-                        reactive_threshold_m=k.number("reactive_threshold_m", cdef.reactive_threshold_m),
-                        reactive_hysteresis_m=k.number("reactive_hysteresis_m", cdef.reactive_hysteresis_m))
-    k.done()
-
-    pl = root.table("plant", {})
-    pdef = PlantSettings()
-    plant = _build(source, "plant", PlantSettings,
-                   delay_s=pl.number("delay_s", None) if pl.has("delay_s") else None,
-                   servo_lag_s=pl.number("servo_lag_s", pdef.servo_lag_s),
-                   saturate=pl.boolean("saturate", pdef.saturate),
-                   encoder_resolution_m=pl.number("encoder_resolution_m", pdef.encoder_resolution_m),
-                   noise_std_m=pl.number("noise_std_m", pdef.noise_std_m),
-                   seed=pl.integer("seed", pdef.seed))
-    pl.done()
+    timing = _read(root.table("timing", {}), Timing)
+    controller = _read(root.table("controller", {}), ControllerSettings)
+    plant = _read(root.table("plant", {}), PlantSettings)
 
     raw_faults = root.raw("faults", [])
     if not isinstance(raw_faults, list):
@@ -576,13 +569,9 @@ def load_campaign(path: str | Path) -> Campaign:
     faults = []
     for i, item in enumerate(raw_faults):
         t = _Table(source, f"faults[{i}]", item)
-        fdef = Fault(name="dropout")
-        faults.append(_build(source, t.name, Fault, name=t.string("name"), start_s=t.number("start_s", 0.0),
-                             end_s=t.number("end_s", None) if t.has("end_s")
-                             else t.number("start_s", 0.0) + DEFAULT_FAULT_DURATION_S,
-                             axis=t.string("axis", ""), factor=t.number("factor", 0.0),
-                             delay_s=t.number("delay_s", fdef.delay_s), jump_m=t.number("jump_m", fdef.jump_m)))
-        t.done()
+        start = t.number("start_s", 0.0)
+        end = t.number("end_s") if t.has("end_s") else start + DEFAULT_FAULT_DURATION_S
+        faults.append(_read(t, Fault, start_s=start, end_s=end))
     root.done()
 
     return _build(source, "", Campaign, path=source.resolve(), sha256=sha256_file(source), name=name,
