@@ -1,0 +1,46 @@
+"""Figures for faults on the default campaign: for each fault (a 2 s window from t = 20 s), the
+worst margin, the samples with a negative margin (collisions), the recovery time, and whether the
+rehearsal had to stop the rig.
+
+    python bench/faults.py [--start 20] [--end 22]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from mpc.controller import MPCController
+from mpc.faults import jumped_reference
+from mpc.plant import Plant
+from mpc.rehearsal import initial_positions, run
+from pipeline.campaign import FAULT_NAMES, default_campaign_path, load_campaign, parse_fault
+from pipeline.feasibility import check_feasibility
+from pipeline.reference import build_reference
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--start", type=float, default=20.0)
+    parser.add_argument("--end", type=float, default=22.0)
+    args = parser.parse_args()
+    campaign = load_campaign(default_campaign_path())
+    base = build_reference(campaign)
+    for name in FAULT_NAMES:
+        fault = parse_fault(f"{name}@{args.start}:{args.end}")
+        ref = jumped_reference(base, (fault,))
+        check = check_feasibility(ref.t_s, ref.position, ref.velocity, campaign.rig)
+        ctl = MPCController(campaign, ref)
+        start = initial_positions(ref, check)
+        ctl.reset(start)
+        res = run(campaign, ref, ctl, Plant.for_campaign(campaign, start), check.bounds.f31, check.bounds.f53,
+                  faults=(fault,))
+        f = res.metrics["faults"][0]
+        stop = res.metrics["protective_stop"]
+        rec = "not within the run" if f["recovery_time_s"] is None else f"{f['recovery_time_s']:.2f} s"
+        print(f"{name:15s} worst margin {f['worst_margin_mm']:8.1f} mm; negative-margin samples "
+              f"{res.metrics['negative_margin_samples']:5d}; error during {f['tracking_error_during_mm']:8.3f} mm; "
+              f"recovery {rec}; " + (f"protective stop at {stop['t_s']:.2f} s" if stop else "ran to the end"))
+
+
+if __name__ == "__main__":
+    main()
