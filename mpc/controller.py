@@ -60,19 +60,13 @@ MARGIN_TARGET_BACKOFF_M = 1e-3
 minus this [m]."""
 
 TRACKING_STEP_LIMIT_M = 2e-4
-"""The tracking feedback changes by at most this per period [m] (20 mm/s) …"""
-
-TRACKING_ACCEL_SHARE = 2.0
-"""… and its change per period changes by at most this share of the axes' ``a T²``: µm errors are
-corrected at once, a large deviation (after a fallback, a fault) is recovered smoothly within the
-acceleration the QP leaves. The feedback starts each step from the last command actually sent, so
-it cannot wind up."""
+"""The tracking feedback changes by at most this per period [m] (20 mm/s): µm errors are corrected
+at once, a large deviation (after a fallback, a fault) more slowly. The feedback starts each step
+from the last command actually sent, so it cannot wind up."""
 
 BRAKE_ACCEL_SHARE = 0.8
 """Share of an axis's acceleration limit its braking rows count on [-]; the rest is headroom for
 the reference's own acceleration."""
-
-PATHS = ("fast", "qp", "fallback")
 
 
 @dataclass(frozen=True)
@@ -89,7 +83,6 @@ class Formulation:
     lam: np.ndarray
     D: np.ndarray
     fb: np.ndarray
-    dfb: np.ndarray
     c_vals: np.ndarray | None
     g: np.ndarray
     b: np.ndarray
@@ -189,7 +182,6 @@ class MPCController:
         self.du_max = lim.speed * self.T
         self.ddu_max = lim.accel * self.T**2
         self.brake_gain = lim.speed / (BRAKE_ACCEL_SHARE * lim.accel * self.T)   # v_max / (a_b T) [-]
-        self.fb_accel = TRACKING_ACCEL_SHARE * lim.accel.min() * self.T**2
         # second differences of u_P over the horizon (the i = 0 row uses the last command's step)
         self.ddu_P = np.vstack([np.zeros((1, NU)), np.diff(self.du_P, axis=0)])
 
@@ -266,7 +258,6 @@ class MPCController:
         self.u_prev = np.asarray(command, dtype=float).copy()
         self.du_prev = np.zeros(NU)
         self.fb = np.zeros(6)
-        self.dfb = np.zeros(6)
         self.plan = np.tile(self.u_prev, (self.N, 1))
         self.history = CommandHistory(self.delay_steps, self.u_prev)
         self.k = 0
@@ -328,9 +319,8 @@ class MPCController:
             last = np.empty(6)
             last[0::2] = u_t_prev[list(XA)] + u_t_prev[list(XB)]
             last[1::2] = u_t_prev[list(ZA)]
-            want = np.clip(self.gain * (self.x_P[k, :6] - x[:6]), -TRACKING_STEP_LIMIT_M, TRACKING_STEP_LIMIT_M)
-            dfb = np.clip(want, self.dfb - self.fb_accel, self.dfb + self.fb_accel)
-            fb = last + dfb
+            fb = last + np.clip(self.gain * (self.x_P[k, :6] - x[:6]), -TRACKING_STEP_LIMIT_M,
+                                TRACKING_STEP_LIMIT_M)
             c_vals = np.concatenate([fb[0::2] - last[0::2], fb[1::2] - last[1::2]])
         if funnel:
             target, funnel = self.margin_target(x, k)
@@ -346,8 +336,7 @@ class MPCController:
         g = self._g_lam @ lam + self._g_D @ D
         if c_vals is not None:
             g += self._g_c @ c_vals
-        return Formulation(k=k, lam=lam, D=D, fb=fb, dfb=dfb if self.M is not None else self.dfb,
-                           c_vals=c_vals, g=g, b=b, b_eq=b_eq, u_t_prev=u_t_prev,
+        return Formulation(k=k, lam=lam, D=D, fb=fb, c_vals=c_vals, g=g, b=b, b_eq=b_eq, u_t_prev=u_t_prev,
                            relaxed=funnel or bool(self.relaxed[min(k + 1, len(self.relaxed) - 1)]))
 
     def margin_target(self, x: np.ndarray, k: int) -> tuple[np.ndarray, bool]:
@@ -367,7 +356,7 @@ class MPCController:
         start = time.perf_counter()
         f = self.formulate(measurement)
         k = f.k
-        self.fb, self.dfb = f.fb, f.dfb
+        self.fb = f.fb
         rec = StepRecord(relaxed=f.relaxed, estimated=measurement.filled(self.history.estimate())[1])
         self.counts["estimated"] += rec.estimated
         z = None

@@ -38,7 +38,7 @@ def rehearse(campaign, reference, check, spec: str):
 
 
 # faults after which the rig can still avoid and track: margins stay ≥ 0, tracking recovers
-RECOVERING = ("dropout", "noise-burst", "solver-fail", "reference-jump", "stuck-axis")
+RECOVERING = ("dropout", "noise-burst", "solver-fail", "reference-jump", "stuck-axis", "slow-axis")
 
 
 @pytest.mark.parametrize("name", FAULT_NAMES)
@@ -57,8 +57,10 @@ def test_every_fault_is_reported(campaign, reference, check, name: str) -> None:
         assert f["tracking_error_during_mm"] == pytest.approx(300.0, abs=1.0)
     if name == "noise-burst":
         assert f["tracking_error_during_mm"] < 1.0
-    if res.metrics["protective_stop"] is not None:   # the faults the rig cannot ride out stop it
-        assert res.metrics["protective_stop"]["t_s"] >= 20.0
+    # no fault drives the rig into a collision: either it rides the fault out or it is stopped
+    assert res.metrics["negative_margin_samples"] == 0
+    if res.metrics["protective_stop"] is not None:
+        assert name not in RECOVERING and res.metrics["protective_stop"]["t_s"] >= 20.0
 
 
 def test_fault_specs_are_checked() -> None:
