@@ -1,4 +1,5 @@
-"""gravcomp MPC: the state-extended model, its QP, the controller, the plant and the rehearsal.
+"""gravcomp MPC: the state-extended model, its QP, the controller, the baselines, the plant and
+the rehearsal (``command = controller.step(measurement)``, ``measurement = plant.step(command)``).
 
 Never imports :mod:`cli`.
 """

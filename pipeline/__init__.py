@@ -8,5 +8,10 @@ Modules, one concept each:
 - :mod:`pipeline.kinematics` — Pinocchio model of the arm under the rig, interface FK and Jacobians;
 - :mod:`pipeline.timing` — keyframes to a motion sampled at the rig period (quintic or toppra);
 - :mod:`pipeline.reference` — the rig reference ``x_P`` and feed-forward ``u_P``, CSV in and out;
+- :mod:`pipeline.collision` — the collision boundary f (with k) and the margins a1, a2, b1, b2;
+- :mod:`pipeline.feasibility` — closed form per sample, balance, the offset-schedule QP;
+- :mod:`pipeline.feasibility_report` — report.md, report.json and figures of ``gravcomp check``;
+- :mod:`pipeline.placement` — the search of the arm's mount pose;
+- :mod:`pipeline.qp` — sparse QPs through Clarabel;
 - :mod:`pipeline.files` — atomic writes and hashes.
 """
