@@ -42,7 +42,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mpc.interface import XA, XB, ZA, AxisArrays, CommandHistory, Measurement, StepRecord, new_counts
+from mpc.interface import (
+    XA,
+    XB,
+    ZA,
+    AxisArrays,
+    CommandHistory,
+    Measurement,
+    StepRecord,
+    new_counts,
+    rate_limited,
+)
 from mpc.model import C_MARGIN, NU, NX, Prediction, build_prediction, reference_disturbance
 from mpc.qp import DenseQP
 from mpc.safety import SafetyLayer
@@ -76,7 +86,8 @@ class Formulation:
     ``k``: sample; ``lam``: λ (20,); ``D``: disturbance over the horizon (11N,); ``fb``: tracking
     feedback after this step's update (6,); ``c_vals``: the eliminated equalities' step-0 terms
     (tracking-priority) or None; ``u_t_prev``: ũ_{k−1} (9,); ``relaxed``: a margin bound is below
-    the clearance (the reference allows less, or the rig starts below it).
+    the clearance (the reference allows less, or the rig starts below it); ``estimated``: some axes
+    did not report and the controller's estimate stands in for them.
     """
 
     k: int
@@ -89,6 +100,7 @@ class Formulation:
     b_eq: np.ndarray | None
     u_t_prev: np.ndarray
     relaxed: bool = False
+    estimated: bool = False
 
 
 def tracking_gain_is_stable(gain: float, delay_steps: int) -> bool:
@@ -305,7 +317,7 @@ class MPCController:
         """This step's QP data (no controller state is changed); ``funnel``: bound the margins
         from the measured ones up to the clearance (the retry after an infeasible QP)."""
         k = min(round(measurement.t_s / self.T), self.K - 1)
-        positions, _ = measurement.filled(self.history.estimate())
+        positions, estimated = measurement.filled(self.history.estimate())
         x = self.state(positions, k)
         u_t_prev = self.u_prev - self.u_P[max(k - 1, 0)]
         lam = np.concatenate([x - self.x_P[k], u_t_prev])
@@ -337,6 +349,7 @@ class MPCController:
         if c_vals is not None:
             g += self._g_c @ c_vals
         return Formulation(k=k, lam=lam, D=D, fb=fb, c_vals=c_vals, g=g, b=b, b_eq=b_eq, u_t_prev=u_t_prev,
+                           estimated=estimated,
                            relaxed=funnel or bool(self.relaxed[min(k + 1, len(self.relaxed) - 1)]))
 
     def margin_target(self, x: np.ndarray, k: int) -> tuple[np.ndarray, bool]:
@@ -357,7 +370,7 @@ class MPCController:
         f = self.formulate(measurement)
         k = f.k
         self.fb = f.fb
-        rec = StepRecord(relaxed=f.relaxed, estimated=measurement.filled(self.history.estimate())[1])
+        rec = StepRecord(relaxed=f.relaxed, estimated=f.estimated)
         self.counts["estimated"] += rec.estimated
         z = None
         if self.solver_fault is not None and self.solver_fault(measurement.t_s):
@@ -393,8 +406,8 @@ class MPCController:
         else:
             self.counts["failures"] += 1
             plan = np.vstack([self.plan[1:], self._feed_forward(k + self.N - 1, self.plan[-1])])
-            step = np.clip(plan[0] - self.u_prev, self.du_prev - self.ddu_max, self.du_prev + self.ddu_max)
-            command = np.clip(self.u_prev + np.clip(step, -self.du_max, self.du_max), self.u_min, self.u_max)
+            command = np.clip(rate_limited(plan[0], self.u_prev, self.du_prev, self.du_max, self.ddu_max),
+                              self.u_min, self.u_max)
         self.counts[rec.path] += 1
         if self.safety_layer:
             command = self.safety.correct(command, k, self.u_prev, self.du_prev, rec)

@@ -93,6 +93,15 @@ class AxisArrays:
         return cls(**arr)
 
 
+def rate_limited(target: np.ndarray, prev: np.ndarray, dprev: np.ndarray, d_max: np.ndarray | float,
+                 dd_max: np.ndarray | float) -> np.ndarray:
+    """The position nearest ``target`` an axis can reach in one period from ``prev``, having last
+    moved by ``dprev``: its step changes by at most ``dd_max`` (acceleration · T²) and is at most
+    ``d_max`` (speed · T) [m]."""
+    step = np.clip(target - prev, dprev - dd_max, dprev + dd_max)
+    return prev + np.clip(step, -d_max, d_max)
+
+
 def new_counts() -> dict[str, int]:
     """The counters every controller keeps."""
     return {"fast": 0, "qp": 0, "fallback": 0, "failures": 0, "safety_corrections": 0, "unsafe": 0,

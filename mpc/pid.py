@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mpc.interface import XA, XB, ZA, AxisArrays, CommandHistory, Measurement, StepRecord, new_counts
+from mpc.interface import XA, XB, ZA, AxisArrays, CommandHistory, Measurement, StepRecord, new_counts, rate_limited
 from mpc.safety import SafetyLayer
 from pipeline.campaign import Campaign
 from pipeline.collision import boundaries
@@ -104,8 +104,7 @@ class PIDController:
         self.history = CommandHistory(self.safety.delay_steps, self.u_prev)
 
     def _limit(self, u: np.ndarray) -> np.ndarray:
-        step = np.clip(u - self.u_prev, self.du_prev - self.ddu_max, self.du_prev + self.ddu_max)
-        return np.clip(self.u_prev + np.clip(step, -self.du_max, self.du_max), self.u_min, self.u_max)
+        return np.clip(rate_limited(u, self.u_prev, self.du_prev, self.du_max, self.ddu_max), self.u_min, self.u_max)
 
     def _offset_step(self, xb: np.ndarray, X: np.ndarray) -> np.ndarray:
         """Move the offsets toward ``xb`` (3,) only as fast as both the winch and its beam allow,

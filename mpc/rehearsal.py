@@ -14,13 +14,10 @@ import numpy as np
 
 from mpc.interface import XA, XB, ZA, Controller
 from mpc.plant import Plant
-from pipeline.campaign import UNITS, Campaign, Fault
+from pipeline.campaign import AXIS_NAMES, UNITS, Campaign, Fault
 from pipeline.collision import MARGINS, margins
 from pipeline.feasibility import Feasibility
 from pipeline.reference import Reference
-
-AXIS_LABELS = tuple(f"{a}{u}" for u in UNITS for a in ("xa", "xb", "za"))
-"""Input order ``[xa1, xb1, za1, xa3, xb3, za3, xa5, xb5, za5]``."""
 
 
 @dataclass(frozen=True)
@@ -117,7 +114,7 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
         command[k] = controller.step(measurement)
         if controller.records[-1].unsafe:
             stop = {"t_s": float(reference.t_s[k]), "reason": "no safe command exists: the safety layer could not "
-                    "keep every margin ≥ 0", "last_safe_state_m": dict(zip(AXIS_LABELS, map(float, position[k]),
+                    "keep every margin ≥ 0", "last_safe_state_m": dict(zip(AXIS_NAMES, map(float, position[k]),
                                                                           strict=True))}
             K = k + 1
             command, position = command[:K], position[:K]

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mpc.interface import XA, XB, StepRecord
+from mpc.interface import XA, XB, StepRecord, rate_limited
 from pipeline.campaign import Rig
 
 
@@ -91,8 +91,7 @@ class SafetyLayer:
             new[0] = min(max(xb[0], -d31), B)
             new[2] = max(min(xb[2], d53), -B)
         prev, dprev = u_prev[list(XB)], du_prev[list(XB)]
-        step = np.clip(new - prev, dprev - self.ddu_max, dprev + self.ddu_max)
-        new = prev + np.clip(step, -self.du_max, self.du_max)
+        new = rate_limited(new, prev, dprev, self.du_max, self.ddu_max)
         out = command.copy()
         out[list(XB)] = new
         out[list(XA)] = X - new
