@@ -81,8 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="output directory; the MPC writes into DIR/mpc/, the check into DIR/check/ "
                      "(default: %(default)s)")
     reh.add_argument("--preset", choices=("tracking-priority", "paper"), help="default: the campaign's")
-    reh.add_argument("--controllers", default="mpc,pid,reactive",
-                     help="comma-separated, of mpc, pid, reactive (default: %(default)s)")
+    reh.add_argument("--controllers", default="mpc,pid,reactive,spread",
+                     help="comma-separated, of mpc, pid, reactive, spread (default: %(default)s)")
     reh.add_argument("--animate", action="store_true", help="also write topview.gif (the first controller)")
     reh.add_argument("--fault", action="append", default=[], metavar="NAME[@START_S[:END_S]]",
                      help="inject a fault (repeatable): dropout, noise-burst, stuck-axis, delay-mismatch, "
@@ -180,7 +180,7 @@ def summarise_reference(reference, path: Path) -> str:
 def _cmd_check(args: argparse.Namespace) -> int:
     from cli.progress import Progress
     from pipeline.errors import InputError
-    from pipeline.feasibility import check_feasibility
+    from pipeline.feasibility import check_campaign
     from pipeline.feasibility_report import verdict_line, write_report
     from pipeline.reference import build_reference, load_reference
 
@@ -203,7 +203,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
         finally:
             bar.close()
     _check_output_dir(args.output / "report.json")
-    result = check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig)
+    result = check_campaign(campaign, reference)
     _prepare_output_dir(args.output / "report.json")
     data = write_report(result, campaign, args.output, args.reference)
     print(verdict_line(data))
@@ -263,7 +263,7 @@ def _cmd_model(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-CONTROLLERS = ("mpc", "pid", "reactive")
+CONTROLLERS = ("mpc", "pid", "reactive", "spread")
 
 
 def _cmd_rehearse(args: argparse.Namespace) -> int:
@@ -276,9 +276,10 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     from mpc.plant import Plant
     from mpc.reactive import ReactiveController
     from mpc.rehearsal import initial_positions, run
+    from mpc.spread import SpreadController
     from pipeline.campaign import parse_fault
     from pipeline.errors import InputError
-    from pipeline.feasibility import check_feasibility
+    from pipeline.feasibility import check_campaign
     from pipeline.feasibility_report import verdict_line, write_report
     from pipeline.reference import build_reference
 
@@ -293,20 +294,25 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     for name in [*names, "check"]:
         _check_output_dir(args.output / name / "metrics.json")
     reference = jumped_reference(build_reference(campaign, args.retime), faults)
-    check = check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig)
-    make = {"mpc": lambda: MPCController(campaign, reference, preset=args.preset),
+    check = check_campaign(campaign, reference)
+    # the MPC tracks the plan (its offsets and balance); the baselines keep their own offsets
+    planned = reference.with_offsets(check.plan.xb, check.plan.xb_rate) if check.plan is not None else reference
+    make = {"mpc": lambda: MPCController(campaign, planned, preset=args.preset),
             "pid": lambda: PIDController(campaign, reference),
-            "reactive": lambda: ReactiveController(campaign, reference)}
+            "reactive": lambda: ReactiveController(campaign, reference),
+            "spread": lambda: SpreadController(campaign, reference)}
     controllers = {name: make[name]() for name in names}   # every setting checked before any output
     for name in [*names, "check"]:
         _prepare_output_dir(args.output / name / "metrics.json")
     check_data = write_report(check, campaign, args.output / "check")
     verdict = verdict_line(check_data)
     print(f"check: {verdict}")
-    start = initial_positions(reference, check)
     results, metrics = {}, {}
+    bound_mm = 1e3 * check.plan.balance_bound_m if check.plan is not None else None
     for name in names:
         controller = controllers[name]
+        layout = controller.layout() if isinstance(controller, SpreadController) else None
+        start = initial_positions(planned if name == "mpc" else reference, check, layout)
         controller.reset(start)
         plant = Plant.for_campaign(campaign, start)
         bar = Progress(f"rehearse {name}")
@@ -315,6 +321,7 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
                                 name=name, progress=bar, faults=faults)
         finally:
             bar.close()
+        results[name].metrics["balance_bound_mm"] = bound_mm
         metrics[name] = write_rehearsal(results[name], args.output / name, {**check_data, "verdict": verdict})
         print(summarise_rehearsal(metrics[name], args.output / name, name))
         for f in metrics[name]["faults"]:
@@ -329,6 +336,12 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     if args.animate:
         frames = animate(results[names[0]], check.bounds.f31, check.bounds.f53, args.output / "topview.gif")
         print(f"animation: {args.output / 'topview.gif'} ({frames} frames)")
+    stopped = [n for n in names if metrics[n]["protective_stop"]]
+    if stopped or not check.feasible:
+        why = [f"protective stop in {', '.join(stopped)}"] if stopped else []
+        why += [] if check.feasible else ["the campaign is NOT FEASIBLE"]
+        print(f"FAILED: {'; '.join(why)}")
+        return EXIT_FAILED_CHECK
     return EXIT_OK
 
 
@@ -336,13 +349,16 @@ def summarise_rehearsal(metrics: dict, out_dir: Path, name: str = "mpc") -> str:
     """One line: steps, wall time, worst tracking errors, worst margin, solver use."""
     err = metrics["tracking_error_mm"]
     ex = max(err[k]["max"] for k in ("xc1", "xc3", "xc5"))
+    eff, bal = metrics["margin_efficiency"], metrics["balance_mm"]
     ez = max(err[k]["max"] for k in ("zc1", "zc3", "zc5"))
     s = metrics["solver"]
     traded = " TRACKING ABOVE 1 MM (see report.md);" if metrics["tracking_traded"] else ""
     return (f"rehearsal {name} ({metrics['preset']}): {metrics['steps']} steps in "
             f"{metrics['wall_time_s']:.1f} s;{traded} "
             f"max tracking error x {ex:.4f} mm, z {ez:.4f} mm; min margin "
-            f"{min(metrics['min_margin_mm'].values()):.1f} mm, {metrics['negative_margin_samples']} negative samples; "
+            f"{min(metrics['min_margin_mm'].values()):.1f} mm, {metrics['negative_margin_samples']} negative samples, "
+            f"margin efficiency min {eff['min']:.3f} (>= 0.95 in {100 * eff['share_95']:.1f} %); balance max "
+            f"s10 {bal['s10']['max']:.0f} mm, s11 {bal['s11']['max']:.0f} mm; "
             f"fast path {100 * s['fast_path_share']:.0f} %, {s['fallbacks']} fallbacks, "
             f"{s['safety_corrections']} safety corrections; step p50 {metrics['step_time_ms']['p50']:.3f} ms "
             f"-> {out_dir}")

@@ -57,9 +57,23 @@ def verdicts(metrics: dict[str, dict]) -> list[str]:
     if "mpc" not in metrics:
         return []
     mpc = metrics["mpc"]
-    lines = []
-    for other in (n for n in metrics if n != "mpc"):
+    lines = [f"PROTECTIVE STOP: {n} stopped at {m['protective_stop']['t_s']:.2f} s ({m['protective_stop']['reason']}); "
+             f"a run cut short is a failed run and is not ranked." for n, m in metrics.items() if m["protective_stop"]]
+    if mpc["protective_stop"]:
+        return lines
+    for other in (n for n in metrics if n != "mpc" and not metrics[n]["protective_stop"]):
         m = metrics[other]
+        lost = []
+        if min(mpc["min_margin_mm"].values()) <= min(m["min_margin_mm"].values()):
+            lost.append("worst margin")
+        if mpc["margin_efficiency"]["share_95"] < m["margin_efficiency"]["share_95"]:
+            lost.append("margin efficiency (share of samples ≥ 95 % of the best)")
+        for st in ("s10", "s11"):
+            for k in ("max", "std"):
+                if mpc["balance_mm"][st][k] >= m["balance_mm"][st][k]:
+                    lost.append(f"balance {st} {k}")
+        lines.append(f"The MPC does not beat {other} on: {', '.join(lost)}." if lost else
+                     f"The MPC beats {other} on worst margin, margin efficiency and balance (max and std).")
         worse = [t for t, v in mpc["tracking_error_mm"].items() if v["max"] >= m["tracking_error_mm"][t]["max"]]
         if worse:
             lines.append(f"The MPC does not beat {other} on max tracking error in {', '.join(worse)}.")
@@ -91,6 +105,17 @@ def comparison_markdown(metrics: dict[str, dict], verdict: str) -> str:
     lines.append("| negative samples | " + " | ".join(str(metrics[n]["negative_margin_samples"]) for n in names) + " |")
     lines.append("| safety corrections | " + " | ".join(str(metrics[n]["solver"]["safety_corrections"])
                                                         for n in names) + " |")
+    lines.append("| margin efficiency min | " + " | ".join(f"{metrics[n]['margin_efficiency']['min']:.3f}"
+                                                          for n in names) + " |")
+    lines.append("| ≥ 95 % of best [%] | " + " | ".join(f"{100 * metrics[n]['margin_efficiency']['share_95']:.2f}"
+                                                       for n in names) + " |")
+    lines.append("| protective stop | " + " | ".join(
+        "none" if not metrics[n]["protective_stop"] else f"{metrics[n]['protective_stop']['t_s']:.2f} s"
+        for n in names) + " |")
+    bound = next(iter(metrics.values())).get("balance_bound_mm")
+    if bound is not None:
+        lines.append(f"| balance bound [mm] | {bound:.1f} (no schedule within the winch limits holds max(|s10|, "
+                     f"|s11|) lower) |" + " |" * (len(names) - 1))
     lines.append("| step p50 [ms] | " + " | ".join(f"{metrics[n]['step_time_ms']['p50']:.3f}" for n in names) + " |")
     lines += ["", "## Verdict", ""] + [f"- {v}" for v in verdicts(metrics)]
     return "\n".join(lines) + "\n"

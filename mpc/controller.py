@@ -37,6 +37,7 @@ Presets:
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -61,6 +62,9 @@ from pipeline.collision import boundaries
 from pipeline.errors import InputError
 from pipeline.feasibility import pointwise
 from pipeline.reference import Reference
+
+_MARGIN_OFFSET_GAIN = np.array([[1.0, -1.0, 0.0], [0.0, 1.0, -1.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+"""``[a1, a2, b1, b2] = [d31, d53, d31, d53] + G xb`` with the units' x fixed (:mod:`pipeline.plan`)."""
 
 FAST_PATH_TOL = 1e-9
 """A constraint row counts as satisfied by the unconstrained minimiser within this [m]."""
@@ -153,7 +157,7 @@ class MPCController:
         self.model: Prediction = build_prediction(rig.delay_s, rig.period_s, N)
         Q = np.diag(np.asarray(settings.q_diag if q_diag is None else q_diag, dtype=float))
         R = np.diag(np.asarray(settings.r_diag if r_diag is None else r_diag, dtype=float))
-        self._prepare_reference(reference, rig, settings.clearance_m)
+        self._prepare_reference(reference, rig, settings)
         self._prepare_qp(Q, R)
         self.records: list[StepRecord] = []
         self.counts = new_counts()
@@ -162,8 +166,14 @@ class MPCController:
 
     # ------------------------------------------------------------------ set-up
 
-    def _prepare_reference(self, reference: Reference, rig, clearance_m: float) -> None:
-        """Per-sample arrays over the whole campaign (padded by the horizon)."""
+    def _prepare_reference(self, reference: Reference, rig, settings) -> None:
+        """Per-sample arrays over the whole campaign (padded by the horizon).
+
+        ``tracking-priority`` takes the reference's planned offsets (states 7–9, their feed-forward)
+        and the plan's balance (states 10–11: s10, s11 along the planned positions, so that
+        ``E + F = 0``); ``paper`` keeps Table 3's zero references for states 7–11."""
+        if self.preset == "paper" and reference.offsets is not None:
+            reference = dataclasses.replace(reference, offsets=None, offset_rates=None)
         K = reference.samples
         pad = self.N + self.delay_steps + 1
         idx = np.minimum(np.arange(K + pad), K - 1)
@@ -174,6 +184,16 @@ class MPCController:
         self.f31, self.f53 = bounds.f31[idx], bounds.f53[idx]
         f31_rate = np.gradient(bounds.f31, self.T)
         f53_rate = np.gradient(bounds.f53, self.T)
+        self.planned = reference.offsets is not None
+        if self.planned:
+            xb = reference.planned_offsets
+            xa = xc - xb
+            x_P[:, 9] = (2 * xa[:, 1] - xa[:, 0] - xa[:, 2]) - (bounds.f31 - bounds.f53)
+            x_P[:, 10] = x_P[:, 9] + 2 * xb[:, 1]
+            v, vb = reference.velocity[:, :, 0], xd_P[:, 6:9]
+            va = v - vb
+            xd_P[:, 9] = (2 * va[:, 1] - va[:, 0] - va[:, 2]) - (f31_rate - f53_rate)
+            xd_P[:, 10] = xd_P[:, 9] + 2 * vb[:, 1]
         w = reference_disturbance(xd_P, f31_rate, f53_rate)
         self.x_P = x_P[idx]
         self.u_P = u_P[idx]
@@ -181,12 +201,19 @@ class MPCController:
         self.d = (w @ self.model.Gamma.T)[idx]                     # (K+pad, 11) d_k = Γ (E + F)_k
         dx31 = xc[:, 1] - xc[:, 0]
         dx53 = xc[:, 2] - xc[:, 1]
+        # the margins along x_P: C_MARGIN x_P − f  (margin = this + C_MARGIN x̃)
         self.r_margin = np.column_stack([dx31 - bounds.f31, dx53 - bounds.f53,
                                          dx31 - bounds.f31, dx53 - bounds.f53])[idx]
+        clearance_m = settings.clearance_m
         best = pointwise(xc, bounds, rig.slider_travel_m).best_margin_m[idx]
         target = np.minimum(clearance_m, best - MARGIN_TARGET_BACKOFF_M)
         self.relaxed = target < clearance_m
         self.clearance = np.repeat(target[:, None], 4, axis=1)
+        if self.planned:
+            # the margins along x_P (the plan's), and the plan's less plan_backoff_m as the margins'
+            # lower bounds where the plan holds more than the clearance
+            self.r_margin = self.r_margin + (reference.planned_offsets @ _MARGIN_OFFSET_GAIN.T)[idx]
+            self.clearance = np.maximum(self.clearance, self.r_margin - settings.plan_backoff_m)
         steps = np.arange(1, self.N + 1) * self.T
         self._recovery = 0.25 * rig.winch.accel_max_m_s2 * steps**2
         lim = AxisArrays.of(rig)

@@ -12,7 +12,15 @@ The delay is the first-order Padé ``d/dt p(t − τ) = (p(t) − p(t − τ)) /
     E = [0 (9); −(ḟ31 − ḟ53); −(ḟ31 − ḟ53)]
 
 Error model about the reference ``x_P``, ``u_P`` (:mod:`pipeline.reference`):
-``dx̃/dt = A x̃ + B ũ + E + F`` with ``F = A x_P + B u_P − ẋ_P = [0 (9); 2ẋc3 − ẋc1 − ẋc5 (×2)]``.
+``dx̃/dt = A x̃ + B ũ + E + F`` with ``F = A x_P + B u_P − ẋ_P``. With the planned offsets ``xb`` in
+states 7–9 and their feed-forward ``ub = xb + τ ẋb`` (beams ``xc + τ ẋc − ub``), and balance
+references ``σ10, σ11`` in states 10–11, rows 1–9 of F vanish and
+
+    F10 = (2ẋc3 − ẋc1 − ẋc5) + (ẋb1 − 2ẋb3 + ẋb5) − σ̇10,   F11 = (2ẋc3 − ẋc1 − ẋc5) + (ẋb1 + ẋb5) − σ̇11.
+
+Without a plan (xb = σ = 0, the paper's references) both are ``2ẋc3 − ẋc1 − ẋc5``. With the plan's
+own balance (``σ10 = s10`` along the planned positions) ``F10 = F11 = ḟ31 − ḟ53`` and ``E + F = 0``:
+the plan is a trajectory of the model.
 ZOH with period T by one augmented matrix exponential gives ``Ad``, ``Bd`` and
 ``Γ = ∫₀ᵀ e^{Aσ} dσ``, ``d_k = Γ (E + F)_k``. The Δu model on ``λ_k = [x̃_k; ũ_{k−1}]`` (20) is
 ``λ_{k+1} = Ã λ_k + B̃ Δũ_k + d̃_k`` with ``Ã = [[Ad, Bd], [0, I]]``, ``B̃ = [Bd; I]``,
@@ -79,17 +87,19 @@ def discretize(A: np.ndarray, B: np.ndarray, period_s: float) -> tuple[np.ndarra
 
 
 def reference_disturbance(x_P_rate: np.ndarray, f31_rate: np.ndarray, f53_rate: np.ndarray) -> np.ndarray:
-    """(N, 11) ``E + F`` along a reference.
+    """(N, 11) ``E + F`` along a reference whose input feed-forward leads by τ (module docstring).
 
     Args:
-        x_P_rate: (N, 11) ``ẋ_P`` (rates of ``[xc1, zc1, xc3, zc3, xc5, zc5, 0…]``) [m/s].
+        x_P_rate: (N, 11) ``ẋ_P``: rates of ``[xc1, zc1, xc3, zc3, xc5, zc5, xb1, xb3, xb5, σ10, σ11]``
+            [m/s].
         f31_rate, f53_rate: (N,) ``ḟ31``, ``ḟ53`` [m/s].
     """
-    out = np.zeros((len(x_P_rate), NX))
+    r = x_P_rate
+    out = np.zeros((len(r), NX))
     f_term = -(f31_rate - f53_rate)
-    balance = 2.0 * x_P_rate[:, 2] - x_P_rate[:, 0] - x_P_rate[:, 4]
-    out[:, 9] = f_term + balance
-    out[:, 10] = f_term + balance
+    units = 2.0 * r[:, 2] - r[:, 0] - r[:, 4]
+    out[:, 9] = f_term + units + (r[:, 6] - 2.0 * r[:, 7] + r[:, 8]) - r[:, 9]
+    out[:, 10] = f_term + units + (r[:, 6] + r[:, 8]) - r[:, 10]
     return out
 
 

@@ -7,7 +7,12 @@
   x and z minus the reference (the paper's Table 4 layout; max of |error|, std of the error);
 - ``states_mm`` → ``s7 … s11`` → ``{max, std}``: winch offsets and the balance states
   ``s10 = a1 − a2``, ``s11 = b1 − b2``;
+- ``balance_mm`` → ``s10, s11`` → ``{max, std}`` (the same as in ``states_mm``), and
+  ``balance_bound_mm``: the least max(|s10|, |s11|) any schedule within the winch limits can hold
+  (:func:`pipeline.plan.balance_bound`; null without a plan);
 - ``min_margin_mm`` → ``{a1, a2, b1, b2}`` along the true positions (f of the reference);
+- ``margin_efficiency`` → ``{min, p5, median, share_95, excluded_samples}``: per sample, the worst
+  margin over ``min(m*, plan.margin_target_m)``, m* the best achievable (:mod:`pipeline.plan`);
 - ``negative_margin_samples``;
 - ``solver`` → ``{fast_path_share, qp_solves, failures, fallbacks, safety_corrections,
   unsafe_commands, relaxed_margin_steps}``;

@@ -17,6 +17,7 @@ from mpc.plant import Plant
 from pipeline.campaign import AXIS_NAMES, UNITS, Campaign, Fault
 from pipeline.collision import MARGINS, margins
 from pipeline.feasibility import Feasibility
+from pipeline.plan import margin_efficiency
 from pipeline.reference import Reference
 
 
@@ -65,10 +66,21 @@ class Rehearsal:
     counts: dict = field(default_factory=dict)
 
 
-def initial_positions(reference: Reference, feasibility: Feasibility | None) -> np.ndarray:
-    """(9,) the rig at rest on the reference's first sample, offsets from the feasibility
-    schedule (zero without one)."""
-    xb = feasibility.schedule.xb[0] if feasibility is not None else np.zeros(3)
+def initial_positions(reference: Reference, feasibility: Feasibility | None,
+                      offsets: np.ndarray | None = None) -> np.ndarray:
+    """(9,) the rig at rest on the reference's first sample.
+
+    Offsets: ``offsets`` (3,) when given; else the reference's planned ones when it carries a plan;
+    else zero where zero keeps every margin ≥ 0 at the first sample; else the feasibility
+    schedule's."""
+    if offsets is not None:
+        xb = np.asarray(offsets, dtype=float)
+    elif reference.offsets is not None:
+        xb = reference.offsets[0]
+    elif feasibility is None or feasibility.point.zero_offset_margins_m[0].min() >= 0:
+        xb = np.zeros(3)
+    else:
+        xb = feasibility.schedule.xb[0]
     out = np.zeros(9)
     out[list(XB)] = xb
     out[list(XA)] = reference.position[0, :, 0] - xb
@@ -131,6 +143,9 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
                        step_ms=np.array([r.step_ms for r in records]))
     counts = dict(controller.counts)
     result = metrics(log, wall, controller.preset, counts, controller.solver_name)
+    xc = log.ref_x
+    best = campaign.rig.slider_travel_m + np.minimum(xc[:, 1] - xc[:, 0] - f31[:K], xc[:, 2] - xc[:, 1] - f53[:K])
+    result["margin_efficiency"] = margin_efficiency(m.min(axis=1), best, campaign.plan.margin_target_m)
     worst_error = np.maximum(np.abs(log.error_x).max(axis=1), np.abs(log.error_z).max(axis=1))
     result["faults"] = [fault_figures(f, log.t_s, worst_error, m, records) for f in faults]
     result["protective_stop"] = stop
@@ -158,6 +173,7 @@ def metrics(log: RehearsalLog, wall_time_s: float, preset: str, counts: dict, so
         "qp_solver": solver,
         "tracking_error_mm": err,
         "states_mm": states,
+        "balance_mm": {"s10": states["s10"], "s11": states["s11"]},
         "min_margin_mm": {name: float(log.margins[:, j].min() * 1e3) for j, name in enumerate(MARGINS)},
         "negative_margin_samples": int(np.count_nonzero(log.margins.min(axis=1) < 0)),
         "solver": {

@@ -210,6 +210,8 @@ class ControllerSettings:
             checked for stability against the delay.
         reactive_threshold_m, reactive_hysteresis_m: the reactive baseline moves its offsets when a
             margin falls below the threshold and backs off above threshold + hysteresis [m].
+        plan_backoff_m: the MPC keeps every margin ≥ the plan's less this, where the plan holds
+            more than the clearance [m].
     """
 
     horizon_steps: int = 10
@@ -221,6 +223,7 @@ class ControllerSettings:
     tracking_gain: float = 0.5
     reactive_threshold_m: float = 0.1
     reactive_hysteresis_m: float = 0.05
+    plan_backoff_m: float = 0.005
 
     def __post_init__(self) -> None:
         _require(self.horizon_steps >= 1, "horizon_steps", "an integer ≥ 1")
@@ -230,10 +233,45 @@ class ControllerSettings:
         _require(0 < self.tracking_gain <= 1, "tracking_gain", "a gain in (0, 1] [per period]")
         _require(self.reactive_threshold_m > 0, "reactive_threshold_m", "a positive threshold [m]")
         _require(self.reactive_hysteresis_m >= 0, "reactive_hysteresis_m", "a hysteresis ≥ 0 [m]")
+        _require(self.plan_backoff_m >= 0, "plan_backoff_m", "a back-off ≥ 0 [m]")
         _require(len(self.q_diag) == N_STATES and all(w >= 0 for w in self.q_diag),
                  "q_diag", f"{N_STATES} non-negative weights")
         _require(len(self.r_diag) == N_INPUTS and all(w > 0 for w in self.r_diag),
                  "r_diag", f"{N_INPUTS} positive weights")
+
+
+@dataclass(frozen=True)
+class PlanSettings:
+    """The optimal-avoidance plan (``[plan]``, :mod:`pipeline.plan`).
+
+    Attributes:
+        margin_target_m: every margin is planned ≥ ``min(m*(t) − backoff_m, margin_target_m)`` where
+            the limits allow, m* the best achievable worst margin at that sample [m].
+        backoff_m: how far below m* the target may sit (room for balance) [m].
+        travel_reserve_m: slider travel the plan leaves unused at each end [m].
+        limit_reserve: share of every winch and beam speed and acceleration limit the plan leaves
+            unused (headroom for the arm's deviations and the tracking correction) [-].
+        knot_step_s: spacing of the plan's knots (offsets linear between them) [s].
+        balance_weight: weight of the balance states' mean square ``s10² + s11²`` [1/m²·m²].
+        motion_weight_s2: weight of the offsets' mean squared speed, relative to balance [s²].
+    """
+
+    margin_target_m: float = 0.5
+    backoff_m: float = 0.01
+    travel_reserve_m: float = 0.0
+    limit_reserve: float = 0.05
+    knot_step_s: float = 0.08
+    balance_weight: float = 1.0
+    motion_weight_s2: float = 0.01
+
+    def __post_init__(self) -> None:
+        _require(self.margin_target_m > 0, "margin_target_m", "a positive margin [m]")
+        _require(self.backoff_m >= 0, "backoff_m", "a back-off ≥ 0 [m]")
+        _require(self.travel_reserve_m >= 0, "travel_reserve_m", "a reserve ≥ 0 [m]")
+        _require(0 <= self.limit_reserve < 1, "limit_reserve", "a share in [0, 1)")
+        _require(self.knot_step_s > 0, "knot_step_s", "a positive knot spacing [s]")
+        _require(self.balance_weight > 0, "balance_weight", "a positive weight")
+        _require(self.motion_weight_s2 >= 0, "motion_weight_s2", "a weight ≥ 0 [s²]")
 
 
 @dataclass(frozen=True)
@@ -349,11 +387,14 @@ class Campaign:
     timing: Timing
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     plant: PlantSettings = field(default_factory=PlantSettings)
+    plan: PlanSettings = field(default_factory=PlanSettings)
     faults: tuple[Fault, ...] = ()
 
     def __post_init__(self) -> None:
         units = tuple(i.unit for i in self.interfaces)
         _require(units == UNITS, "interfaces", f"one interface for each unit {UNITS}, got {units}")
+        _require(self.plan.travel_reserve_m < self.rig.slider_travel_m, "plan.travel_reserve_m",
+                 f"a reserve below the slider travel {self.rig.slider_travel_m} m")
         delay = self.plant_delay_s
         ratio = delay / self.rig.period_s
         _require(abs(ratio - round(ratio)) <= WHOLE_PERIODS_TOL * max(1.0, ratio) and round(ratio) >= 1,
@@ -562,6 +603,7 @@ def load_campaign(path: str | Path) -> Campaign:
     timing = _read(root.table("timing", {}), Timing)
     controller = _read(root.table("controller", {}), ControllerSettings)
     plant = _read(root.table("plant", {}), PlantSettings)
+    plan = _read(root.table("plan", {}), PlanSettings)
 
     raw_faults = root.raw("faults", [])
     if not isinstance(raw_faults, list):
@@ -577,4 +619,4 @@ def load_campaign(path: str | Path) -> Campaign:
     return _build(source, "", Campaign, path=source.resolve(), sha256=sha256_file(source), name=name,
                   urdf_path=urdf_path, keyframes_path=keyframes_path, joints=joints,
                   interfaces=tuple(interfaces), mount=mount, rig=rig, timing=timing,
-                  controller=controller, plant=plant, faults=tuple(faults))
+                  controller=controller, plant=plant, plan=plan, faults=tuple(faults))

@@ -19,6 +19,12 @@ other. A sample is avoidable iff ``m* ≥ 0``, i.e. ``xc3 − xc1 ≥ f31 − B`
 ``xb1 + xb5 = d53 − d31``, reachable iff ``|d53 − d31| ≤ 2B``; the deficit is
 ``max(0, |d53 − d31| − 2B)``. Where it is positive the paper's weights trade tracking for balance.
 
+**Plan.** The offsets the rig follows come from :mod:`pipeline.plan`: margins as large as the rig
+allows first, then balance, within every limit less a reserve. A campaign is FEASIBLE when that plan
+exists with every margin ≥ the controller's clearance; where the best achievable margin is below the
+clearance, or the limits admit no plan, it is NOT FEASIBLE, and the minimum-offset schedule below
+locates the windows.
+
 **Schedule.** One sparse QP (Clarabel) over the whole campaign finds offsets that keep every
 margin ≥ 0 and respect the winches' travel, speed and acceleration and the beams' travel, speed and
 acceleration (rates as per-period differences), while keeping the offsets small and smooth. Since
@@ -33,14 +39,19 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
 
-from pipeline.campaign import UNITS, AxisLimits, Rig
+from pipeline.campaign import UNITS, AxisLimits, Campaign, PlanSettings, Rig
 from pipeline.collision import Boundaries, boundaries, margins
 from pipeline.errors import SolverError
+from pipeline.plan import Plan, plan_offsets
 from pipeline.qp import QPSolution, solve_qp
+
+if TYPE_CHECKING:
+    from pipeline.reference import Reference
 
 SCHEDULE_CLEARANCE_M = 1e-6
 """The schedule keeps each margin at least this far above zero, so that the solver's tolerance
@@ -446,9 +457,12 @@ class Feasibility:
     """The feasibility of a reference on a rig (what ``gravcomp check`` reports).
 
     Attributes:
-        feasible: every margin can be kept ≥ 0 along one schedule within every axis limit.
+        feasible: the plan keeps every margin ≥ ``clearance_m`` within every axis limit.
         t_s: (N,) sample times [s]. xc, zc: (N, 3) units' x and z [m]. bounds: f31, f53.
-        point: the closed form per sample. schedule: the offset schedule.
+        point: the closed form per sample. schedule: the offsets the rig follows (the plan's when
+            there is one, else the elastic minimum-offset schedule that locates the windows).
+        plan: the optimal-avoidance plan (None when the limits admit none).
+        clearance_m: the margin every sample must keep for FEASIBLE [m].
         windows: where the reference cannot be followed (closed form, schedule slack, or a
             slider limit broken by the reference itself).
         balance_windows: where the balanced state is out of reach (tracking would be traded).
@@ -470,6 +484,8 @@ class Feasibility:
     peak_accel_m_s2: dict[str, float]
     limits: dict[str, AxisLimits]
     travel_used_m: dict[str, float]
+    plan: Plan | None = None
+    clearance_m: float = 0.0
     wall_time_s: float = field(default=0.0)
 
     @property
@@ -515,25 +531,43 @@ def _slider_windows(t_s: np.ndarray, zc: np.ndarray, rig: Rig) -> list[Window]:
     return out
 
 
-def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarray, rig: Rig) -> Feasibility:
-    """Feasibility of a reference: closed form per sample, offset schedule, axis limits.
+def _plan_schedule(plan: Plan, t_s: np.ndarray) -> Schedule:
+    """The plan as the schedule the rig follows."""
+    return Schedule(xb=plan.xb, xa=plan.xa, margins=plan.margins, found=True, windows=[], free_units=(0, 1, 2),
+                    rounds=plan.rounds, rows=plan.rows, variables=plan.variables, iterations=plan.iterations,
+                    solve_time_s=plan.solve_time_s, wall_time_s=plan.wall_time_s, worst_violation=0.0)
+
+
+def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarray, rig: Rig,
+                      plan: PlanSettings | None = None, clearance_m: float = 0.0) -> Feasibility:
+    """Feasibility of a reference: closed form per sample, the plan, axis limits.
 
     Args:
         t_s: (N,) sample times [s], uniform at the rig period.
         position, velocity: (N, 3, 3) interface positions [m] and velocities [m/s] in frame A
             (units 1, 3, 5; x, y, z). The sliders follow z exactly, the units follow x exactly.
+        plan: the campaign's ``[plan]`` (None: the defaults).
+        clearance_m: every margin must be ≥ this for FEASIBLE (the controller's clearance) [m].
     """
     start = time.perf_counter()
     xc = position[:, :, 0]
     zc = position[:, :, 2]
     bounds = boundaries(zc, velocity[:, :, 2], rig)
     point = pointwise(xc, bounds, rig.slider_travel_m)
-    schedule = offset_schedule(t_s, xc, point, rig)
+    plan_status = "Solved"
+    try:
+        planned: Plan | None = plan_offsets(t_s, xc, bounds.f31, bounds.f53, rig, plan or PlanSettings(),
+                                            clearance_m)
+    except SolverError as exc:   # no plan: the elastic schedule locates the windows
+        planned, plan_status = None, exc.status
+    schedule = _plan_schedule(planned, t_s) if planned is not None else offset_schedule(t_s, xc, point, rig)
     windows = []
     for pair, name in ((0, "a1/b1"), (1, "a2/b2")):
-        short = np.where(point.limiting_pair == pair, -point.best_margin_m, 0.0)
+        short = np.where(point.limiting_pair == pair, clearance_m - point.best_margin_m, 0.0)
         windows += windows_of(t_s, short, name)
     windows += schedule.windows + _slider_windows(t_s, zc, rig)
+    if planned is None and not windows:   # the solver failed short of a reason: never FEASIBLE without a plan
+        windows.append(Window(float(t_s[0]), float(t_s[-1]), f"plan ({plan_status})", 0.0, 0.0, "m"))
     windows.sort(key=lambda w: (w.start_s, w.constraint))
     zero_short = np.maximum(0.0, -point.zero_offset_margins_m.min(axis=1))
     positions = axis_positions(xc, zc, schedule.xb)
@@ -547,4 +581,10 @@ def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarra
         peak_speed_m_s=peak_speed, peak_accel_m_s2=peak_accel,
         limits={a: _axis_limits(rig, a) for a in AXIS_NAMES},
         travel_used_m={f"xb{u}": float(np.abs(schedule.xb[:, i]).max()) for i, u in enumerate(UNITS)},
-        wall_time_s=time.perf_counter() - start)
+        plan=planned, clearance_m=clearance_m, wall_time_s=time.perf_counter() - start)
+
+
+def check_campaign(campaign: Campaign, reference: Reference) -> Feasibility:
+    """:func:`check_feasibility` of a campaign's reference with its ``[plan]`` and clearance."""
+    return check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig,
+                             campaign.plan, campaign.controller.clearance_m)

@@ -17,7 +17,14 @@
 - ``peak_speed_m_s``, ``peak_accel_m_s2``: per axis ``xa1 … xb5`` along the schedule;
 - ``limits``: per axis → ``{travel_min_m, travel_max_m, speed_max_m_s, accel_max_m_s2}``;
 - ``slider_travel_used_m``: per winch ``xb1, xb3, xb5``, the largest |offset|;
-- ``schedule``: ``{found, free_units, rounds, rows, variables, iterations, solve_time_s}``;
+- ``schedule``: ``{found, free_units, rounds, rows, variables, iterations, solve_time_s}`` of the
+  offsets the rig follows (the plan's QP when there is a plan);
+- ``clearance_m``: the margin FEASIBLE asks of every sample (the controller's clearance);
+- ``plan``: null when the limits admit no plan, else ``{min_margin_m, margin_share_95,
+  balance_max_m, balance_std_m, travel_used_m (per winch), wall_time_s, knot_step_s,
+  shortfall_windows: [{start_s, end_s, shortfall_m}]}`` (:mod:`pipeline.plan`);
+- ``balance_bound_m``: the least max(|s10|, |s11|) any schedule can hold within the winch limits
+  (null without a plan);
 - ``samples``, ``duration_s``, ``period_s``; ``campaign``, ``campaign_sha256``, ``urdf``,
   ``urdf_sha256``, ``reference`` (the reference CSV, or ``null`` when computed), ``reference_sha256``.
 """
@@ -60,6 +67,13 @@ def report_dict(result: Feasibility, campaign: Campaign, reference_path: Path | 
                          "zero_offset_min_m": float(zero[:, j].min()),
                          "zero_offset_negative_share": float((zero[:, j] < 0).mean())}
     s = result.schedule
+    p = result.plan
+    plan = None if p is None else {
+        "min_margin_m": p.min_margin_m, "margin_share_95": p.margin_share_95, "balance_max_m": p.balance_max_m,
+        "balance_std_m": p.balance_std_m, "travel_used_m": p.travel_used_m, "wall_time_s": p.wall_time_s,
+        "knot_step_s": p.knot_step_s,
+        "shortfall_windows": [{"start_s": w.start_s, "end_s": w.end_s, "shortfall_m": w.shortfall_m}
+                              for w in p.shortfall_windows]}
     return {
         "schema": SCHEMA,
         "feasible": result.feasible,
@@ -80,6 +94,9 @@ def report_dict(result: Feasibility, campaign: Campaign, reference_path: Path | 
         "schedule": {"found": s.found, "free_units": [UNITS[u] for u in s.free_units], "rounds": s.rounds,
                      "rows": s.rows, "variables": s.variables, "iterations": s.iterations,
                      "solve_time_s": s.solve_time_s},
+        "clearance_m": result.clearance_m,
+        "plan": plan,
+        "balance_bound_m": None if p is None else p.balance_bound_m,
         "samples": len(result.t_s),
         "duration_s": float(result.t_s[-1] - result.t_s[0]),
         "period_s": float(result.t_s[1] - result.t_s[0]),
@@ -106,12 +123,15 @@ def _window_rows(windows: list[Window]) -> list[str]:
 
 def verdict_line(data: dict) -> str:
     """The report's first line."""
+    clear = _mm(data["clearance_m"])
     if data["feasible"]:
+        plan = data["plan"]
         return (f"FEASIBLE: worst achievable margin {_mm(data['min_margin_m'])} at {data['min_margin_t_s']:.2f} s "
-                f"({data['min_margin_constraint']}); one offset schedule keeps every margin ≥ 0 within every "
-                f"axis limit.")
-    return (f"NOT FEASIBLE: {len(data['windows'])} window(s) where the rig cannot follow the reference; worst "
-            f"achievable margin {_mm(data['min_margin_m'])} at {data['min_margin_t_s']:.2f} s "
+                f"({data['min_margin_constraint']}); the plan keeps every margin ≥ {_mm(plan['min_margin_m'])} "
+                f"(clearance {clear}) within every axis limit, balance max {_mm(plan['balance_max_m'])} "
+                f"(bound {_mm(data['balance_bound_m'])}).")
+    return (f"NOT FEASIBLE: {len(data['windows'])} window(s) where the rig cannot keep the clearance {clear}; "
+            f"worst achievable margin {_mm(data['min_margin_m'])} at {data['min_margin_t_s']:.2f} s "
             f"({data['min_margin_constraint']}).")
 
 
@@ -123,9 +143,26 @@ def report_markdown(data: dict) -> str:
     if data["reference"]:
         lines.append(f"- reference: `{data['reference']}` (sha256 `{data['reference_sha256']}`)")
     lines += [f"- {data['samples']} samples over {data['duration_s']:.2f} s at T = {data['period_s']:g} s", ""]
+    plan = data["plan"]
+    lines += ["## The plan", ""]
+    if plan is None:
+        lines += ["No plan: the limits admit no schedule that keeps the clearance. The columns below are the "
+                  "minimum-offset schedule that locates the windows.", ""]
+    else:
+        short = plan["shortfall_windows"]
+        lines += [f"Margins first, then balance (`pipeline/plan.py`): worst margin along the plan "
+                  f"{_mm(plan['min_margin_m'])} against {_mm(data['min_margin_m'])} achievable "
+                  f"(≥ 95 % of min(m*, target) in {100 * plan['margin_share_95']:.1f} % of the samples); balance "
+                  f"max {_mm(plan['balance_max_m'])}, std {_mm(plan['balance_std_m'])}, against the bound "
+                  f"{_mm(data['balance_bound_m'])} that no schedule within the winch limits can beat; travel used "
+                  + ", ".join(f"{k} {_mm(v)}" for k, v in plan["travel_used_m"].items())
+                  + f"; {plan['wall_time_s']:.2f} s, knots every {plan['knot_step_s']:g} s.", "",
+                  f"The margin target is missed in {len(short)} window(s)"
+                  + (": " + ", ".join(f"{w['start_s']:.2f}–{w['end_s']:.2f} s (by {_mm(w['shortfall_m'])})"
+                                      for w in short[:10]) if short else "") + ".", ""]
     lines += ["## Margins", "",
               f"Best achievable worst margin (offsets within travel): minimum {_mm(data['min_margin_m'])} at "
-              f"{data['min_margin_t_s']:.2f} s, pair {data['min_margin_constraint']}. Along the offset schedule: "
+              f"{data['min_margin_t_s']:.2f} s, pair {data['min_margin_constraint']}. Along the plan: "
               f"minimum {_mm(data['schedule_min_margin_m'])}.", "",
               "| constraint | schedule min | schedule 5 % | schedule median | zero offsets min | "
               "zero offsets < 0 |", "|---|---|---|---|---|---|"]
@@ -153,7 +190,7 @@ def report_markdown(data: dict) -> str:
         lines += _window_rows([Window(**w) for w in data["balance_windows"]])
     else:
         lines.append("Reachable at every sample (largest deficit 0 mm).")
-    lines += ["", "## Axes along the offset schedule", "",
+    lines += ["", "## Axes along the plan", "",
               "| axis | peak speed | limit | peak accel | limit | travel |", "|---|---|---|---|---|---|"]
     for a in AXIS_NAMES:
         lim = data["limits"][a]
@@ -185,8 +222,10 @@ def _figures(result: Feasibility) -> dict[str, object]:
     figs = {}
     fig, ax = plt.subplots(figsize=(11, 4.5))
     for j, name in enumerate(MARGINS):
-        ax.plot(t, 1e3 * result.schedule.margins[:, j], lw=0.8, label=f"{name} (schedule)")
-    ax.plot(t, 1e3 * result.point.best_margin_m, "k", lw=1.2, label="best achievable")
+        ax.plot(t, 1e3 * result.schedule.margins[:, j], lw=0.8, label=f"{name} (plan)")
+    ax.plot(t, 1e3 * result.point.best_margin_m, "k", lw=1.2, label="best achievable m*")
+    if result.plan is not None:
+        ax.plot(t, 1e3 * result.plan.target_m, "k--", lw=0.8, label="plan target")
     ax.plot(t, 1e3 * result.point.zero_offset_margins_m.min(axis=1), color="0.6", lw=0.6, label="zero offsets (min)")
     ax.axhline(0, color="r", lw=0.8)
     _shade(ax, result.windows, "red", "cannot be followed")
@@ -225,7 +264,7 @@ def _figures(result: Feasibility) -> dict[str, object]:
     travel = 1e3 * result.limits["xb1"].travel_max_m
     for y in (travel, -travel):
         axes[0].axhline(y, color="r", lw=0.6)
-    axes[0].set(ylabel="winch offset [mm]", title="Offset schedule")
+    axes[0].set(ylabel="winch offset [mm]", title="Offset plan")
     axes[1].set(xlabel="t [s]", ylabel="beam x [mm]")
     for ax in axes:
         ax.legend(fontsize=8)

@@ -37,13 +37,15 @@ class QPSolution:
 
 def solve_qp(P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, b: np.ndarray,
              A_eq: sp.spmatrix | None = None, b_eq: np.ndarray | None = None,
-             *, verbose: bool = False, accept_almost: bool = False) -> QPSolution:
+             *, verbose: bool = False, accept_almost: bool = False, equilibrate: bool = True) -> QPSolution:
     """Solve ``min ½xᵀPx + qᵀx  s.t.  A x ≤ b, A_eq x = b_eq`` with Clarabel.
 
     Args:
         P: (n, n) symmetric positive semidefinite (only its upper triangle is passed on).
         q: (n,). A: (m, n). b: (m,); entries ≥ 1e20 are dropped by Clarabel's presolve.
         accept_almost: also accept ``AlmostSolved`` (reduced accuracy).
+        equilibrate: Clarabel's row/column scaling (False halves the iterations of the plan's QP,
+            whose rows are already in metres).
 
     Raises:
         SolverError: any other status (infeasible, iteration limit, numerical error, …).
@@ -61,6 +63,7 @@ def solve_qp(P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, b: np.ndarray,
     cones.append(clarabel.NonnegativeConeT(A.shape[0]))
     settings = clarabel.DefaultSettings()
     settings.verbose = verbose
+    settings.equilibrate_enable = equilibrate
     solver = clarabel.DefaultSolver(P, np.asarray(q, dtype=float), sp.vstack(blocks, format="csc"),
                                     np.concatenate(rhs), cones, settings)
     sol = solver.solve()

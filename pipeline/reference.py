@@ -3,11 +3,15 @@
 For units i ∈ (1, 3, 5) with interface position ``(xc_i, zc_i)`` in frame A (model notes,
 "Error model"):
 
-    x_P = [xc1, zc1, xc3, zc3, xc5, zc5, 0, 0, 0, 0, 0]                      (11,)
-    u_P = [xc1 + τ ẋc1, 0, zc1 + τ żc1, xc3 + τ ẋc3, 0, zc3 + τ żc3, …]       (9,)
+    x_P = [xc1, zc1, xc3, zc3, xc5, zc5, xb1, xb3, xb5, ·, ·]                (11,)
+    u_P = [xc1 + τ ẋc1 − ub1, ub1, zc1 + τ żc1, …],   ub_i = xb_i + τ ẋb_i    (9,)
 
-i.e. the winch offsets are zero in the reference and each beam and slider is commanded ahead by
-the delay τ (velocity feed-forward). The CSV written by :func:`write_reference` has the columns of
+with ``xb`` the planned winch offsets (:mod:`pipeline.plan`, zero until a plan is attached by
+:meth:`Reference.with_offsets`): each unit's global x, each slider and each winch is commanded
+ahead by the delay τ (velocity feed-forward), and the beam takes the difference. States 10–11 of
+``x_P`` depend on the collision boundaries, which the controller knows; here they are 0.
+
+The CSV written by :func:`write_reference` has the columns of
 :func:`reference_columns`, SI units, and a ``<stem>.meta.json`` sidecar.
 """
 
@@ -60,6 +64,8 @@ class Reference:
         position: (N, 3, 3) interface positions ``[sample, unit 1/3/5, xyz]`` in frame A [m].
         velocity: (N, 3, 3) interface velocities in frame A [m/s].
         period_s: T [s]. delay_s: τ [s]. mode: timing mode.
+        offsets: (N, 3) planned winch offsets [m] and offset_rates: (N, 3) their rates [m/s]
+            (None: zero, no plan).
     """
 
     t_s: np.ndarray
@@ -70,6 +76,20 @@ class Reference:
     period_s: float
     delay_s: float
     mode: str
+    offsets: np.ndarray | None = None
+    offset_rates: np.ndarray | None = None
+
+    def with_offsets(self, offsets: np.ndarray, rates: np.ndarray) -> Reference:
+        """This reference with planned winch offsets (N, 3) [m] and their rates (N, 3) [m/s]."""
+        import dataclasses
+
+        return dataclasses.replace(self, offsets=np.asarray(offsets, dtype=float),
+                                   offset_rates=np.asarray(rates, dtype=float))
+
+    @property
+    def planned_offsets(self) -> np.ndarray:
+        """(N, 3) the planned winch offsets (zero without a plan) [m]."""
+        return np.zeros((self.samples, 3)) if self.offsets is None else self.offsets
 
     @property
     def samples(self) -> int:
@@ -81,24 +101,32 @@ class Reference:
 
     @property
     def x_P(self) -> np.ndarray:
-        """(N, 11) state reference ``[xc1, zc1, xc3, zc3, xc5, zc5, 0 × 5]`` [m]."""
+        """(N, 11) state reference ``[xc1, zc1, xc3, zc3, xc5, zc5, xb1, xb3, xb5, 0, 0]`` [m]."""
         out = np.zeros((self.samples, 11))
         out[:, 0:6] = self.position[:, :, [0, 2]].reshape(self.samples, 6)
+        out[:, 6:9] = self.planned_offsets
         return out
 
     @property
     def xd_P(self) -> np.ndarray:
-        """(N, 11) time derivative of :attr:`x_P` (states 7–11 are zero in the reference) [m/s]."""
+        """(N, 11) time derivative of :attr:`x_P` (states 10–11 left 0, as in x_P) [m/s]."""
         out = np.zeros((self.samples, 11))
         out[:, 0:6] = self.velocity[:, :, [0, 2]].reshape(self.samples, 6)
+        if self.offset_rates is not None:
+            out[:, 6:9] = self.offset_rates
         return out
 
     @property
     def u_P(self) -> np.ndarray:
-        """(N, 9) input feed-forward ``[xa1, xb1, za1, xa3, …]``: ``xc + τ ẋc``, 0, ``zc + τ żc`` [m]."""
+        """(N, 9) input feed-forward ``[xa1, xb1, za1, xa3, …]``: ``xc + τ ẋc − ub``, ``ub = xb + τ ẋb``,
+        ``zc + τ żc`` [m] (``ub = 0`` without a plan)."""
         ahead = self.position + self.delay_s * self.velocity
         out = np.zeros((self.samples, 9))
-        out[:, 0::3] = ahead[:, :, 0]
+        ub = self.planned_offsets.copy()
+        if self.offset_rates is not None:
+            ub += self.delay_s * self.offset_rates
+        out[:, 0::3] = ahead[:, :, 0] - ub
+        out[:, 1::3] = ub
         out[:, 2::3] = ahead[:, :, 2]
         return out
 

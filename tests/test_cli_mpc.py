@@ -32,7 +32,7 @@ def test_model_readable_summary(capsys) -> None:
 @pytest.fixture(scope="module")
 def rehearsal(tmp_path_factory):
     out = tmp_path_factory.mktemp("rehearse")
-    code = main(["rehearse", "-o", str(out)])   # mpc, pid and reactive
+    code = main(["rehearse", "-o", str(out)])   # mpc, pid, reactive and spread
     return code, out
 
 
@@ -78,10 +78,10 @@ def test_rehearse_refuses_a_bad_campaign_and_writes_nothing(campaign_copy: Path,
     assert not out.exists()
 
 
-def test_rehearse_compares_the_three_controllers(rehearsal) -> None:
+def test_rehearse_compares_the_four_controllers(rehearsal) -> None:
     _, out = rehearsal
     table = json.loads((out / "comparison.json").read_text())
-    assert list(table) == ["mpc", "pid", "reactive"]
+    assert list(table) == ["mpc", "pid", "reactive", "spread"]
     for name in table:
         assert table[name] == json.loads((out / name / "metrics.json").read_text())
         assert (out / name / "log.csv").is_file()
@@ -96,3 +96,30 @@ def test_rehearse_compares_the_three_controllers(rehearsal) -> None:
 def test_rehearse_bad_controllers_option(tmp_path: Path, capsys) -> None:
     assert main(["rehearse", "--controllers", "mpc,lqr", "-o", str(tmp_path / "o")]) == 2
     assert "--controllers" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def test_the_mpc_tracks_the_optimal_avoidance_plan(rehearsal) -> None:
+    """Issue 9's figures on the default campaign: margins near the best achievable, balance near
+    the plan's, tracking kept, no stop; better than the PID and reactive baselines on each."""
+    code, out = rehearsal
+    assert code == 0
+    table = json.loads((out / "comparison.json").read_text())
+    check = json.loads((out / "check" / "report.json").read_text())
+    mpc = table["mpc"]
+    worst = min(mpc["min_margin_mm"].values())
+    assert worst >= 300.0 and worst <= 1e3 * check["min_margin_m"] + 1e-6   # never above m*
+    assert mpc["margin_efficiency"]["share_95"] >= 0.99
+    assert mpc["negative_margin_samples"] == 0 and mpc["protective_stop"] is None
+    assert max(v["max"] for v in mpc["tracking_error_mm"].values()) <= 0.01
+    bal = mpc["balance_mm"]
+    assert max(bal["s10"]["max"], bal["s11"]["max"]) <= 650.0 and max(bal["s10"]["std"], bal["s11"]["std"]) <= 60.0
+    # no schedule within the winch limits balances better than the bound
+    assert max(bal["s10"]["max"], bal["s11"]["max"]) >= mpc["balance_bound_mm"] - 1e-6
+    assert mpc["balance_bound_mm"] == pytest.approx(1e3 * check["balance_bound_m"], abs=1e-9)
+    for other in ("pid", "reactive"):
+        o = table[other]
+        assert worst > min(o["min_margin_mm"].values()), other
+        for s in ("s10", "s11"):
+            assert bal[s]["max"] < o["balance_mm"][s]["max"] and bal[s]["std"] < o["balance_mm"][s]["std"], other
+    # the spread layout holds m* exactly: its worst margin is the check's
+    assert min(table["spread"]["min_margin_mm"].values()) == pytest.approx(1e3 * check["min_margin_m"], abs=0.05)

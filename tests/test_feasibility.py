@@ -99,7 +99,8 @@ def test_crossing_with_large_z_separation_is_allowed_up_to_the_slider_travel(cam
     assert result.feasible is (extra_mm < 0)
     if result.feasible:
         assert result.schedule.found and result.schedule_min_margin_m >= 0
-        assert result.travel_used_m["xb1"] == pytest.approx(depth, abs=1e-5)
+        # the plan keeps unit 1's winch out of the way by at least the depth, within the travel
+        assert depth - 1e-5 <= result.travel_used_m["xb1"] <= rig.slider_travel_m + 1e-9
 
 
 def test_a_reference_that_must_fail_fails_in_the_right_window(campaign) -> None:
@@ -219,7 +220,9 @@ def test_check_cli_on_a_failing_reference_file(tmp_path: Path, capsys, campaign)
     data = json.loads((out / "report.json").read_text())
     assert data["feasible"] is False and data["reference_sha256"]
     w = next(w for w in data["windows"] if w["constraint"] == "a1/b1")
-    assert w["shortfall_m"] == pytest.approx(0.2, abs=1e-6) and w["start_s"] <= 9.0 <= 10.0 <= w["end_s"]
+    # the shortfall is measured against the controller's clearance, which FEASIBLE asks for
+    assert w["shortfall_m"] == pytest.approx(0.2 + campaign.controller.clearance_m, abs=1e-6)
+    assert w["start_s"] <= 9.0 <= 10.0 <= w["end_s"] and data["clearance_m"] == campaign.controller.clearance_m
 
 
 def test_check_cli_reference_needs_its_campaign(tmp_path: Path, capsys) -> None:

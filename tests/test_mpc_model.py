@@ -101,3 +101,32 @@ def test_margin_rows_are_the_margin_definitions() -> None:
     np.testing.assert_allclose(C_MARGIN @ x, expected, atol=MATRIX_TOL)
     # and states 10, 11 are the margin differences a1 − a2, b1 − b2 (f = 0 here)
     np.testing.assert_allclose(x[9:], [expected[0] - expected[1], expected[2] - expected[3]], atol=MATRIX_TOL)
+
+
+def test_with_the_plan_f_rows_1_to_9_still_vanish_and_the_plan_is_a_model_trajectory(reference, campaign) -> None:
+    """Planned offsets in states 7–9 (feed-forward leading by τ) and the plan's own balance in
+    states 10–11: F from its definition matches the closed form of the model docstring, and
+    ``E + F`` vanishes (the plan is a trajectory of the model)."""
+    from pipeline.collision import boundaries
+
+    n, T = reference.samples, reference.period_s
+    t = reference.t_s
+    xb = np.column_stack([0.3 * np.sin(0.05 * t), 0.1 * np.cos(0.03 * t), -0.2 * np.sin(0.02 * t)])
+    vb = np.column_stack([0.015 * np.cos(0.05 * t), -0.003 * np.sin(0.03 * t), -0.004 * np.cos(0.02 * t)])
+    planned = reference.with_offsets(xb, vb)
+    b = boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], campaign.rig)
+    f31_rate, f53_rate = np.gradient(b.f31, T), np.gradient(b.f53, T)
+    x_P, xd_P = planned.x_P, planned.xd_P
+    xa = reference.position[:, :, 0] - xb
+    x_P[:, 9] = (2 * xa[:, 1] - xa[:, 0] - xa[:, 2]) - (b.f31 - b.f53)
+    x_P[:, 10] = x_P[:, 9] + 2 * xb[:, 1]
+    va = reference.velocity[:, :, 0] - vb
+    xd_P[:, 9] = (2 * va[:, 1] - va[:, 0] - va[:, 2]) - (f31_rate - f53_rate)
+    xd_P[:, 10] = xd_P[:, 9] + 2 * vb[:, 1]
+    A, B = continuous_matrices(reference.delay_s)
+    F = x_P @ A.T + planned.u_P @ B.T - xd_P
+    assert np.abs(F[:, :9]).max() <= 1e-9
+    np.testing.assert_allclose(F[:, 9], f31_rate - f53_rate, atol=1e-9)
+    np.testing.assert_allclose(F[:, 10], f31_rate - f53_rate, atol=1e-9)
+    w = reference_disturbance(xd_P, f31_rate, f53_rate)   # E + F
+    assert np.abs(w).max() <= 1e-9 and n == len(w)

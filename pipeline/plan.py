@@ -1,0 +1,578 @@
+"""The optimal-avoidance plan: one schedule of the winch offsets over the whole campaign.
+
+The units' global x ``xc_i`` and the sliders' z follow the reference; the winch offsets ``xb_i``
+are free, and beam i sits at ``xa_i = xc_i − xb_i``. With ``d31 = xc3 − xc1 − f31`` and
+``d53 = xc5 − xc3 − f53`` (:mod:`pipeline.feasibility`) the margins are
+
+    a1 = d31 + xb1 − xb3     a2 = d53 + xb3 − xb5     b1 = d31 + xb1     b2 = d53 − xb5
+
+and the paper's balance states
+
+    s10 = a1 − a2 = (d31 − d53) + xb1 − 2 xb3 + xb5      s11 = b1 − b2 = (d31 − d53) + xb1 + xb5.
+
+**Why the outward layout gives the best worst margin (three units).** ``xb1`` enters the margins
+only with +, ``xb5`` only with −, so ``xb1 = +B``, ``xb5 = −B`` (B the slider travel) raise all
+four; then ``min(a1, b1) = d31 + B − max(xb3, 0)`` and ``min(a2, b2) = d53 − B·(−1) + min(xb3, 0)``
+are both best at ``xb3 = 0``: ``m*(t) = B + min(d31, d53)``. The layout is a constant, so no speed
+limit stands in its way: it holds ``m*`` at every sample.
+
+**Why the paper's centred balance gives margin away.** The paper's optimum, states 7–11 at zero
+(``xb = 0``, ``a1 = a2``, ``b1 = b2``), leaves ``min(d31, d53)``: up to B less than ``m*``. Balance
+acts on ``xb1 + xb5`` while the worst margin needs ``xb1 − xb5`` large; so the two conflict only
+when ``d31 − d53`` is large, and safety must come first.
+
+**What the plan adds.** Margins as large as the rig allows *first*, then balance:
+
+- every margin ≥ ``target(t) = min(m*(t) − backoff_m, margin_target_m)`` (m* within the travel
+  less ``travel_reserve_m``), softly: a shortfall costs ``TARGET_PENALTY`` per metre (an exact
+  penalty, so it is zero wherever the target can be met) and is reported as windows; and every
+  margin ≥ ``floor(t) = min(clearance_m, m*(t))`` hard;
+- within the winches' travel (less ``travel_reserve_m``), speed and acceleration and the beams'
+  travel, speed and acceleration (``xa = xc − xb``), each speed and acceleration limit less the
+  ``limit_reserve`` share (headroom for the arm's deviations and the tracking correction);
+- minimising ``balance_weight · mean(s10² + s11²) + motion_weight · mean((dxb/dt)²)`` [m²].
+
+The offsets are a uniform quadratic B-spline with a knot every ``knot_step_s`` (continuous speed,
+piecewise-constant acceleration). The margins are held at every control sample; the winches'
+travel, speed and acceleration exactly (on the control points, the knot derivatives and the
+segment accelerations); the beams' at every sample through bounds on the same quantities
+(:func:`_limit_rows`). One sparse QP in Clarabel, by constraint generation: the margin rows at the
+knots, where the target binds and where a slider pass moves them fast, first; any other sample's
+row the solution breaks is added and the QP solved again, so the result holds at every sample.
+
+**The bound.** :func:`balance_bound` is an LP: the least ``max_t max(|s10|, |s11|)`` any schedule
+can hold within the winches' limits (reserved as the plan's). Margins and beam limits are left out,
+which can only lower it, so it bounds every schedule the plan could choose; it is what the plan's
+and a controller's balance are measured against.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from pipeline.campaign import AxisLimits, PlanSettings, Rig
+from pipeline.collision import margins
+from pipeline.errors import SolverError
+from pipeline.qp import QPSolution, solve_qp
+
+INFEASIBLE = ("PrimalInfeasible", "AlmostPrimalInfeasible")
+"""Clarabel's statuses for a QP whose rows admit no solution."""
+
+FLOOR_TOL_M = 1e-6
+"""The hard margin rows hold ``floor + this``, so the solver's tolerance cannot leave a margin
+below the floor [m]."""
+
+TARGET_PENALTY = 1e3
+"""Cost of one metre of shortfall on the margin target, per knot and pair (normalised by the
+number of knots) [1/m]; far above the balance's price of margin, so the penalty is exact."""
+
+SHORTFALL_TOL_M = 1e-4
+"""A shortfall on the target below this opens no window [m]."""
+
+SAMPLING_ALLOWANCE_M = 5e-5
+"""Every margin row asks this much more than its bound, so that the rows between the knots, which
+the first round of constraint generation leaves out, rarely need a second round [m]."""
+
+FAST_ROW_M = 1e-3
+"""A margin row whose bound moves more than this per sample is taken in the first round of
+constraint generation at every sample, not only at the knots [m]."""
+
+LAZY_TOL_M = 1e-7
+"""A row left out of a QP is added when the solution breaks it by more than this (in the row's
+own unit: m, m/s or m/s²)."""
+
+LAZY_WINDOW = 25
+"""Rows on each side of a broken row that are added with it."""
+
+LAZY_ROUNDS = 12
+"""Most constraint-generation rounds."""
+
+
+@dataclass(frozen=True)
+class PlanWindow:
+    """A window where the plan holds less than the margin target.
+
+    Attributes: ``start_s``, ``end_s`` [s]; ``shortfall_m``: the largest shortfall in it [m].
+    """
+
+    start_s: float
+    end_s: float
+    shortfall_m: float
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The offset plan over the campaign.
+
+    Attributes:
+        t_s: (N,) [s]. xb: (N, 3) planned winch offsets, units 1, 3, 5 [m]. xb_rate: (N, 3) their
+            rates (the slope of the segment ahead of each sample) [m/s]. xa: (N, 3) beam x [m].
+        margins: (N, 4) ``[a1, a2, b1, b2]`` along the plan [m].
+        best_m: (N,) m*(t), the best achievable worst margin within the reserved travel [m].
+        target_m: (N,) the margin target; floor_m: (N,) the hard floor [m].
+        s10, s11: (N,) the balance states along the plan [m].
+        shortfall_windows: where the plan holds less than the target.
+        balance_bound_m: the least max(|s10|, |s11|) any schedule can hold (LP) [m].
+        margin_target_m: the ``[plan]`` setting [m].
+        knot_step_s: knot spacing [s]. variables, rows, rounds, iterations: of the QP (rows of
+            its last round of constraint generation).
+        solve_time_s: Clarabel's time for the QP [s]; bound_time_s: for the LP [s].
+        wall_time_s: the plan with assembly, without the bound [s].
+    """
+
+    t_s: np.ndarray
+    xb: np.ndarray
+    xb_rate: np.ndarray
+    xa: np.ndarray
+    margins: np.ndarray
+    best_m: np.ndarray
+    target_m: np.ndarray
+    floor_m: np.ndarray
+    s10: np.ndarray
+    s11: np.ndarray
+    shortfall_windows: tuple[PlanWindow, ...]
+    balance_bound_m: float
+    margin_target_m: float
+    knot_step_s: float
+    variables: int
+    rows: int
+    rounds: int
+    iterations: int
+    solve_time_s: float
+    bound_time_s: float
+    wall_time_s: float
+
+    @property
+    def min_margin_m(self) -> float:
+        return float(self.margins.min())
+
+    @property
+    def margin_share_95(self) -> float:
+        """Share of the samples (where ``min(m*, margin target) > 0``) whose worst margin is ≥ 95 %
+        of it (:func:`margin_efficiency`)."""
+        return float(margin_efficiency(self.margins.min(axis=1), self.best_m, self.margin_target_m)["share_95"])
+
+    @property
+    def balance_max_m(self) -> float:
+        return float(max(np.abs(self.s10).max(), np.abs(self.s11).max()))
+
+    @property
+    def balance_std_m(self) -> float:
+        return float(max(self.s10.std(), self.s11.std()))
+
+    @property
+    def travel_used_m(self) -> dict[str, float]:
+        from pipeline.campaign import UNITS
+
+        return {f"xb{u}": float(np.abs(self.xb[:, i]).max()) for i, u in enumerate(UNITS)}
+
+
+EFFICIENCY_SHARE = 0.95
+"""``share_95`` counts the samples whose worst margin is at least this share of ``min(m*, target)``."""
+
+
+def margin_efficiency(worst_m: np.ndarray, best_m: np.ndarray, target_m: float) -> dict[str, float | int]:
+    """Per sample ``worst margin / min(m*, margin target)`` over the samples where that is
+    positive: ``{min, p5, median, share_95}`` and ``excluded_samples`` (where it is not).
+
+    Args: worst_m, best_m: (N,) a schedule's worst margin and m* [m]. target_m: the margin target [m].
+    """
+    ref = np.minimum(best_m, target_m)
+    ok = ref > 0
+    ratio = worst_m[ok] / ref[ok]
+    if not ratio.size:
+        return {"min": 0.0, "p5": 0.0, "median": 0.0, "share_95": 0.0, "excluded_samples": len(ref)}
+    return {"min": float(ratio.min()), "p5": float(np.percentile(ratio, 5)), "median": float(np.median(ratio)),
+            "share_95": float(np.mean(ratio >= EFFICIENCY_SHARE)), "excluded_samples": int(np.count_nonzero(~ok))}
+
+
+# --------------------------------------------------------------------------- grid
+
+
+def spline_basis(n: int, step: int) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """Uniform quadratic B-spline with a knot every ``step`` samples: ``(J, Jd)``, each
+    (n, m + 2) for m = ⌈(n − 1)/step⌉ segments, mapping the control points to the value at every
+    sample and to its derivative per knot step (divide by the knot spacing for a rate).
+
+    On segment j at ``u ∈ [0, 1)``: ``x = c_j (1 − u)²/2 + c_{j+1} (1 + 2u − 2u²)/2 + c_{j+2} u²/2``.
+    """
+    tau = np.arange(n) / step
+    m = max(1, int(np.ceil((n - 1) / step)))
+    j = np.minimum(np.floor(tau).astype(int), m - 1)
+    u = tau - j
+    rows = np.repeat(np.arange(n), 3)
+    cols = (j[:, None] + np.arange(3)).ravel()
+    vals = np.column_stack([(1 - u) ** 2 / 2, (1 + 2 * u - 2 * u**2) / 2, u**2 / 2]).ravel()
+    dvals = np.column_stack([-(1 - u), 1 - 2 * u, u]).ravel()
+    shape = (n, m + 2)
+    return sp.csr_matrix((vals, (rows, cols)), shape=shape), sp.csr_matrix((dvals, (rows, cols)), shape=shape)
+
+
+def reserved_rig(rig: Rig, settings: PlanSettings) -> Rig:
+    """The rig the plan may use: travel less ``travel_reserve_m``, every speed and acceleration
+    limit (winch and beam) less the ``limit_reserve`` share."""
+    keep = 1.0 - settings.limit_reserve
+    B = rig.slider_travel_m - settings.travel_reserve_m
+
+    def scaled(lim: AxisLimits, travel: tuple[float, float] | None = None) -> AxisLimits:
+        lo, hi = travel if travel is not None else (lim.travel_min_m, lim.travel_max_m)
+        return AxisLimits(travel_min_m=lo, travel_max_m=hi, speed_max_m_s=lim.speed_max_m_s * keep,
+                          accel_max_m_s2=lim.accel_max_m_s2 * keep)
+
+    return dataclasses.replace(rig, slider_travel_m=B, beam=scaled(rig.beam), winch=scaled(rig.winch, (-B, B)))
+
+
+# --------------------------------------------------------------------------- rows
+
+@dataclass(frozen=True)
+class _Rows:
+    """Sparse rows ``G v ≤ h`` of one kind of constraint (so G and h cannot drift apart), and
+    which of them the first round of constraint generation takes (``first``; None: all)."""
+
+    G: sp.csr_matrix
+    h: np.ndarray
+    first: np.ndarray | None = None
+
+    def initial(self) -> np.ndarray:
+        return np.ones(len(self.h), dtype=bool) if self.first is None else self.first.copy()
+
+
+def _stack(rows: list[_Rows], nvar: int) -> _Rows:
+    rows = [r for r in rows if r.G.shape[0]]
+    if not rows:
+        return _Rows(sp.csr_matrix((0, nvar)), np.zeros(0))
+    return _Rows(sp.vstack([r.G for r in rows], format="csr"), np.concatenate([r.h for r in rows]))
+
+
+def _select(G: sp.spmatrix, h: np.ndarray, keep: np.ndarray, first: np.ndarray | None = None) -> _Rows:
+    """The rows ``keep`` of ``G v ≤ h``; ``first`` (same length as h) marks the first round's."""
+    idx = np.flatnonzero(keep)
+    return _Rows(sp.csr_matrix(G)[idx], h[idx], None if first is None else first[idx])
+
+
+class _Layout:
+    """Variable layout ``[xb1, xb3, xb5]`` at the knots, then ``extra`` columns."""
+
+    def __init__(self, nk: int, extra: int = 0) -> None:
+        self.nk = nk
+        self.n = 3 * nk + extra
+
+    def unit(self, i: int, M: sp.spmatrix) -> sp.csr_matrix:
+        """``M`` (rows × nk) acting on unit i's knots, as rows over every variable."""
+        M = sp.csr_matrix(M)
+        blocks = [M if j == i else sp.csr_matrix(M.shape) for j in range(3)]
+        if self.n > 3 * self.nk:
+            blocks.append(sp.csr_matrix((M.shape[0], self.n - 3 * self.nk)))
+        return sp.hstack(blocks, format="csr")
+
+    def extra(self, M: sp.spmatrix, offset: int) -> sp.csr_matrix:
+        """``M`` acting on the extra columns from ``offset`` on."""
+        M = sp.csr_matrix(M)
+        left = sp.csr_matrix((M.shape[0], 3 * self.nk + offset))
+        right = sp.csr_matrix((M.shape[0], self.n - 3 * self.nk - offset - M.shape[1]))
+        return sp.hstack([left, M, right], format="csr")
+
+
+@dataclass(frozen=True)
+class _Grid:
+    """The plan's quadratic B-spline and the operators on its control points.
+
+    ``J``: (N, nk) value at every sample; ``rate``: (N, nk) derivative at every sample [1/s];
+    ``h``: knot spacing [s]; ``speed``: (nk − 1, nk) the derivative at the knots (its extremes:
+    the derivative is linear on each segment) [1/s]; ``accel``: (nk − 2, nk) the second derivative
+    on each segment (constant there) [1/s²]; ``diff1``, ``diff2``: (N − 1, nk), (N − 2, nk) the
+    per-sample differences over T and T² [1/s, 1/s²]. ``anchor``: (N,) the first control point
+    in each sample's support. ``step``: samples per knot.
+    """
+
+    step: int
+    J: sp.csr_matrix
+    rate: sp.csr_matrix
+    h: float
+    speed: sp.csr_matrix
+    accel: sp.csr_matrix
+    diff1: sp.csr_matrix
+    diff2: sp.csr_matrix
+    anchor: np.ndarray
+
+    @classmethod
+    def of(cls, n: int, step: int, period_s: float) -> _Grid:
+        J, Jd = spline_basis(n, step)
+        nk = J.shape[1]
+        h = step * period_s
+        D1 = sp.diags([-np.ones(nk - 1), np.ones(nk - 1)], [0, 1], shape=(nk - 1, nk), format="csr")
+        D2 = sp.diags([np.ones(nk - 2), -2 * np.ones(nk - 2), np.ones(nk - 2)], [0, 1, 2], shape=(nk - 2, nk),
+                      format="csr")
+        T = period_s
+        anchor = np.minimum(np.floor(np.arange(n) / step).astype(int), nk - 3)
+        return cls(step=step, J=J, rate=sp.csr_matrix(Jd / h), h=h, speed=sp.csr_matrix(D1 / h),
+                   accel=sp.csr_matrix(D2 / h**2), diff1=sp.csr_matrix((J[1:] - J[:-1]) / T),
+                   diff2=sp.csr_matrix((J[2:] - 2 * J[1:-1] + J[:-2]) / T**2), anchor=anchor)
+
+    @property
+    def nk(self) -> int:
+        return self.J.shape[1]
+
+
+def _window(values: np.ndarray, centre: np.ndarray, half: int) -> tuple[np.ndarray, np.ndarray]:
+    """Min and max of ``values`` over ``[centre − half, centre + half]`` (clipped to the samples)."""
+    from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
+    c = np.clip(centre, 0, len(values) - 1)
+    size = 2 * half + 1
+    return minimum_filter1d(values, size, mode="nearest")[c], maximum_filter1d(values, size, mode="nearest")[c]
+
+
+def _limit_rows(lay: _Layout, grid: _Grid, xc: np.ndarray, rig: Rig) -> list[_Rows]:
+    """The winches' and the beams' travel, speed and acceleration (``rig`` already reserved), as
+    bounds on the spline's control points ``c_j``, knot derivatives ``(c_{j+1} − c_j)/h`` and
+    segment second derivatives ``(c_{j+2} − 2c_{j+1} + c_j)/h²``.
+
+    The winch's own limits are exact there (the spline stays in the convex hull of its control
+    points, its derivative is linear on each segment, its second derivative constant). A beam sits
+    at ``xa = x − xb`` with x the unit's reference; every per-sample value, difference over T and
+    second difference over T² of the spline is a convex combination of the control points, knot
+    derivatives or segment second derivatives whose support it touches, so bounding each of those by
+    the beam's limit against the reference's extreme over its neighbourhood keeps the beam within its
+    limits at every sample (conservative by the reference's variation over about two knots)."""
+    T = rig.period_s
+    nk, step = grid.nk, grid.step
+    w: AxisLimits = rig.winch
+    beam = rig.beam
+    j = np.arange(nk)
+    out: list[_Rows] = []
+    for i in range(3):
+        x = xc[:, i]
+        v, a = np.diff(x) / T, np.diff(x, 2) / T**2
+        # control point j spans segments j−2 … j: samples (j − 2)·step … (j + 1)·step
+        lo_x, hi_x = _window(x, (j - 2) * step + (3 * step) // 2, (3 * step) // 2 + 1)
+        lo_v, hi_v = _window(v, j[:-1] * step, step + 1)                  # knot j: segments j−1, j
+        lo_a, hi_a = _window(a, j[:-2] * step + step // 2, step // 2 + 2)  # segment j and its edges
+        for G, upper, lower in ((sp.identity(nk, format="csr"),
+                                 np.minimum(w.travel_max_m, lo_x - beam.travel_min_m),
+                                 np.maximum(w.travel_min_m, hi_x - beam.travel_max_m)),
+                                (grid.speed, np.minimum(w.speed_max_m_s, lo_v + beam.speed_max_m_s),
+                                 np.maximum(-w.speed_max_m_s, hi_v - beam.speed_max_m_s)),
+                                (grid.accel, np.minimum(w.accel_max_m_s2, lo_a + beam.accel_max_m_s2),
+                                 np.maximum(-w.accel_max_m_s2, hi_a - beam.accel_max_m_s2))):
+            out.append(_Rows(lay.unit(i, G), upper))
+            out.append(_Rows(lay.unit(i, -G), -lower))
+    return out
+
+
+# margin = d_pair + Σ coef · xb_unit:   (pair, ((unit, coef), …)) for a1, a2, b1, b2
+_MARGIN_TERMS: tuple[tuple[int, tuple[tuple[int, float], ...]], ...] = (
+    (0, ((0, 1.0), (1, -1.0))),   # a1 = d31 + xb1 − xb3
+    (1, ((1, 1.0), (2, -1.0))),   # a2 = d53 + xb3 − xb5
+    (0, ((0, 1.0),)),             # b1 = d31 + xb1
+    (1, ((2, -1.0),)),            # b2 = d53 − xb5
+)
+
+
+def _margin_rows(lay: _Layout, grid: _Grid, d: tuple[np.ndarray, np.ndarray], bound: np.ndarray, B: float,
+                 first: np.ndarray, slack: tuple[sp.spmatrix, sp.spmatrix] | None = None) -> list[_Rows]:
+    """``margin ≥ bound`` at every sample, as ``−Σ coef J xb (− J e_pair) ≤ d_pair − bound``.
+
+    Rows that hold whatever the offsets within ±B are left out; the first round of constraint
+    generation takes the rows at the knots and where ``first`` (N,) is set."""
+    J = grid.J
+    first = first.copy()
+    first[:: grid.step] = True
+    out = []
+    for pair, terms in _MARGIN_TERMS:
+        G = sp.csr_matrix((J.shape[0], lay.n))
+        for u, coef in terms:
+            G = G + lay.unit(u, -coef * J)
+        if slack is not None:
+            G = G - slack[pair]
+        h = d[pair] - bound - SAMPLING_ALLOWANCE_M
+        lowest = h - B * sum(abs(c) for _, c in terms)   # the row's slack at its worst offsets
+        # and every sample where the row's bound moves fast (a slider pass): the knots miss it
+        fast = np.abs(np.gradient(h)) > FAST_ROW_M
+        out.append(_select(G, h, lowest < 0, first | fast))
+    return out
+
+
+def _balance_map(lay: _Layout, J: sp.csr_matrix) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """(N, nvar) maps of the offsets to ``s10 − c`` and ``s11 − c`` (c = d31 − d53)."""
+    s10 = lay.unit(0, J) - 2.0 * lay.unit(1, J) + lay.unit(2, J)
+    s11 = lay.unit(0, J) + lay.unit(2, J)
+    return s10, s11
+
+
+def _solve(P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, b: np.ndarray) -> QPSolution:
+    """Clarabel without its equilibration (half the iterations on these QPs, whose rows are in
+    metres already), and with it when that fails short of an infeasibility certificate."""
+    try:
+        return solve_qp(P, q, A, b, equilibrate=False)
+    except SolverError as exc:
+        if exc.status in INFEASIBLE:
+            raise
+        return solve_qp(P, q, A, b, equilibrate=True)
+
+
+def _solve_lazy(P: sp.spmatrix, q: np.ndarray, families: list[_Rows], nvar: int
+                ) -> tuple[np.ndarray, int, int, int, float]:
+    """Constraint generation: solve with the first rows of each family, add the rows the solution
+    breaks (with :data:`LAZY_WINDOW` neighbours), until it breaks none; the result is then the
+    optimum of the whole problem. Returns ``(x, rows, rounds, iterations, solve_time_s)``.
+
+    Raises:
+        SolverError: Clarabel failed (``PrimalInfeasible``: the rows admit no solution).
+    """
+    iterations, solve_time = 0, 0.0
+    P = sp.csc_matrix(P)
+    active = [f.initial() for f in families]
+    for rounds in range(1, LAZY_ROUNDS + 1):
+        con = _stack([_select(f.G, f.h, a) for f, a in zip(families, active, strict=True)], nvar)
+        sol = _solve(P, q, sp.csc_matrix(con.G), con.h)
+        iterations += sol.iterations
+        solve_time += sol.solve_time_s
+        grown = False
+        for f, a in zip(families, active, strict=True):
+            broken = (f.G @ sol.x - f.h > LAZY_TOL_M) & ~a
+            if broken.any():
+                grown = True
+                a |= np.convolve(broken, np.ones(2 * LAZY_WINDOW + 1), mode="same") > 0
+        if not grown:
+            return sol.x, con.G.shape[0], rounds, iterations, solve_time
+    raise SolverError("clarabel", f"NotConvergedIn{LAZY_ROUNDS}Rounds", iterations)
+
+
+# --------------------------------------------------------------------------- the plan
+
+
+def _windows(t_s: np.ndarray, short: np.ndarray) -> tuple[PlanWindow, ...]:
+    bad = short > SHORTFALL_TOL_M
+    if not bad.any():
+        return ()
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(np.int8), [0]])))
+    return tuple(PlanWindow(float(t_s[a]), float(t_s[b - 1]), float(short[a:b].max()))
+                 for a, b in zip(edges[0::2], edges[1::2], strict=True))
+
+
+def _plan_qp(grid: _Grid, xc: np.ndarray, d: tuple[np.ndarray, np.ndarray], target: np.ndarray,
+             floor: np.ndarray, tight: np.ndarray, rig: Rig, settings: PlanSettings, soft: bool
+             ) -> tuple[np.ndarray, int, int, int, float]:
+    """The plan's QP; ``soft``: the margin target may fall short (down to the floor), at a price.
+
+    Soft: a shortfall e_pair ≥ 0 at the knots (linear between them), at most ``target − floor`` on
+    the segments beside each knot, so that ``margin + J e ≥ target`` implies ``margin ≥ floor``.
+    Returns what :func:`_solve_lazy` does; the offsets are the first ``3 nk`` entries of x.
+    """
+    nk, J, n = grid.nk, grid.J, grid.J.shape[0]
+    B = rig.slider_travel_m
+    lay = _Layout(nk, extra=2 * nk if soft else 0)
+    c = d[0] - d[1]
+    families = _limit_rows(lay, grid, xc, rig)
+    q_extra = np.zeros(0)
+    if soft:
+        cap = np.full(nk, np.inf)
+        for k in range(3):   # every control point in each sample's support
+            np.minimum.at(cap, grid.anchor + k, target - floor)
+        e = lay.extra(sp.identity(2 * nk), 0)
+        families += _margin_rows(lay, grid, d, target, B, tight, (lay.extra(J, 0), lay.extra(J, nk)))
+        families += [_Rows(e, np.concatenate([cap, cap])), _Rows(-e, np.zeros(2 * nk))]
+        q_extra = np.full(2 * nk, TARGET_PENALTY / nk)
+    else:
+        families += _margin_rows(lay, grid, d, target, B, tight)
+    # cost: w_b mean(s10² + s11²) + w_m mean(slope²) (+ penalty · mean(e))
+    M10, M11 = _balance_map(lay, J)
+    wb = settings.balance_weight / n
+    P = 2.0 * wb * (M10.T @ M10 + M11.T @ M11)
+    q = 2.0 * wb * (M10.T @ c + M11.T @ c)
+    for i in range(3):
+        Di = lay.unit(i, grid.speed)
+        P = P + 2.0 * settings.motion_weight_s2 / (nk - 1) * (Di.T @ Di)
+    q = q + np.concatenate([np.zeros(3 * nk), q_extra])
+    return _solve_lazy(P, q, families, lay.n)
+
+
+def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f31: np.ndarray, f53: np.ndarray, rig: Rig,
+                 settings: PlanSettings, clearance_m: float, bound: bool = True) -> Plan:
+    """The offset plan (see the module docstring).
+
+    Args:
+        t_s: (N,) sample times at the rig period [s]. xc: (N, 3) units' global x [m].
+        f31, f53: (N,) the collision boundaries [m]. rig: the rig (the plan reserves its share).
+        settings: the campaign's ``[plan]``. clearance_m: the hard margin floor [m].
+        bound: also solve the balance-bound LP (False: ``balance_bound_m`` is −inf, no bound).
+
+    Raises:
+        SolverError: no schedule keeps the hard floor within the reserved limits
+            (``PrimalInfeasible``), or Clarabel failed.
+    """
+    start = time.perf_counter()
+    n = len(t_s)
+    rr = reserved_rig(rig, settings)
+    B = rr.slider_travel_m
+    grid = _Grid.of(n, max(1, round(settings.knot_step_s / rig.period_s)), rig.period_s)
+    nk, J = grid.nk, grid.J
+    d31 = xc[:, 1] - xc[:, 0] - f31
+    d53 = xc[:, 2] - xc[:, 1] - f53
+    best = B + np.minimum(d31, d53)
+    # the clearance (held FLOOR_TOL_M above), or just below m* where m* itself is below it
+    floor = np.minimum(clearance_m + FLOOR_TOL_M, best - FLOOR_TOL_M)
+    target = np.maximum(floor, np.minimum(best - settings.backoff_m, settings.margin_target_m))
+    tight = target < settings.margin_target_m   # the target is m* − backoff there: those rows bind
+    c = d31 - d53
+    try:   # the target held hard: the usual case, and the smaller QP
+        v, rows, rounds, iterations, solve_time = _plan_qp(grid, xc, (d31, d53), target, floor, tight, rr,
+                                                           settings, soft=False)
+    except SolverError as exc:
+        if exc.status not in INFEASIBLE:
+            raise
+        v, rows, rounds, iterations, solve_time = _plan_qp(grid, xc, (d31, d53), target, floor, tight, rr,
+                                                           settings, soft=True)
+    xb_k = v[:3 * nk].reshape(3, nk).T
+    xb = np.asarray(J @ xb_k)
+    rate = np.asarray(grid.rate @ xb_k)
+    xa = xc - xb
+    m = margins(xa, xb, f31, f53)
+    wall = time.perf_counter() - start
+    least, bound_time = -np.inf, 0.0
+    if bound:
+        least, bound_time = balance_bound(c, grid, rr)
+    return Plan(t_s=t_s, xb=xb, xb_rate=rate, xa=xa, margins=m, best_m=best, target_m=target, floor_m=floor,
+                s10=m[:, 0] - m[:, 1], s11=m[:, 2] - m[:, 3],
+                shortfall_windows=_windows(t_s, target - m.min(axis=1)), balance_bound_m=least,
+                margin_target_m=settings.margin_target_m, knot_step_s=grid.h, variables=3 * nk,
+                rows=rows, rounds=rounds, iterations=iterations, solve_time_s=solve_time,
+                bound_time_s=bound_time, wall_time_s=wall)
+
+
+def balance_bound(c: np.ndarray, grid: _Grid, rig: Rig) -> tuple[float, float]:
+    """A lower bound on ``max_t max(|s10|, |s11|)`` for any schedule within the winches' limits.
+
+    ``s11 = c + y`` with ``y = xb1 + xb5`` and ``s10 = s11 − 2 xb3`` (c = d31 − d53). The sums of two
+    signals each within ``(B, v, a)`` (travel, speed, acceleration) are exactly the signals within
+    ``(2B, 2v, 2a)`` (split any such y in halves), and ``xb3 = 0`` makes ``|s10| = |s11|``; so
+    ``min t  s.t.  |c + J y| ≤ t at every sample, y within (2B, 2v, 2a) on the knots`` is the least
+    balance any schedule can hold under the winch limits alone: one small LP. Dropping the margins
+    and the beam limits can only lower it, so no schedule that also keeps those can do better.
+    Returns ``(bound [m], Clarabel's time [s])``.
+
+    Raises:
+        SolverError: Clarabel failed.
+    """
+    nk, J, n = grid.nk, grid.J, grid.J.shape[0]
+    w = rig.winch
+    ones = sp.csr_matrix(np.ones((n, 1)))
+    zero_k = [sp.csr_matrix((m, 1)) for m in (nk, nk - 1, nk - 2)]
+    rows, rhs = [], []
+    for M, lim, z in ((sp.identity(nk, format="csr"), 2 * w.travel_max_m, zero_k[0]),
+                      (grid.speed, 2 * w.speed_max_m_s, zero_k[1]), (grid.accel, 2 * w.accel_max_m_s2, zero_k[2])):
+        for sign in (1.0, -1.0):
+            rows.append(sp.hstack([sign * M, z]))
+            rhs.append(np.full(M.shape[0], lim))
+    rows += [sp.hstack([J, -ones]), sp.hstack([-J, -ones])]     # c + J y ≤ t,  −c − J y ≤ t
+    rhs += [-c, c]
+    q = np.zeros(nk + 1)
+    q[-1] = 1.0
+    sol = _solve(sp.csc_matrix((nk + 1, nk + 1)), q, sp.vstack(rows, format="csc"), np.concatenate(rhs))
+    return float(sol.x[-1]), sol.solve_time_s

@@ -1,0 +1,146 @@
+"""The optimal-avoidance plan: known answers by hand, the spline, the bound, every limit at every
+sample, and the MPC tracking it on hand-built references without a protective stop."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from mpc.controller import MPCController
+from mpc.plant import Plant
+from mpc.rehearsal import initial_positions, run
+from pipeline.campaign import PlanSettings
+from pipeline.collision import boundaries
+from pipeline.feasibility import check_feasibility
+from pipeline.plan import _Grid, balance_bound, margin_efficiency, plan_offsets, reserved_rig, spline_basis
+from pipeline.reference import Reference
+from tests.test_feasibility import _crossing, synthetic
+
+HAND_TOL_M = 1e-5
+"""A plan's QP solution agrees with a hand-derived optimum to this (Clarabel's tolerance) [m]."""
+
+BOUND_TOL_M = 1e-6
+"""The bound LP's solution is optimal to Clarabel's tolerance, about 1e-8 relative [m]."""
+
+ROW_TOL = 1e-7
+"""A limit may be exceeded by the solver's tolerance (m, m/s, m/s²) [-]."""
+
+
+def _plan(campaign, xc, zc, **settings):
+    t, _, vel = synthetic(xc, zc)
+    b = boundaries(zc, vel[:, :, 2], campaign.rig)
+    s = dataclasses.replace(campaign.plan, **settings)
+    return plan_offsets(t, xc, b.f31, b.f53, campaign.rig, s, campaign.controller.clearance_m), b
+
+
+def test_spline_basis_is_a_partition_of_unity_with_exact_derivatives() -> None:
+    J, Jd = spline_basis(101, 8)
+    np.testing.assert_allclose(J.sum(axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(Jd.sum(axis=1), 0.0, atol=1e-12)
+    # control points on a line reproduce the line (shifted by half a knot) and its slope
+    grid = _Grid.of(101, 8, 0.01)
+    c = 0.3 * np.arange(grid.nk)
+    x = J @ c
+    np.testing.assert_allclose(np.diff(x) / 0.01, 0.3 / 0.08, rtol=1e-9)
+    np.testing.assert_allclose(grid.rate @ c, 0.3 / 0.08, rtol=1e-9)
+    np.testing.assert_allclose(grid.accel @ c, 0.0, atol=1e-9)
+
+
+def test_static_same_z_pair_has_the_hand_optimum(campaign) -> None:
+    # units 1 and 3 level (f31 = G = 1 m), 1.2 m apart: d31 = 0.2; unit 5 far in z: d53 = 1.8.
+    # margins ≥ min(m* − 10 mm, 0.5) = 0.5 need xb1 ≥ 0.3; s11 = −1.6 + xb1 + xb5 is best at
+    # xb1 = xb5 = +0.7 (−0.2), s10 = s11 − 2 xb3 at xb3 = −0.1 (0): the unique optimum
+    n = 200
+    xc = np.tile([0.0, 1.2, 3.0], (n, 1))
+    zc = np.tile([0.0, 0.0, 5.0], (n, 1))
+    p, _ = _plan(campaign, xc, zc)
+    np.testing.assert_allclose(p.xb, np.tile([0.7, -0.1, 0.7], (n, 1)), atol=HAND_TOL_M)
+    assert p.min_margin_m >= 0.5 - HAND_TOL_M
+    assert np.abs(p.s10).max() <= HAND_TOL_M and p.s11 == pytest.approx(-0.2, abs=HAND_TOL_M)
+    # the bound: |c + xb1 + xb5| ≥ 1.6 − 1.4 at every sample
+    assert p.balance_bound_m == pytest.approx(0.2, abs=1e-6)
+
+
+def test_balance_bound_of_a_step_is_half_what_the_winches_cannot_follow(campaign) -> None:
+    # c jumps by H between two samples; y = xb1 + xb5 moves at most 2 v T in that period, so
+    # |c + y| ≤ t on both sides needs H − 2 v T ≤ 2 t; ramping up to 2 v before the jump (within
+    # 2a, inside the tube) attains it
+    n, H = 400, 0.9
+    c = np.where(np.arange(n) < n // 2, 0.0, H)
+    rig = reserved_rig(campaign.rig, PlanSettings())
+    bound, _ = balance_bound(c, _Grid.of(n, 8, rig.period_s), rig)
+    assert bound == pytest.approx((H - 2 * rig.winch.speed_max_m_s * rig.period_s) / 2, abs=1e-6)
+
+
+@pytest.mark.parametrize("depth", [0.3, 0.6])
+def test_plan_keeps_every_limit_at_every_sample_on_a_crossing(campaign, depth: float) -> None:
+    xc, zc = _crossing(depth)
+    p, b = _plan(campaign, xc, zc)
+    rig = reserved_rig(campaign.rig, campaign.plan)
+    T = rig.period_s
+    for axis, lim in ((p.xb, rig.winch), (p.xa, rig.beam)):
+        assert np.all(axis <= lim.travel_max_m + ROW_TOL) and np.all(axis >= lim.travel_min_m - ROW_TOL)
+        assert np.abs(np.diff(axis, axis=0)).max() / T <= lim.speed_max_m_s * (1 + 1e-6) + ROW_TOL
+        assert np.abs(np.diff(axis, 2, axis=0)).max() / T**2 <= lim.accel_max_m_s2 * (1 + 1e-6) + ROW_TOL
+    # the margins recomputed from the beams and offsets, and the target held
+    a1 = p.xa[:, 1] - p.xa[:, 0] - b.f31
+    b2 = p.xa[:, 2] - p.xa[:, 1] - p.xb[:, 1] - b.f53
+    np.testing.assert_allclose(p.margins[:, [0, 3]], np.column_stack([a1, b2]), atol=1e-12)
+    assert np.all(p.margins.min(axis=1) >= p.target_m - 1e-6) and not p.shortfall_windows
+    assert p.min_margin_m <= p.best_m.min() + 1e-9   # never better than the best achievable
+    assert p.balance_max_m >= p.balance_bound_m - BOUND_TOL_M
+
+
+def test_margin_efficiency_by_hand() -> None:
+    eff = margin_efficiency(np.array([0.1, 0.45, 0.6, -0.2]), np.array([0.2, 0.9, 0.7, -0.1]), 0.5)
+    # refs 0.2, 0.5, 0.5 (the fourth excluded): ratios 0.5, 0.9, 1.2
+    assert eff["min"] == pytest.approx(0.5) and eff["median"] == pytest.approx(0.9)
+    assert eff["share_95"] == pytest.approx(1 / 3) and eff["excluded_samples"] == 1
+
+
+def _fast_z_pass() -> tuple[np.ndarray, np.ndarray]:
+    """Unit 3's slider passes unit 1's in z (4 m in 8 s) while they are 0.8 m apart in x."""
+    n = 1001
+    s = np.clip((np.arange(n) * 0.01 - 1.0) / 8.0, 0.0, 1.0)
+    z3 = 2.0 - 4.0 * s**3 * (10 - 15 * s + 6 * s**2)
+    xc = np.tile([0.0, 0.8, 4.0], (n, 1))
+    zc = np.column_stack([np.zeros(n), z3, np.full(n, 5.0)])
+    return xc, zc
+
+
+@pytest.mark.parametrize("case", ["crossing", "same-z", "z-pass"])
+def test_feasible_hand_built_references_rehearse_without_a_stop(campaign, case: str) -> None:
+    if case == "crossing":
+        xc, zc = _crossing(0.6)
+    elif case == "same-z":
+        xc, zc = np.tile([0.0, 1.2, 3.0], (400, 1)), np.tile([0.0, 0.0, 5.0], (400, 1))
+    else:
+        xc, zc = _fast_z_pass()
+    t, pos, vel = synthetic(xc, zc)
+    ref = Reference(t_s=t, q=np.zeros((len(t), 7)), base=np.zeros((len(t), 3)), position=pos, velocity=vel,
+                    period_s=0.01, delay_s=0.01, mode="synthetic")
+    chk = check_feasibility(t, pos, vel, campaign.rig, campaign.plan, campaign.controller.clearance_m)
+    assert chk.feasible and chk.plan is not None
+    planned = ref.with_offsets(chk.plan.xb, chk.plan.xb_rate)
+    ctl = MPCController(campaign, planned)
+    start = initial_positions(planned, chk)
+    ctl.reset(start)
+    res = run(campaign, planned, ctl, Plant.for_campaign(campaign, start), chk.bounds.f31, chk.bounds.f53)
+    assert res.metrics["protective_stop"] is None and res.metrics["negative_margin_samples"] == 0
+    # the MPC holds the plan's worst margin less its back-off (within the plant's noise, 1 mm)
+    worst = float(res.log.margins.min())
+    assert worst >= chk.plan.min_margin_m - campaign.controller.plan_backoff_m - 1e-3
+    assert worst >= campaign.controller.clearance_m
+    assert max(v["max"] for v in res.metrics["tracking_error_mm"].values()) <= 0.05
+
+
+def test_a_clearance_above_the_best_margin_is_not_feasible(campaign) -> None:
+    # m* = 0.7 − 0.69 = 10 mm: avoidable, but below the 20 mm clearance
+    t, pos, vel = synthetic(*_crossing(0.69))
+    chk = check_feasibility(t, pos, vel, campaign.rig, campaign.plan, 0.02)
+    assert not chk.feasible
+    w = next(w for w in chk.windows if w.constraint == "a1/b1")
+    assert w.shortfall_m == pytest.approx(0.01, abs=1e-5)
+    assert check_feasibility(t, pos, vel, campaign.rig, campaign.plan, 0.005).feasible
