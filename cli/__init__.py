@@ -308,7 +308,7 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     verdict = verdict_line(check_data)
     print(f"check: {verdict}")
     results, metrics = {}, {}
-    bound_mm = 1e3 * check.plan.balance_bound_m if check.plan is not None else None
+    bound = check.plan.balance_bound_m if check.plan is not None else None
     for name in names:
         controller = controllers[name]
         layout = controller.layout() if isinstance(controller, SpreadController) else None
@@ -318,10 +318,9 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
         bar = Progress(f"rehearse {name}")
         try:
             results[name] = run(campaign, reference, controller, plant, check.bounds.f31, check.bounds.f53,
-                                name=name, progress=bar, faults=faults)
+                                name=name, progress=bar, faults=faults, balance_bound_m=bound)
         finally:
             bar.close()
-        results[name].metrics["balance_bound_mm"] = bound_mm
         metrics[name] = write_rehearsal(results[name], args.output / name, {**check_data, "verdict": verdict})
         print(summarise_rehearsal(metrics[name], args.output / name, name))
         for f in metrics[name]["faults"]:

@@ -37,7 +37,6 @@ Presets:
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -58,13 +57,10 @@ from mpc.model import C_MARGIN, NU, NX, Prediction, build_prediction, reference_
 from mpc.qp import DenseQP
 from mpc.safety import SafetyLayer
 from pipeline.campaign import Campaign
-from pipeline.collision import boundaries
+from pipeline.collision import MARGIN_OFFSET_GAIN, MARGIN_PAIR, boundaries
 from pipeline.errors import InputError
 from pipeline.feasibility import pointwise
 from pipeline.reference import Reference
-
-_MARGIN_OFFSET_GAIN = np.array([[1.0, -1.0, 0.0], [0.0, 1.0, -1.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-"""``[a1, a2, b1, b2] = [d31, d53, d31, d53] + G xb`` with the units' x fixed (:mod:`pipeline.plan`)."""
 
 FAST_PATH_TOL = 1e-9
 """A constraint row counts as satisfied by the unconstrained minimiser within this [m]."""
@@ -172,8 +168,8 @@ class MPCController:
         ``tracking-priority`` takes the reference's planned offsets (states 7–9, their feed-forward)
         and the plan's balance (states 10–11: s10, s11 along the planned positions, so that
         ``E + F = 0``); ``paper`` keeps Table 3's zero references for states 7–11."""
-        if self.preset == "paper" and reference.offsets is not None:
-            reference = dataclasses.replace(reference, offsets=None, offset_rates=None)
+        if self.preset == "paper":
+            reference = reference.without_offsets()
         K = reference.samples
         pad = self.N + self.delay_steps + 1
         idx = np.minimum(np.arange(K + pad), K - 1)
@@ -184,35 +180,31 @@ class MPCController:
         self.f31, self.f53 = bounds.f31[idx], bounds.f53[idx]
         f31_rate = np.gradient(bounds.f31, self.T)
         f53_rate = np.gradient(bounds.f53, self.T)
+        point = pointwise(xc, bounds, rig.slider_travel_m)
+        # the margins along x_P (C_MARGIN x_P − f; margin = this + C_MARGIN x̃): the plan's, or the
+        # zero-offset gaps without one
+        G = MARGIN_OFFSET_GAIN
+        gap = np.column_stack([point.d31_m, point.d53_m])[:, list(MARGIN_PAIR)]
+        r_margin = gap + reference.planned_offsets @ G.T
         self.planned = reference.offsets is not None
-        if self.planned:
-            xb = reference.planned_offsets
-            xa = xc - xb
-            x_P[:, 9] = (2 * xa[:, 1] - xa[:, 0] - xa[:, 2]) - (bounds.f31 - bounds.f53)
-            x_P[:, 10] = x_P[:, 9] + 2 * xb[:, 1]
-            v, vb = reference.velocity[:, :, 0], xd_P[:, 6:9]
-            va = v - vb
-            xd_P[:, 9] = (2 * va[:, 1] - va[:, 0] - va[:, 2]) - (f31_rate - f53_rate)
-            xd_P[:, 10] = xd_P[:, 9] + 2 * vb[:, 1]
+        if self.planned:   # states 10–11 referenced to the plan's balance s10 = a1 − a2, s11 = b1 − b2
+            v = reference.velocity[:, :, 0]
+            gap_rate = np.column_stack([v[:, 1] - v[:, 0] - f31_rate, v[:, 2] - v[:, 1] - f53_rate])
+            r_rate = gap_rate[:, list(MARGIN_PAIR)] + xd_P[:, 6:9] @ G.T
+            x_P[:, 9], x_P[:, 10] = r_margin[:, 0] - r_margin[:, 1], r_margin[:, 2] - r_margin[:, 3]
+            xd_P[:, 9], xd_P[:, 10] = r_rate[:, 0] - r_rate[:, 1], r_rate[:, 2] - r_rate[:, 3]
         w = reference_disturbance(xd_P, f31_rate, f53_rate)
         self.x_P = x_P[idx]
         self.u_P = u_P[idx]
         self.du_P = np.vstack([np.zeros((1, NU)), np.diff(self.u_P, axis=0)])
         self.d = (w @ self.model.Gamma.T)[idx]                     # (K+pad, 11) d_k = Γ (E + F)_k
-        dx31 = xc[:, 1] - xc[:, 0]
-        dx53 = xc[:, 2] - xc[:, 1]
-        # the margins along x_P: C_MARGIN x_P − f  (margin = this + C_MARGIN x̃)
-        self.r_margin = np.column_stack([dx31 - bounds.f31, dx53 - bounds.f53,
-                                         dx31 - bounds.f31, dx53 - bounds.f53])[idx]
+        self.r_margin = r_margin[idx]
         clearance_m = settings.clearance_m
-        best = pointwise(xc, bounds, rig.slider_travel_m).best_margin_m[idx]
+        best = point.best_margin_m[idx]
         target = np.minimum(clearance_m, best - MARGIN_TARGET_BACKOFF_M)
         self.relaxed = target < clearance_m
         self.clearance = np.repeat(target[:, None], 4, axis=1)
-        if self.planned:
-            # the margins along x_P (the plan's), and the plan's less plan_backoff_m as the margins'
-            # lower bounds where the plan holds more than the clearance
-            self.r_margin = self.r_margin + (reference.planned_offsets @ _MARGIN_OFFSET_GAIN.T)[idx]
+        if self.planned:   # the plan's margins less plan_backoff_m, where it holds more than the clearance
             self.clearance = np.maximum(self.clearance, self.r_margin - settings.plan_backoff_m)
         steps = np.arange(1, self.N + 1) * self.T
         self._recovery = 0.25 * rig.winch.accel_max_m_s2 * steps**2

@@ -84,9 +84,8 @@ class PIDController:
         self.r[:, 0::2] = reference.position[:, :, 0]
         self.r[:, 1::2] = reference.position[:, :, 2]
         # the units' own feed-forward xc + τ ẋc (a plan's offsets are not the baselines')
-        ahead = reference.position + reference.delay_s * reference.velocity
-        u_ff = np.column_stack([ahead[:, i, c] for i in range(3) for c in (0, 2)])
-        self.u_ff = u_ff if feed_forward else self.r.copy()
+        u_P = reference.without_offsets().u_P
+        self.u_ff = u_P[:, [0, 2, 3, 5, 6, 8]] if feed_forward else self.r.copy()
         lim = AxisArrays.of(rig)
         self.u_min, self.u_max = lim.lower, lim.upper
         self.du_max, self.ddu_max = lim.speed * self.T, lim.accel * self.T**2

@@ -15,7 +15,7 @@ import numpy as np
 from mpc.interface import XA, XB, ZA, Controller
 from mpc.plant import Plant
 from pipeline.campaign import AXIS_NAMES, UNITS, Campaign, Fault
-from pipeline.collision import MARGINS, margins
+from pipeline.collision import MARGINS, gaps, margins
 from pipeline.feasibility import Feasibility
 from pipeline.plan import margin_efficiency
 from pipeline.reference import Reference
@@ -100,12 +100,13 @@ def state_log(position: np.ndarray, f31: np.ndarray, f53: np.ndarray) -> tuple[n
 def run(campaign: Campaign, reference: Reference, controller: Controller, plant: Plant,
         f31: np.ndarray, f53: np.ndarray, name: str = "mpc",
         progress: Callable[[int, int], None] | None = None, steps: int | None = None,
-        faults: tuple[Fault, ...] = ()) -> Rehearsal:
+        faults: tuple[Fault, ...] = (), balance_bound_m: float | None = None) -> Rehearsal:
     """Run the closed loop over the reference (or its first ``steps`` samples); any controller
     with ``step(measurement) -> command`` (:class:`mpc.interface.Controller`).
 
-    ``faults`` are injected (:mod:`mpc.faults`). When the controller's safety layer reports that
-    no safe command exists, the rehearsal records a protective stop (time, reason, last safe
+    ``faults`` are injected (:mod:`mpc.faults`). ``balance_bound_m``: the plan's balance bound
+    (:func:`pipeline.plan.balance_bound`), reported beside the run's balance. When the controller's
+    safety layer reports that no safe command exists, the rehearsal records a protective stop (time, reason, last safe
     state) and ends there, rather than drive the rig into a collision.
     """
     from mpc.faults import FaultInjector, fault_figures
@@ -143,9 +144,9 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
                        step_ms=np.array([r.step_ms for r in records]))
     counts = dict(controller.counts)
     result = metrics(log, wall, controller.preset, counts, controller.solver_name)
-    xc = log.ref_x
-    best = campaign.rig.slider_travel_m + np.minimum(xc[:, 1] - xc[:, 0] - f31[:K], xc[:, 2] - xc[:, 1] - f53[:K])
+    best = campaign.rig.slider_travel_m + np.minimum(*gaps(log.ref_x, f31[:K], f53[:K]))
     result["margin_efficiency"] = margin_efficiency(m.min(axis=1), best, campaign.plan.margin_target_m)
+    result["balance_bound_mm"] = None if balance_bound_m is None else 1e3 * balance_bound_m
     worst_error = np.maximum(np.abs(log.error_x).max(axis=1), np.abs(log.error_z).max(axis=1))
     result["faults"] = [fault_figures(f, log.t_s, worst_error, m, records) for f in faults]
     result["protective_stop"] = stop

@@ -251,8 +251,8 @@ class PlanSettings:
         travel_reserve_m: slider travel the plan leaves unused at each end [m].
         limit_reserve: share of every winch and beam speed and acceleration limit the plan leaves
             unused (headroom for the arm's deviations and the tracking correction) [-].
-        knot_step_s: spacing of the plan's knots (offsets linear between them) [s].
-        balance_weight: weight of the balance states' mean square ``s10² + s11²`` [1/m²·m²].
+        knot_step_s: spacing of the knots of the plan's quadratic B-spline [s].
+        balance_weight: weight of the balance states' mean square ``s10² + s11²`` [-].
         motion_weight_s2: weight of the offsets' mean squared speed, relative to balance [s²].
     """
 

@@ -27,6 +27,16 @@ from pipeline.campaign import Rig
 
 MARGINS: tuple[str, ...] = ("a1", "a2", "b1", "b2")
 
+MARGIN_PAIR: tuple[int, ...] = (0, 1, 0, 1)
+"""The gap each margin starts from, with the units' x fixed: d31 for a1 and b1, d53 for a2 and b2."""
+
+MARGIN_OFFSET_GAIN = np.array([[1.0, -1.0, 0.0],    # a1 = d31 + xb1 − xb3
+                               [0.0, 1.0, -1.0],    # a2 = d53 + xb3 − xb5
+                               [1.0, 0.0, 0.0],     # b1 = d31 + xb1
+                               [0.0, 0.0, -1.0]])   # b2 = d53 − xb5
+"""(4, 3) margins ``[a1, a2, b1, b2] = gaps[MARGIN_PAIR] + G xb`` when each unit's global x
+``xc = xa + xb`` is fixed (the same margins as :func:`margins` with ``xa = xc − xb``)."""
+
 
 def closing_speed(dz: np.ndarray, dz_rate: np.ndarray) -> np.ndarray:
     """Speed at which two sliders ``dz`` apart in z approach [m/s] (> 0 approaching).
@@ -78,6 +88,13 @@ def boundaries(za: np.ndarray, za_rate: np.ndarray, rig: Rig) -> Boundaries:
     k31, k53 = k_factor(v31, rig), k_factor(v53, rig)
     return Boundaries(z31=z31, z53=z53, v31=v31, v53=v53, k31=k31, k53=k53,
                       f31=boundary(z31, k31, rig), f53=boundary(z53, k53, rig))
+
+
+def gaps(xc: np.ndarray, f31: np.ndarray, f53: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``d31 = xc3 − xc1 − f31`` and ``d53 = xc5 − xc3 − f53`` [m] from units' global x (N, 3) and f
+    (N,): the margins with every winch offset at zero."""
+    xc = np.atleast_2d(xc)
+    return xc[:, 1] - xc[:, 0] - f31, xc[:, 2] - xc[:, 1] - f53
 
 
 def margins(xa: np.ndarray, xb: np.ndarray, f31: np.ndarray, f53: np.ndarray) -> np.ndarray:

@@ -45,7 +45,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from pipeline.campaign import UNITS, AxisLimits, Campaign, PlanSettings, Rig
-from pipeline.collision import Boundaries, boundaries, margins
+from pipeline.collision import Boundaries, boundaries, gaps, margins
 from pipeline.errors import SolverError
 from pipeline.plan import Plan, plan_offsets
 from pipeline.qp import QPSolution, solve_qp
@@ -115,8 +115,7 @@ def pointwise(xc: np.ndarray, bounds: Boundaries, travel_m: float) -> Pointwise:
     Args:
         xc: (N, 3) units' global x [m]. bounds: f31, f53. travel_m: slider travel B [m].
     """
-    d31 = xc[:, 1] - xc[:, 0] - bounds.f31
-    d53 = xc[:, 2] - xc[:, 1] - bounds.f53
+    d31, d53 = gaps(xc, bounds.f31, bounds.f53)
     best = travel_m + np.minimum(d31, d53)
     return Pointwise(best_margin_m=best, limiting_pair=(d53 < d31).astype(int),
                      zero_offset_margins_m=np.column_stack([d31, d53, d31, d53]),
@@ -531,7 +530,7 @@ def _slider_windows(t_s: np.ndarray, zc: np.ndarray, rig: Rig) -> list[Window]:
     return out
 
 
-def _plan_schedule(plan: Plan, t_s: np.ndarray) -> Schedule:
+def _plan_schedule(plan: Plan) -> Schedule:
     """The plan as the schedule the rig follows."""
     return Schedule(xb=plan.xb, xa=plan.xa, margins=plan.margins, found=True, windows=[], free_units=(0, 1, 2),
                     rounds=plan.rounds, rows=plan.rows, variables=plan.variables, iterations=plan.iterations,
@@ -560,7 +559,7 @@ def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarra
                                             clearance_m)
     except SolverError as exc:   # no plan: the elastic schedule locates the windows
         planned, plan_status = None, exc.status
-    schedule = _plan_schedule(planned, t_s) if planned is not None else offset_schedule(t_s, xc, point, rig)
+    schedule = _plan_schedule(planned) if planned is not None else offset_schedule(t_s, xc, point, rig)
     windows = []
     for pair, name in ((0, "a1/b1"), (1, "a2/b2")):
         short = np.where(point.limiting_pair == pair, clearance_m - point.best_margin_m, 0.0)

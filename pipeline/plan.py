@@ -12,7 +12,7 @@ and the paper's balance states
 
 **Why the outward layout gives the best worst margin (three units).** ``xb1`` enters the margins
 only with +, ``xb5`` only with −, so ``xb1 = +B``, ``xb5 = −B`` (B the slider travel) raise all
-four; then ``min(a1, b1) = d31 + B − max(xb3, 0)`` and ``min(a2, b2) = d53 − B·(−1) + min(xb3, 0)``
+four; then ``min(a1, b1) = d31 + B − max(xb3, 0)`` and ``min(a2, b2) = d53 + B + min(xb3, 0)``
 are both best at ``xb3 = 0``: ``m*(t) = B + min(d31, d53)``. The layout is a constant, so no speed
 limit stands in its way: it holds ``m*`` at every sample.
 
@@ -26,7 +26,8 @@ when ``d31 − d53`` is large, and safety must come first.
 - every margin ≥ ``target(t) = min(m*(t) − backoff_m, margin_target_m)`` (m* within the travel
   less ``travel_reserve_m``), softly: a shortfall costs ``TARGET_PENALTY`` per metre (an exact
   penalty, so it is zero wherever the target can be met) and is reported as windows; and every
-  margin ≥ ``floor(t) = min(clearance_m, m*(t))`` hard;
+  margin ≥ ``floor(t) = min(clearance_m, m*(t))`` hard (held :data:`FLOOR_TOL_M` inside it). The
+  target is tried hard first (the usual case, and the smaller QP);
 - within the winches' travel (less ``travel_reserve_m``), speed and acceleration and the beams'
   travel, speed and acceleration (``xa = xc − xb``), each speed and acceleration limit less the
   ``limit_reserve`` share (headroom for the arm's deviations and the tracking correction);
@@ -56,7 +57,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from pipeline.campaign import AxisLimits, PlanSettings, Rig
-from pipeline.collision import margins
+from pipeline.collision import MARGIN_OFFSET_GAIN, MARGIN_PAIR, gaps, margins
 from pipeline.errors import SolverError
 from pipeline.qp import QPSolution, solve_qp
 
@@ -64,8 +65,9 @@ INFEASIBLE = ("PrimalInfeasible", "AlmostPrimalInfeasible")
 """Clarabel's statuses for a QP whose rows admit no solution."""
 
 FLOOR_TOL_M = 1e-6
-"""The hard margin rows hold ``floor + this``, so the solver's tolerance cannot leave a margin
-below the floor [m]."""
+"""The floor is the clearance plus this, so that the solver's tolerance cannot leave a margin
+below the clearance, or m* less this where m* is below the clearance (m* itself is reached only by
+the one outward layout) [m]."""
 
 TARGET_PENALTY = 1e3
 """Cost of one metre of shortfall on the margin target, per knot and pair (normalised by the
@@ -111,7 +113,7 @@ class Plan:
 
     Attributes:
         t_s: (N,) [s]. xb: (N, 3) planned winch offsets, units 1, 3, 5 [m]. xb_rate: (N, 3) their
-            rates (the slope of the segment ahead of each sample) [m/s]. xa: (N, 3) beam x [m].
+            rates (the spline's derivative at each sample) [m/s]. xa: (N, 3) beam x [m].
         margins: (N, 4) ``[a1, a2, b1, b2]`` along the plan [m].
         best_m: (N,) m*(t), the best achievable worst margin within the reserved travel [m].
         target_m: (N,) the margin target; floor_m: (N,) the hard floor [m].
@@ -256,14 +258,14 @@ def _select(G: sp.spmatrix, h: np.ndarray, keep: np.ndarray, first: np.ndarray |
 
 
 class _Layout:
-    """Variable layout ``[xb1, xb3, xb5]`` at the knots, then ``extra`` columns."""
+    """Variable layout ``[xb1, xb3, xb5]`` (nk spline control points each), then ``extra`` columns."""
 
     def __init__(self, nk: int, extra: int = 0) -> None:
         self.nk = nk
         self.n = 3 * nk + extra
 
     def unit(self, i: int, M: sp.spmatrix) -> sp.csr_matrix:
-        """``M`` (rows × nk) acting on unit i's knots, as rows over every variable."""
+        """``M`` (rows × nk) acting on unit i's control points, as rows over every variable."""
         M = sp.csr_matrix(M)
         blocks = [M if j == i else sp.csr_matrix(M.shape) for j in range(3)]
         if self.n > 3 * self.nk:
@@ -285,8 +287,7 @@ class _Grid:
     ``J``: (N, nk) value at every sample; ``rate``: (N, nk) derivative at every sample [1/s];
     ``h``: knot spacing [s]; ``speed``: (nk − 1, nk) the derivative at the knots (its extremes:
     the derivative is linear on each segment) [1/s]; ``accel``: (nk − 2, nk) the second derivative
-    on each segment (constant there) [1/s²]; ``diff1``, ``diff2``: (N − 1, nk), (N − 2, nk) the
-    per-sample differences over T and T² [1/s, 1/s²]. ``anchor``: (N,) the first control point
+    on each segment (constant there) [1/s²]. ``anchor``: (N,) the first control point
     in each sample's support. ``step``: samples per knot.
     """
 
@@ -296,8 +297,6 @@ class _Grid:
     h: float
     speed: sp.csr_matrix
     accel: sp.csr_matrix
-    diff1: sp.csr_matrix
-    diff2: sp.csr_matrix
     anchor: np.ndarray
 
     @classmethod
@@ -308,11 +307,9 @@ class _Grid:
         D1 = sp.diags([-np.ones(nk - 1), np.ones(nk - 1)], [0, 1], shape=(nk - 1, nk), format="csr")
         D2 = sp.diags([np.ones(nk - 2), -2 * np.ones(nk - 2), np.ones(nk - 2)], [0, 1, 2], shape=(nk - 2, nk),
                       format="csr")
-        T = period_s
         anchor = np.minimum(np.floor(np.arange(n) / step).astype(int), nk - 3)
         return cls(step=step, J=J, rate=sp.csr_matrix(Jd / h), h=h, speed=sp.csr_matrix(D1 / h),
-                   accel=sp.csr_matrix(D2 / h**2), diff1=sp.csr_matrix((J[1:] - J[:-1]) / T),
-                   diff2=sp.csr_matrix((J[2:] - 2 * J[1:-1] + J[:-2]) / T**2), anchor=anchor)
+                   accel=sp.csr_matrix(D2 / h**2), anchor=anchor)
 
     @property
     def nk(self) -> int:
@@ -365,18 +362,10 @@ def _limit_rows(lay: _Layout, grid: _Grid, xc: np.ndarray, rig: Rig) -> list[_Ro
     return out
 
 
-# margin = d_pair + Σ coef · xb_unit:   (pair, ((unit, coef), …)) for a1, a2, b1, b2
-_MARGIN_TERMS: tuple[tuple[int, tuple[tuple[int, float], ...]], ...] = (
-    (0, ((0, 1.0), (1, -1.0))),   # a1 = d31 + xb1 − xb3
-    (1, ((1, 1.0), (2, -1.0))),   # a2 = d53 + xb3 − xb5
-    (0, ((0, 1.0),)),             # b1 = d31 + xb1
-    (1, ((2, -1.0),)),            # b2 = d53 − xb5
-)
-
-
 def _margin_rows(lay: _Layout, grid: _Grid, d: tuple[np.ndarray, np.ndarray], bound: np.ndarray, B: float,
                  first: np.ndarray, slack: tuple[sp.spmatrix, sp.spmatrix] | None = None) -> list[_Rows]:
-    """``margin ≥ bound`` at every sample, as ``−Σ coef J xb (− J e_pair) ≤ d_pair − bound``.
+    """``margin ≥ bound`` at every sample, as ``−Σ_u G_mu J xb_u (− J e_pair) ≤ d_pair − bound`` with
+    ``G = MARGIN_OFFSET_GAIN`` (:mod:`pipeline.collision`).
 
     Rows that hold whatever the offsets within ±B are left out; the first round of constraint
     generation takes the rows at the knots and where ``first`` (N,) is set."""
@@ -384,14 +373,14 @@ def _margin_rows(lay: _Layout, grid: _Grid, d: tuple[np.ndarray, np.ndarray], bo
     first = first.copy()
     first[:: grid.step] = True
     out = []
-    for pair, terms in _MARGIN_TERMS:
+    for pair, gain in zip(MARGIN_PAIR, MARGIN_OFFSET_GAIN, strict=True):
         G = sp.csr_matrix((J.shape[0], lay.n))
-        for u, coef in terms:
-            G = G + lay.unit(u, -coef * J)
+        for u in np.flatnonzero(gain):
+            G = G + lay.unit(u, -gain[u] * J)
         if slack is not None:
             G = G - slack[pair]
         h = d[pair] - bound - SAMPLING_ALLOWANCE_M
-        lowest = h - B * sum(abs(c) for _, c in terms)   # the row's slack at its worst offsets
+        lowest = h - B * np.abs(gain).sum()   # the row's slack at its worst offsets
         # and every sample where the row's bound moves fast (a slider pass): the knots miss it
         fast = np.abs(np.gradient(h)) > FAST_ROW_M
         out.append(_select(G, h, lowest < 0, first | fast))
@@ -461,8 +450,9 @@ def _plan_qp(grid: _Grid, xc: np.ndarray, d: tuple[np.ndarray, np.ndarray], targ
              ) -> tuple[np.ndarray, int, int, int, float]:
     """The plan's QP; ``soft``: the margin target may fall short (down to the floor), at a price.
 
-    Soft: a shortfall e_pair ≥ 0 at the knots (linear between them), at most ``target − floor`` on
-    the segments beside each knot, so that ``margin + J e ≥ target`` implies ``margin ≥ floor``.
+    Soft: a shortfall ``e_pair ≥ 0`` on the same spline (``J e`` at the samples), each control point
+    at most ``target − floor`` over the samples in its support, so that ``margin + J e ≥ target``
+    implies ``margin ≥ floor`` (no floor rows are needed).
     Returns what :func:`_solve_lazy` does; the offsets are the first ``3 nk`` entries of x.
     """
     nk, J, n = grid.nk, grid.J, grid.J.shape[0]
@@ -481,7 +471,7 @@ def _plan_qp(grid: _Grid, xc: np.ndarray, d: tuple[np.ndarray, np.ndarray], targ
         q_extra = np.full(2 * nk, TARGET_PENALTY / nk)
     else:
         families += _margin_rows(lay, grid, d, target, B, tight)
-    # cost: w_b mean(s10² + s11²) + w_m mean(slope²) (+ penalty · mean(e))
+    # cost: w_b mean(s10² + s11²) + w_m mean(knot speed²) (+ penalty · mean(e))
     M10, M11 = _balance_map(lay, J)
     wb = settings.balance_weight / n
     P = 2.0 * wb * (M10.T @ M10 + M11.T @ M11)
@@ -513,8 +503,7 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f31: np.ndarray, f53: np.ndarr
     B = rr.slider_travel_m
     grid = _Grid.of(n, max(1, round(settings.knot_step_s / rig.period_s)), rig.period_s)
     nk, J = grid.nk, grid.J
-    d31 = xc[:, 1] - xc[:, 0] - f31
-    d53 = xc[:, 2] - xc[:, 1] - f53
+    d31, d53 = gaps(xc, f31, f53)
     best = B + np.minimum(d31, d53)
     # the clearance (held FLOOR_TOL_M above), or just below m* where m* itself is below it
     floor = np.minimum(clearance_m + FLOOR_TOL_M, best - FLOOR_TOL_M)

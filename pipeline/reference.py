@@ -86,6 +86,12 @@ class Reference:
         return dataclasses.replace(self, offsets=np.asarray(offsets, dtype=float),
                                    offset_rates=np.asarray(rates, dtype=float))
 
+    def without_offsets(self) -> Reference:
+        """This reference with the winch offsets at zero (no plan)."""
+        import dataclasses
+
+        return dataclasses.replace(self, offsets=None, offset_rates=None)
+
     @property
     def planned_offsets(self) -> np.ndarray:
         """(N, 3) the planned winch offsets (zero without a plan) [m]."""
