@@ -60,6 +60,7 @@ from pipeline.campaign import Campaign
 from pipeline.collision import MARGIN_OFFSET_GAIN, MARGIN_PAIR, boundaries
 from pipeline.errors import InputError
 from pipeline.feasibility import pointwise
+from pipeline.plan import BRAKE_ACCEL_SHARE
 from pipeline.reference import Reference
 
 FAST_PATH_TOL = 1e-9
@@ -73,11 +74,6 @@ TRACKING_STEP_LIMIT_M = 2e-4
 """The tracking feedback changes by at most this per period [m] (20 mm/s): µm errors are corrected
 at once, a large deviation (after a fallback, a fault) more slowly. The feedback starts each step
 from the last command actually sent, so it cannot wind up."""
-
-BRAKE_ACCEL_SHARE = 0.8
-"""Share of an axis's acceleration limit its braking rows count on [-]; the rest is headroom for
-the reference's own acceleration."""
-
 
 @dataclass(frozen=True)
 class Formulation:

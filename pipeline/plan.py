@@ -30,7 +30,8 @@ when ``d31 − d53`` is large, and safety must come first.
   target is tried hard first (the usual case, and the smaller QP);
 - within the winches' travel (less ``travel_reserve_m``), speed and acceleration and the beams'
   travel, speed and acceleration (``xa = xc − xb``), each speed and acceleration limit less the
-  ``limit_reserve`` share (headroom for the arm's deviations and the tracking correction);
+  ``limit_reserve`` share (headroom for the arm's deviations and the tracking correction), and
+  inside the MPC's braking envelope (:func:`_braking_rows`), so that the MPC can follow it;
 - minimising ``balance_weight · mean(s10² + s11²) + motion_weight · mean((dxb/dt)²)`` [m²].
 
 The offsets are a uniform quadratic B-spline with a knot every ``knot_step_s`` (continuous speed,
@@ -83,6 +84,13 @@ the first round of constraint generation leaves out, rarely need a second round 
 FAST_ROW_M = 1e-3
 """A margin row whose bound moves more than this per sample is taken in the first round of
 constraint generation at every sample, not only at the knots [m]."""
+
+BRAKE_ACCEL_SHARE = 0.95
+"""Share of an axis's acceleration limit the MPC's braking rows count on (:mod:`mpc.controller`:
+``u + (v_max / a_b) · Δu/T`` within travel, ``a_b`` this share of the limit) [-]: the share the
+plan's default ``limit_reserve`` leaves. The plan keeps its winches inside the same envelope, so
+that the MPC can follow it up to the travel limits (with 0.8 the MPC could not follow the plan in
+1,483 steps of the default campaign, and the plan's balance rose from 635 to 680 mm)."""
 
 LAZY_TOL_M = 1e-7
 """A row left out of a QP is added when the solution breaks it by more than this (in the row's
@@ -325,6 +333,23 @@ def _window(values: np.ndarray, centre: np.ndarray, half: int) -> tuple[np.ndarr
     return minimum_filter1d(values, size, mode="nearest")[c], maximum_filter1d(values, size, mode="nearest")[c]
 
 
+def _braking_rows(lay: _Layout, grid: _Grid, rig: Rig, full: Rig) -> list[_Rows]:
+    """The winches inside the MPC's braking envelope: ``|xb + H ẋb| ≤ B`` at every sample, with
+    ``H = v_max / (BRAKE_ACCEL_SHARE · a) + τ + T`` of the unreserved winch (``full``: the MPC's
+    rows are on its commands, which lead the positions by τ, and on per-period steps).
+
+    On a segment ``xb + H ẋb`` is quadratic in the segment's parameter with second derivative
+    ``ẍb h²``, so it exceeds its value at the knots by at most ``a h²/8`` (a the plan's acceleration
+    limit): the rows at the knots, held that far inside, hold at every sample."""
+    w = full.winch
+    H = w.speed_max_m_s / (BRAKE_ACCEL_SHARE * w.accel_max_m_s2) + full.delay_s + full.period_s
+    n = grid.J.shape[0]
+    at = np.unique(np.append(np.arange(0, n, grid.step), n - 1))
+    M = sp.csr_matrix(grid.J[at] + H * grid.rate[at])
+    room = np.full(len(at), rig.winch.travel_max_m - rig.winch.accel_max_m_s2 * grid.h**2 / 8)
+    return [_Rows(lay.unit(i, sign * M), room) for i in range(3) for sign in (1.0, -1.0)]
+
+
 def _limit_rows(lay: _Layout, grid: _Grid, xc: np.ndarray, rig: Rig) -> list[_Rows]:
     """The winches' and the beams' travel, speed and acceleration (``rig`` already reserved), as
     bounds on the spline's control points ``c_j``, knot derivatives ``(c_{j+1} − c_j)/h`` and
@@ -446,7 +471,7 @@ def _windows(t_s: np.ndarray, short: np.ndarray) -> tuple[PlanWindow, ...]:
 
 
 def _plan_qp(grid: _Grid, xc: np.ndarray, d: tuple[np.ndarray, np.ndarray], target: np.ndarray,
-             floor: np.ndarray, tight: np.ndarray, rig: Rig, settings: PlanSettings, soft: bool
+             floor: np.ndarray, tight: np.ndarray, rig: Rig, full: Rig, settings: PlanSettings, soft: bool
              ) -> tuple[np.ndarray, int, int, int, float]:
     """The plan's QP; ``soft``: the margin target may fall short (down to the floor), at a price.
 
@@ -459,7 +484,7 @@ def _plan_qp(grid: _Grid, xc: np.ndarray, d: tuple[np.ndarray, np.ndarray], targ
     B = rig.slider_travel_m
     lay = _Layout(nk, extra=2 * nk if soft else 0)
     c = d[0] - d[1]
-    families = _limit_rows(lay, grid, xc, rig)
+    families = _limit_rows(lay, grid, xc, rig) + _braking_rows(lay, grid, rig, full)
     q_extra = np.zeros(0)
     if soft:
         cap = np.full(nk, np.inf)
@@ -512,12 +537,12 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f31: np.ndarray, f53: np.ndarr
     c = d31 - d53
     try:   # the target held hard: the usual case, and the smaller QP
         v, rows, rounds, iterations, solve_time = _plan_qp(grid, xc, (d31, d53), target, floor, tight, rr,
-                                                           settings, soft=False)
+                                                           rig, settings, soft=False)
     except SolverError as exc:
         if exc.status not in INFEASIBLE:
             raise
         v, rows, rounds, iterations, solve_time = _plan_qp(grid, xc, (d31, d53), target, floor, tight, rr,
-                                                           settings, soft=True)
+                                                           rig, settings, soft=True)
     xb_k = v[:3 * nk].reshape(3, nk).T
     xb = np.asarray(J @ xb_k)
     rate = np.asarray(grid.rate @ xb_k)

@@ -110,6 +110,8 @@ def test_the_mpc_tracks_the_optimal_avoidance_plan(rehearsal) -> None:
     assert worst >= 300.0 and worst <= 1e3 * check["min_margin_m"] + 1e-6   # never above m*
     assert mpc["margin_efficiency"]["share_95"] >= 0.99
     assert mpc["negative_margin_samples"] == 0 and mpc["protective_stop"] is None
+    # the plan lies inside the MPC's braking envelope: its margin rows never have to be dropped
+    assert mpc["solver"]["margins_dropped_steps"] == 0 and mpc["solver"]["relaxed_margin_steps"] == 0
     assert max(v["max"] for v in mpc["tracking_error_mm"].values()) <= 0.01
     bal = mpc["balance_mm"]
     assert max(bal["s10"]["max"], bal["s11"]["max"]) <= 650.0 and max(bal["s10"]["std"], bal["s11"]["std"]) <= 60.0

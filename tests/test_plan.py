@@ -4,6 +4,7 @@ sample, and the MPC tracking it on hand-built references without a protective st
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -51,16 +52,38 @@ def test_spline_basis_is_a_partition_of_unity_with_exact_derivatives() -> None:
 def test_static_same_z_pair_has_the_hand_optimum(campaign) -> None:
     # units 1 and 3 level (f31 = G = 1 m), 1.2 m apart: d31 = 0.2; unit 5 far in z: d53 = 1.8.
     # margins ≥ min(m* − 10 mm, 0.5) = 0.5 need xb1 ≥ 0.3; s11 = −1.6 + xb1 + xb5 is best at
-    # xb1 = xb5 = +0.7 (−0.2), s10 = s11 − 2 xb3 at xb3 = −0.1 (0): the unique optimum
+    # xb1 = xb5 = +B = 0.7 (−0.2), s10 = s11 − 2 xb3 at xb3 = −0.1 (0): the unique optimum, but for
+    # the MPC's braking envelope, which holds the offsets up to δ = a h²/8 inside the travel
     n = 200
     xc = np.tile([0.0, 1.2, 3.0], (n, 1))
     zc = np.tile([0.0, 0.0, 5.0], (n, 1))
     p, _ = _plan(campaign, xc, zc)
-    np.testing.assert_allclose(p.xb, np.tile([0.7, -0.1, 0.7], (n, 1)), atol=HAND_TOL_M)
+    rig = reserved_rig(campaign.rig, campaign.plan)
+    B, delta = rig.slider_travel_m, rig.winch.accel_max_m_s2 * campaign.plan.knot_step_s**2 / 8
+    for i in (0, 2):
+        assert np.all(p.xb[:, i] >= B - delta - HAND_TOL_M) and np.all(p.xb[:, i] <= B + HAND_TOL_M)
     assert p.min_margin_m >= 0.5 - HAND_TOL_M
-    assert np.abs(p.s10).max() <= HAND_TOL_M and p.s11 == pytest.approx(-0.2, abs=HAND_TOL_M)
+    assert np.all(p.s11 >= -0.2 - 2 * delta - HAND_TOL_M) and np.all(p.s11 <= -0.2 + HAND_TOL_M)
     # the bound: |c + xb1 + xb5| ≥ 1.6 − 1.4 at every sample
     assert p.balance_bound_m == pytest.approx(0.2, abs=1e-6)
+
+
+def test_static_pair_with_an_interior_optimum(campaign) -> None:
+    # d31 = 0.2, d53 = 0.6 (unit 5 at x = 1.8, far in z): margins ≥ 0.5 need xb1 ≥ 0.3 + xb3⁺ and
+    # xb5 ≤ 0.1 + xb3⁻; s11 = −0.4 + xb1 + xb5 = 0 and s10 = s11 − 2 xb3 = 0 are reachable together:
+    # xb3 = 0, xb1 + xb5 = 0.4 with xb1 ∈ [0.3, 0.7] (b1 ≥ 0.5; the travel), balanced
+    # exactly, inside the travel (the optimum is that segment: motion picks a constant point on it)
+    n = 200
+    xc = np.tile([0.0, 1.2, 1.8], (n, 1))
+    zc = np.tile([0.0, 0.0, 5.0], (n, 1))
+    p, _ = _plan(campaign, xc, zc)
+    np.testing.assert_allclose(p.xb[:, 1], 0.0, atol=HAND_TOL_M)
+    np.testing.assert_allclose(p.xb[:, 0] + p.xb[:, 2], 0.4, atol=HAND_TOL_M)
+    assert np.all(p.xb[:, 0] >= 0.3 - HAND_TOL_M) and np.all(p.xb[:, 0] <= 0.7 + HAND_TOL_M)
+    assert np.ptp(p.xb, axis=0).max() <= HAND_TOL_M          # held still
+    assert np.abs(p.s10).max() <= HAND_TOL_M and np.abs(p.s11).max() <= HAND_TOL_M
+    assert p.min_margin_m >= 0.5 - HAND_TOL_M
+    assert p.balance_bound_m == pytest.approx(0.0, abs=1e-6)
 
 
 def test_balance_bound_of_a_step_is_half_what_the_winches_cannot_follow(campaign) -> None:
@@ -144,3 +167,64 @@ def test_a_clearance_above_the_best_margin_is_not_feasible(campaign) -> None:
     w = next(w for w in chk.windows if w.constraint == "a1/b1")
     assert w.shortfall_m == pytest.approx(0.01, abs=1e-5)
     assert check_feasibility(t, pos, vel, campaign.rig, campaign.plan, 0.005).feasible
+
+
+PANDA_Y_UP_KEYFRAMES = """duration_s,j1_deg,j2_deg,j3_deg,j4_deg,j5_deg,j6_deg,j7_deg
+0,0,40,0,-60,0,100,0
+10,35,40,0,-60,0,100,0
+10,35,70,30,-40,40,120,45
+10,-35,70,30,-40,40,120,45
+10,-35,20,-30,-90,-40,90,-45
+10,30,20,-30,-90,-40,90,-45
+10,30,60,40,-50,70,130,90
+10,-30,60,40,-50,70,130,90
+10,0,40,0,-60,0,100,0
+"""
+
+
+def panda_y_up_campaign(folder: Path) -> Path:
+    """An 80 s campaign on example-robot-data's Panda, stood up in the rig's y-up frame by a
+    wrapper URDF (a fixed root joint turning its z-up base −90° about x), interfaces on links 3, 5
+    and 8, the rig of the reference tests (G = 0.3 m, travel ±0.3 m). Returns the campaign path."""
+    from tests.conftest import panda_urdf
+    from tests.test_cli_reference import PANDA_CAMPAIGN
+
+    wrapper = ('<link name="rig_mount"/>\n  <joint name="rig_mount_joint" type="fixed">\n'
+               '    <parent link="rig_mount"/>\n    <child link="panda_link0"/>\n'
+               '    <origin xyz="0 0 0" rpy="-1.5707963267948966 0 0"/>\n  </joint>\n  ')
+    text = panda_urdf().read_text()
+    if '<link name="panda_link0">' not in text:
+        raise AssertionError("the Panda URDF has no panda_link0")
+    (folder / "panda_y_up.urdf").write_text(text.replace('<link name="panda_link0">',
+                                                         wrapper + '<link name="panda_link0">', 1))
+    campaign = PANDA_CAMPAIGN.format(urdf="panda_y_up.urdf")
+    for old, new in (('link = "panda_hand"', 'link = "panda_link8"'), ("y_m = 1.5", "y_m = 0.0"),
+                     ("yaw_rad = 0.5", "yaw_rad = 0.0")):
+        if old not in campaign:
+            raise AssertionError(f"{old!r} not in the Panda campaign")
+        campaign = campaign.replace(old, new)
+    (folder / "keyframes.csv").write_text(PANDA_Y_UP_KEYFRAMES)
+    path = folder / "panda.toml"
+    path.write_text(campaign)
+    return path
+
+
+def test_a_second_arm_that_checks_feasible_rehearses_without_a_stop(tmp_path) -> None:
+    import json
+
+    from cli import main
+
+    camp = panda_y_up_campaign(tmp_path)
+    out = tmp_path / "out"
+    assert main(["rehearse", str(camp), "-o", str(out), "--controllers", "mpc,spread"]) == 0
+    check = json.loads((out / "check" / "report.json").read_text())
+    assert check["feasible"] and check["zero_offset_windows"]   # avoidance is needed
+    assert check["crossings"]["53"]["count"] > 0                 # units 3 and 5 reorder in x
+    for name in ("mpc", "spread"):
+        m = json.loads((out / name / "metrics.json").read_text())
+        assert m["protective_stop"] is None and m["negative_margin_samples"] == 0, name
+        assert min(m["min_margin_mm"].values()) >= 1e3 * check["clearance_m"], name
+    mpc = json.loads((out / "mpc" / "metrics.json").read_text())
+    assert mpc["solver"]["margins_dropped_steps"] == 0
+    # the MPC holds the plan's worst margin less its back-off
+    assert min(mpc["min_margin_mm"].values()) >= 1e3 * (check["plan"]["min_margin_m"] - 0.005) - 1.0
