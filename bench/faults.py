@@ -1,6 +1,6 @@
 """Figures for faults on the default campaign: for each fault (a 2 s window from t = 20 s), the
 worst margin, the samples with a negative margin (collisions), the recovery time, and whether the
-rehearsal had to stop the rig.
+rehearsal had to stop the rig. The MPC tracks the check's plan, as in ``gravcomp rehearse``.
 
     python bench/faults.py [--start 20] [--end 22]
 """
@@ -12,9 +12,9 @@ import argparse
 from mpc.controller import MPCController
 from mpc.faults import jumped_reference
 from mpc.plant import Plant
-from mpc.rehearsal import initial_positions, run
+from mpc.rehearsal import initial_positions, planned_reference, run
 from pipeline.campaign import FAULT_NAMES, default_campaign_path, load_campaign, parse_fault
-from pipeline.feasibility import check_feasibility
+from pipeline.feasibility import check_campaign
 from pipeline.reference import build_reference
 
 
@@ -27,8 +27,9 @@ def main() -> None:
     base = build_reference(campaign)
     for name in FAULT_NAMES:
         fault = parse_fault(f"{name}@{args.start}:{args.end}")
-        ref = jumped_reference(base, (fault,))
-        check = check_feasibility(ref.t_s, ref.position, ref.velocity, campaign.rig)
+        jumped = jumped_reference(base, (fault,))
+        check = check_campaign(campaign, jumped)
+        ref = planned_reference(jumped, check)
         ctl = MPCController(campaign, ref)
         start = initial_positions(ref, check)
         ctl.reset(start)

@@ -275,7 +275,7 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     from mpc.pid import PIDController
     from mpc.plant import Plant
     from mpc.reactive import ReactiveController
-    from mpc.rehearsal import initial_positions, run
+    from mpc.rehearsal import initial_positions, planned_reference, run
     from mpc.spread import SpreadController
     from pipeline.campaign import parse_fault
     from pipeline.errors import InputError
@@ -296,7 +296,7 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     reference = jumped_reference(build_reference(campaign, args.retime), faults)
     check = check_campaign(campaign, reference)
     # the MPC tracks the plan (its offsets and balance); the baselines keep their own offsets
-    planned = reference.with_offsets(check.plan.xb, check.plan.xb_rate) if check.plan is not None else reference
+    planned = planned_reference(reference, check)
     make = {"mpc": lambda: MPCController(campaign, planned, preset=args.preset),
             "pid": lambda: PIDController(campaign, reference),
             "reactive": lambda: ReactiveController(campaign, reference),

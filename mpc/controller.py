@@ -445,8 +445,9 @@ class MPCController:
         k = min(k, len(self.u_P) - 1)
         out = self.u_P[k].copy()
         xb = last[list(XB)]
+        # each unit's global x on its feed-forward (beam + planned offset) plus the feedback
+        out[list(XA)] += out[list(XB)] + self.fb[0::2] - xb
         out[list(XB)] = xb
-        out[list(XA)] += self.fb[0::2] - xb
         out[list(ZA)] += self.fb[1::2]
         return out
 

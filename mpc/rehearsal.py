@@ -66,6 +66,12 @@ class Rehearsal:
     counts: dict = field(default_factory=dict)
 
 
+def planned_reference(reference: Reference, feasibility: Feasibility) -> Reference:
+    """The reference the MPC tracks: with the check's plan of the offsets when there is one."""
+    plan = feasibility.plan
+    return reference if plan is None else reference.with_offsets(plan.xb, plan.xb_rate)
+
+
 def initial_positions(reference: Reference, feasibility: Feasibility | None,
                       offsets: np.ndarray | None = None) -> np.ndarray:
     """(9,) the rig at rest on the reference's first sample.

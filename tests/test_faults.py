@@ -10,10 +10,10 @@ from cli import main
 from mpc.controller import MPCController
 from mpc.faults import jumped_reference
 from mpc.plant import Plant
-from mpc.rehearsal import initial_positions, run
+from mpc.rehearsal import initial_positions, planned_reference, run
 from pipeline.campaign import FAULT_NAMES, parse_fault
 from pipeline.errors import InputError
-from pipeline.feasibility import check_feasibility
+from pipeline.feasibility import check_campaign
 
 STEPS = 3500
 """The short campaign: the first 35 s of Table 2."""
@@ -23,12 +23,17 @@ WINDOW = "@20:22"
 
 @pytest.fixture(scope="module")
 def check(reference, campaign):
-    return check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig)
+    return check_campaign(campaign, reference)
 
 
 def rehearse(campaign, reference, check, spec: str):
+    """The MPC as ``gravcomp rehearse`` runs it: tracking the plan of the check of the reference
+    it is given (a reference jump is part of that reference)."""
     fault = parse_fault(spec)
-    ref = jumped_reference(reference, (fault,))
+    jumped = jumped_reference(reference, (fault,))
+    if jumped is not reference:
+        check = check_campaign(campaign, jumped)
+    ref = planned_reference(jumped, check)
     ctl = MPCController(campaign, ref)
     start = initial_positions(ref, check)
     ctl.reset(start)
@@ -38,7 +43,8 @@ def rehearse(campaign, reference, check, spec: str):
 
 
 # faults after which the rig can still avoid and track: margins stay ≥ 0, tracking recovers
-RECOVERING = ("dropout", "noise-burst", "solver-fail", "reference-jump", "stuck-axis", "slow-axis")
+RECOVERING = ("dropout", "noise-burst", "solver-fail", "reference-jump", "stuck-axis", "slow-axis",
+              "delay-mismatch")
 
 
 @pytest.mark.parametrize("name", FAULT_NAMES)
@@ -52,7 +58,9 @@ def test_every_fault_is_reported(campaign, reference, check, name: str) -> None:
     if name == "dropout":
         assert f["estimated"] == 200 and res.counts["estimated"] == 200
     if name == "solver-fail":
-        assert f["fallbacks"] == 200
+        # the fallback extends the last plan: each unit stays on its feed-forward (beam + planned
+        # offset), so tracking holds through 2 s without a solver
+        assert f["fallbacks"] == 200 and f["tracking_error_during_mm"] < 1.0
     if name == "reference-jump":
         assert f["tracking_error_during_mm"] == pytest.approx(300.0, abs=1.0)
     if name == "noise-burst":
