@@ -2,12 +2,25 @@
 
 Each axis (beams ``xa``, winches ``xb``, sliders ``za`` of units 1, 3, 5) has
 
-- a transport delay (default τ, a whole number ≥ 1 of periods): a command issued at sample k is
-  the axis's position at sample k + delay (without lag);
+- a transport delay ``D`` [s], any value: the command issued at sample k is the drive's setpoint
+  for time ``kT + D``, and the drive interpolates linearly between setpoints, so with
+  ``D = (m + φ) T`` (m ≥ 1 whole, 0 ≤ φ < 1) the setpoint at sample j + 1 is
+  ``s_{j+1} = (1 − φ) c_{j+1−m} + φ c_{j−m}``. A delay below one period acts as one period: the
+  sampled loop cannot act before the next sample;
+- a gain ``g`` on commanded increments (``[plant] gain``, default 1): the axis's target moves by
+  ``g (s_{j+1} − s_j)`` per period, so a gain error makes the axis drift from its commands until
+  the controller's feedback pulls it back;
 - an optional first-order servo lag (time constant ``servo_lag_s``), integrated exactly per period;
 - speed and acceleration saturation at the axis's limits, and hard travel stops;
 - encoder quantisation of the measured position (``encoder_resolution_m``);
-- seeded Gaussian measurement noise (``noise_std_m``).
+- seeded Gaussian measurement noise (``noise_std_m``);
+- a protective stop (:meth:`Plant.brake`, the interlock's stop): it reaches the drives over the
+  same transport path (after ``D``), until then the setpoints in flight are executed; from then on
+  every axis decelerates at its acceleration limit to rest, ignoring commands (a drive-level
+  ramp-down, as a safe stop 1 does).
+
+The interlock sensors (:meth:`Plant.interlock`) read the same axes with their own noise, so a
+controller-side dropout does not blank them.
 
 Defaults (campaign ``[plant]``) and why they are realistic for a large gantry rig: a delay of one
 10 ms period (the paper's τ: bus cycle plus drive update); a 2 ms servo lag (a position loop of
@@ -23,14 +36,15 @@ import math
 import numpy as np
 
 from mpc.interface import AxisArrays, Measurement
-from pipeline.campaign import Campaign, PlantSettings, Rig
+from pipeline.campaign import WHOLE_PERIODS_TOL, Campaign, PlantSettings, Rig
 
 
 class Plant:
     """The simulated rig.
 
     Args:
-        rig: the rig (period, limits). settings: the imperfections. delay_s: the axes' delay [s].
+        rig: the rig (period, limits). settings: the imperfections. delay_s: the axes' delay [s]
+            (≥ 0; below one period it acts as one period).
         initial_m: (9,) initial axis positions [m] (at rest).
     """
 
@@ -38,63 +52,106 @@ class Plant:
         self.T = rig.period_s
         self.settings = settings
         self.limits = AxisArrays.of(rig)
-        self.delay_steps = round(delay_s / self.T)
         self.position = np.asarray(initial_m, dtype=float).copy()
         self.velocity = np.zeros(9)
-        if self.delay_steps < 1:
-            raise ValueError("the plant's delay must be at least one period")
-        # commands on their way: the one issued at k reaches the axis at sample k + delay
-        self.queue = [self.position.copy() for _ in range(self.delay_steps - 1)]
+        self.gain = np.broadcast_to(np.asarray(settings.gain, dtype=float), (9,)).copy()
+        self.unit_gain = bool(np.all(self.gain == 1.0))
+        self.sent = [self.position.copy()]          # the commands in flight, newest last
+        self.setpoint = self.position.copy()         # the interpolated setpoint s_j
+        self.target = self.position.copy()           # the gain-affected target r_j
+        self.set_delay(delay_s)
         self.alpha = 1.0 - math.exp(-self.T / settings.servo_lag_s) if settings.servo_lag_s > 0 else 1.0
         self.rng = np.random.default_rng(settings.seed)
+        self.interlock_rng = np.random.default_rng([settings.seed, 1])
         self.t_s = 0.0
         self.k = 0
+        self.brake_from: int | None = None           # the first sample the brake acts on
         self.stuck: np.ndarray | None = None       # per-axis mask: the axis ignores commands (faults)
         self.speed_scale = np.ones(9)               # per-axis fraction of the speed limit (faults)
         self.noise_scale = 1.0                      # multiplies noise_std_m (faults)
 
-    def set_delay_steps(self, steps: int) -> None:
-        """Change the axes' delay (a fault): a longer one holds the oldest command in flight, a
-        shorter one drops the oldest."""
-        steps = max(1, int(steps))
-        while len(self.queue) < steps - 1:
-            self.queue.insert(0, self.queue[0].copy() if self.queue else self.position.copy())
-        del self.queue[: len(self.queue) - (steps - 1)]
-        self.delay_steps = steps
+    def set_delay(self, delay_s: float) -> None:
+        """Set the axes' delay [s] (also a fault): a longer one holds the oldest command in
+        flight, a shorter one drops the oldest."""
+        periods = max(float(delay_s) / self.T, 1.0)
+        self.delay_s = periods * self.T
+        self.m = math.floor(periods + WHOLE_PERIODS_TOL)
+        self.phi = max(0.0, periods - self.m)
+        while len(self.sent) < self.m + 1:
+            self.sent.insert(0, self.sent[0].copy())
+
+    @property
+    def delay_steps(self) -> float:
+        """The delay in periods (≥ 1, not necessarily whole)."""
+        return self.delay_s / self.T
 
     @classmethod
     def for_campaign(cls, campaign: Campaign, initial_m: np.ndarray) -> Plant:
         return cls(campaign.rig, campaign.plant, campaign.plant_delay_s, initial_m)
 
-    def measure(self) -> Measurement:
-        """The current measurement: true positions plus noise, quantised."""
+    def _sensed(self, rng: np.random.Generator) -> np.ndarray:
         s = self.settings
         y = self.position
         if s.noise_std_m > 0:
-            y = y + self.rng.normal(0.0, s.noise_std_m * self.noise_scale, 9)
+            y = y + rng.normal(0.0, s.noise_std_m * self.noise_scale, 9)
         if s.encoder_resolution_m > 0:
             y = np.round(y / s.encoder_resolution_m) * s.encoder_resolution_m
-        return Measurement(t_s=self.t_s, positions_m=y)
+        return y
+
+    def measure(self) -> Measurement:
+        """The controller's measurement: true positions plus noise, quantised."""
+        return Measurement(t_s=self.t_s, positions_m=self._sensed(self.rng))
+
+    def interlock(self) -> Measurement:
+        """The interlock sensors' measurement: the same axes, their own noise."""
+        return Measurement(t_s=self.t_s, positions_m=self._sensed(self.interlock_rng))
+
+    def brake(self) -> None:
+        """Start a protective stop now: from ``D`` later every axis brakes at its acceleration
+        limit to rest; commands are ignored from now on."""
+        if self.brake_from is None:
+            self.brake_from = self.k + math.ceil(self.delay_s / self.T - WHOLE_PERIODS_TOL)
+
+    @property
+    def braking(self) -> bool:
+        return self.brake_from is not None
+
+    @property
+    def at_rest(self) -> bool:
+        """A stop was issued and every axis has come to rest."""
+        return self.brake_from is not None and self.k >= self.brake_from and not np.any(self.velocity)
 
     def step(self, command: np.ndarray) -> Measurement:
-        """Apply a command (9,) [m], advance one period, return the next measurement."""
-        command = np.asarray(command, dtype=float)
-        self.queue.append(command.copy())
-        target = self.queue.pop(0)
-        if self.stuck is not None:
-            target = np.where(self.stuck, self.position, target)
-        new = target.copy() if self.alpha == 1.0 else self.position + self.alpha * (target - self.position)
-        if self.settings.saturate:
-            T = self.T
-            lim = self.limits
-            v = (new - self.position) / T
-            vmax = lim.speed * self.speed_scale
-            v = np.clip(v, np.maximum(-vmax, self.velocity - lim.accel * T),
-                        np.minimum(vmax, self.velocity + lim.accel * T))
+        """Apply a command (9,) [m] (ignored once a stop was issued), advance one period, return
+        the next measurement."""
+        T = self.T
+        lim = self.limits
+        if self.brake_from is None:
+            self.sent.append(np.asarray(command, dtype=float).copy())
+        else:
+            self.sent.append(self.sent[-1])
+        del self.sent[: len(self.sent) - (self.m + 1)]
+        if self.brake_from is not None and self.k + 1 >= self.brake_from:
+            dv = np.minimum(np.abs(self.velocity), lim.accel * T)
+            v = self.velocity - np.sign(self.velocity) * dv
             new = self.position + v * T
-        new = np.clip(new, self.limits.lower, self.limits.upper)
-        self.velocity = (new - self.position) / self.T
-        self.position = new
+        else:
+            setpoint = (1.0 - self.phi) * self.sent[-self.m] + self.phi * self.sent[-self.m - 1]
+            self.target = setpoint if self.unit_gain else self.target + self.gain * (setpoint - self.setpoint)
+            self.setpoint = setpoint
+            target = self.target if self.stuck is None else np.where(self.stuck, self.position, self.target)
+            new = target.copy() if self.alpha == 1.0 else self.position + self.alpha * (target - self.position)
+            if self.settings.saturate:
+                v = (new - self.position) / T
+                vmax = lim.speed * self.speed_scale
+                v = np.clip(v, np.maximum(-vmax, self.velocity - lim.accel * T),
+                            np.minimum(vmax, self.velocity + lim.accel * T))
+                new = self.position + v * T
+        clipped = np.clip(new, lim.lower, lim.upper)
+        self.velocity = (clipped - self.position) / T
+        if self.brake_from is not None:
+            self.velocity[clipped != new] = 0.0       # an axis on its hard stop is at rest
+        self.position = clipped
         self.k += 1
-        self.t_s = self.k * self.T
+        self.t_s = self.k * T
         return self.measure()

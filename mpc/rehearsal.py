@@ -14,6 +14,7 @@ import numpy as np
 
 from mpc.interface import XA, XB, ZA, Controller
 from mpc.plant import Plant
+from mpc.supervisor import StopDecision, Supervisor
 from pipeline.campaign import AXIS_NAMES, UNITS, Campaign, Fault
 from pipeline.collision import MARGINS, gaps, margins
 from pipeline.feasibility import Feasibility
@@ -30,7 +31,9 @@ class RehearsalLog:
         command: (K, 9) commands sent [m]. position: (K, 9) true axis positions at t (before
             noise) [m]. states: (K, 5) ``s7 … s11`` from the true positions [m].
         margins: (K, 4) ``[a1, a2, b1, b2]`` from the true positions, f of the reference [m].
-        path, status: (K,) per step. step_ms: (K,) controller step time [ms].
+        path, status: (K,) per step (``stop`` / ``braking`` after a protective stop). step_ms: (K,)
+            controller step time [ms].
+        controlled: the rows under the controller; after them the rig was braking to rest.
     """
 
     t_s: np.ndarray
@@ -43,6 +46,7 @@ class RehearsalLog:
     path: list[str]
     status: list[str]
     step_ms: np.ndarray
+    controlled: int
 
     @property
     def error_x(self) -> np.ndarray:
@@ -103,78 +107,137 @@ def state_log(position: np.ndarray, f31: np.ndarray, f53: np.ndarray) -> tuple[n
     return np.column_stack([xb, s10, s11]), m
 
 
+BRAKE_MAX_S = 30.0
+"""Longest a protective stop's braking is simulated [s] (every axis is at rest long before)."""
+
+
 def run(campaign: Campaign, reference: Reference, controller: Controller, plant: Plant,
         f31: np.ndarray, f53: np.ndarray, name: str = "mpc",
         progress: Callable[[int, int], None] | None = None, steps: int | None = None,
         faults: tuple[Fault, ...] = (), balance_bound_m: float | None = None) -> Rehearsal:
     """Run the closed loop over the reference (or its first ``steps`` samples); any controller
-    with ``step(measurement) -> command`` (:class:`mpc.interface.Controller`).
+    with ``step(measurement) -> command`` (:class:`mpc.interface.Controller`), under the
+    supervisor (:mod:`mpc.supervisor`).
 
     ``faults`` are injected (:mod:`mpc.faults`). ``balance_bound_m``: the plan's balance bound
-    (:func:`pipeline.plan.balance_bound`), reported beside the run's balance. When the controller's
-    safety layer reports that no safe command exists, the rehearsal records a protective stop (time, reason, last safe
-    state) and ends there, rather than drive the rig into a collision.
+    (:func:`pipeline.plan.balance_bound`), reported beside the run's balance. When the supervisor
+    stops the rig (a margin could fall below its floor within the braking distance, or the
+    controller has no safe command), the arm is halted (the reference freezes), every axis brakes
+    at its limit and the log goes on until the rig is at rest: the margins through the braking are
+    the plant's true ones. The protective stop is recorded (time, reason, the last state whose
+    margins were ≥ the floor, the rest state).
     """
     from mpc.faults import FaultInjector, fault_figures
 
     K = reference.samples if steps is None else min(steps, reference.samples)
-    command = np.zeros((K, 9))
-    position = np.zeros((K, 9))
+    T = campaign.rig.period_s
+    supervisor = Supervisor(campaign.rig, campaign.supervisor, f31[:K], f53[:K], plant.position)
+    command, position = np.zeros((K, 9)), np.zeros((K, 9))
     injector = FaultInjector(faults, plant, controller) if faults else None
     measurement = plant.measure()
+    last = plant.position.copy()
     every = max(1, K // 200)
-    stop = None
+    decision = None
     start = time.perf_counter()
     for k in range(K):
         position[k] = plant.position
+        t_s = float(reference.t_s[k])
+        interlock = plant.interlock()
         if injector is not None:
-            injector.before_step(measurement.t_s)
+            injector.before_step(t_s)
             measurement = injector.measurement(measurement)
-        command[k] = controller.step(measurement)
-        if controller.records[-1].unsafe:
-            stop = {"t_s": float(reference.t_s[k]), "reason": "no safe command exists: the safety layer could not "
-                    "keep every margin ≥ 0", "last_safe_state_m": dict(zip(AXIS_NAMES, map(float, position[k]),
-                                                                          strict=True))}
+            interlock = injector.interlock(interlock)
+        proposed = controller.step(measurement)
+        decision = supervisor.check(k, interlock, last, proposed, controller.records[-1].unsafe)
+        if decision is not None:
+            plant.brake()
             K = k + 1
             command, position = command[:K], position[:K]
+            command[k] = last
             break
-        measurement = plant.step(command[k])
+        command[k] = last = proposed
+        measurement = plant.step(proposed)
         if progress is not None and k % every == 0:
             progress(k, K)
     wall = time.perf_counter() - start
-    records = controller.records[-K:]
-    states, m = state_log(position, f31[:K], f53[:K])
-    log = RehearsalLog(t_s=reference.t_s[:K], ref_x=reference.position[:K, :, 0], ref_z=reference.position[:K, :, 2],
-                       command=command, position=position, states=states, margins=m,
-                       path=[r.path for r in records], status=[r.status for r in records],
-                       step_ms=np.array([r.step_ms for r in records]))
+    controlled = K - (decision is not None)
+    records = controller.records[-K:][:controlled]
+    f31, f53 = np.asarray(f31[:K], dtype=float), np.asarray(f53[:K], dtype=float)
+    t_s, ref_x, ref_z = reference.t_s[:K], reference.position[:K, :, 0], reference.position[:K, :, 2]
+    if decision is not None:   # brake to rest, the arm halted: reference and f frozen at the stop
+        braking = []
+        for _ in range(round(BRAKE_MAX_S / T)):
+            plant.step(last)
+            braking.append(plant.position.copy())
+            if plant.at_rest:
+                break
+        n = len(braking)
+        position = np.vstack([position, *braking])
+        command = np.vstack([command, np.tile(last, (n, 1))])
+        t_s = np.concatenate([t_s, t_s[-1] + T * np.arange(1, n + 1)])
+        ref_x, ref_z = (np.vstack([r, np.tile(r[-1], (n, 1))]) for r in (ref_x, ref_z))
+        f31, f53 = (np.concatenate([f, np.full(n, f[-1])]) for f in (f31, f53))
+    states, m = state_log(position, f31, f53)
+    rows = len(t_s)
+    path = [r.path for r in records] + ["stop"] * (rows - controlled)
+    status = [r.status for r in records] + ["braking"] * (rows - controlled)
+    step_ms = np.concatenate([[r.step_ms for r in records], np.zeros(rows - controlled)])
+    log = RehearsalLog(t_s=t_s, ref_x=ref_x, ref_z=ref_z, command=command, position=position, states=states,
+                       margins=m, path=path, status=status, step_ms=step_ms, controlled=controlled)
     counts = dict(controller.counts)
     result = metrics(log, wall, controller.preset, counts, controller.solver_name)
-    best = campaign.rig.slider_travel_m + np.minimum(*gaps(log.ref_x, f31[:K], f53[:K]))
-    result["margin_efficiency"] = margin_efficiency(m.min(axis=1), best, campaign.plan.margin_target_m)
+    best = campaign.rig.slider_travel_m + np.minimum(*gaps(ref_x[:controlled], f31[:controlled], f53[:controlled]))
+    result["margin_efficiency"] = margin_efficiency(m[:controlled].min(axis=1), best, campaign.plan.margin_target_m)
     result["balance_bound_mm"] = None if balance_bound_m is None else 1e3 * balance_bound_m
-    worst_error = np.maximum(np.abs(log.error_x).max(axis=1), np.abs(log.error_z).max(axis=1))
+    worst_error = np.maximum(np.abs(log.error_x).max(axis=1), np.abs(log.error_z).max(axis=1))[:controlled]
     result["faults"] = [fault_figures(f, log.t_s, worst_error, m, records) for f in faults]
-    result["protective_stop"] = stop
+    result["supervisor"] = {"floor_mm": 1e3 * campaign.supervisor.floor_m,
+                            "lag_prior_s": campaign.supervisor.delay_max_s,
+                            "lag_learnt_s": supervisor.lag_shown_s or None,
+                            "lag_used_max_s": supervisor.lag_max_used_s}
+    result["protective_stop"] = None if decision is None else _stop_record(decision, log, campaign.supervisor.floor_m)
     return Rehearsal(name=name, preset=controller.preset, log=log, metrics=result, counts=counts)
 
 
+def _stop_record(decision: StopDecision, log: RehearsalLog, floor_m: float) -> dict:
+    """The ``protective_stop`` entry: why and when, the last state whose true margins were all ≥
+    the floor, the margins through the braking and the state at rest."""
+    k = decision.k
+    ok = np.flatnonzero(log.margins[: k + 1].min(axis=1) >= floor_m)
+    safe = None if len(ok) == 0 else int(ok[-1])
+    through = log.margins[k:]
+    return {"t_s": decision.t_s, "reason": decision.reason, "margin": decision.margin or None,
+            "predicted_margin_mm": None if not np.isfinite(decision.predicted_m) else 1e3 * decision.predicted_m,
+            "lag_s": decision.lag_s,
+            "min_margin_through_braking_mm": 1e3 * float(through.min()),
+            "at_rest_t_s": float(log.t_s[-1]),
+            "rest_state_m": dict(zip(AXIS_NAMES, map(float, log.position[-1]), strict=True)),
+            "last_safe_t_s": None if safe is None else float(log.t_s[safe]),
+            "last_safe_margins_mm": None if safe is None else dict(zip(MARGINS, map(float, 1e3 * log.margins[safe]),
+                                                                        strict=True)),
+            "last_safe_state_m": None if safe is None else dict(zip(AXIS_NAMES, map(float, log.position[safe]),
+                                                                     strict=True))}
+
+
 def _max_std(values: np.ndarray) -> dict[str, float]:
+    if len(values) == 0:
+        return {"max": 0.0, "std": 0.0}
     return {"max": float(np.abs(values).max() * 1e3), "std": float(values.std() * 1e3)}
 
 
 def metrics(log: RehearsalLog, wall_time_s: float, preset: str, counts: dict, solver: str) -> dict:
     """The ``metrics.json`` content (schema in :mod:`mpc.outputs`)."""
-    K = len(log.t_s)
+    K = log.controlled
     err = {}
     for i, u in enumerate(UNITS):
-        err[f"xc{u}"] = _max_std(log.error_x[:, i])
+        err[f"xc{u}"] = _max_std(log.error_x[:K, i])
     for i, u in enumerate(UNITS):
-        err[f"zc{u}"] = _max_std(log.error_z[:, i])
-    states = {f"s{7 + j}": _max_std(log.states[:, j]) for j in range(5)}
-    steps = np.asarray(log.step_ms)
+        err[f"zc{u}"] = _max_std(log.error_z[:K, i])
+    states = {f"s{7 + j}": _max_std(log.states[:K, j]) for j in range(5)}
+    steps = np.asarray(log.step_ms[:K])
     return {
         "steps": K,
+        "braking_steps": len(log.t_s) - K,
         "wall_time_s": wall_time_s,
         "preset": preset,
         "qp_solver": solver,
@@ -194,5 +257,5 @@ def metrics(log: RehearsalLog, wall_time_s: float, preset: str, counts: dict, so
             "margins_dropped_steps": counts.get("margins_dropped", 0),
         },
         "step_time_ms": {"p50": float(np.percentile(steps, 50)), "p99": float(np.percentile(steps, 99)),
-                         "max": float(steps.max())},
+                         "max": float(steps.max())} if K else {"p50": 0.0, "p99": 0.0, "max": 0.0},
     }

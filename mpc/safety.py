@@ -34,6 +34,20 @@ REACH_ACCEL_SHARE = 0.8
 """Share of a winch's acceleration the look-ahead counts on to reach a later need [-]."""
 
 
+def braking_allowance(xc: np.ndarray, rig: Rig) -> tuple[np.ndarray, np.ndarray]:
+    """(K,), (K,) how much a protective stop at each sample could close the gaps of the pairs 31
+    and 53 [m] (:mod:`mpc.supervisor`): each unit's beam brakes at its limit from the reference's
+    speed ``v``, travelling ``v |v| / (2 a)``, after the rig's delay τ at ``v``; the pair closes by
+    the left unit's travel less the right one's, and by ``(|v_l| + |v_r|) τ`` more in the worst
+    case of the latency. Zero when the stop opens the gap."""
+    v = np.gradient(xc, rig.period_s, axis=0) if len(xc) > 1 else np.zeros_like(xc)
+    travel = v * np.abs(v) / (2 * rig.beam.accel_max_m_s2)
+    latency = np.abs(v) * rig.delay_s
+    close31 = travel[:, 0] - travel[:, 1] + latency[:, 0] + latency[:, 1]
+    close53 = travel[:, 1] - travel[:, 2] + latency[:, 1] + latency[:, 2]
+    return np.maximum(close31, 0.0), np.maximum(close53, 0.0)
+
+
 class SafetyLayer:
     """Args: rig; f31, f53: (K,) boundaries of the reference [m]; delay_steps: τ / T;
     xc: (K, 3) the units' reference x [m] (for the look-ahead; None: check k + delay only);
@@ -50,9 +64,11 @@ class SafetyLayer:
         if xc is not None:
             K = len(xc)
             f31, f53 = np.asarray(f31)[:K], np.asarray(f53)[:K]
-            # xb1 ≥ need1 keeps a1, b1 ≥ clearance (xb3 = 0); xb5 ≤ need5 keeps a2, b2 ≥ clearance
-            self.need1 = -(xc[:, 1] - xc[:, 0] - f31) + clearance_m
-            self.need5 = xc[:, 2] - xc[:, 1] - f53 - clearance_m
+            # xb1 ≥ need1 keeps a1, b1 ≥ clearance (xb3 = 0); xb5 ≤ need5 keeps a2, b2 ≥ clearance,
+            # both plus what a protective stop there would take from them (braking_allowance)
+            allow31, allow53 = braking_allowance(xc, rig)
+            self.need1 = -(xc[:, 1] - xc[:, 0] - f31) + clearance_m + allow31
+            self.need5 = xc[:, 2] - xc[:, 1] - f53 - clearance_m - allow53
             L = int(np.ceil(LOOK_AHEAD_S / rig.period_s))
             t = np.arange(L + 1) * rig.period_s
             a = REACH_ACCEL_SHARE * rig.winch.accel_max_m_s2

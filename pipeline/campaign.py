@@ -144,6 +144,9 @@ class Rig:
         for name in ("period_s", "delay_s", "collision_distance_m", "shape_factor",
                      "avoid_speed_max_m_s", "close_speed_min_m_s", "slider_travel_m"):
             _require(getattr(self, name) > 0, name, "a positive number")
+        _require(self.delay_s <= DELAY_MAX_S, "delay_s", f"a delay of at most {DELAY_MAX_S} s")
+        _require(PERIOD_RANGE_S[0] <= self.period_s <= PERIOD_RANGE_S[1], "period_s",
+                 f"a period in [{PERIOD_RANGE_S[0]}, {PERIOD_RANGE_S[1]}] s")
         ratio = self.delay_s / self.period_s
         _require(abs(ratio - round(ratio)) <= WHOLE_PERIODS_TOL * max(1.0, ratio),
                  "delay_s", f"a whole number of periods ({self.period_s} s), got {self.delay_s}")
@@ -183,11 +186,18 @@ class Timing:
         for name in ("joint_accel_max_rad_s2", "base_speed_max_m_s", "base_accel_max_m_s2",
                      "base_yaw_rate_max_rad_s", "base_yaw_accel_max_rad_s2"):
             _require(getattr(self, name) > 0, name, "a positive number")
-        _require(self.toppra_gridpoints >= 10, "toppra_gridpoints", "an integer ≥ 10")
+        _require(10 <= self.toppra_gridpoints <= GRIDPOINTS_MAX, "toppra_gridpoints",
+                 f"an integer in [10, {GRIDPOINTS_MAX}]")
 
 
 N_STATES = 11
 N_INPUTS = 9
+HORIZON_MAX = 200
+"""Longest MPC horizon accepted [periods] (the QP grows as N²; 200 is ~30 × the default's size)."""
+GRIDPOINTS_MAX = 100_000
+"""Most toppra gridpoints accepted."""
+WEIGHT_MIN, WEIGHT_MAX = 1e-9, 1e9
+"""Accepted range of an MPC weight [-] (beyond it the QP is ill-conditioned in double precision)."""
 
 PRESETS: tuple[str, ...] = ("tracking-priority", "paper")
 QP_SOLVERS: tuple[str, ...] = ("daqp", "clarabel")
@@ -226,7 +236,7 @@ class ControllerSettings:
     plan_backoff_m: float = 0.005
 
     def __post_init__(self) -> None:
-        _require(self.horizon_steps >= 1, "horizon_steps", "an integer ≥ 1")
+        _require(1 <= self.horizon_steps <= HORIZON_MAX, "horizon_steps", f"an integer in [1, {HORIZON_MAX}]")
         _require(self.preset in PRESETS, "preset", f"one of {PRESETS}, got {self.preset!r}")
         _require(self.solver in QP_SOLVERS, "solver", f"one of {QP_SOLVERS}, got {self.solver!r}")
         _require(self.clearance_m >= 0, "clearance_m", "a clearance ≥ 0 [m]")
@@ -234,10 +244,10 @@ class ControllerSettings:
         _require(self.reactive_threshold_m > 0, "reactive_threshold_m", "a positive threshold [m]")
         _require(self.reactive_hysteresis_m >= 0, "reactive_hysteresis_m", "a hysteresis ≥ 0 [m]")
         _require(self.plan_backoff_m >= 0, "plan_backoff_m", "a back-off ≥ 0 [m]")
-        _require(len(self.q_diag) == N_STATES and all(w >= 0 for w in self.q_diag),
-                 "q_diag", f"{N_STATES} non-negative weights")
-        _require(len(self.r_diag) == N_INPUTS and all(w > 0 for w in self.r_diag),
-                 "r_diag", f"{N_INPUTS} positive weights")
+        _require(len(self.q_diag) == N_STATES and all(0 <= w <= WEIGHT_MAX for w in self.q_diag),
+                 "q_diag", f"{N_STATES} weights in [0, {WEIGHT_MAX:g}]")
+        _require(len(self.r_diag) == N_INPUTS and all(WEIGHT_MIN <= w <= WEIGHT_MAX for w in self.r_diag),
+                 "r_diag", f"{N_INPUTS} weights in [{WEIGHT_MIN:g}, {WEIGHT_MAX:g}]")
 
 
 @dataclass(frozen=True)
@@ -279,8 +289,11 @@ class PlantSettings:
     """The simulated rig of a rehearsal: nine axes, each with these imperfections.
 
     Attributes:
-        delay_s: transport delay of every axis [s], a whole number of periods (default τ).
+        delay_s: transport delay of every axis [s], any value in [0, :data:`DELAY_MAX_S`]
+            (default τ; below one period it acts as one period, :mod:`mpc.plant`).
         servo_lag_s: first-order servo time constant [s]; 0 = none.
+        gain: (9,) per-axis gain on commanded increments [-] (a number: every axis), in input order
+            ``xa1, xb1, za1, xa3, …``; 1 = none.
         saturate: whether each axis saturates at its speed and acceleration limits.
         encoder_resolution_m: quantisation of the measured positions [m]; 0 = none.
         noise_std_m: standard deviation of the Gaussian measurement noise [m]; 0 = none.
@@ -289,21 +302,68 @@ class PlantSettings:
 
     delay_s: float | None = None
     servo_lag_s: float = 0.002
+    gain: tuple[float, ...] = (1.0,) * 9
     saturate: bool = True
     encoder_resolution_m: float = 1e-6
     noise_std_m: float = 2e-6
     seed: int = 1
 
     def __post_init__(self) -> None:
-        _require(self.delay_s is None or self.delay_s >= 0, "delay_s", "a delay ≥ 0 [s]")
-        _require(self.servo_lag_s >= 0, "servo_lag_s", "a time constant ≥ 0 [s]")
-        _require(self.encoder_resolution_m >= 0, "encoder_resolution_m", "a resolution ≥ 0 [m]")
-        _require(self.noise_std_m >= 0, "noise_std_m", "a standard deviation ≥ 0 [m]")
+        _require(self.delay_s is None or 0 <= self.delay_s <= DELAY_MAX_S, "delay_s",
+                 f"a delay in [0, {DELAY_MAX_S}] s")
+        _require(0 <= self.servo_lag_s <= SERVO_LAG_MAX_S, "servo_lag_s",
+                 f"a time constant in [0, {SERVO_LAG_MAX_S}] s")
+        _require(len(self.gain) == 9 and all(GAIN_RANGE[0] <= g <= GAIN_RANGE[1] for g in self.gain), "gain",
+                 f"a gain in [{GAIN_RANGE[0]}, {GAIN_RANGE[1]}] or nine of them")
+        _require(self.encoder_resolution_m == 0 or RESOLUTION_RANGE_M[0] <= self.encoder_resolution_m
+                 <= RESOLUTION_RANGE_M[1], "encoder_resolution_m",
+                 f"0 or a resolution in [{RESOLUTION_RANGE_M[0]:g}, {RESOLUTION_RANGE_M[1]:g}] m")
+        _require(0 <= self.noise_std_m <= NOISE_MAX_M, "noise_std_m",
+                 f"a standard deviation in [0, {NOISE_MAX_M:g}] m")
+
+
+PERIOD_RANGE_S = (1e-4, 1.0)
+"""Accepted range of the control period [s]."""
+DELAY_MAX_S = 1.0
+"""Largest plant or fault delay accepted [s] (a rig a second late is not a rig to rehearse)."""
+SERVO_LAG_MAX_S = 10.0
+"""Largest servo time constant accepted [s]."""
+GAIN_RANGE = (0.1, 10.0)
+"""Accepted range of the plant's per-axis gain [-]."""
+RESOLUTION_RANGE_M = (1e-9, 1e-2)
+"""Accepted range of a non-zero encoder resolution [m] (below 1 nm is below float precision on a
+metre axis; above 1 cm is not an encoder)."""
+NOISE_MAX_M = 0.01
+"""Largest measurement noise standard deviation accepted [m]."""
+
+
+@dataclass(frozen=True)
+class SupervisorSettings:
+    """The interlock that stops the rig (``[supervisor]``, :mod:`mpc.supervisor`).
+
+    Attributes:
+        delay_max_s: the prior on the rig's worst lag (transport delay plus servo lag) [s], used
+            for the braking distance until the rig has shown its own.
+        floor_m: the stop comes when a margin could fall below this within the braking [m]
+            (below the controller's clearance).
+        learn: whether the lag is learnt from the residual between commands and measurements.
+    """
+
+    delay_max_s: float = 0.05
+    floor_m: float = 0.005
+    learn: bool = True
+
+    def __post_init__(self) -> None:
+        _require(0 <= self.delay_max_s <= DELAY_MAX_S, "delay_max_s", f"a delay in [0, {DELAY_MAX_S}] s")
+        _require(0 <= self.floor_m <= 1.0, "floor_m", "a floor in [0, 1] m")
 
 
 FAULT_NAMES: tuple[str, ...] = ("dropout", "noise-burst", "stuck-axis", "delay-mismatch", "slow-axis",
                                  "solver-fail", "reference-jump")
 AXIS_NAMES: tuple[str, ...] = tuple(f"{a}{u}" for u in UNITS for a in ("xa", "xb", "za"))
+FAULT_CHANNELS: tuple[str, ...] = ("controller", "interlock", "both")
+JUMP_MAX_M = 10.0
+"""Largest reference jump a fault may inject [m]."""
 DEFAULT_FAULT_DURATION_S = 2.0
 """A fault given with a start and no end lasts this long [s]."""
 
@@ -317,8 +377,10 @@ class Fault:
         start_s, end_s: the window [s] (``end_s`` > ``start_s``).
         axis: the axis concerned (``xa1`` … ``za5``) or ``all`` (dropout, stuck-axis, slow-axis).
         factor: noise-burst: noise multiplier; slow-axis: the remaining share of the speed limit.
-        delay_s: delay-mismatch: the plant's delay during the window [s], whole periods.
+        delay_s: delay-mismatch: the plant's delay during the window [s], used as given.
         jump_m: reference-jump: how far unit 3's reference steps in x [m].
+        channel: dropout: whose sensors stop reporting, ``controller`` (default), ``interlock``
+            (the supervisor's) or ``both``.
     """
 
     name: str
@@ -328,6 +390,7 @@ class Fault:
     factor: float = 0.0
     delay_s: float = 0.02
     jump_m: float = 0.3
+    channel: str = "controller"
 
     def __post_init__(self) -> None:
         _require(self.name in FAULT_NAMES, "name", f"one of {', '.join(FAULT_NAMES)}, got {self.name!r}")
@@ -335,7 +398,9 @@ class Fault:
                  f"{self.start_s}..{self.end_s}")
         _require(self.axis in ("", "all", *AXIS_NAMES), "axis", f"all or one of {', '.join(AXIS_NAMES)}")
         _require(self.factor >= 0, "factor", "a factor ≥ 0")
-        _require(self.delay_s > 0, "delay_s", "a positive delay [s]")
+        _require(0 < self.delay_s <= DELAY_MAX_S, "delay_s", f"a delay in (0, {DELAY_MAX_S}] s")
+        _require(abs(self.jump_m) <= JUMP_MAX_M, "jump_m", f"a jump of at most {JUMP_MAX_M} m")
+        _require(self.channel in FAULT_CHANNELS, "channel", f"one of {', '.join(FAULT_CHANNELS)}")
 
     @property
     def axis_or_default(self) -> str:
@@ -388,6 +453,7 @@ class Campaign:
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     plant: PlantSettings = field(default_factory=PlantSettings)
     plan: PlanSettings = field(default_factory=PlanSettings)
+    supervisor: SupervisorSettings = field(default_factory=SupervisorSettings)
     faults: tuple[Fault, ...] = ()
 
     def __post_init__(self) -> None:
@@ -395,10 +461,8 @@ class Campaign:
         _require(units == UNITS, "interfaces", f"one interface for each unit {UNITS}, got {units}")
         _require(self.plan.travel_reserve_m < self.rig.slider_travel_m, "plan.travel_reserve_m",
                  f"a reserve below the slider travel {self.rig.slider_travel_m} m")
-        delay = self.plant_delay_s
-        ratio = delay / self.rig.period_s
-        _require(abs(ratio - round(ratio)) <= WHOLE_PERIODS_TOL * max(1.0, ratio) and round(ratio) >= 1,
-                 "plant.delay_s", f"a whole number ≥ 1 of periods ({self.rig.period_s} s), got {delay}")
+        _require(self.supervisor.floor_m < self.controller.clearance_m or self.controller.clearance_m == 0,
+                 "supervisor.floor_m", f"a floor below the controller's clearance ({self.controller.clearance_m} m)")
 
     @property
     def plant_delay_s(self) -> float:
@@ -602,7 +666,12 @@ def load_campaign(path: str | Path) -> Campaign:
 
     timing = _read(root.table("timing", {}), Timing)
     controller = _read(root.table("controller", {}), ControllerSettings)
-    plant = _read(root.table("plant", {}), PlantSettings)
+    plant_table = root.table("plant", {})
+    gain = plant_table.raw("gain", 1.0)
+    one_gain = isinstance(gain, int | float) and not isinstance(gain, bool)
+    plant = _read(plant_table, PlantSettings,
+                  gain=(float(gain),) * 9 if one_gain else plant_table.numbers("gain", 9))
+    supervisor = _read(root.table("supervisor", {}), SupervisorSettings)
     plan = _read(root.table("plan", {}), PlanSettings)
 
     raw_faults = root.raw("faults", [])
@@ -619,4 +688,5 @@ def load_campaign(path: str | Path) -> Campaign:
     return _build(source, "", Campaign, path=source.resolve(), sha256=sha256_file(source), name=name,
                   urdf_path=urdf_path, keyframes_path=keyframes_path, joints=joints,
                   interfaces=tuple(interfaces), mount=mount, rig=rig, timing=timing,
-                  controller=controller, plant=plant, plan=plan, faults=tuple(faults))
+                  controller=controller, plant=plant, plan=plan, supervisor=supervisor,
+                  faults=tuple(faults))

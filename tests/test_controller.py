@@ -15,7 +15,7 @@ from mpc.qp import CLARABEL_TOL, DenseQP
 from mpc.rehearsal import initial_positions, run
 from mpc.safety import safety_margins
 from pipeline.campaign import PlantSettings
-from pipeline.collision import boundaries
+from pipeline.collision import MARGINS, boundaries
 from pipeline.feasibility import check_feasibility
 from pipeline.reference import Reference
 from tests.test_feasibility import _crossing, synthetic
@@ -198,14 +198,17 @@ def test_infeasible_reference_is_reported_not_hidden(campaign) -> None:
                     period_s=0.01, delay_s=0.01, mode="synthetic")
     chk = check_feasibility(t, pos, vel, campaign.rig)
     _, res = loop(campaign, ref, chk)
-    s = res.metrics["solver"]
-    # the collision cannot be avoided while tracking: the margin target was lowered (counted), and
-    # when no safe command existed the rehearsal stopped the rig rather than drive it into collision
-    assert s["relaxed_margin_steps"] > 0 and s["unsafe_commands"] == 1
+    # the collision cannot be avoided while tracking: the supervisor stops the rig while the braking
+    # still keeps every true margin ≥ its floor, before any controller runs out of safe commands
     stop = res.metrics["protective_stop"]
-    assert stop is not None and "no safe command" in stop["reason"]
-    assert 1.0 < stop["t_s"] < 10.0 and len(res.log.t_s) == round(stop["t_s"] / 0.01) + 1
+    assert stop is not None and "within the braking distance" in stop["reason"] and stop["margin"] in MARGINS
+    assert 1.0 < stop["t_s"] < 10.0 and stop["predicted_margin_mm"] < 5.0
+    k = res.log.controlled
+    assert k == round(stop["t_s"] / 0.01) and res.metrics["braking_steps"] == len(res.log.t_s) - k > 0
+    assert res.log.margins[k:].min() >= 0.0 and stop["min_margin_through_braking_mm"] >= 0.0
     assert set(stop["last_safe_state_m"]) == {f"{a}{u}" for u in (1, 3, 5) for a in ("xa", "xb", "za")}
+    assert min(stop["last_safe_margins_mm"].values()) >= 5.0
+    assert np.all(res.log.position[-1] == res.log.position[-2])   # at rest at the end of the log
     assert res.metrics["negative_margin_samples"] == 0
     rig = campaign.rig
     assert np.all(np.isfinite(res.log.command))

@@ -1,0 +1,216 @@
+"""The supervisor: the rig's interlock, independent of every controller and of the model.
+
+Every period it reads the interlock's own measurement of the nine axes (positions ``y_k``, velocities
+``v_k = (y_k − y_{k−1}) / T``) and decides whether the rig must stop now. A stop (the plant's
+:meth:`~mpc.plant.Plant.brake`) reaches the drives after the rig's lag; until then an axis may
+still accelerate at its limit ``a`` either way (the commands in flight), then it brakes at ``a`` to
+rest. The lag ``L`` is counted from a command to the position it makes (one period at
+least: the command sent at k is the position at k + 1 at the earliest), so a stop issued at k + 1,
+with ``y_k`` measured, starts braking at most ``L`` after ``y_k``. From ``(y, v)`` each axis's
+position at time t of the stop lies in ``[lo(t), hi(t)]``: hi accelerates at +a (speed capped at
+``v_max``, reached after ``t₁ = min(L, (v_max − v) / a)``) until L, then brakes at a from
+``v₁ = v + a t₁`` to rest,
+
+    hi(t) = y + v t_a + ½ a t_a² + v₁ t_c + v₁ t_b − ½ a sign(v₁) t_b² + ½ a T (min(t, L) + T)
+    t_a = min(t, t₁),  t_c = clip(t − t₁, 0, L − t₁),  t_b = min(max(t − L, 0), |v₁| / a)
+
+(any admissible motion stays below it at every t: a braking path is increasing in its initial
+position and speed; the last term covers the sampled plant, whose ramp goes ``½ a L T`` further than
+the continuous one), ``lo`` the mirror image, both clipped to the axis's travel. Every margin is
+linear in the axis positions with coefficients ±1 (:func:`pipeline.collision.margins`), so its
+worst value at t is the sum of each axis's worst side at t, less the largest f over the next sample
+(the arm is halted with the rig); the supervisor takes the least over t, sampled every period
+until every axis is at rest. The
+supervisor stops now when a margin's worst value for a stop issued *one period later* is below
+``floor_m``: the check of the period before guaranteed the stop issued now, so the margins stay ≥
+``floor_m`` ≥ 0 through the braking whenever the lag and the limits hold. The plant's stop acts in
+the drives after the transport delay (:meth:`mpc.plant.Plant.brake`); the servo lag the learnt
+``L`` also holds makes it conservative.
+
+The lag: ``[supervisor] delay_max_s`` until the rig has shown its own, then the worst it has shown.
+It is learnt from the residual between the last command sent and the measured position, per axis
+while it moves: in steady motion an axis of delay ``D`` and servo lag ``λ`` trails its newest
+command by ``v (D + λ − T)``, so ``L̂ = T + Σ|r| / Σ|v|`` (sums over about :data:`LAG_WINDOW_S`, of
+the samples where the axis is below :data:`SATURATED_SHARE` of its speed and acceleration limits:
+a saturated axis trails its commands because it cannot go faster, not because it is late).
+A late or sluggish rig (a delay mismatch, a large servo lag, a low gain) shows a larger L̂; the
+supervisor then brakes earlier.
+
+It also stops at once when the controller reports that it has no safe command, when a command is
+not finite, or when the interlock's sensors stop reporting (fail-safe).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mpc.interface import AxisArrays, Measurement
+from pipeline.campaign import Rig, SupervisorSettings
+from pipeline.collision import MARGINS, margins
+
+LAG_WINDOW_S = 0.2
+"""Time constant of the residual and speed sums the lag is learnt from [s]."""
+
+LEARN_SPEED_M_S = 0.01
+"""An axis counts as moving, and teaches the lag, above this measured speed [m/s]."""
+
+SATURATED_SHARE = 0.9
+"""An axis above this share of its speed or acceleration limit is saturated [-] and teaches no lag."""
+
+SHOWN_AFTER_S = 1.0
+"""The rig has shown its lag after this much motion [s]; until then the prior is used."""
+
+
+def margin_matrix() -> np.ndarray:
+    """(4, 9) the margins ``[a1, a2, b1, b2]`` as a linear map of the axis positions (input order)
+    plus ``−f``: read off :func:`pipeline.collision.margins` on unit vectors."""
+    M = np.zeros((4, 9))
+    zero = margins(np.zeros(3), np.zeros(3), 0.0, 0.0)[0]
+    for i in range(9):
+        e = np.zeros(9)
+        e[i] = 1.0
+        M[:, i] = margins(e[[0, 3, 6]], e[[1, 4, 7]], 0.0, 0.0)[0] - zero
+    return M
+
+
+def stop_paths(y: np.ndarray, v: np.ndarray, lag_s: float, limits: AxisArrays,
+               period_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(J, 9), (J, 9) the least and largest position [m] each axis at ``y`` [m] moving at ``v``
+    [m/s] can be at, at ``t_j = j T`` from now until it is at rest, when its brake starts ``lag_s``
+    [s] from now (module docstring): J covers the longest stop."""
+    a, vmax = limits.accel, limits.speed
+
+    def furthest(y: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        t1 = np.clip((vmax - v) / a, 0.0, lag_s)        # accelerating, then at v_max until the lag ends
+        v1 = v + a * t1
+        return t1, v1
+
+    t1, v1 = furthest(y, v)
+    s1, w1 = furthest(-y, -v)
+    longest = lag_s + max(float(np.max(np.abs(v1) / a)), float(np.max(np.abs(w1) / a)))
+    t = period_s * np.arange(int(np.ceil(longest / period_s)) + 2)[:, None]
+
+    def path(y: np.ndarray, v: np.ndarray, t1: np.ndarray, v1: np.ndarray) -> np.ndarray:
+        ta = np.minimum(t, t1)
+        tc = np.clip(t - t1, 0.0, lag_s - t1)
+        tb = np.minimum(np.maximum(t - lag_s, 0.0), np.abs(v1) / a)
+        return (y + v * ta + 0.5 * a * ta**2 + v1 * tc + v1 * tb - 0.5 * a * np.sign(v1) * tb**2
+                + 0.5 * a * period_s * (np.minimum(t, lag_s) + period_s))
+
+    hi = path(y, v, t1, v1)
+    lo = -path(-y, -v, s1, w1)
+    return np.clip(lo, limits.lower, limits.upper), np.clip(hi, limits.lower, limits.upper)
+
+
+@dataclass(frozen=True)
+class StopDecision:
+    """Why the supervisor stopped the rig.
+
+    Attributes: k: sample of the stop; t_s [s]; reason: one line; margin: the margin concerned
+    (``a1`` … ``b2``, or empty); predicted_m: its worst value over a stop one period later [m]
+    (nan when the stop was for another reason); lag_s: the lag the braking distance used [s].
+    """
+
+    k: int
+    t_s: float
+    reason: str
+    margin: str
+    predicted_m: float
+    lag_s: float
+
+
+class Supervisor:
+    """The interlock (module docstring).
+
+    Args: rig; settings: ``[supervisor]``; f31, f53: (K,) the reference's boundaries [m];
+    initial_m: (9,) the axes at rest at the start [m].
+    """
+
+    def __init__(self, rig: Rig, settings: SupervisorSettings, f31: np.ndarray, f53: np.ndarray,
+                 initial_m: np.ndarray) -> None:
+        self.settings = settings
+        self.T = rig.period_s
+        self.limits = AxisArrays.of(rig)
+        self.M = margin_matrix()
+        self.M_pos = np.maximum(self.M, 0.0).T      # (9, 4)
+        self.M_neg = np.minimum(self.M, 0.0).T
+        self.M_abs = np.abs(self.M)
+        self.f = np.column_stack([f31, f53])[:, [0, 1, 0, 1]]   # (K, 4) f of each margin
+        self.prev = np.asarray(initial_m, dtype=float).copy()
+        self.prev_v = np.zeros(9)
+        self.beta = float(np.exp(-self.T / LAG_WINDOW_S))
+        self.sum_r = np.zeros(9)
+        self.sum_v = np.zeros(9)
+        self.moving_s = 0.0
+        self.lag_shown_s = 0.0
+        self.lag_max_used_s = 0.0
+
+    @property
+    def lag_s(self) -> float:
+        """The lag the braking distance uses now [s]."""
+        if self.moving_s < SHOWN_AFTER_S or not self.settings.learn:
+            return max(self.settings.delay_max_s, self.lag_shown_s, self.T)
+        return max(self.lag_shown_s, self.T)
+
+    def _learn(self, y: np.ndarray, v: np.ndarray, last_command: np.ndarray) -> None:
+        r = last_command - y
+        accel = (v - self.prev_v) / self.T
+        self.prev_v = v
+        # an axis at its speed or acceleration limit trails its commands because it saturates (a
+        # stuck axis catching up), not because it is late: it teaches nothing
+        free = (np.abs(v) < SATURATED_SHARE * self.limits.speed) & (np.abs(accel) < SATURATED_SHARE * self.limits.accel)
+        moving = (np.abs(v) > LEARN_SPEED_M_S) & (r * v > 0) & free
+        self.sum_r = self.beta * self.sum_r + np.where(moving, np.abs(r), 0.0)
+        self.sum_v = self.beta * self.sum_v + np.where(moving, np.abs(v), 0.0)
+        if moving.any():
+            self.moving_s += self.T
+        # an axis teaches the lag once its sums hold about a window of motion at the learning speed
+        taught = self.sum_v * self.T > LEARN_SPEED_M_S * LAG_WINDOW_S
+        if taught.any():
+            lag = self.T + float(np.max(self.sum_r[taught] / self.sum_v[taught]))
+            self.lag_shown_s = max(self.lag_shown_s, lag)
+
+    def worst_margins(self, y: np.ndarray, v: np.ndarray, k: int, lag_s: float) -> np.ndarray:
+        """(4,) each margin's worst value [m] at any time of a stop whose brake starts ``lag_s``
+        [s] after the measurement ``y`` at sample ``k``."""
+        j = min(k + 1, len(self.f) - 1)
+        f = np.maximum(self.f[min(k, len(self.f) - 1)], self.f[j])
+        # first the crude bound: every axis as far as it can get either way, all at once
+        a = self.limits.accel
+        reach = np.abs(v) * lag_s + 0.5 * a * lag_s**2 + (np.abs(v) + a * lag_s) ** 2 / (2 * a) \
+            + 0.5 * a * self.T * (lag_s + self.T)
+        crude = self.M @ y - self.M_abs @ reach - f
+        if crude.min() >= self.settings.floor_m:
+            return crude
+        lo, hi = stop_paths(y, v, lag_s, self.limits, self.T)
+        return (lo @ self.M_pos + hi @ self.M_neg).min(axis=0) - f
+
+    def check(self, k: int, measurement: Measurement, last_command: np.ndarray,
+              command: np.ndarray, controller_unsafe: bool = False) -> StopDecision | None:
+        """Whether to stop at sample ``k``, before ``command`` (9,) is sent; ``measurement`` is the
+        interlock's, ``last_command`` (9,) the command sent at k − 1."""
+        t = measurement.t_s
+        y = np.asarray(measurement.positions_m, dtype=float)
+        lag = self.lag_s
+        if measurement.valid is not None and not np.all(measurement.valid):
+            return StopDecision(k, t, "the interlock's sensors stopped reporting", "", float("nan"), lag)
+        v = (y - self.prev) / self.T
+        self.prev = y
+        if self.settings.learn:
+            self._learn(y, v, last_command)
+            lag = self.lag_s
+        self.lag_max_used_s = max(self.lag_max_used_s, lag)
+        if controller_unsafe:
+            return StopDecision(k, t, "the controller has no safe command (its safety layer could not keep every "
+                                "margin ≥ 0)", "", float("nan"), lag)
+        if not np.all(np.isfinite(command)):
+            return StopDecision(k, t, "the controller's command is not finite", "", float("nan"), lag)
+        worst = self.worst_margins(y, v, k, lag)
+        i = int(np.argmin(worst))
+        if worst[i] < self.settings.floor_m:
+            return StopDecision(k, t, f"{MARGINS[i]} could fall to {1e3 * worst[i]:.1f} mm within the braking "
+                                f"distance (floor {1e3 * self.settings.floor_m:g} mm, lag {1e3 * lag:.0f} ms)",
+                                MARGINS[i], float(worst[i]), lag)
+        return None
