@@ -78,8 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
     reh = sub.add_parser("rehearse", help="closed-loop rehearsal of the whole campaign")
     _campaign_arg(reh)
     reh.add_argument("-o", "--output", type=Path, default=Path("gravcomp-out"),
-                     help="output directory; the MPC writes into DIR/mpc/, the check into DIR/check/ "
-                     "(default: %(default)s)")
+                     help="output directory; the check writes into DIR/check/, each controller into "
+                     "DIR/<name>/, the comparison beside them; they replace an earlier run's together "
+                     "(other files in DIR are kept) (default: %(default)s)")
     reh.add_argument("--preset", choices=("tracking-priority", "paper"), help="default: the campaign's")
     reh.add_argument("--controllers", default="mpc,pid,reactive,spread",
                      help="comma-separated, of mpc, pid, reactive, spread (default: %(default)s)")
@@ -92,22 +93,62 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so every ``finally`` and ``with`` block cleans up."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise Terminated()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``gravcomp`` with ``argv`` (default ``sys.argv[1:]``); return the exit code."""
+    """Run ``gravcomp`` with ``argv`` (default ``sys.argv[1:]``); return the exit code.
+
+    Errors are one line on stderr (warnings raised before them are dropped; after a success
+    each distinct warning is one line). SIGINT exits 130 and SIGTERM 143, both after removing
+    every temporary file, with the earlier outputs intact.
+    """
+    import signal
+    import threading
+    import warnings
+
     from pipeline.errors import GravcompError
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        return int(args.func(args))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            code = int(args.func(args))
+        for message in dict.fromkeys(str(w.message).splitlines()[0] for w in caught if str(w.message)):
+            print(f"gravcomp: warning: {message}", file=sys.stderr)
+        return code
     except GravcompError as exc:
         if args.debug:
             raise
         print(f"gravcomp: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("gravcomp: interrupted; nothing written", file=sys.stderr)
-        return 130
+    except BrokenPipeError:   # the reader of our output left (``gravcomp check | head``)
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
+    except OSError as exc:
+        if args.debug:
+            raise
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"gravcomp: error: {where}{exc.strerror or exc}; nothing written", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt as exc:
+        what = "terminated" if isinstance(exc, Terminated) else "interrupted"
+        print(f"gravcomp: {what}; earlier outputs left as they were", file=sys.stderr)
+        return 143 if isinstance(exc, Terminated) else 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _load_campaign(path: Path | None):
@@ -145,9 +186,16 @@ def _prepare_output_dir(path: Path) -> None:
 
 def _cmd_reference(args: argparse.Namespace) -> int:
     from cli.progress import Progress
-    from pipeline.reference import build_reference, reference_meta, write_reference
+    from pipeline.errors import InputError
+    from pipeline.files import refuse_inputs, refuse_special
+    from pipeline.reference import build_reference, meta_path, reference_meta, write_reference
 
     campaign = _load_campaign(args.campaign)
+    if args.output.is_dir():
+        raise InputError("command line", "-o", f"a file to write, {args.output} is a directory")
+    refuse_inputs([args.output, meta_path(args.output)], _campaign_inputs(campaign))
+    refuse_special(args.output)
+    refuse_special(meta_path(args.output))
     _check_output_dir(args.output)
     bar = Progress("reference")
     try:
@@ -202,6 +250,13 @@ def _cmd_check(args: argparse.Namespace) -> int:
             reference = build_reference(campaign, args.retime, progress=bar)
         finally:
             bar.close()
+    from pipeline.feasibility_report import FIGURES
+    from pipeline.files import refuse_inputs
+
+    inputs = _campaign_inputs(campaign) + ([args.reference] if args.reference is not None else [])
+    if args.output.exists() and not args.output.is_dir():
+        raise InputError("command line", "-o", f"a directory, {args.output} is not one")
+    refuse_inputs([args.output / n for n in ("report.md", "report.json", *FIGURES)], inputs)
     _check_output_dir(args.output / "report.json")
     result = check_campaign(campaign, reference)
     _prepare_output_dir(args.output / "report.json")
@@ -235,6 +290,10 @@ def _cmd_place(args: argparse.Namespace) -> int:
     print(f"  current mount (yaw {math.degrees(campaign.mount.yaw_rad):.1f} deg): worst margin "
           f"{1e3 * here.min_margin_m:.1f} mm (nearest searched yaw {math.degrees(here.yaw_rad):.1f} deg)")
     if args.write is not None:
+        from pipeline.files import refuse_inputs, refuse_special
+
+        refuse_inputs([args.write], _campaign_inputs(campaign))
+        refuse_special(args.write)
         _prepare_output_dir(args.write)
         write_placed_campaign(campaign, search.best, args.write)
         print(f"wrote {args.write}")
@@ -266,6 +325,17 @@ def _cmd_model(args: argparse.Namespace) -> int:
 CONTROLLERS = ("mpc", "pid", "reactive", "spread")
 
 
+def _rehearse_entries() -> tuple[str, ...]:
+    """Everything ``rehearse`` writes directly in its folder."""
+    from mpc.comparison import FIGURES
+
+    return ("check", *CONTROLLERS, "comparison.json", "comparison.md", "report.html", "topview.gif", *FIGURES)
+
+
+def _campaign_inputs(campaign) -> list[Path]:
+    return [campaign.path, campaign.urdf_path, campaign.keyframes_path]
+
+
 def _cmd_rehearse(args: argparse.Namespace) -> int:
     from cli.progress import Progress
     from mpc.comparison import animate, write_comparison
@@ -281,6 +351,7 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     from pipeline.errors import InputError
     from pipeline.feasibility import check_campaign
     from pipeline.feasibility_report import verdict_line, write_report
+    from pipeline.files import StagedFolder, refuse_inputs
     from pipeline.reference import build_reference
 
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]
@@ -291,49 +362,63 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     faults_given = [parse_fault(spec) for spec in args.fault]
     campaign = _load_campaign(args.campaign)
     faults = (*campaign.faults, *faults_given)
+    if args.output.exists() and not args.output.is_dir():
+        raise InputError("command line", "-o", f"a directory, {args.output} is not one")
+    refuse_inputs([args.output / e for e in _rehearse_entries()], _campaign_inputs(campaign))
     for name in [*names, "check"]:
         _check_output_dir(args.output / name / "metrics.json")
     reference = jumped_reference(build_reference(campaign, args.retime), faults)
-    check = check_campaign(campaign, reference)
-    # the MPC tracks the plan (its offsets and balance); the baselines keep their own offsets
-    planned = planned_reference(reference, check)
-    make = {"mpc": lambda: MPCController(campaign, planned, preset=args.preset),
-            "pid": lambda: PIDController(campaign, reference),
-            "reactive": lambda: ReactiveController(campaign, reference),
-            "spread": lambda: SpreadController(campaign, reference)}
-    controllers = {name: make[name]() for name in names}   # every setting checked before any output
-    for name in [*names, "check"]:
-        _prepare_output_dir(args.output / name / "metrics.json")
-    check_data = write_report(check, campaign, args.output / "check")
-    verdict = verdict_line(check_data)
-    print(f"check: {verdict}")
-    results, metrics = {}, {}
-    bound = check.plan.balance_bound_m if check.plan is not None else None
-    for name in names:
-        controller = controllers[name]
-        layout = controller.layout() if isinstance(controller, SpreadController) else None
-        start = initial_positions(planned if name == "mpc" else reference, check, layout)
-        controller.reset(start)
-        plant = Plant.for_campaign(campaign, start)
-        bar = Progress(f"rehearse {name}")
-        try:
-            results[name] = run(campaign, reference, controller, plant, check.bounds.f31, check.bounds.f53,
-                                name=name, progress=bar, faults=faults, balance_bound_m=bound)
-        finally:
-            bar.close()
-        metrics[name] = write_rehearsal(results[name], args.output / name, {**check_data, "verdict": verdict})
-        print(summarise_rehearsal(metrics[name], args.output / name, name))
-        for f in metrics[name]["faults"]:
-            rec = "not within the run" if f["recovery_time_s"] is None else f"{f['recovery_time_s']:.2f} s"
-            print(f"  fault {f['name']} {f['start_s']:g}-{f['end_s']:g} s: {f['what_happened']}; worst margin "
-                  f"{f['worst_margin_mm']:.1f} mm; error during {f['tracking_error_during_mm']:.3f} mm; recovery {rec}")
-        if metrics[name]["protective_stop"]:
+    end = float(reference.t_s[-1])
+    late = [f for f in faults if f.start_s > end]
+    if late:
+        raise InputError("command line" if late[0] in faults_given else campaign.path, f"fault {late[0].name}",
+                         f"a window that starts within the campaign (0 to {end:g} s), got {late[0].start_s:g} s")
+    with StagedFolder(args.output, stale=_rehearse_entries()) as out:   # the lock, then the work
+        check = check_campaign(campaign, reference)
+        # the MPC tracks the plan (its offsets and balance); the baselines keep their own offsets
+        planned = planned_reference(reference, check)
+        make = {"mpc": lambda: MPCController(campaign, planned, preset=args.preset),
+                "pid": lambda: PIDController(campaign, reference),
+                "reactive": lambda: ReactiveController(campaign, reference),
+                "spread": lambda: SpreadController(campaign, reference)}
+        controllers = {name: make[name]() for name in names}   # every setting checked before any output
+        for name in [*names, "check"]:
+            out.path(name).mkdir()
+        check_data = write_report(check, campaign, out.path("check"))
+        verdict = verdict_line(check_data)
+        print(f"check: {verdict}")
+        results, metrics = {}, {}
+        bound = check.plan.balance_bound_m if check.plan is not None else None
+        for name in names:
+            controller = controllers[name]
+            layout = controller.layout() if isinstance(controller, SpreadController) else None
+            start = initial_positions(planned if name == "mpc" else reference, check, layout)
+            controller.reset(start)
+            plant = Plant.for_campaign(campaign, start)
+            bar = Progress(f"rehearse {name}")
+            try:
+                results[name] = run(campaign, reference, controller, plant, check.bounds.f31, check.bounds.f53,
+                                    name=name, progress=bar, faults=faults, balance_bound_m=bound)
+            finally:
+                bar.close()
+            metrics[name] = write_rehearsal(results[name], out.path(name), {**check_data, "verdict": verdict})
+            print(summarise_rehearsal(metrics[name], args.output / name, name))
+            for f in metrics[name]["faults"]:
+                rec = "not within the run" if f["recovery_time_s"] is None else f"{f['recovery_time_s']:.2f} s"
+                print(f"  fault {f['name']} {f['start_s']:g}-{f['end_s']:g} s: {f['what_happened']}; worst margin "
+                      f"{f['worst_margin_mm']:.1f} mm over the run ({f['negative_margin_samples']} negative samples); "
+                      f"error during {f['tracking_error_during_mm']:.3f} mm; recovery {rec}")
             stop = metrics[name]["protective_stop"]
-            print(f"  PROTECTIVE STOP at {stop['t_s']:.2f} s: {stop['reason']}")
-    write_comparison(results, metrics, args.output, verdict, {n: args.output / n for n in names})
+            if stop:
+                print(f"  PROTECTIVE STOP at {stop['t_s']:.2f} s: {stop['reason']}; at rest at "
+                      f"{stop['at_rest_t_s']:.2f} s, min margin through the braking "
+                      f"{stop['min_margin_through_braking_mm']:.1f} mm")
+        write_comparison(results, metrics, out.path(""), verdict, {n: out.path(n) for n in names})
+        if args.animate:
+            frames = animate(results[names[0]], check.bounds.f31, check.bounds.f53, out.path("topview.gif"))
+        out.commit()
     print(f"comparison: {args.output / 'comparison.md'}, {args.output / 'report.html'}")
     if args.animate:
-        frames = animate(results[names[0]], check.bounds.f31, check.bounds.f53, args.output / "topview.gif")
         print(f"animation: {args.output / 'topview.gif'} ({frames} frames)")
     stopped = [n for n in names if metrics[n]["protective_stop"]]
     if stopped or not check.feasible:

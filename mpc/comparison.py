@@ -18,7 +18,6 @@ from __future__ import annotations
 import base64
 import html
 import io
-import json
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +26,7 @@ from mpc.interface import XA, XB, ZA
 from mpc.rehearsal import Rehearsal
 from pipeline.campaign import UNITS
 from pipeline.collision import MARGINS
-from pipeline.files import AtomicBatch, write_outputs
+from pipeline.files import AtomicBatch, json_text, write_outputs
 
 FIGURES = ("fig15_error_x_compared.png", "fig16_error_z_compared.png", "fig19_states_7_9_compared.png",
            "fig20_states_10_11_compared.png", "inputs_compared.png")
@@ -260,7 +259,7 @@ def write_comparison(results: dict[str, Rehearsal], metrics: dict[str, dict], ou
     for ctl, folder in controller_figures.items():
         for png in sorted(folder.glob("fig*.png")):
             images[f"{ctl}/{png.name}"] = png.read_bytes()
-    texts = {"comparison.json": json.dumps(comparison_dict(metrics), indent=2) + "\n",
+    texts = {"comparison.json": json_text(comparison_dict(metrics), out_dir / "comparison.json"),
              "comparison.md": comparison_markdown(metrics, verdict),
              "report.html": report_html(metrics, verdict, images)}
     write_outputs(out_dir, texts, figs, dpi=90)

@@ -32,7 +32,6 @@ pos_{xa,xb,za}{1,3,5}_m; s7_m … s11_m; a1_m, a2_m, b1_m, b2_m; path, status, s
 from __future__ import annotations
 
 import io
-import json
 from pathlib import Path
 
 import numpy as np
@@ -41,7 +40,7 @@ from mpc.interface import XA, XB, ZA
 from mpc.rehearsal import Rehearsal
 from pipeline.campaign import UNITS
 from pipeline.collision import MARGINS
-from pipeline.files import write_outputs
+from pipeline.files import finite_or_raise, json_text, write_outputs
 
 TRACKING_TRADE_MM = 1.0
 """A max tracking error above this means tracking was traded for something else [mm]."""
@@ -68,6 +67,7 @@ def log_csv(result: Rehearsal) -> str:
     log = result.log
     numeric = np.column_stack([log.t_s, log.ref_x, log.ref_z, _by_axis(log.command), _by_axis(log.position),
                                log.states, log.margins])
+    finite_or_raise(numeric, log_columns(), "log.csv")
     buf = io.StringIO()
     np.savetxt(buf, numeric, delimiter=",", fmt="%.10g")
     lines = buf.getvalue().splitlines()
@@ -182,6 +182,6 @@ def write_rehearsal(result: Rehearsal, out_dir: Path, feasibility: dict) -> dict
     metrics = dict(result.metrics)
     metrics["feasibility"] = {"feasible": feasibility["feasible"], "min_margin_m": feasibility["min_margin_m"]}
     metrics["tracking_traded"] = bool(traded(metrics))
-    write_outputs(out_dir, {"metrics.json": json.dumps(metrics, indent=2) + "\n", "log.csv": log_csv(result),
+    write_outputs(out_dir, {"metrics.json": json_text(metrics, out_dir / "metrics.json"), "log.csv": log_csv(result),
                             "report.md": report_markdown(result, feasibility["verdict"])}, _figures(result), dpi=100)
     return metrics

@@ -18,12 +18,15 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.errors import InputError
-from pipeline.files import sha256_file
+from pipeline.files import check_file, sha256_file
 
 UNITS: tuple[int, ...] = (1, 3, 5)
 """The suspension units, left to right in x: unit 1 on the left beam, 3 in the middle, 5 right."""
 
 TIMING_MODES: tuple[str, ...] = ("keyframes", "toppra")
+
+CAMPAIGN_MAX_BYTES = 1024**2
+"""Largest campaign file read [bytes]."""
 
 WHOLE_PERIODS_TOL = 1e-9
 """Relative tolerance [-] when checking that the delay is a whole number of periods."""
@@ -549,7 +552,10 @@ class _Table:
 
     def path(self, key: str, base: Path) -> Path:
         rel = self.string(key)
-        path = (base / rel).resolve()
+        try:
+            path = (base / rel).resolve()
+        except (OSError, RuntimeError) as exc:
+            raise InputError(self.source, self._where(key), f"a path that resolves ({exc})") from None
         if not path.is_file():
             raise InputError(self.source, self._where(key), f"an existing file, {path} does not exist")
         return path
@@ -615,8 +621,7 @@ def load_campaign(path: str | Path) -> Campaign:
             wrong type or out of range; the message names the file and the key.
     """
     source = Path(path)
-    if not source.is_file():
-        raise InputError(source, "", "campaign file does not exist")
+    check_file(source, "campaign file", CAMPAIGN_MAX_BYTES)
     try:
         with open(source, "rb") as fh:
             doc = tomllib.load(fh)
@@ -632,6 +637,9 @@ def load_campaign(path: str | Path) -> Campaign:
     urdf_path = c.path("urdf", base)
     keyframes_path = c.path("keyframes", base)
     joints = c.strings("joints", [])
+    twice = sorted({j for j in joints if joints.count(j) > 1})
+    if twice:
+        raise InputError(source, "campaign.joints", f"each joint once, {twice[0]!r} is listed twice")
     c.done()
 
     raw_interfaces = root.raw("interfaces")

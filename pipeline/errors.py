@@ -61,3 +61,17 @@ class SolverError(GravcompError):
         self.iterations = iterations
         msg = f"{solver} returned {status} after {iterations} iterations"
         super().__init__(f"{msg}: {detail}" if detail else msg)
+
+
+class OutputError(GravcompError):
+    """An output could not be written (a full disk, a destination that is not a regular file,
+    a value that is not finite); nothing of the output was written.
+
+    Attributes:
+        path: the output concerned. reason: what went wrong.
+    """
+
+    def __init__(self, path: str | Path, reason: str) -> None:
+        self.path = str(path)
+        self.reason = reason
+        super().__init__(f"{self.path}: {reason}")

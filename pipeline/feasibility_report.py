@@ -31,7 +31,6 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict
 from pathlib import Path
 
@@ -40,7 +39,7 @@ import numpy as np
 from pipeline.campaign import UNITS, Campaign
 from pipeline.collision import MARGINS
 from pipeline.feasibility import AXIS_NAMES, Feasibility, Window
-from pipeline.files import sha256_file, write_outputs
+from pipeline.files import json_text, sha256_file, write_outputs
 
 SCHEMA = "gravcomp.feasibility/1"
 FIGURES = ("margins.png", "topview.png", "boundaries.png", "schedule.png")
@@ -277,6 +276,6 @@ def _figures(result: Feasibility) -> dict[str, object]:
 def write_report(result: Feasibility, campaign: Campaign, out_dir: Path, reference_path: Path | None = None) -> dict:
     """Write ``report.md``, ``report.json`` and the figures into ``out_dir``, all or nothing."""
     data = report_dict(result, campaign, reference_path)
-    write_outputs(out_dir, {"report.json": json.dumps(data, indent=2) + "\n", "report.md": report_markdown(data)},
-                  _figures(result), dpi=110)
+    texts = {"report.json": json_text(data, out_dir / "report.json"), "report.md": report_markdown(data)}
+    write_outputs(out_dir, texts, _figures(result), dpi=110)
     return data

@@ -1,21 +1,33 @@
 """Atomic file output and content hashes.
 
-Every file gravcomp writes goes through :func:`atomic_write_text` or :func:`atomic_writer`: it is
+Every file gravcomp writes goes through :class:`AtomicBatch` (or :func:`atomic_write_text`): it is
 written to a temporary file in the destination directory and renamed over the destination only
 when complete, so a failure never leaves a half-written file and never damages an earlier output.
+A command that writes several entries of a folder (``rehearse``) builds them in a
+:class:`StagedFolder` and swaps them in together. JSON goes through :func:`json_text` (strictly
+valid, no ``NaN``); inputs are checked by :func:`check_file` (a regular file of bounded size).
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import hashlib
+import json
+import math
 import os
+import shutil
+import signal
+import stat
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
-from pipeline.errors import InputError
+import numpy as np
+
+from pipeline.errors import InputError, OutputError
 
 
 def sha256_file(path: str | Path) -> str:
@@ -54,8 +66,14 @@ class AtomicBatch:
     """Several output files that appear together or not at all.
 
     ``batch.open(path, mode)`` returns a temporary file beside ``path``; when the ``with`` block
-    ends without an exception every temporary file is renamed onto its destination, otherwise all
-    are deleted and no destination is touched.
+    ends without an exception every temporary file is closed (a full disk shows here) and then
+    renamed onto its destination with SIGINT and SIGTERM held back, so the renames are not split
+    by an interrupt; a rename that fails puts back what was there. On any exception (an interrupt
+    included) every temporary file is deleted and no destination is touched.
+
+    Raises:
+        OutputError: a file could not be written or closed (its error named), or a destination
+            exists and is not a regular file.
     """
 
     def __init__(self) -> None:
@@ -69,6 +87,7 @@ class AtomicBatch:
         directory = dest.parent if str(dest.parent) else Path(".")
         if not directory.is_dir():
             raise InputError(dest, "", f"output directory {directory} does not exist")
+        refuse_special(dest)
         try:
             fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=suffix, dir=directory)
             os.chmod(tmp, 0o666 & ~_umask())
@@ -84,17 +103,258 @@ class AtomicBatch:
         fh.close()
         return Path(self._pending[-1][0])
 
-    def __exit__(self, exc_type, exc, tb) -> None:
-        for _, _, fh in self._pending:
-            fh.close()
-        if exc_type is None:
-            for tmp, dest, _ in self._pending:
-                os.replace(tmp, dest)
-        else:
-            for tmp, _, _ in self._pending:
-                with contextlib.suppress(OSError):
-                    os.unlink(tmp)
+    def _discard(self) -> None:
+        for tmp, _, fh in self._pending:
+            with contextlib.suppress(OSError, ValueError):
+                fh.close()
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
         self._pending.clear()
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            self._discard()
+            return
+        try:
+            for _, dest, fh in self._pending:
+                try:
+                    fh.close()
+                except OSError as err:
+                    raise OutputError(dest, f"cannot be written ({err.strerror or err})") from None
+            with held_signals():
+                swap_in([(Path(tmp), dest) for tmp, dest, _ in self._pending])
+        finally:
+            self._discard()
+
+
+def swap_in(moves: list[tuple[Path, Path]]) -> None:
+    """Rename each source onto its destination (files or directories); if one rename fails, the
+    earlier ones are undone and the destinations are as they were.
+
+    Raises:
+        OutputError: a rename failed (its destination named).
+    """
+    done: list[tuple[Path, Path, Path | None]] = []     # (source, destination, what was there moved aside)
+    aside = None
+    try:
+        for src, dest in moves:
+            aside = None
+            if os.path.lexists(dest):
+                aside = dest.with_name(f".{dest.name}.old-{os.getpid()}")
+                _remove(aside)
+                os.rename(dest, aside)
+            os.replace(src, dest)
+            done.append((src, dest, aside))
+    except OSError as err:
+        failed = dest
+        if aside is not None and not os.path.lexists(dest):
+            with contextlib.suppress(OSError):
+                os.rename(aside, dest)
+        for src, dest, aside in reversed(done):
+            with contextlib.suppress(OSError):
+                os.replace(dest, src)
+                if aside is not None:
+                    os.rename(aside, dest)
+        raise OutputError(failed, f"cannot be replaced ({err.strerror or err})") from None
+    for _, _, aside in done:
+        if aside is not None:
+            _remove(aside)
+
+
+def _remove(path: Path) -> None:
+    """Delete a file or a directory tree if it exists."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        with contextlib.suppress(FileNotFoundError, OSError):
+            path.unlink()
+
+
+@contextlib.contextmanager
+def held_signals() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back while the block runs (they are delivered after it)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def refuse_special(dest: Path) -> None:
+    """A destination that exists must be a regular file (or a directory, for a folder output):
+    writing onto a device, a FIFO or a socket would replace it by a file.
+
+    Raises:
+        OutputError: it is something else.
+    """
+    try:
+        mode = os.lstat(dest).st_mode
+    except FileNotFoundError:
+        return
+    except OSError as err:
+        raise OutputError(dest, f"cannot be examined ({err.strerror})") from None
+    if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode) or stat.S_ISLNK(mode)):
+        raise OutputError(dest, "exists and is not a regular file; refusing to replace it")
+
+
+def refuse_inputs(outputs: list[Path], inputs: list[Path]) -> None:
+    """No output may be, or contain, one of the run's inputs.
+
+    Raises:
+        InputError: an output is an input (named on the command line's ``-o``).
+    """
+    resolved_inputs = [_resolved(p) for p in inputs]
+    for out in outputs:
+        target = _resolved(out)
+        for given, inp in zip(inputs, resolved_inputs, strict=True):
+            if inp == target or target in inp.parents:
+                raise InputError("command line", "-o", f"an output that is not one of the inputs: {out} would "
+                                 f"overwrite {given}")
+
+
+def _resolved(path: Path) -> Path:
+    try:
+        return Path(os.path.realpath(path))
+    except (OSError, RuntimeError):
+        return Path(os.path.abspath(path))
+
+
+def check_file(path: Path, what: str, max_bytes: int) -> None:
+    """An input file must exist, be a regular file and be at most ``max_bytes`` long.
+
+    Raises:
+        InputError: it is missing, is a directory, a device or a FIFO, or is too large.
+    """
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        raise InputError(path, "", f"{what} does not exist") from None
+    except (OSError, RuntimeError) as err:
+        raise InputError(path, "", f"{what} cannot be read ({getattr(err, 'strerror', None) or err})") from None
+    if not stat.S_ISREG(info.st_mode):
+        raise InputError(path, "", f"{what} must be a regular file")
+    if info.st_size > max_bytes:
+        raise InputError(path, "", f"{what} of at most {max_bytes / 1024**2:.0f} MiB, got "
+                         f"{info.st_size / 1024**2:.0f} MiB")
+
+
+def json_text(data: object, where: str | Path) -> str:
+    """``data`` as strictly valid JSON (indented, newline-terminated): a value that is not finite
+    is an error, never a bare ``NaN``.
+
+    Raises:
+        OutputError: a value is not finite (its key path named).
+    """
+    bad = _non_finite(data, "")
+    if bad is not None:
+        raise OutputError(where, f"value {bad} is not finite; nothing was written")
+    return json.dumps(data, indent=2, allow_nan=False) + "\n"
+
+
+def finite_or_raise(table: np.ndarray, columns: list[str], where: str | Path) -> None:
+    """A numeric table (rows, columns) about to be written must be finite.
+
+    Raises:
+        OutputError: a cell is not finite (its row and column named).
+    """
+    bad = np.argwhere(~np.isfinite(table))
+    if bad.size:
+        r, c = bad[0]
+        raise OutputError(where, f"row {r + 2}, column {columns[c]!r} is not finite ({len(bad)} such cells); "
+                          "nothing was written")
+
+
+def _non_finite(data: object, key: str) -> str | None:
+    if isinstance(data, float) and not math.isfinite(data):
+        return key or "(top level)"
+    if isinstance(data, dict):
+        for k, v in data.items():
+            found = _non_finite(v, f"{key}.{k}" if key else str(k))
+            if found is not None:
+                return found
+    if isinstance(data, list | tuple):
+        for i, v in enumerate(data):
+            found = _non_finite(v, f"{key}[{i}]")
+            if found is not None:
+                return found
+    return None
+
+
+class StagedFolder:
+    """A command's entries in an output folder, replaced all together or not at all.
+
+    The entries (files and folders directly in ``folder``) are built in a temporary folder beside
+    them, ``folder/.gravcomp-stage-XXXX``; :meth:`commit` swaps them in (SIGINT and SIGTERM held
+    back; a failed rename undoes the earlier ones) and deletes the ``stale`` entries of an earlier
+    run that this one did not make, so the folder never mixes two runs. Files of the folder that
+    are not entries (a ``reference.csv``) are never touched. A lock file, ``folder/.gravcomp.lock``,
+    keeps a second run out while one is writing. On every exit path the temporary folder is
+    deleted.
+
+    Raises (on entering):
+        OutputError: another run holds the lock, or the folder cannot be made.
+    """
+
+    LOCK = ".gravcomp.lock"
+
+    def __init__(self, folder: Path, stale: tuple[str, ...] = ()) -> None:
+        self.folder = Path(folder)
+        self.stale = stale
+        self.stage: Path | None = None
+        self._lock: IO | None = None
+
+    def __enter__(self) -> StagedFolder:
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            self._lock = open(self.folder / self.LOCK, "a")
+        except OSError as err:
+            raise OutputError(self.folder, f"cannot be made or written ({err.strerror})") from None
+        try:
+            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self._lock.close()
+            self._lock = None
+            raise OutputError(self.folder, "another gravcomp run is writing into this folder (its lock "
+                              f"{self.LOCK} is held); nothing written") from None
+        try:
+            self.stage = Path(tempfile.mkdtemp(prefix=".gravcomp-stage-", dir=self.folder))
+        except OSError as err:
+            self.__exit__(None, None, None)
+            raise OutputError(self.folder, f"cannot be written ({err.strerror})") from None
+        return self
+
+    def path(self, name: str) -> Path:
+        """Where to build the entry ``name`` (a file or a folder) [inside the temporary folder]."""
+        if self.stage is None:
+            raise RuntimeError("StagedFolder used outside its with block")
+        return self.stage / name
+
+    def commit(self) -> None:
+        """Swap every built entry in and delete the stale ones."""
+        if self.stage is None:
+            raise RuntimeError("StagedFolder used outside its with block")
+        built = sorted(p.name for p in self.stage.iterdir())
+        for name in built:
+            refuse_special(self.folder / name)
+        with held_signals():
+            swap_in([(self.stage / name, self.folder / name) for name in built])
+            for name in self.stale:
+                if name not in built:
+                    _remove(self.folder / name)
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if self.stage is not None:
+            shutil.rmtree(self.stage, ignore_errors=True)
+            self.stage = None
+        if self._lock is not None:
+            with contextlib.suppress(OSError):
+                fcntl.flock(self._lock, fcntl.LOCK_UN)
+            self._lock.close()
+            self._lock = None
 
 
 def write_outputs(out_dir: Path, texts: dict[str, str], figures: dict[str, object], dpi: int = 100) -> None:

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.errors import InputError
+from pipeline.files import check_file
 
 LENGTH_UNITS: dict[str, float] = {"m": 1.0, "mm": 1e-3}
 ANGLE_UNITS: dict[str, float] = {"rad": 1.0, "deg": math.pi / 180.0}
@@ -57,9 +58,23 @@ class Keyframes:
         return float(np.sum(self.durations_s))
 
 
+EXCERPT_CHARS = 40
+"""Longest excerpt of a file's content an error message shows [characters]."""
+
+KEYFRAMES_MAX_BYTES = 64 * 1024**2
+"""Largest keyframe file read [bytes] (a campaign has thousands of keyframes, not millions)."""
+
+
+def excerpt(text: str) -> str:
+    """``text`` as an error message may show it: stripped, at most :data:`EXCERPT_CHARS`."""
+    text = text.strip()
+    return repr(text if len(text) <= EXCERPT_CHARS else text[:EXCERPT_CHARS] + "…")
+
+
 def load_keyframes(path: str | Path, joint_kinds: list[str],
                    joint_limits: tuple[np.ndarray, np.ndarray] | None = None,
-                   joint_names: list[str] | None = None) -> Keyframes:
+                   joint_names: list[str] | None = None, min_duration_s: float = 0.0,
+                   max_total_s: float = math.inf) -> Keyframes:
     """Read a keyframe CSV.
 
     Args:
@@ -68,6 +83,9 @@ def load_keyframes(path: str | Path, joint_kinds: list[str],
             revolute columns take angle units, prismatic ones length units.
         joint_limits: (lower, upper), each (n,) [rad or m]: every keyframe must lie within them.
         joint_names: URDF names of the joints, for error messages.
+        min_duration_s: the shortest segment accepted [s] (the control period: a shorter one
+            would be a jump between two samples).
+        max_total_s: the longest campaign accepted [s] (the sample budget).
 
     Raises:
         InputError: empty file, missing/unknown/duplicate column, unknown unit suffix, a cell
@@ -77,23 +95,27 @@ def load_keyframes(path: str | Path, joint_kinds: list[str],
     source = Path(path)
     n = len(joint_kinds)
     names = joint_names or [f"j{i + 1}" for i in range(n)]
+    check_file(source, "keyframe file", KEYFRAMES_MAX_BYTES)
     try:
         with open(source, newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
+            reader = csv.reader(fh)
+            numbered = [(reader.line_num, r) for r in reader]
     except FileNotFoundError:
         raise InputError(source, "", "keyframe file does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(source, "", f"cannot be read ({exc})") from None
-    rows = [r for r in rows if any(cell.strip() for cell in r)]
-    if not rows:
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(source, "", f"cannot be read as CSV ({exc})") from None
+    numbered = [(n, r) for n, r in numbered if any(cell.strip() for cell in r)]
+    if not numbered:
         raise InputError(source, "", "empty file; expected a header and at least two keyframes")
+    lines = [n for n, _ in numbered]            # each row's line as a text editor counts it
+    rows = [r for _, r in numbered]
     header = [h.strip() for h in rows[0]]
 
     scale: dict[str, tuple[int, float]] = {}  # quantity -> (column index, factor to SI)
     for col, name in enumerate(header):
         m = _COLUMN.match(name)
         if m is None:
-            raise InputError(source, f"column {col + 1} {name!r}",
+            raise InputError(source, f"row {lines[0]}, column {col + 1} {excerpt(name)}",
                              "a name like duration_s, j1_deg, base_x_mm or base_yaw_rad")
         quantity = name[: -len(m["unit"]) - 1]
         unit = m["unit"]
@@ -125,7 +147,7 @@ def load_keyframes(path: str | Path, joint_kinds: list[str],
         raise InputError(source, "", f"at least two keyframes expected, found {len(body)}")
     values = np.zeros((len(body), len(header)))
     for r, row in enumerate(body):
-        line = r + 2  # 1-based, after the header
+        line = lines[r + 1]
         if len(row) != len(header):
             raise InputError(source, f"row {line}", f"{len(header)} cells, found {len(row)}")
         for col, cell in enumerate(row):
@@ -133,9 +155,9 @@ def load_keyframes(path: str | Path, joint_kinds: list[str],
                 value = float(cell)
             except ValueError:
                 value = math.nan
-                bad = f"a number, got {cell.strip()!r}"
+                bad = f"a number, got {excerpt(cell)}"
             else:
-                bad = f"a finite number, got {cell.strip()!r}"
+                bad = f"a finite number, got {excerpt(cell)}"
             if not math.isfinite(value):
                 raise InputError(source, f"row {line}, column {header[col]!r}", bad)
             values[r, col] = value
@@ -148,12 +170,18 @@ def load_keyframes(path: str | Path, joint_kinds: list[str],
 
     durations = column("duration")
     if durations[0] != 0.0:
-        raise InputError(source, f"row 2, column {header[scale['duration'][0]]!r}",
+        raise InputError(source, f"row {lines[1]}, column {header[scale['duration'][0]]!r}",
                          f"0 on the first keyframe (it is the start), got {values[0, scale['duration'][0]]}")
     for r in range(1, len(body)):
-        if durations[r] <= 0.0:
-            raise InputError(source, f"row {r + 2}, column {header[scale['duration'][0]]!r}",
-                             f"a positive duration, got {values[r, scale['duration'][0]]}")
+        if durations[r] <= 0.0 or durations[r] < min_duration_s:
+            shortest = "a positive duration" if min_duration_s <= 0 else \
+                f"a duration of at least the control period {min_duration_s:g} s"
+            raise InputError(source, f"row {lines[r + 1]}, column {header[scale['duration'][0]]!r}",
+                             f"{shortest}, got {values[r, scale['duration'][0]]}")
+    if durations.sum() > max_total_s:
+        raise InputError(source, f"column {header[scale['duration'][0]]!r}",
+                         f"a campaign of at most {max_total_s:g} s in total (the sample budget), got "
+                         f"{durations.sum():g} s")
 
     q = np.column_stack([column(f"j{i + 1}") for i in range(n)]) if n else np.zeros((len(body), 0))
     if joint_limits is not None:
@@ -164,7 +192,7 @@ def load_keyframes(path: str | Path, joint_kinds: list[str],
                 r = int(bad_rows[0])
                 col = header[scale[f"j{j + 1}"][0]]
                 factor = scale[f"j{j + 1}"][1]
-                raise InputError(source, f"row {r + 2}, column {col!r}",
+                raise InputError(source, f"row {lines[r + 1]}, column {col!r}",
                                  f"joint {names[j]} within its URDF limits "
                                  f"[{lower[j] / factor:.6g}, {upper[j] / factor:.6g}], "
                                  f"got {q[r, j] / factor:.6g}")

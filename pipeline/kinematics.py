@@ -15,6 +15,7 @@ operational frame at ``offset_m`` in its URDF link.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import sys
 import tempfile
@@ -28,6 +29,7 @@ import pinocchio as pin
 
 from pipeline.campaign import Interface, Mount
 from pipeline.errors import InputError
+from pipeline.files import check_file
 
 BASE_DOF = 3
 """Generalized coordinates of the base in frame A: x [m], z [m], yaw about +y [rad]."""
@@ -65,19 +67,90 @@ def _native_stderr_captured() -> Iterator[list[str]]:
             lines += [ln.strip() for ln in tmp.read().decode(errors="replace").splitlines() if ln.strip()]
 
 
+URDF_MAX_BYTES = 64 * 1024**2
+"""Largest URDF read [bytes] (a robot of thousands of links is a few MB)."""
+
+AXIS_NORM_MIN = 1e-9
+"""A joint axis shorter than this has no direction [-]."""
+
+MOVING_JOINTS = ("revolute", "continuous", "prismatic", "planar", "floating")
+
+
+def check_urdf_tree(robot: ElementTree.Element, path: Path) -> None:
+    """What Pinocchio's parser does not check, or crashes on, checked first: the root is a
+    ``<robot>``; link and joint names are unique; every joint's parent and child are links; no link
+    has two parents and the links form one tree (no kinematic loop); every moving joint's axis is
+    three finite numbers of non-zero length; no ``<mimic>`` (gravcomp cannot honour it: the
+    mimicking joint would be locked at 0).
+
+    Raises:
+        InputError: the first of these that fails, naming the joint or link.
+    """
+    if robot.tag != "robot":
+        raise InputError(path, "", f"a URDF whose root element is <robot>, got <{robot.tag[:40]}>")
+    links = [link.get("name", "") for link in robot.findall("link")]
+    seen: set[str] = set()
+    for name in links:
+        if name in seen:
+            raise InputError(path, f"link {name[:40]!r}", "a link name used once (it is defined twice)")
+        seen.add(name)
+    parent_of: dict[str, str] = {}
+    joint_names: set[str] = set()
+    for joint in robot.findall("joint"):
+        name = joint.get("name", "")
+        where = f"joint {name[:40]!r}"
+        if name in joint_names:
+            raise InputError(path, where, "a joint name used once (it is defined twice)")
+        joint_names.add(name)
+        parent, child = joint.find("parent"), joint.find("child")
+        if parent is None or child is None or parent.get("link") not in seen or child.get("link") not in seen:
+            raise InputError(path, where, "<parent link=…> and <child link=…> naming links of this URDF")
+        p, c = parent.get("link", ""), child.get("link", "")
+        if c in parent_of:
+            raise InputError(path, where, f"a tree of links: link {c[:40]!r} already has parent {parent_of[c][:40]!r} "
+                             "(a kinematic loop)")
+        if p == c:
+            raise InputError(path, where, "a child link other than its parent (a kinematic loop)")
+        parent_of[c] = p
+        if joint.find("mimic") is not None:
+            raise InputError(path, where, "a joint without <mimic> (mimic joints are not supported; drive it "
+                             "from the keyframes instead)")
+        axis = joint.find("axis")
+        if joint.get("type") in MOVING_JOINTS and axis is not None:
+            try:
+                xyz = [float(v) for v in axis.get("xyz", "1 0 0").split()]
+            except ValueError:
+                xyz = []
+            if len(xyz) != 3 or not all(math.isfinite(v) for v in xyz) or math.hypot(*xyz) < AXIS_NORM_MIN:
+                raise InputError(path, where, f"an <axis xyz> of three finite numbers with a direction, got "
+                                 f"{axis.get('xyz', '')[:40]!r}")
+    for link in parent_of:                  # follow parents: a cycle never reaches a root
+        steps, node = 0, link
+        while node in parent_of:
+            node = parent_of[node]
+            steps += 1
+            if steps > len(parent_of):
+                raise InputError(path, f"link {link[:40]!r}", "a tree of links (it is on a kinematic loop)")
+    roots = [name for name in links if name not in parent_of]
+    if len(roots) != 1:
+        raise InputError(path, "", f"one root link, found {len(roots)}: {', '.join(r[:40] for r in roots[:5])}")
+
+
 def _parse_urdf(path: Path, root: pin.JointModel) -> pin.Model:
     """Pinocchio model of a URDF under the root joint; a file that is not one is bad input.
 
     The XML is checked first (line and column of the first error); urdfdom's own messages, which
     it prints on the process's stderr, are captured and become part of our one-line error.
     """
+    check_file(path, "URDF file", URDF_MAX_BYTES)
     try:
-        ElementTree.parse(path)
+        tree = ElementTree.parse(path)
     except FileNotFoundError:
         raise InputError(path, "", "URDF file does not exist") from None
     except ElementTree.ParseError as exc:
         line, col = exc.position
         raise InputError(path, f"line {line}, column {col}", f"well-formed XML ({exc})") from None
+    check_urdf_tree(tree.getroot(), path)
     with _native_stderr_captured() as native:
         try:
             return pin.buildModelFromUrdf(str(path), root)

@@ -73,14 +73,23 @@ class PlacementSearch:
         return self.candidates[0]
 
 
+YAW_STEPS_MAX = 36_000
+"""Most yaw angles searched (0.01° apart)."""
+GRID_MAX = 101
+"""Most x (and z) positions searched."""
+SPAN_MAX_M = 100.0
+"""Widest x and z span searched [m]."""
+
+
 def search_placement(campaign: Campaign, yaw_steps: int = 360, grid: int = 5, span_m: float = 1.0,
                      progress: Callable[[int, int], None] | None = None) -> PlacementSearch:
     """Evaluate ``yaw_steps`` yaws × ``grid × grid`` shifts of x and z around the campaign's mount.
 
     Yaws are ``2π k / yaw_steps``; x and z are ``mount ± span_m`` in ``grid`` steps.
     """
-    if yaw_steps < 1 or grid < 1 or span_m < 0:
-        raise InputError("command line", "--yaw-steps/--grid/--span-m", "positive counts and a span ≥ 0")
+    if not (1 <= yaw_steps <= YAW_STEPS_MAX and 1 <= grid <= GRID_MAX and 0 <= span_m <= SPAN_MAX_M):
+        raise InputError("command line", "--yaw-steps/--grid/--span-m", f"counts in [1, {YAW_STEPS_MAX}] and "
+                         f"[1, {GRID_MAX}] and a finite span in [0, {SPAN_MAX_M}] m, got {yaw_steps}, {grid}, {span_m}")
     start = time.perf_counter()
     rig = campaign.rig
     zero = dataclasses.replace(campaign, mount=Mount(y_m=campaign.mount.y_m))

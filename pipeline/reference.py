@@ -18,7 +18,6 @@ The CSV written by :func:`write_reference` has the columns of
 from __future__ import annotations
 
 import csv
-import json
 import platform
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,8 +28,8 @@ import numpy as np
 
 from pipeline.campaign import UNITS, Campaign
 from pipeline.errors import InputError
-from pipeline.files import AtomicBatch, sha256_file
-from pipeline.keyframes import Keyframes, load_keyframes
+from pipeline.files import AtomicBatch, check_file, finite_or_raise, json_text, sha256_file
+from pipeline.keyframes import Keyframes, excerpt, load_keyframes
 from pipeline.kinematics import ArmModel
 from pipeline.timing import Motion, quintic_motion, toppra_motion
 
@@ -161,10 +160,19 @@ def campaign_model(campaign: Campaign) -> ArmModel:
     return ArmModel(campaign.urdf_path, campaign.interfaces, campaign.mount, campaign.joints)
 
 
+REFERENCE_MAX_BYTES = 1024**3
+"""Largest reference CSV read [bytes] (about 3 million samples of a 7-joint arm)."""
+
+SAMPLES_MAX = 1_000_000
+"""Most reference samples a campaign may have (2.8 h at 10 ms; the check's plan and a rehearsal's
+log grow with it: about 0.5 GB at this size)."""
+
+
 def campaign_keyframes(campaign: Campaign, model: ArmModel) -> Keyframes:
     """The campaign's keyframes, checked against the model's joints and their limits."""
     return load_keyframes(campaign.keyframes_path, model.column_kinds(), model.arm_limits(),
-                          model.column_names())
+                          model.column_names(), min_duration_s=campaign.rig.period_s,
+                          max_total_s=SAMPLES_MAX * campaign.rig.period_s)
 
 
 def build_reference(campaign: Campaign, mode: str | None = None,
@@ -235,12 +243,12 @@ def write_reference(reference: Reference, path: str | Path, meta: dict) -> Path:
     path = Path(path)
     header = ",".join(reference_columns(reference.q.shape[1]))
     sidecar = meta_path(path)
+    finite_or_raise(reference.table(), reference_columns(reference.q.shape[1]), path)
     with AtomicBatch() as batch:
         csv_fh, meta_fh = batch.open(path), batch.open(sidecar)
         np.savetxt(csv_fh, reference.table(), delimiter=",", header=header, comments="",
                    fmt=CSV_FORMAT)
-        json.dump(meta, meta_fh, indent=2)
-        meta_fh.write("\n")
+        meta_fh.write(json_text(meta, sidecar))
     return path
 
 
@@ -256,13 +264,14 @@ def load_reference(path: str | Path, delay_s: float) -> Reference:
             two rows, or a non-uniform time step.
     """
     source = Path(path)
+    check_file(source, "reference file", REFERENCE_MAX_BYTES)
     try:
         with open(source, newline="", encoding="utf-8") as fh:
             header = next(csv.reader(fh), None)
     except FileNotFoundError:
         raise InputError(source, "", "reference file does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(source, "", f"cannot be read ({exc})") from None
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(source, "", f"cannot be read as CSV ({type(exc).__name__})") from None
     if not header:
         raise InputError(source, "", "empty file; expected a reference CSV header")
     header = [h.strip() for h in header]
@@ -275,7 +284,7 @@ def load_reference(path: str | Path, delay_s: float) -> Reference:
                              f"columns: {', '.join(expected)})")
         for i, (got, want) in enumerate(zip(header, expected, strict=False)):
             if got != want:
-                raise InputError(source, f"column {i + 1}", f"{want!r}, got {got!r}")
+                raise InputError(source, f"column {i + 1}", f"{want!r}, got {excerpt(got)}")
         raise InputError(source, "header", f"{len(expected)} columns, got {len(header)}")
     try:
         body = np.loadtxt(source, delimiter=",", skiprows=1, ndmin=2)

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.campaign import Rig, Timing
-from pipeline.errors import RetimingError
+from pipeline.errors import InputError, RetimingError
 from pipeline.keyframes import Keyframes
 from pipeline.kinematics import BASE_DOF, ArmModel
 
@@ -262,6 +262,11 @@ def _coordinate_limits(model: ArmModel, timing: Timing) -> tuple[np.ndarray, np.
                            [timing.base_speed_max_m_s] * 2, [timing.base_yaw_rate_max_rad_s]])
     alim = np.concatenate([[timing.joint_accel_max_rad_s2] * n,
                            [timing.base_accel_max_m_s2] * 2, [timing.base_yaw_accel_max_rad_s2]])
+    names = model.column_names()
+    for j in range(n):
+        if not (np.isfinite(vlim[j]) and vlim[j] > 0):
+            raise InputError(model.urdf_path, f"joint {names[j]!r}", f"a positive <limit velocity> for toppra "
+                             f"timing, got {vlim[j]:g}")
     return vlim, alim
 
 
