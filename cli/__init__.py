@@ -322,12 +322,10 @@ def _cmd_model(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-CONTROLLERS = ("mpc", "pid", "reactive", "spread")
-
-
 def _rehearse_entries() -> tuple[str, ...]:
     """Everything ``rehearse`` writes directly in its folder."""
     from mpc.comparison import FIGURES
+    from mpc.rehearsal import CONTROLLERS
 
     return ("check", *CONTROLLERS, "comparison.json", "comparison.md", "report.html", "topview.gif", *FIGURES)
 
@@ -339,14 +337,9 @@ def _campaign_inputs(campaign) -> list[Path]:
 def _cmd_rehearse(args: argparse.Namespace) -> int:
     from cli.progress import Progress
     from mpc.comparison import animate, write_comparison
-    from mpc.controller import MPCController
     from mpc.faults import jumped_reference
     from mpc.outputs import write_rehearsal
-    from mpc.pid import PIDController
-    from mpc.plant import Plant
-    from mpc.reactive import ReactiveController
-    from mpc.rehearsal import initial_positions, planned_reference, run
-    from mpc.spread import SpreadController
+    from mpc.rehearsal import CONTROLLERS, make_controller, rehearse_controller
     from pipeline.campaign import parse_fault
     from pipeline.errors import InputError
     from pipeline.feasibility import check_campaign
@@ -375,30 +368,19 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
                          f"a window that starts within the campaign (0 to {end:g} s), got {late[0].start_s:g} s")
     with StagedFolder(args.output, stale=_rehearse_entries()) as out:   # the lock, then the work
         check = check_campaign(campaign, reference)
-        # the MPC tracks the plan (its offsets and balance); the baselines keep their own offsets
-        planned = planned_reference(reference, check)
-        make = {"mpc": lambda: MPCController(campaign, planned, preset=args.preset),
-                "pid": lambda: PIDController(campaign, reference),
-                "reactive": lambda: ReactiveController(campaign, reference),
-                "spread": lambda: SpreadController(campaign, reference)}
-        controllers = {name: make[name]() for name in names}   # every setting checked before any output
+        # every setting checked before any output
+        controllers = {name: make_controller(name, campaign, reference, check, args.preset) for name in names}
         for name in [*names, "check"]:
             out.path(name).mkdir()
         check_data = write_report(check, campaign, out.path("check"))
         verdict = verdict_line(check_data)
         print(f"check: {verdict}")
         results, metrics = {}, {}
-        bound = check.plan.balance_bound_m if check.plan is not None else None
         for name in names:
-            controller = controllers[name]
-            layout = controller.layout() if isinstance(controller, SpreadController) else None
-            start = initial_positions(planned if name == "mpc" else reference, check, layout)
-            controller.reset(start)
-            plant = Plant.for_campaign(campaign, start)
             bar = Progress(f"rehearse {name}")
             try:
-                results[name] = run(campaign, reference, controller, plant, check.bounds.f31, check.bounds.f53,
-                                    name=name, progress=bar, faults=faults, balance_bound_m=bound)
+                results[name] = rehearse_controller(name, controllers[name], campaign, reference, check, faults,
+                                                    progress=bar)
             finally:
                 bar.close()
             metrics[name] = write_rehearsal(results[name], out.path(name), {**check_data, "verdict": verdict})

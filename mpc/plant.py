@@ -11,7 +11,8 @@ Each axis (beams ``xa``, winches ``xb``, sliders ``za`` of units 1, 3, 5) has
   ``g (s_{j+1} − s_j)`` per period, so a gain error makes the axis drift from its commands until
   the controller's feedback pulls it back;
 - an optional first-order servo lag (time constant ``servo_lag_s``), integrated exactly per period;
-- speed and acceleration saturation at the axis's limits, and hard travel stops;
+- speed and acceleration saturation at the axis's limits (the interlock's guarantee needs it on:
+  the supervisor's braking distances count on the acceleration limit), and hard travel stops;
 - encoder quantisation of the measured position (``encoder_resolution_m``);
 - seeded Gaussian measurement noise (``noise_std_m``);
 - a protective stop (:meth:`Plant.brake`, the interlock's stop): it reaches the drives over the
@@ -143,7 +144,8 @@ class Plant:
             new = target.copy() if self.alpha == 1.0 else self.position + self.alpha * (target - self.position)
             if self.settings.saturate:
                 v = (new - self.position) / T
-                vmax = lim.speed * self.speed_scale
+                # a lowered speed limit (a fault) is reached at the acceleration limit, not at once
+                vmax = np.maximum(lim.speed * self.speed_scale, np.abs(self.velocity) - lim.accel * T)
                 v = np.clip(v, np.maximum(-vmax, self.velocity - lim.accel * T),
                             np.minimum(vmax, self.velocity + lim.accel * T))
                 new = self.position + v * T

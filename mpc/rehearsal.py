@@ -259,3 +259,44 @@ def metrics(log: RehearsalLog, wall_time_s: float, preset: str, counts: dict, so
         "step_time_ms": {"p50": float(np.percentile(steps, 50)), "p99": float(np.percentile(steps, 99)),
                          "max": float(steps.max())} if K else {"p50": 0.0, "p99": 0.0, "max": 0.0},
     }
+
+
+CONTROLLERS: tuple[str, ...] = ("mpc", "pid", "reactive", "spread")
+"""The controllers gravcomp ships: the state-extended MPC and the baselines."""
+
+
+def make_controller(name: str, campaign: Campaign, reference: Reference, feasibility: Feasibility,
+                    preset: str | None = None) -> Controller:
+    """One of :data:`CONTROLLERS` for the campaign: the MPC tracks the check's plan (its offsets
+    and balance, :func:`planned_reference`); the baselines keep their own offsets."""
+    from mpc.controller import MPCController
+    from mpc.pid import PIDController
+    from mpc.reactive import ReactiveController
+    from mpc.spread import SpreadController
+
+    if name == "mpc":
+        return MPCController(campaign, planned_reference(reference, feasibility), preset=preset)
+    if name == "pid":
+        return PIDController(campaign, reference)
+    if name == "reactive":
+        return ReactiveController(campaign, reference)
+    if name == "spread":
+        return SpreadController(campaign, reference)
+    raise ValueError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
+
+
+def rehearse_controller(name: str, controller: Controller, campaign: Campaign, reference: Reference,
+                        feasibility: Feasibility, faults: tuple[Fault, ...] = (), steps: int | None = None,
+                        progress: Callable[[int, int], None] | None = None) -> Rehearsal:
+    """The closed loop of one controller (from :func:`make_controller`) on a fresh plant, started
+    at rest on the first sample where the controller wants it, under the supervisor."""
+    from mpc.spread import SpreadController
+
+    layout = controller.layout() if isinstance(controller, SpreadController) else None
+    tracked = planned_reference(reference, feasibility) if name == "mpc" else reference
+    start = initial_positions(tracked, feasibility, layout)
+    controller.reset(start)
+    plant = Plant.for_campaign(campaign, start)
+    bound = feasibility.plan.balance_bound_m if feasibility.plan is not None else None
+    return run(campaign, reference, controller, plant, feasibility.bounds.f31, feasibility.bounds.f53, name=name,
+               progress=progress, steps=steps, faults=faults, balance_bound_m=bound)

@@ -11,12 +11,16 @@ position at time t of the stop lies in ``[lo(t), hi(t)]``: hi accelerates at +a 
 ``v_max``, reached after ``t₁ = min(L, (v_max − v) / a)``) until L, then brakes at a from
 ``v₁ = v + a t₁`` to rest,
 
-    hi(t) = y + v t_a + ½ a t_a² + v₁ t_c + v₁ t_b − ½ a sign(v₁) t_b² + ½ a T (min(t, L) + T)
+    hi(t) = y + v t_a + ½ a t_a² + v₁ t_c + v₁ t_b − ½ a sign(v₁) t_b² + ½ a T (t + T)
     t_a = min(t, t₁),  t_c = clip(t − t₁, 0, L − t₁),  t_b = min(max(t − L, 0), |v₁| / a)
 
 (any admissible motion stays below it at every t: a braking path is increasing in its initial
-position and speed; the last term covers the sampled plant, whose ramp goes ``½ a L T`` further than
-the continuous one), ``lo`` the mirror image, both clipped to the axis's travel. Every margin is
+position and speed; the last term covers the sampled plant, whose velocity changes by ``a T`` per
+period and whose position moves by the new velocity: it runs up to ``½ a T t`` ahead of the
+continuous path), ``lo`` the mirror image, both clipped to the axis's travel. An axis that can
+reach a hard stop while still free can come back from it at rest: from the earliest time ``t_h``
+its ``hi`` reaches the upper stop, ``lo`` is also kept below ``upper − ½ a (t − t_h)²`` (until the
+lag ends; ``upper − a (L − t_h)²`` after it), and the mirror image at the lower stop. Every margin is
 linear in the axis positions with coefficients ±1 (:func:`pipeline.collision.margins`), so its
 worst value at t is the sum of each axis's worst side at t, less the largest f over the next sample
 (the arm is halted with the rig); the supervisor takes the least over t, sampled every period
@@ -42,12 +46,13 @@ not finite, or when the interlock's sensors stop reporting (fail-safe).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from mpc.interface import AxisArrays, Measurement
-from pipeline.campaign import Rig, SupervisorSettings
+from pipeline.campaign import WHOLE_PERIODS_TOL, Rig, SupervisorSettings
 from pipeline.collision import MARGINS, margins
 
 LAG_WINDOW_S = 0.2
@@ -97,10 +102,25 @@ def stop_paths(y: np.ndarray, v: np.ndarray, lag_s: float, limits: AxisArrays,
         tc = np.clip(t - t1, 0.0, lag_s - t1)
         tb = np.minimum(np.maximum(t - lag_s, 0.0), np.abs(v1) / a)
         return (y + v * ta + 0.5 * a * ta**2 + v1 * tc + v1 * tb - 0.5 * a * np.sign(v1) * tb**2
-                + 0.5 * a * period_s * (np.minimum(t, lag_s) + period_s))
+                + 0.5 * a * period_s * (t + period_s))
 
     hi = path(y, v, t1, v1)
     lo = -path(-y, -v, s1, w1)
+
+    def rebound(reach: np.ndarray, limit: np.ndarray, toward: np.ndarray) -> np.ndarray:
+        """How far back from ``limit`` an axis can be at t after hitting its hard stop there (at
+        rest) while still free, at the earliest time ``reach`` gets there: ``½ a (t − t_h)²`` until
+        the lag ends, then at most ``a (L − t_h)²`` through its braking."""
+        hit = toward * (reach - limit) >= 0.0
+        first = np.where(hit.any(axis=0), hit.argmax(axis=0), len(t))
+        t_h = np.where(first < len(t), t[np.minimum(first, len(t) - 1), 0], np.inf)
+        free = np.clip(t - t_h, 0.0, max(lag_s, 0.0))
+        back = np.where(t <= lag_s, 0.5 * a * free**2, a * np.clip(lag_s - t_h, 0.0, None) ** 2)
+        return np.where(np.isfinite(t_h) & (t_h <= lag_s), back + 0.5 * a * period_s**2, 0.0)
+
+    up, down = rebound(hi, limits.upper, 1.0), rebound(lo, limits.lower, -1.0)
+    lo = np.minimum(lo, np.where(up > 0, limits.upper - up, lo))
+    hi = np.maximum(hi, np.where(down > 0, limits.lower + down, hi))
     return np.clip(lo, limits.lower, limits.upper), np.clip(hi, limits.lower, limits.upper)
 
 
@@ -179,8 +199,9 @@ class Supervisor:
         f = np.maximum(self.f[min(k, len(self.f) - 1)], self.f[j])
         # first the crude bound: every axis as far as it can get either way, all at once
         a = self.limits.accel
-        reach = np.abs(v) * lag_s + 0.5 * a * lag_s**2 + (np.abs(v) + a * lag_s) ** 2 / (2 * a) \
-            + 0.5 * a * self.T * (lag_s + self.T)
+        fastest = np.abs(v) + a * lag_s
+        reach = np.abs(v) * lag_s + a * lag_s**2 + fastest**2 / (2 * a) \
+            + 0.5 * a * self.T * (lag_s + fastest / a + 2 * self.T)
         crude = self.M @ y - self.M_abs @ reach - f
         if crude.min() >= self.settings.floor_m:
             return crude
@@ -207,7 +228,8 @@ class Supervisor:
                                 "margin ≥ 0)", "", float("nan"), lag)
         if not np.all(np.isfinite(command)):
             return StopDecision(k, t, "the controller's command is not finite", "", float("nan"), lag)
-        worst = self.worst_margins(y, v, k, lag)
+        # the plant acts on whole periods: a stop issued at k + 1 brakes from the sample after k + 1 + ⌈D/T⌉ − 1
+        worst = self.worst_margins(y, v, k, self.T * math.ceil(lag / self.T - WHOLE_PERIODS_TOL))
         i = int(np.argmin(worst))
         if worst[i] < self.settings.floor_m:
             return StopDecision(k, t, f"{MARGINS[i]} could fall to {1e3 * worst[i]:.1f} mm within the braking "

@@ -174,8 +174,8 @@ def load_keyframes(path: str | Path, joint_kinds: list[str],
                          f"0 on the first keyframe (it is the start), got {values[0, scale['duration'][0]]}")
     for r in range(1, len(body)):
         if durations[r] <= 0.0 or durations[r] < min_duration_s:
-            shortest = "a positive duration" if min_duration_s <= 0 else \
-                f"a duration of at least the control period {min_duration_s:g} s"
+            shortest = "a positive duration" + ("" if min_duration_s <= 0 else
+                                                f" of at least the control period {min_duration_s:g} s")
             raise InputError(source, f"row {lines[r + 1]}, column {header[scale['duration'][0]]!r}",
                              f"{shortest}, got {values[r, scale['duration'][0]]}")
     if durations.sum() > max_total_s:

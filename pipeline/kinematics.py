@@ -73,19 +73,26 @@ URDF_MAX_BYTES = 64 * 1024**2
 AXIS_NORM_MIN = 1e-9
 """A joint axis shorter than this has no direction [-]."""
 
+MIMIC_TOL = 1e-9
+"""A locked mimic joint must be this close to its relation [rad or m]."""
+
 MOVING_JOINTS = ("revolute", "continuous", "prismatic", "planar", "floating")
 
 
-def check_urdf_tree(robot: ElementTree.Element, path: Path) -> None:
+def check_urdf_tree(robot: ElementTree.Element, path: Path) -> dict[str, tuple[str, float, float]]:
     """What Pinocchio's parser does not check, or crashes on, checked first: the root is a
     ``<robot>``; link and joint names are unique; every joint's parent and child are links; no link
     has two parents and the links form one tree (no kinematic loop); every moving joint's axis is
-    three finite numbers of non-zero length; no ``<mimic>`` (gravcomp cannot honour it: the
-    mimicking joint would be locked at 0).
+    three finite numbers of non-zero length; a ``<mimic>`` names a joint of the URDF.
+
+    Returns:
+        the mimic joints: ``{joint: (mimicked joint, multiplier, offset)}`` (Pinocchio ignores
+        them; :class:`ArmModel` refuses one that would be wrong).
 
     Raises:
         InputError: the first of these that fails, naming the joint or link.
     """
+    mimics: dict[str, tuple[str, float, float]] = {}
     if robot.tag != "robot":
         raise InputError(path, "", f"a URDF whose root element is <robot>, got <{robot.tag[:40]}>")
     links = [link.get("name", "") for link in robot.findall("link")]
@@ -112,9 +119,13 @@ def check_urdf_tree(robot: ElementTree.Element, path: Path) -> None:
         if p == c:
             raise InputError(path, where, "a child link other than its parent (a kinematic loop)")
         parent_of[c] = p
-        if joint.find("mimic") is not None:
-            raise InputError(path, where, "a joint without <mimic> (mimic joints are not supported; drive it "
-                             "from the keyframes instead)")
+        mimic = joint.find("mimic")
+        if mimic is not None:
+            try:
+                mimics[name] = (mimic.get("joint", ""), float(mimic.get("multiplier", "1")),
+                                float(mimic.get("offset", "0")))
+            except ValueError:
+                raise InputError(path, where, "a <mimic> with numeric multiplier and offset") from None
         axis = joint.find("axis")
         if joint.get("type") in MOVING_JOINTS and axis is not None:
             try:
@@ -134,9 +145,14 @@ def check_urdf_tree(robot: ElementTree.Element, path: Path) -> None:
     roots = [name for name in links if name not in parent_of]
     if len(roots) != 1:
         raise InputError(path, "", f"one root link, found {len(roots)}: {', '.join(r[:40] for r in roots[:5])}")
+    for name, (master, _, _) in mimics.items():
+        if master not in joint_names:
+            raise InputError(path, f"joint {name[:40]!r}",
+                             f"a <mimic joint> naming a joint of this URDF, got {master[:40]!r}")
+    return mimics
 
 
-def _parse_urdf(path: Path, root: pin.JointModel) -> pin.Model:
+def _parse_urdf(path: Path, root: pin.JointModel) -> tuple[pin.Model, dict[str, tuple[str, float, float]]]:
     """Pinocchio model of a URDF under the root joint; a file that is not one is bad input.
 
     The XML is checked first (line and column of the first error); urdfdom's own messages, which
@@ -150,10 +166,10 @@ def _parse_urdf(path: Path, root: pin.JointModel) -> pin.Model:
     except ElementTree.ParseError as exc:
         line, col = exc.position
         raise InputError(path, f"line {line}, column {col}", f"well-formed XML ({exc})") from None
-    check_urdf_tree(tree.getroot(), path)
+    mimics = check_urdf_tree(tree.getroot(), path)
     with _native_stderr_captured() as native:
         try:
-            return pin.buildModelFromUrdf(str(path), root)
+            return pin.buildModelFromUrdf(str(path), root), mimics
         except (ValueError, RuntimeError) as exc:
             error = exc
     detail = "; ".join(native[:2]) or str(error)
@@ -196,7 +212,7 @@ class ArmModel:
         root.addJoint(pin.JointModelPX(), pin.SE3(np.eye(3), np.array([0.0, mount.y_m, 0.0])))
         root.addJoint(pin.JointModelPZ())
         root.addJoint(pin.JointModelRY())
-        full = _parse_urdf(self.urdf_path, root)
+        full, mimics = _parse_urdf(self.urdf_path, root)
 
         candidates = [j for j in range(2, full.njoints) if full.joints[j].nq > 0]
         if joints:
@@ -214,8 +230,16 @@ class ArmModel:
                                  "a revolute or prismatic joint with limits (continuous and multi-DOF "
                                  "joints cannot be driven from keyframes)")
         locked = [j for j in candidates if j not in driven]
+        q_ref = np.clip(pin.neutral(full), full.lowerPositionLimit, full.upperPositionLimit)
+        for name, (master, multiplier, offset) in mimics.items():
+            # Pinocchio does not couple a mimic joint: right only when both are locked where the
+            # mimic relation holds, or both are driven (the keyframes then carry the relation)
+            j, m = full.getJointId(name), full.getJointId(master)
+            if (j in driven) != (m in driven) or (j not in driven and abs(
+                    q_ref[full.idx_qs[j]] - (multiplier * q_ref[full.idx_qs[m]] + offset)) > MIMIC_TOL):
+                raise InputError(self.urdf_path, f"joint {name!r}", f"a joint that need not follow {master!r} "
+                                 "(<mimic> is not honoured: drive both joints from the keyframes, or neither)")
         if locked:
-            q_ref = np.clip(pin.neutral(full), full.lowerPositionLimit, full.upperPositionLimit)
             full = pin.buildReducedModel(full, locked, q_ref)
         self.model = full
         self.data = self.model.createData()

@@ -1,0 +1,212 @@
+"""The supervisor (issue 10): its braking envelope against simulated axes, the collisions the
+adversarial pass found (``tests/data/supervisor_cases.toml``) each ending in a ride-out or a stop
+with every true margin ≥ 0, and random plant mismatch and fault sets under every controller."""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from mpc.faults import jumped_reference
+from mpc.interface import AxisArrays, Measurement
+from mpc.plant import Plant
+from mpc.rehearsal import CONTROLLERS, make_controller, rehearse_controller
+from mpc.supervisor import Supervisor, margin_matrix, stop_paths
+from pipeline.campaign import FAULT_NAMES, Campaign, Fault
+from pipeline.collision import margins
+from pipeline.feasibility import check_campaign
+
+CASES = tomllib.loads((Path(__file__).parent / "data" / "supervisor_cases.toml").read_text())["case"]
+
+STEPS = 3500
+"""The first 35 s of Table 2: the cases' windows and the crossings after them."""
+
+
+def _campaign(campaign: Campaign, case: dict) -> tuple[Campaign, tuple[Fault, ...]]:
+    plant = case.get("plant", {})
+    if isinstance(plant.get("gain"), list):
+        plant = {**plant, "gain": tuple(plant["gain"])}
+    faults = tuple(Fault(**f) for f in case.get("faults", []))
+    return dataclasses.replace(campaign, plant=dataclasses.replace(campaign.plant, **plant)), faults
+
+
+def _rehearse(campaign: Campaign, reference, faults: tuple[Fault, ...], name: str, steps: int = STEPS,
+              check=None):
+    jumped = jumped_reference(reference, faults)
+    if check is None or jumped is not reference:
+        check = check_campaign(campaign, jumped)
+    controller = make_controller(name, campaign, jumped, check)
+    return rehearse_controller(name, controller, campaign, jumped, check, faults, steps=steps)
+
+
+def _assert_safe(res, floor_m: float) -> None:
+    """Every true margin ≥ 0 through the whole log, braking included; a stop is a proper one."""
+    assert np.all(np.isfinite(res.log.position))
+    assert res.log.margins.min() >= 0.0, (res.name, res.log.margins.min())
+    assert res.metrics["negative_margin_samples"] == 0
+    assert all(f["negative_margin_samples"] == 0 for f in res.metrics["faults"])
+    stop = res.metrics["protective_stop"]
+    if stop is not None:
+        assert stop["min_margin_through_braking_mm"] >= 0.0
+        assert stop["last_safe_state_m"] is not None and min(stop["last_safe_margins_mm"].values()) >= 1e3 * floor_m
+        np.testing.assert_array_equal(res.log.position[-1], res.log.position[-2])   # at rest
+        assert res.log.path[-1] == "stop" and res.metrics["braking_steps"] > 0
+
+
+@pytest.fixture(scope="module")
+def check(campaign, reference):
+    return check_campaign(campaign, reference)
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c["name"] for c in CASES])
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_the_collisions_found_end_safely(campaign, reference, check, case: dict, name: str) -> None:
+    rig_campaign, faults = _campaign(campaign, case)
+    res = _rehearse(rig_campaign, reference, faults, name, check=check)
+    _assert_safe(res, campaign.supervisor.floor_m)
+    if "interlock" in case["name"]:   # its sensors gone, the interlock stops the rig at once
+        stop = res.metrics["protective_stop"]
+        assert stop is not None and "interlock's sensors" in stop["reason"] and stop["t_s"] == pytest.approx(10.0)
+
+
+def test_the_supervisor_stops_where_the_controller_would_collide(campaign, reference, check) -> None:
+    """Without the supervisor's stop the PID under a 0.1 s delay mismatch went to −45.7 mm: with
+    it, the stop comes while the braking still keeps the floor, and the lag it learnt is the rig's."""
+    faults = (Fault("delay-mismatch", 20.0, 22.0, delay_s=0.1),)
+    res = _rehearse(campaign, reference, faults, "pid", check=check)
+    stop = res.metrics["protective_stop"]
+    assert stop is not None and stop["t_s"] >= 20.0 and stop["margin"] in ("a1", "a2", "b1", "b2")
+    assert stop["lag_s"] >= 0.1                       # it learnt the late rig …
+    assert res.metrics["supervisor"]["lag_learnt_s"] >= 0.1
+    _assert_safe(res, campaign.supervisor.floor_m)
+
+
+def test_nominal_rehearsals_are_not_stopped(campaign, reference, check) -> None:
+    """The supervisor learns the nominal rig's lag (τ plus the servo lag) and lets every controller
+    run the first 35 s of Table 2."""
+    for name in CONTROLLERS:
+        res = _rehearse(campaign, reference, (), name, check=check)
+        assert res.metrics["protective_stop"] is None, name
+        lag = res.metrics["supervisor"]["lag_learnt_s"]
+        assert lag == pytest.approx(campaign.rig.delay_s + campaign.plant.servo_lag_s, abs=0.003), name
+
+
+def test_margin_matrix_is_the_margins(campaign) -> None:
+    rng = np.random.default_rng(3)
+    M = margin_matrix()
+    for _ in range(20):
+        u = rng.uniform(-2, 2, 9)
+        f31, f53 = rng.uniform(0, 1, 2)
+        expected = margins(u[[0, 3, 6]], u[[1, 4, 7]], f31, f53)[0]
+        np.testing.assert_allclose(M @ u - [f31, f53, f31, f53], expected, atol=1e-12)
+
+
+@settings(max_examples=200, deadline=None)
+@given(y=st.floats(-1.0, 1.0), v=st.floats(-1.0, 1.0), lag_steps=st.integers(1, 30),
+       seed=st.integers(0, 2**32 - 1))
+def test_every_admissible_stop_stays_inside_the_envelope(campaign, y: float, v: float, lag_steps: int,
+                                                         seed: int) -> None:
+    """An axis that, after the stop, moves freely for the lag (any acceleration within its limit,
+    the speed capped, as the plant does) and then brakes at its limit, stays between ``lo(t)`` and
+    ``hi(t)`` at every sample: the plant's own stepping, simulated here on the winch axes."""
+    rig = campaign.rig
+    T = rig.period_s
+    limits = AxisArrays.of(rig)
+    i = 1                                          # winch 1: travel ±B, speed 0.5, accel 1
+    a, vmax = limits.accel[i], limits.speed[i]
+    v = float(np.clip(v, -vmax, vmax))
+    y = float(np.clip(y, limits.lower[i], limits.upper[i]))
+    ys, vs = np.full(9, y), np.full(9, v)
+    lo, hi = stop_paths(ys, vs, lag_steps * T, limits, T)
+    rng = np.random.default_rng(seed)
+    p, vel, path = y, v, [y]
+    for _ in range(lag_steps):                     # free: random acceleration within ±a
+        vel = float(np.clip(vel + rng.uniform(-1, 1) * a * T, -vmax, vmax))
+        p = float(np.clip(p + vel * T, limits.lower[i], limits.upper[i]))
+        vel = 0.0 if p in (limits.lower[i], limits.upper[i]) else vel
+        path.append(p)
+    while vel != 0.0:                              # braking at the limit, as Plant.brake
+        vel -= np.sign(vel) * min(abs(vel), a * T)
+        p = float(np.clip(p + vel * T, limits.lower[i], limits.upper[i]))
+        vel = 0.0 if p in (limits.lower[i], limits.upper[i]) else vel
+        path.append(p)
+    for j, pj in enumerate(path):
+        k = min(j, len(lo) - 1)
+        assert lo[k, i] - 1e-12 <= pj <= hi[k, i] + 1e-12, (j, pj, lo[k, i], hi[k, i])
+
+
+def test_the_plant_brakes_after_its_delay_and_at_its_limit(campaign) -> None:
+    rig = campaign.rig
+    settings_ = dataclasses.replace(campaign.plant, servo_lag_s=0.0, noise_std_m=0.0, encoder_resolution_m=0.0)
+    plant = Plant(rig, settings_, 0.03, np.zeros(9))
+    ramp = np.zeros(9)
+    for k in range(60):                            # every axis ramps up to 0.2 m/s
+        ramp = ramp + min(0.2, 0.01 * (k + 1)) * rig.period_s
+        plant.step(ramp)
+    v0 = plant.velocity.copy()
+    plant.brake()
+    moving = []
+    for _ in range(200):
+        plant.step(ramp + 5.0)                     # commands are ignored once the stop is issued
+        moving.append(plant.velocity.copy())
+    moving = np.array(moving)
+    # two more periods on the commands in flight (0.03 s = 3 periods, the third brakes) …
+    np.testing.assert_allclose(moving[:2], np.tile(v0, (2, 1)), atol=1e-9)
+    # … then the velocity falls by accel · T per period to exactly zero
+    dv = np.diff(np.vstack([v0, moving]), axis=0)
+    assert np.all(dv[2:] >= -AxisArrays.of(rig).accel * rig.period_s - 1e-12)
+    assert plant.at_rest and np.all(moving[-1] == 0.0)
+
+
+def test_fractional_delay_interpolates_setpoints(campaign) -> None:
+    off = dataclasses.replace(campaign.plant, servo_lag_s=0.0, saturate=False, noise_std_m=0.0,
+                              encoder_resolution_m=0.0)
+    plant = Plant(campaign.rig, off, 0.015, np.zeros(9))
+    commands = np.outer(np.arange(1, 11), np.ones(9)) * 1e-3
+    seen = np.array([plant.step(c).positions_m for c in commands])
+    # setpoint at j + 1 = (1 − φ) c_{j+1−m} + φ c_{j−m} with m = 1, φ = 0.5: half a period late
+    np.testing.assert_allclose(seen[1:, 0], 0.5 * (commands[1:, 0] + commands[:-1, 0]), atol=1e-15)
+
+
+def test_gain_scales_commanded_increments(campaign) -> None:
+    off = dataclasses.replace(campaign.plant, servo_lag_s=0.0, saturate=False, noise_std_m=0.0,
+                              encoder_resolution_m=0.0, gain=(0.5,) * 9)
+    plant = Plant(campaign.rig, off, 0.01, np.full(9, 0.5))
+    y = plant.step(np.full(9, 0.6)).positions_m
+    np.testing.assert_allclose(y, 0.55, atol=1e-15)
+
+
+def _fault_sets():
+    window = st.tuples(st.floats(5.0, 12.0), st.floats(0.5, 3.0))
+    return st.lists(st.tuples(st.sampled_from(FAULT_NAMES), window), max_size=3)
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(delay=st.floats(0.0, 0.05), lag=st.floats(0.0, 2.0), gain=st.floats(0.5, 1.5),
+       faults=_fault_sets(), name=st.sampled_from(CONTROLLERS))
+def test_random_mismatch_and_faults_never_collide(campaign, reference, check, delay: float, lag: float,
+                                                  gain: float, faults, name: str) -> None:
+    """Within the prior (plant delay ≤ ``delay_max_s``), whatever the servo lag, gain and faults,
+    no controller makes a true margin negative over the first 18 s (crossings at 15 s)."""
+    plant = dataclasses.replace(campaign.plant, delay_s=delay, servo_lag_s=lag, gain=(gain,) * 9)
+    mismatched = dataclasses.replace(campaign, plant=plant)
+    injected = tuple(Fault(n, start, start + length, delay_s=min(0.05, max(delay, 0.02)))
+                     for n, (start, length) in faults)
+    res = _rehearse(mismatched, reference, injected, name, steps=1800, check=check)
+    _assert_safe(res, campaign.supervisor.floor_m)
+
+
+def test_a_measurement_that_is_lost_by_the_interlock_stops_at_once(campaign) -> None:
+    rig = campaign.rig
+    f = np.zeros(10)
+    sup = Supervisor(rig, campaign.supervisor, f, f, np.array([0, 0, 0, 2, 0, 0, 4, 0, 0], dtype=float))
+    lost = Measurement(t_s=0.0, positions_m=np.array([0, 0, 0, 2, 0, 0, 4, 0, 0], dtype=float),
+                       valid=np.array([True] * 8 + [False]))
+    decision = sup.check(0, lost, np.zeros(9), np.zeros(9))
+    assert decision is not None and "sensors" in decision.reason
