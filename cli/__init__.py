@@ -139,15 +139,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:
         if args.debug:
             raise
-        where = f"{exc.filename}: " if exc.filename else ""
-        print(f"gravcomp: error: {where}{exc.strerror or exc}; nothing written", file=sys.stderr)
+        target = exc.filename or getattr(args, "output", None) or getattr(args, "write", None)
+        where = f"{target}: " if target else ""
+        print(f"gravcomp: error: {where}cannot be written ({exc.strerror or exc}); nothing written", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt as exc:
         what = "terminated" if isinstance(exc, Terminated) else "interrupted"
         print(f"gravcomp: {what}; earlier outputs left as they were", file=sys.stderr)
         return 143 if isinstance(exc, Terminated) else 130
     finally:
-        if previous is not None:
+        if previous is not None and argv is None:   # the process exits next: a late signal changes nothing
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        elif previous is not None:
             signal.signal(signal.SIGTERM, previous)
 
 
@@ -273,6 +277,12 @@ def _cmd_place(args: argparse.Namespace) -> int:
     from pipeline.placement import search_placement, write_placed_campaign
 
     campaign = _load_campaign(args.campaign)
+    if args.write is not None:
+        from pipeline.files import refuse_inputs, refuse_special
+
+        refuse_inputs([args.write], _campaign_inputs(campaign))
+        refuse_special(args.write)
+        _check_output_dir(args.write)
     bar = Progress("place")
     try:
         search = search_placement(campaign, args.yaw_steps, args.grid, args.span_m, progress=bar)
@@ -290,10 +300,6 @@ def _cmd_place(args: argparse.Namespace) -> int:
     print(f"  current mount (yaw {math.degrees(campaign.mount.yaw_rad):.1f} deg): worst margin "
           f"{1e3 * here.min_margin_m:.1f} mm (nearest searched yaw {math.degrees(here.yaw_rad):.1f} deg)")
     if args.write is not None:
-        from pipeline.files import refuse_inputs, refuse_special
-
-        refuse_inputs([args.write], _campaign_inputs(campaign))
-        refuse_special(args.write)
         _prepare_output_dir(args.write)
         write_placed_campaign(campaign, search.best, args.write)
         print(f"wrote {args.write}")

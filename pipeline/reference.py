@@ -91,6 +91,17 @@ class Reference:
 
         return dataclasses.replace(self, offsets=None, offset_rates=None)
 
+    def head(self, samples: int) -> Reference:
+        """The first ``samples`` samples of this reference (a shorter campaign)."""
+        import dataclasses
+
+        def cut(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[:samples]
+
+        return dataclasses.replace(self, t_s=self.t_s[:samples], q=self.q[:samples], base=self.base[:samples],
+                                   position=self.position[:samples], velocity=self.velocity[:samples],
+                                   offsets=cut(self.offsets), offset_rates=cut(self.offset_rates))
+
     @property
     def planned_offsets(self) -> np.ndarray:
         """(N, 3) the planned winch offsets (zero without a plan) [m]."""

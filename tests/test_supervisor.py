@@ -27,6 +27,20 @@ CASES = tomllib.loads((Path(__file__).parent / "data" / "supervisor_cases.toml")
 STEPS = 3500
 """The first 35 s of Table 2: the cases' windows and the crossings after them."""
 
+PROPERTY_STEPS = 1800
+"""The property test's campaign: the first 18 s (the crossings at 15 s)."""
+
+_CHECKS: dict[tuple, object] = {}
+
+
+def _checked(campaign: Campaign, reference, faults: tuple[Fault, ...]):
+    """The reference with the faults' jumps and its check (cached: the plan is the slow part)."""
+    jumped = jumped_reference(reference, faults)
+    key = (reference.samples, tuple((f.start_s, f.end_s, f.jump_m) for f in faults if f.name == "reference-jump"))
+    if key not in _CHECKS:
+        _CHECKS[key] = check_campaign(campaign, jumped)
+    return jumped, _CHECKS[key]
+
 
 def _campaign(campaign: Campaign, case: dict) -> tuple[Campaign, tuple[Fault, ...]]:
     plant = case.get("plant", {})
@@ -36,11 +50,10 @@ def _campaign(campaign: Campaign, case: dict) -> tuple[Campaign, tuple[Fault, ..
     return dataclasses.replace(campaign, plant=dataclasses.replace(campaign.plant, **plant)), faults
 
 
-def _rehearse(campaign: Campaign, reference, faults: tuple[Fault, ...], name: str, steps: int = STEPS,
-              check=None):
-    jumped = jumped_reference(reference, faults)
-    if check is None or jumped is not reference:
-        check = check_campaign(campaign, jumped)
+def _rehearse(campaign: Campaign, reference, faults: tuple[Fault, ...], name: str, steps: int = STEPS):
+    """One controller as ``gravcomp rehearse`` runs it, on the reference it is given (the first
+    :data:`STEPS` samples of Table 2 in these tests)."""
+    jumped, check = _checked(campaign, reference, faults)
     controller = make_controller(name, campaign, jumped, check)
     return rehearse_controller(name, controller, campaign, jumped, check, faults, steps=steps)
 
@@ -60,26 +73,27 @@ def _assert_safe(res, floor_m: float) -> None:
 
 
 @pytest.fixture(scope="module")
-def check(campaign, reference):
-    return check_campaign(campaign, reference)
+def short(reference):
+    """The first 36 s of Table 2 (the check's plan over them is quick)."""
+    return reference.head(STEPS + 100)
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c["name"] for c in CASES])
 @pytest.mark.parametrize("name", CONTROLLERS)
-def test_the_collisions_found_end_safely(campaign, reference, check, case: dict, name: str) -> None:
+def test_the_collisions_found_end_safely(campaign, short, case: dict, name: str) -> None:
     rig_campaign, faults = _campaign(campaign, case)
-    res = _rehearse(rig_campaign, reference, faults, name, check=check)
+    res = _rehearse(rig_campaign, short, faults, name)
     _assert_safe(res, campaign.supervisor.floor_m)
     if "interlock" in case["name"]:   # its sensors gone, the interlock stops the rig at once
         stop = res.metrics["protective_stop"]
         assert stop is not None and "interlock's sensors" in stop["reason"] and stop["t_s"] == pytest.approx(10.0)
 
 
-def test_the_supervisor_stops_where_the_controller_would_collide(campaign, reference, check) -> None:
+def test_the_supervisor_stops_where_the_controller_would_collide(campaign, short) -> None:
     """Without the supervisor's stop the PID under a 0.1 s delay mismatch went to −45.7 mm: with
     it, the stop comes while the braking still keeps the floor, and the lag it learnt is the rig's."""
     faults = (Fault("delay-mismatch", 20.0, 22.0, delay_s=0.1),)
-    res = _rehearse(campaign, reference, faults, "pid", check=check)
+    res = _rehearse(campaign, short, faults, "pid")
     stop = res.metrics["protective_stop"]
     assert stop is not None and stop["t_s"] >= 20.0 and stop["margin"] in ("a1", "a2", "b1", "b2")
     assert stop["lag_s"] >= 0.1                       # it learnt the late rig …
@@ -87,11 +101,11 @@ def test_the_supervisor_stops_where_the_controller_would_collide(campaign, refer
     _assert_safe(res, campaign.supervisor.floor_m)
 
 
-def test_nominal_rehearsals_are_not_stopped(campaign, reference, check) -> None:
+def test_nominal_rehearsals_are_not_stopped(campaign, short) -> None:
     """The supervisor learns the nominal rig's lag (τ plus the servo lag) and lets every controller
     run the first 35 s of Table 2."""
     for name in CONTROLLERS:
-        res = _rehearse(campaign, reference, (), name, check=check)
+        res = _rehearse(campaign, short, (), name)
         assert res.metrics["protective_stop"] is None, name
         lag = res.metrics["supervisor"]["lag_learnt_s"]
         assert lag == pytest.approx(campaign.rig.delay_s + campaign.plant.servo_lag_s, abs=0.003), name
@@ -187,10 +201,10 @@ def _fault_sets():
     return st.lists(st.tuples(st.sampled_from(FAULT_NAMES), window), max_size=3)
 
 
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(delay=st.floats(0.0, 0.05), lag=st.floats(0.0, 2.0), gain=st.floats(0.5, 1.5),
        faults=_fault_sets(), name=st.sampled_from(CONTROLLERS))
-def test_random_mismatch_and_faults_never_collide(campaign, reference, check, delay: float, lag: float,
+def test_random_mismatch_and_faults_never_collide(campaign, short, delay: float, lag: float,
                                                   gain: float, faults, name: str) -> None:
     """Within the prior (plant delay ≤ ``delay_max_s``), whatever the servo lag, gain and faults,
     no controller makes a true margin negative over the first 18 s (crossings at 15 s)."""
@@ -198,7 +212,7 @@ def test_random_mismatch_and_faults_never_collide(campaign, reference, check, de
     mismatched = dataclasses.replace(campaign, plant=plant)
     injected = tuple(Fault(n, start, start + length, delay_s=min(0.05, max(delay, 0.02)))
                      for n, (start, length) in faults)
-    res = _rehearse(mismatched, reference, injected, name, steps=1800, check=check)
+    res = _rehearse(mismatched, short.head(PROPERTY_STEPS + 100), injected, name, steps=PROPERTY_STEPS)
     _assert_safe(res, campaign.supervisor.floor_m)
 
 

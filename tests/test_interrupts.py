@@ -1,0 +1,184 @@
+"""All-or-nothing outputs (issue 10): ``rehearse`` and ``check`` interrupted by SIGINT or SIGTERM at
+random instants, or on a full disk, leave the earlier output complete or the new one complete,
+never a mix, and no temporary file; other files in the folder are kept; two runs cannot write
+into one folder at once; ``-o`` is never an input or a device."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from cli import main
+from pipeline.files import StagedFolder
+from tests.conftest import REPO
+
+SHORT_KEYFRAMES = """duration_s,j1_deg,j2_deg,j3_deg,j4_deg,j5_deg,j6_deg,j7_deg,base_x_mm,base_z_mm,base_yaw_deg
+0,0,0,90,180,-30,-90,0,0,0,0
+6,-60,0,90,180,-30,-90,0,0,0,0
+6,-60,0,60,160,-30,-90,0,0,0,0
+"""
+"""A 12 s campaign: long enough to interrupt at any stage, short enough to rehearse often."""
+
+TEMPORARY = (".gravcomp-stage-", ".tmp", ".old-")
+
+
+def _short(campaign_copy: Path) -> Path:
+    (campaign_copy.parent / "keyframes.csv").write_text(SHORT_KEYFRAMES)
+    return campaign_copy
+
+
+def _state(folder: Path) -> dict[str, int]:
+    """Every file under ``folder`` (relative path → inode), the lock and unrelated files aside."""
+    return {str(p.relative_to(folder)): p.stat().st_ino for p in sorted(folder.rglob("*"))
+            if p.is_file() and p.name not in (StagedFolder.LOCK, "keep.txt")}
+
+
+def _temporaries(folder: Path) -> list[str]:
+    return [str(p) for p in folder.rglob("*") if any(t in p.name for t in TEMPORARY)]
+
+
+def _run(args: list[str], **kw) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.Popen([sys.executable, "-m", "cli", *args], cwd=REPO, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _complete(args: list[str]) -> None:
+    proc = _run(args)
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode in (0, 1), err
+
+
+def _assert_old_or_new(before: dict[str, int], after: dict[str, int]) -> bool:
+    """``after`` is ``before`` unchanged, or a complete new output (the same files, every one
+    replaced). Returns whether it is the new one."""
+    if after == before:
+        return False
+    assert set(after) == set(before), f"files differ: {set(after) ^ set(before)}"
+    kept = [p for p in after if after[p] == before[p]]
+    assert not kept, f"a mix of two runs: {kept[:5]} kept, others replaced"
+    return True
+
+
+@pytest.mark.parametrize("command", ["rehearse", "check"])
+def test_signals_at_random_instants_leave_old_or_new(campaign_copy: Path, tmp_path: Path, command: str) -> None:
+    campaign = _short(campaign_copy)
+    out = tmp_path / "out"
+    args = [command, str(campaign), "-o", str(out)] + (["--controllers", "mpc,pid"] if command == "rehearse" else [])
+    _complete(args)
+    (out / "keep.txt").write_text("not ours\n")
+    before = _state(out)
+    assert before
+    rng = random.Random(10 if command == "rehearse" else 11)
+    instants = sorted(rng.uniform(0.5, 9.0) if command == "rehearse" else rng.uniform(0.5, 2.5) for _ in range(4))
+    interrupted = 0
+    for i, instant in enumerate(instants):
+        sig = (signal.SIGINT, signal.SIGTERM)[i % 2]
+        proc = _run(args)
+        time.sleep(instant)
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(sig)
+        _, err = proc.communicate(timeout=600)
+        assert proc.returncode in (0, 1, 130, 143), err
+        assert "Traceback" not in err, err
+        after = _state(out)
+        assert not _temporaries(out), _temporaries(out)
+        assert (out / "keep.txt").read_text() == "not ours\n"
+        new = _assert_old_or_new(before, after)
+        if proc.returncode in (130, 143):
+            interrupted += 1
+            assert not new, "an interrupted run replaced the earlier output"
+        before = after
+    assert interrupted >= 2, "the signals came after the runs had finished: nothing was tested"
+
+
+def test_a_second_run_into_the_same_folder_is_refused(campaign_copy: Path, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    with StagedFolder(out):
+        code = main(["rehearse", str(_short(campaign_copy)), "-o", str(out), "--controllers", "pid"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "another gravcomp run is writing into this folder" in err[0]
+    assert not [p for p in out.iterdir() if p.name != StagedFolder.LOCK]
+
+
+def test_rehearse_keeps_other_files_and_removes_a_stale_run(campaign_copy: Path, tmp_path: Path) -> None:
+    campaign = _short(campaign_copy)
+    out = tmp_path / "out"
+    assert main(["rehearse", str(campaign), "-o", str(out), "--controllers", "mpc,pid"]) in (0, 1)
+    (out / "reference.csv").write_text("t_s\n")
+    assert main(["rehearse", str(campaign), "-o", str(out), "--controllers", "mpc"]) in (0, 1)
+    names = {p.name for p in out.iterdir()}
+    assert "reference.csv" in names and "mpc" in names and "check" in names
+    assert "pid" not in names            # the earlier run's pid/ would mix two runs
+    assert not _temporaries(out)
+
+
+def _with_full_disk(tmp_path: Path):
+    """A real full disk: a small tmpfs when this process may mount one, else a file-size limit
+    (the kernel refuses writes beyond it with EFBIG, as a full disk refuses them with ENOSPC)."""
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    if os.geteuid() == 0 and shutil.which("mount"):
+        done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=24m", "tmpfs", str(mnt)], capture_output=True)
+        if done.returncode == 0:
+            return mnt, True
+    return mnt, False
+
+
+def test_a_full_disk_leaves_the_earlier_output_and_no_temporary_file(campaign_copy: Path, tmp_path: Path) -> None:
+    campaign = _short(campaign_copy)
+    mnt, mounted = _with_full_disk(tmp_path)
+    try:
+        out = mnt / "out"
+        args = ["rehearse", str(campaign), "-o", str(out), "--controllers", "mpc,pid"]
+        _complete(args)
+        before = _state(out)
+        if mounted:   # fill the disk to within 200 kB
+            free = shutil.disk_usage(mnt).free
+            with open(mnt / "filler", "wb") as fh:
+                fh.write(b"\0" * max(0, free - 200_000))
+            proc = _run(args)
+        else:
+            import resource
+
+            def limit() -> None:
+                signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+                resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
+
+            proc = _run(args, preexec_fn=limit)
+        _, err = proc.communicate(timeout=600)
+        lines = err.strip().splitlines()
+        assert proc.returncode == 2, err
+        assert "Traceback" not in err and len(lines) == 1 and "nothing written" in lines[0], err
+        assert _state(out) == before and not _temporaries(out)
+        if mounted:
+            (mnt / "filler").unlink()
+            assert shutil.disk_usage(mnt).used < 200_000 + sum((out / p).stat().st_size for p in before) + 2**20
+    finally:
+        if mounted:
+            subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+def test_outputs_onto_inputs_or_devices_are_refused(campaign_copy: Path, tmp_path: Path, capsys) -> None:
+    keyframes = campaign_copy.parent / "keyframes.csv"
+    original = keyframes.read_bytes()
+    assert main(["reference", str(campaign_copy), "-o", str(keyframes)]) == 2
+    assert "would overwrite" in capsys.readouterr().err
+    assert keyframes.read_bytes() == original
+    assert main(["reference", str(campaign_copy), "-o", "/dev/null"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a regular file" in err[0]
+    assert Path("/dev/null").is_char_device()
+    assert main(["rehearse", str(campaign_copy), "-o", str(campaign_copy)]) == 2
+    assert "a directory" in capsys.readouterr().err
+    assert main(["place", str(campaign_copy), "--write", str(campaign_copy)]) == 2
+    assert "would overwrite" in capsys.readouterr().err
