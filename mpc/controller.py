@@ -22,7 +22,9 @@ Constraints over the horizon: inputs within travel, input increments within ``sp
 changes within ``accel · T²`` (so the drives never saturate on a planned move), braking rows
 (``u + v v_max / a_b`` within travel, ``a_b`` 80 % of the axis's acceleration: an invariant set,
 so no axis runs into a stop it cannot brake for beyond the horizon), and the four margins of the
-predicted states ≥ ``clearance_m`` (f from the reference), lowered to what the reference allows
+predicted states ≥ ``clearance_m`` plus what a protective stop there would take from them
+(:func:`mpc.safety.braking_allowance`, so the supervisor need not stop a rig the MPC holds at
+its clearance; f from the reference), lowered to what the reference allows
 where the reference itself leaves less, and funnelled up from the measured margins where the rig
 starts below the clearance (both reported as relaxed).
 
@@ -55,7 +57,7 @@ from mpc.interface import (
 )
 from mpc.model import C_MARGIN, NU, NX, Prediction, build_prediction, reference_disturbance
 from mpc.qp import DenseQP
-from mpc.safety import SafetyLayer
+from mpc.safety import SafetyLayer, braking_allowance
 from pipeline.campaign import Campaign
 from pipeline.collision import MARGIN_OFFSET_GAIN, MARGIN_PAIR, boundaries
 from pipeline.errors import InputError
@@ -197,9 +199,11 @@ class MPCController:
         self.r_margin = r_margin[idx]
         clearance_m = settings.clearance_m
         best = point.best_margin_m[idx]
-        target = np.minimum(clearance_m, best - MARGIN_TARGET_BACKOFF_M)
-        self.relaxed = target < clearance_m
-        self.clearance = np.repeat(target[:, None], 4, axis=1)
+        # the clearance plus what a protective stop would take from each margin (mpc.supervisor)
+        allow = np.column_stack(braking_allowance(reference.position[:, :, 0], rig))[:, list(MARGIN_PAIR)][idx]
+        target = np.minimum(clearance_m + allow, (best - MARGIN_TARGET_BACKOFF_M)[:, None])
+        self.relaxed = target.min(axis=1) < clearance_m
+        self.clearance = target
         if self.planned:   # the plan's margins less plan_backoff_m, where it holds more than the clearance
             self.clearance = np.maximum(self.clearance, self.r_margin - settings.plan_backoff_m)
         steps = np.arange(1, self.N + 1) * self.T

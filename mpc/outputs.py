@@ -2,7 +2,8 @@
 
 ``metrics.json`` schema (lengths in mm where the key says so):
 
-- ``steps``, ``wall_time_s`` (closed loop), ``preset``, ``qp_solver``;
+- ``steps`` (under the controller), ``braking_steps`` (after a protective stop, to rest),
+  ``wall_time_s`` (closed loop), ``preset``, ``qp_solver``;
 - ``tracking_error_mm`` → ``xc1, xc3, xc5, zc1, zc3, zc5`` → ``{max, std}``: the units' true global
   x and z minus the reference (the paper's Table 4 layout; max of |error|, std of the error);
 - ``states_mm`` → ``s7 … s11`` → ``{max, std}``: winch offsets and the balance states
@@ -10,7 +11,8 @@
 - ``balance_mm`` → ``s10, s11`` → ``{max, std}`` (the same as in ``states_mm``), and
   ``balance_bound_mm``: the least max(|s10|, |s11|) any schedule within the winch limits can hold
   (:func:`pipeline.plan.balance_bound`; null without a plan);
-- ``min_margin_mm`` → ``{a1, a2, b1, b2}`` along the true positions (f of the reference);
+- ``min_margin_mm`` → ``{a1, a2, b1, b2}`` along the true positions (f of the reference), braking
+  included;
 - ``margin_efficiency`` → ``{min, p5, median, share_95, excluded_samples}``: per sample, the worst
   margin over ``min(m*, plan.margin_target_m)``, m* the best achievable (:mod:`pipeline.plan`);
 - ``negative_margin_samples``;
@@ -19,9 +21,14 @@
 - ``step_time_ms`` → ``{p50, p99, max}`` of the controller step;
 - ``feasibility`` → ``{feasible, min_margin_m}`` of the pre-campaign check;
 - ``faults``: per injected fault ``{name, start_s, end_s, axis, what_happened, worst_margin_mm,
-  negative_margin, tracking_error_during_mm, tracking_error_after_mm, recovery_time_s, fallbacks,
-  estimated, safety_corrections, unsafe}``;
-- ``protective_stop``: null, or ``{t_s, reason, last_safe_state_m}`` when no safe command existed;
+  negative_margin, negative_margin_samples`` (both over the whole run) ``, worst_margin_during_mm,
+  tracking_error_during_mm, tracking_error_after_mm, recovery_time_s, fallbacks, estimated,
+  safety_corrections, unsafe}``;
+- ``supervisor`` → ``{floor_mm, lag_prior_s, lag_learnt_s, lag_used_max_s}`` (:mod:`mpc.supervisor`);
+- ``protective_stop``: null, or, when the supervisor stopped the rig, ``{t_s, reason, margin,
+  predicted_margin_mm, lag_s, min_margin_through_braking_mm, at_rest_t_s, rest_state_m,
+  last_safe_t_s, last_safe_margins_mm, last_safe_state_m}`` (the last state whose true margins
+  were all ≥ the floor);
 - ``tracking_traded``: true when some unit's max tracking error exceeds
   :data:`TRACKING_TRADE_MM` (the preset gave up tracking for balance).
 
@@ -113,15 +120,20 @@ def report_markdown(result: Rehearsal, feasibility_line: str) -> str:
               "Figures: " + ", ".join(f"`{f}`" for f in FIGURES) + "."]
     stop = m.get("protective_stop")
     if stop:
-        lines += ["", f"**Protective stop at {stop['t_s']:.2f} s:** {stop['reason']}. The rehearsal ended there; "
-                  f"the last safe state is in `metrics.json`."]
+        safe = ("no earlier state kept every margin above the floor" if stop["last_safe_t_s"] is None else
+                f"the last state with every margin ≥ the floor was at {stop['last_safe_t_s']:.2f} s")
+        lines += ["", f"**Protective stop at {stop['t_s']:.2f} s:** {stop['reason']}. The arm was halted and every "
+                  f"axis braked at its limit; at rest at {stop['at_rest_t_s']:.2f} s, the least margin through the "
+                  f"braking was {stop['min_margin_through_braking_mm']:.1f} mm (true positions); {safe} "
+                  "(`metrics.json` has both states)."]
     if m.get("faults"):
-        lines += ["", "## Faults", "", "| fault | window [s] | what happened | worst margin [mm] | negative | "
+        lines += ["", "## Faults", "", "Worst margin and negative samples over the whole run.", "",
+                  "| fault | window [s] | what happened | worst margin [mm] | negative samples | "
                   "error during [mm] | error after [mm] | recovery [s] |", "|---|---|---|---|---|---|---|---|"]
         for f in m["faults"]:
             rec = "—" if f["recovery_time_s"] is None else f"{f['recovery_time_s']:.2f}"
             lines.append(f"| {f['name']} | {f['start_s']:g}–{f['end_s']:g} | {f['what_happened']} | "
-                         f"{f['worst_margin_mm']:.1f} | {'yes' if f['negative_margin'] else 'no'} | "
+                         f"{f['worst_margin_mm']:.1f} | {f['negative_margin_samples']} | "
                          f"{f['tracking_error_during_mm']:.3f} | {f['tracking_error_after_mm']:.3f} | {rec} |")
     return "\n".join(lines) + "\n"
 

@@ -46,7 +46,7 @@ import scipy.sparse as sp
 
 from pipeline.campaign import UNITS, AxisLimits, Campaign, PlanSettings, Rig
 from pipeline.collision import Boundaries, boundaries, gaps, margins
-from pipeline.errors import SolverError
+from pipeline.errors import InputError, SolverError
 from pipeline.plan import Plan, plan_offsets
 from pipeline.qp import QPSolution, solve_qp
 
@@ -584,6 +584,15 @@ def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarra
 
 
 def check_campaign(campaign: Campaign, reference: Reference) -> Feasibility:
-    """:func:`check_feasibility` of a campaign's reference with its ``[plan]`` and clearance."""
-    return check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig,
-                             campaign.plan, campaign.controller.clearance_m)
+    """:func:`check_feasibility` of a campaign's reference with its ``[plan]`` and clearance.
+
+    Raises:
+        InputError: the solver failed on the schedule even without the plan (naming the campaign's
+            ``[plan]`` and ``[rig]`` tables, whose limits pose the problem, and the solver's status).
+    """
+    try:
+        return check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig,
+                                 campaign.plan, campaign.controller.clearance_m)
+    except SolverError as exc:
+        raise InputError(campaign.path, "[plan], [rig]", f"limits under which the offset schedule can be "
+                         f"solved ({exc})") from None

@@ -292,8 +292,8 @@ class StagedFolder:
     back; a failed rename undoes the earlier ones) and deletes the ``stale`` entries of an earlier
     run that this one did not make, so the folder never mixes two runs. Files of the folder that
     are not entries (a ``reference.csv``) are never touched. A lock file, ``folder/.gravcomp.lock``,
-    keeps a second run out while one is writing. On every exit path the temporary folder is
-    deleted.
+    keeps a second run out while one is writing (removed, still held, when the run ends; a run that
+    locked a file since removed refuses too). On every exit path the temporary folder is deleted.
 
     Raises (on entering):
         OutputError: another run holds the lock, or the folder cannot be made.
@@ -315,6 +315,9 @@ class StagedFolder:
             raise OutputError(self.folder, f"cannot be made or written ({err.strerror})") from None
         try:
             fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            # the holder before us may have removed the file after we opened it: ours must be the one there
+            if os.stat(self.folder / self.LOCK).st_ino != os.fstat(self._lock.fileno()).st_ino:
+                raise BlockingIOError
         except OSError:
             self._lock.close()
             self._lock = None
@@ -352,6 +355,7 @@ class StagedFolder:
             self.stage = None
         if self._lock is not None:
             with contextlib.suppress(OSError):
+                os.unlink(self.folder / self.LOCK)      # removed while still held: no run finds it stale
                 fcntl.flock(self._lock, fcntl.LOCK_UN)
             self._lock.close()
             self._lock = None

@@ -233,12 +233,12 @@ class ArmModel:
         q_ref = np.clip(pin.neutral(full), full.lowerPositionLimit, full.upperPositionLimit)
         for name, (master, multiplier, offset) in mimics.items():
             # Pinocchio does not couple a mimic joint: right only when both are locked where the
-            # mimic relation holds, or both are driven (the keyframes then carry the relation)
+            # mimic relation holds (a gripper's fingers)
             j, m = full.getJointId(name), full.getJointId(master)
-            if (j in driven) != (m in driven) or (j not in driven and abs(
-                    q_ref[full.idx_qs[j]] - (multiplier * q_ref[full.idx_qs[m]] + offset)) > MIMIC_TOL):
-                raise InputError(self.urdf_path, f"joint {name!r}", f"a joint that need not follow {master!r} "
-                                 "(<mimic> is not honoured: drive both joints from the keyframes, or neither)")
+            if j in driven or m in driven or abs(
+                    q_ref[full.idx_qs[j]] - (multiplier * q_ref[full.idx_qs[m]] + offset)) > MIMIC_TOL:
+                raise InputError(self.urdf_path, f"joint {name!r}", f"no <mimic> of {master!r} (mimic joints are "
+                                 "not honoured: only a locked joint may mimic a locked one)")
         if locked:
             full = pin.buildReducedModel(full, locked, q_ref)
         self.model = full

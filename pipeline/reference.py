@@ -31,7 +31,7 @@ from pipeline.errors import InputError
 from pipeline.files import AtomicBatch, check_file, finite_or_raise, json_text, sha256_file
 from pipeline.keyframes import Keyframes, excerpt, load_keyframes
 from pipeline.kinematics import ArmModel
-from pipeline.timing import Motion, quintic_motion, toppra_motion
+from pipeline.timing import SAMPLES_MAX, Motion, quintic_motion, toppra_motion
 
 UNIFORM_STEP_TOL_S = 1e-7
 """Largest deviation of a reference CSV's time step from its period [s]."""
@@ -173,11 +173,6 @@ def campaign_model(campaign: Campaign) -> ArmModel:
 
 REFERENCE_MAX_BYTES = 1024**3
 """Largest reference CSV read [bytes] (about 3 million samples of a 7-joint arm)."""
-
-SAMPLES_MAX = 1_000_000
-"""Most reference samples a campaign may have (2.8 h at 10 ms; the check's plan and a rehearsal's
-log grow with it: about 0.5 GB at this size)."""
-
 
 def campaign_keyframes(campaign: Campaign, model: ArmModel) -> Keyframes:
     """The campaign's keyframes, checked against the model's joints and their limits."""

@@ -65,9 +65,21 @@ class Motion:
         return float(self.t_s[-1])
 
 
+SAMPLES_MAX = 1_000_000
+"""Most samples a campaign may have (2.8 h at 10 ms; the check's plan and a rehearsal's log grow
+with it: about 0.5 GB at this size)."""
+
+
 def sample_times(duration_s: float, period_s: float) -> np.ndarray:
-    """``k T`` for k = 0 … ceil(duration / T); the last sample is at or just past the end."""
+    """``k T`` for k = 0 … ceil(duration / T); the last sample is at or just past the end.
+
+    Raises:
+        InputError: more than :data:`SAMPLES_MAX` samples (toppra's timing named).
+    """
     steps = int(np.ceil(duration_s / period_s - SAMPLE_TIME_TOL_S / period_s))
+    if steps + 1 > SAMPLES_MAX:
+        raise InputError("campaign", "timing", f"a campaign of at most {SAMPLES_MAX} samples "
+                         f"({SAMPLES_MAX * period_s:g} s at T = {period_s:g} s), the timing gives {duration_s:g} s")
     return np.arange(steps + 1) * period_s
 
 

@@ -50,6 +50,42 @@ CASES = {
     "urdf not xml": (URDF, "</robot>", "", r"space_arm_7dof\.urdf: line \d+, column \d+: well-formed XML"),
     "urdf lacks an interface link": (URDF, '<link name="sp5"/>', '<link name="sp5x"/>',
                                      r"space_arm_7dof\.urdf: .*sp5"),
+    # the adversarial pass of issue 10: sizes, non-finite settings, URDFs Pinocchio crashes on or misreads
+    "toml delay 1e308": (TOML, "delay_s = 0.01                # tau", "delay_s = 1e308  #",
+                         r"rig\.delay_s: a delay of at most 1\.0 s"),
+    "toml period 1e-6": (TOML, "period_s = 0.01               # T", "period_s = 0.000001",
+                         r"rig\.period_s: a period in \[0\.0001, 1\.0\] s"),
+    "toml horizon 100000": (TOML, "horizon_steps = 10", "horizon_steps = 100000",
+                            r"controller\.horizon_steps: an integer in \[1, 200\]"),
+    "toml gridpoints 1e9": (TOML, "toppra_gridpoints = 4000", "toppra_gridpoints = 1000000000",
+                            r"timing\.toppra_gridpoints: an integer in \[10, 100000\]"),
+    "toml q_diag 1e308": (TOML, "q_diag = [0.1,", "q_diag = [1e308,", r"controller\.q_diag: 11 weights in"),
+    "toml encoder 1e-320": (TOML, "encoder_resolution_m = 1e-6", "encoder_resolution_m = 1e-320",
+                            r"plant\.encoder_resolution_m: 0 or a resolution in"),
+    "toml noise 1e308": (TOML, "noise_std_m = 2e-6", "noise_std_m = 1e308",
+                         r"plant\.noise_std_m: a standard deviation in \[0, 0\.01\] m"),
+    "toml gain": (TOML, "gain = 1.0", "gain = 0.0", r"plant\.gain: a gain in \[0\.1, 10\.0\]"),
+    "toml joint twice": (TOML, 'joints = ["joint1", "joint2",', 'joints = ["joint1", "joint1",',
+                         r"campaign\.joints: each joint once, 'joint1' is listed twice"),
+    "toml supervisor floor": (TOML, "floor_m = 0.005", "floor_m = 0.05",
+                              r"supervisor\.floor_m: a floor below the controller's clearance"),
+    "csv duration below the period": (CSV, "\n40,-180", "\n0.000000001,-180",
+                                      r"row 3, column 'duration_s': a positive duration of at least the control "
+                                      r"period 0\.01 s"),
+    "csv a million seconds": (CSV, "\n40,-180", "\n1000000,-180",
+                              r"keyframes\.csv: column 'duration_s': a campaign of at most 10000 s"),
+    "csv blank lines counted": (CSV, "\n30,-180,0,0,", "\n\n\n30,-180,NaN,0,",
+                                r"keyframes\.csv: row 7, column 'j2_deg': a finite number"),
+    "csv secret first line": (CSV, None, "root:$6$saltsaltsalt$" + "x" * 300 + ":19000:0:99999:7:::\n",
+                              r"column 1 'root:\$6\$saltsaltsalt\$x{19}…': a name like"),
+    "urdf loop": (URDF, "</robot>", '<joint name="loop" type="fixed"><parent link="link3"/><child link="link1"/>'
+                  "</joint></robot>", r"joint 'loop': a tree of links: link 'link1' already has parent"),
+    "urdf zero axis": (URDF, '<axis xyz="0 -1 0"/>', '<axis xyz="0 0 0"/>',
+                       r"joint 'joint1': an <axis xyz> of three finite numbers with a direction"),
+    "urdf mimic": (URDF, '<child link="link2"/>', '<child link="link2"/><mimic joint="joint1"/>',
+                   r"joint 'joint2': no <mimic> of 'joint1' \(mimic joints are not honoured"),
+    "urdf duplicate joint": (URDF, '<joint name="joint2"', '<joint name="joint1"',
+                             r"joint 'joint1': a joint name used once"),
 }
 
 
@@ -77,6 +113,39 @@ def test_bad_input(command: str, case: str, campaign_copy: Path, tmp_path: Path,
     assert re.search(needle, lines[0]), lines[0]
     assert sorted(p.name for p in out.iterdir()) == ["previous.txt"]
     assert (out / "previous.txt").read_text() == "an earlier run"
+
+
+def test_toppra_refuses_a_zero_velocity_limit(campaign_copy: Path, tmp_path: Path, capsys) -> None:
+    replace_in(campaign_copy, 'mode = "keyframes"', 'mode = "toppra"')
+    replace_in(campaign_copy.parents[2] / "urdf" / URDF, 'velocity="0.1745"', 'velocity="0"')
+    assert main(["reference", str(campaign_copy), "-o", str(tmp_path / "ref.csv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and re.search(r"joint 'joint1': a positive <limit velocity> for toppra timing", err[0]), err
+    assert not (tmp_path / "ref.csv").exists()
+
+
+def test_a_symlink_loop_as_a_path(campaign_copy: Path, tmp_path: Path, capsys) -> None:
+    loop = campaign_copy.parent / "loop.csv"
+    loop.symlink_to(loop)
+    replace_in(campaign_copy, 'keyframes = "keyframes.csv"', 'keyframes = "loop.csv"')
+    assert main(["check", str(campaign_copy), "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "campaign.keyframes" in err[0] and "Traceback" not in err[0], err
+
+
+def test_a_fault_beyond_the_campaign(campaign_copy: Path, tmp_path: Path, capsys) -> None:
+    code = main(["rehearse", str(campaign_copy), "-o", str(tmp_path / "out"), "--fault", "stuck-axis@400:402"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1
+    assert re.search(r"command line: fault stuck-axis: a window that starts within the campaign "
+                     r"\(0 to 332 s\), got 400 s", err[0])
+    assert not (tmp_path / "out").exists()
+
+
+def test_place_refuses_a_span_that_is_not_a_number(capsys) -> None:
+    assert main(["place", "--span-m", "nan"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--span-m" in err[0] and "finite span" in err[0]
 
 
 @pytest.mark.parametrize("command", sorted(set(COMMANDS) - {"model"}))

@@ -12,7 +12,7 @@ from mpc.controller import MPCController, tracking_gain_is_stable
 from mpc.interface import XA, XB, ZA, Measurement, StepRecord
 from mpc.plant import Plant
 from mpc.qp import CLARABEL_TOL, DenseQP
-from mpc.rehearsal import initial_positions, run
+from mpc.rehearsal import initial_positions, planned_reference, run
 from mpc.safety import safety_margins
 from pipeline.campaign import PlantSettings
 from pipeline.collision import MARGINS, boundaries
@@ -109,7 +109,9 @@ def test_eliminated_equals_full_qp_with_equalities(campaign, reference, check) -
 
 
 def test_every_constraint_holds_at_every_step(campaign, reference, check) -> None:
-    ctl, res = loop(campaign, reference, check, steps=6000)
+    # the MPC as rehearse runs it, on the check's plan: no protective stop, every command within the limits
+    ctl, res = loop(campaign, planned_reference(reference, check), check, steps=6000)
+    assert res.metrics["protective_stop"] is None
     rig = campaign.rig
     T = rig.period_s
     cmd = res.log.command
