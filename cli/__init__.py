@@ -93,32 +93,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised in the main thread so every ``finally`` and ``with`` block cleans up."""
-
-
-def _on_sigterm(signum: int, frame: object) -> None:
-    raise Terminated()
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``gravcomp`` with ``argv`` (default ``sys.argv[1:]``); return the exit code.
 
     Errors are one line on stderr (warnings raised before them are dropped; after a success
     each distinct warning is one line). SIGINT exits 130 and SIGTERM 143, both after removing
-    every temporary file, with the earlier outputs intact.
+    every temporary file, with the earlier outputs intact (an interrupt Python swallows, inside a
+    finaliser, still stops the run before it replaces any output).
     """
     import signal
     import threading
     import warnings
 
-    from pipeline.errors import GravcompError
+    from pipeline.errors import GravcompError, Interrupted
+    from pipeline.files import interrupt, reset_interrupts, swapped
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    reset_interrupts()
     previous = None
+    hook = sys.unraisablehook
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+        previous = (signal.signal(signal.SIGINT, interrupt), signal.signal(signal.SIGTERM, interrupt))
+
+        def quiet(unraisable) -> None:   # an interrupt swallowed in a finaliser: remembered, not printed
+            if not isinstance(unraisable.exc_value, Interrupted):
+                hook(unraisable)
+
+        sys.unraisablehook = quiet
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -144,15 +146,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"gravcomp: error: {where}cannot be written ({exc.strerror or exc}); nothing written", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt as exc:
-        what = "terminated" if isinstance(exc, Terminated) else "interrupted"
-        print(f"gravcomp: {what}; earlier outputs left as they were", file=sys.stderr)
-        return 143 if isinstance(exc, Terminated) else 130
+        term = isinstance(exc, Interrupted) and exc.signum == signal.SIGTERM
+        what = ("after its outputs were complete" if swapped() else "; earlier outputs left as they were")
+        print(f"gravcomp: {'terminated' if term else 'interrupted'} {what}".replace(" ;", ";"), file=sys.stderr)
+        return 143 if term else 130
     finally:
         if previous is not None and argv is None:   # the process exits next: a late signal changes nothing
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
             signal.signal(signal.SIGINT, signal.SIG_IGN)
         elif previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+            signal.signal(signal.SIGINT, previous[0])
+            signal.signal(signal.SIGTERM, previous[1])
+            sys.unraisablehook = hook
 
 
 def _load_campaign(path: Path | None):

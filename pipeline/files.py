@@ -27,7 +27,39 @@ from typing import IO
 
 import numpy as np
 
-from pipeline.errors import InputError, OutputError
+from pipeline.errors import InputError, Interrupted, OutputError
+
+_received: list[int] = []
+"""The signals received since :func:`reset_interrupts` (an interrupt raised inside a finaliser or a
+weak-reference callback is swallowed by Python; this remembers it)."""
+
+
+def interrupt(signum: int, frame: object = None) -> None:
+    """The CLI's handler of SIGINT and SIGTERM: remember the signal and raise :class:`Interrupted`."""
+    _received.append(signum)
+    raise Interrupted(signum)
+
+
+def check_interrupt() -> None:
+    """Raise :class:`Interrupted` if a signal came, even one whose exception was swallowed: called
+    before any output is swapped in, so an interrupted run never replaces an earlier output."""
+    if _received:
+        raise Interrupted(_received[0])
+
+
+def reset_interrupts() -> None:
+    """Forget earlier signals and outputs (the start of a command)."""
+    _received.clear()
+    _swapped.clear()
+
+
+_swapped: list[Path] = []
+"""The outputs swapped in since :func:`reset_interrupts`."""
+
+
+def swapped() -> list[Path]:
+    """The outputs this command has swapped in (complete) so far."""
+    return list(_swapped)
 
 
 def sha256_file(path: str | Path) -> str:
@@ -121,6 +153,7 @@ class AtomicBatch:
                     fh.close()
                 except OSError as err:
                     raise OutputError(dest, f"cannot be written ({err.strerror or err})") from None
+            check_interrupt()
             with held_signals():
                 swap_in([(Path(tmp), dest) for tmp, dest, _ in self._pending])
         finally:
@@ -156,7 +189,8 @@ def swap_in(moves: list[tuple[Path, Path]]) -> None:
                 if aside is not None:
                     os.rename(aside, dest)
         raise OutputError(failed, f"cannot be replaced ({err.strerror or err})") from None
-    for _, _, aside in done:
+    for _, dest, aside in done:
+        _swapped.append(dest)
         if aside is not None:
             _remove(aside)
 
@@ -343,6 +377,7 @@ class StagedFolder:
         built = sorted(p.name for p in self.stage.iterdir())
         for name in built:
             refuse_special(self.folder / name)
+        check_interrupt()
         with held_signals():
             swap_in([(self.stage / name, self.folder / name) for name in built])
             for name in self.stale:

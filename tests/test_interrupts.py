@@ -96,7 +96,8 @@ def test_signals_at_random_instants_leave_old_or_new(campaign_copy: Path, tmp_pa
         new = _assert_old_or_new(before, after)
         if proc.returncode in (130, 143):
             interrupted += 1
-            assert not new, "an interrupted run replaced the earlier output"
+            # replaced only when the signal came as the outputs were swapped in, and then it says so
+            assert not new or "after its outputs were complete" in err, err
         before = after
     assert interrupted >= 2, "the signals came after the runs had finished: nothing was tested"
 
