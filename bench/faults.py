@@ -9,10 +9,8 @@ from __future__ import annotations
 
 import argparse
 
-from mpc.controller import MPCController
 from mpc.faults import jumped_reference
-from mpc.plant import Plant
-from mpc.rehearsal import initial_positions, planned_reference, run
+from mpc.rehearsal import make_controller, rehearse_controller
 from pipeline.campaign import FAULT_NAMES, default_campaign_path, load_campaign, parse_fault
 from pipeline.feasibility import check_campaign
 from pipeline.reference import build_reference
@@ -29,12 +27,8 @@ def main() -> None:
         fault = parse_fault(f"{name}@{args.start}:{args.end}")
         jumped = jumped_reference(base, (fault,))
         check = check_campaign(campaign, jumped)
-        ref = planned_reference(jumped, check)
-        ctl = MPCController(campaign, ref)
-        start = initial_positions(ref, check)
-        ctl.reset(start)
-        res = run(campaign, ref, ctl, Plant.for_campaign(campaign, start), check.bounds.f31, check.bounds.f53,
-                  faults=(fault,))
+        res = rehearse_controller("mpc", make_controller("mpc", campaign, jumped, check), campaign, jumped, check,
+                                  (fault,))
         f = res.metrics["faults"][0]
         stop = res.metrics["protective_stop"]
         rec = "not within the run" if f["recovery_time_s"] is None else f"{f['recovery_time_s']:.2f} s"

@@ -151,6 +151,7 @@ class MPCController:
         self.model: Prediction = build_prediction(rig.delay_s, rig.period_s, N)
         Q = np.diag(np.asarray(settings.q_diag if q_diag is None else q_diag, dtype=float))
         R = np.diag(np.asarray(settings.r_diag if r_diag is None else r_diag, dtype=float))
+        self.stop_lag_s = campaign.supervisor.delay_max_s
         self._prepare_reference(reference, rig, settings)
         self._prepare_qp(Q, R)
         self.records: list[StepRecord] = []
@@ -200,7 +201,8 @@ class MPCController:
         clearance_m = settings.clearance_m
         best = point.best_margin_m[idx]
         # the clearance plus what a protective stop would take from each margin (mpc.supervisor)
-        allow = np.column_stack(braking_allowance(reference.position[:, :, 0], rig))[:, list(MARGIN_PAIR)][idx]
+        allow = np.column_stack(braking_allowance(reference.position[:, :, 0], rig,
+                                                  self.stop_lag_s))[:, list(MARGIN_PAIR)][idx]
         target = np.minimum(clearance_m + allow, (best - MARGIN_TARGET_BACKOFF_M)[:, None])
         self.relaxed = target.min(axis=1) < clearance_m
         self.clearance = target

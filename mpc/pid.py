@@ -91,7 +91,8 @@ class PIDController:
         self.du_max, self.ddu_max = lim.speed * self.T, lim.accel * self.T**2
         bounds = boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], rig)
         self.safety = SafetyLayer(rig, bounds.f31, bounds.f53, rig.delay_steps, reference.position[:, :, 0],
-                                  clearance_m=campaign.controller.clearance_m)
+                                  clearance_m=campaign.controller.clearance_m,
+                                  stop_lag_s=campaign.supervisor.delay_max_s)
         self.records: list[StepRecord] = []
         self.counts = new_counts()
         start = np.zeros(9)

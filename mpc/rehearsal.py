@@ -131,7 +131,8 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
 
     K = reference.samples if steps is None else min(steps, reference.samples)
     T = campaign.rig.period_s
-    supervisor = Supervisor(campaign.rig, campaign.supervisor, f31[:K], f53[:K], plant.position)
+    supervisor = Supervisor(campaign.rig, campaign.supervisor, f31[:K], f53[:K], plant.position,
+                            campaign.plant.noise_std_m, campaign.plant.encoder_resolution_m)
     command, position = np.zeros((K, 9)), np.zeros((K, 9))
     injector = FaultInjector(faults, plant, controller) if faults else None
     measurement = plant.measure()
@@ -185,6 +186,10 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
     log = RehearsalLog(t_s=t_s, ref_x=ref_x, ref_z=ref_z, command=command, position=position, states=states,
                        margins=m, path=path, status=status, step_ms=step_ms, controlled=controlled)
     counts = dict(controller.counts)
+    if decision is not None:   # the stop step's command was not sent: its path is not counted
+        last_path = controller.records[-1].path
+        if counts.get(last_path, 0) > 0:
+            counts[last_path] -= 1
     result = metrics(log, wall, controller.preset, counts, controller.solver_name)
     best = campaign.rig.slider_travel_m + np.minimum(*gaps(ref_x[:controlled], f31[:controlled], f53[:controlled]))
     result["margin_efficiency"] = margin_efficiency(m[:controlled].min(axis=1), best, campaign.plan.margin_target_m)

@@ -34,27 +34,36 @@ REACH_ACCEL_SHARE = 0.8
 """Share of a winch's acceleration the look-ahead counts on to reach a later need [-]."""
 
 
-def braking_allowance(xc: np.ndarray, rig: Rig) -> tuple[np.ndarray, np.ndarray]:
-    """(K,), (K,) how much a protective stop at each sample could close the gaps of the pairs 31
-    and 53 [m] (:mod:`mpc.supervisor`): each unit's beam brakes at its limit from the reference's
-    speed ``v``, travelling ``v |v| / (2 a)``, after the rig's delay τ at ``v``; the pair closes by
-    the left unit's travel less the right one's, and by ``(|v_l| + |v_r|) τ`` more in the worst
-    case of the latency. Zero when the stop opens the gap."""
+def braking_allowance(xc: np.ndarray, rig: Rig, lag_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(K,), (K,) about how much a protective stop at each sample closes the gaps of the pairs 31
+    and 53 [m], so that a controller holding its clearance plus this is not stopped
+    (:mod:`mpc.supervisor`, whose bound is the guarantee; this is an estimate of it): each unit's
+    beam brakes at its limit from the reference's speed ``v``, travelling ``v |v| / (2 a)``; the
+    pair closes by the left unit's travel less the right one's, and, per beam, by what the
+    supervisor's bound adds for the lag ``lag_s`` [s] (``2 |v| L + a L²``) and the sampled plant
+    (``½ a T (L + |v| / a + T)``), and by the middle winch's ``a_w L² + ½ a_w T (2L + T)``."""
     v = np.gradient(xc, rig.period_s, axis=0) if len(xc) > 1 else np.zeros_like(xc)
-    travel = v * np.abs(v) / (2 * rig.beam.accel_max_m_s2)
-    latency = np.abs(v) * rig.delay_s
-    close31 = travel[:, 0] - travel[:, 1] + latency[:, 0] + latency[:, 1]
-    close53 = travel[:, 1] - travel[:, 2] + latency[:, 1] + latency[:, 2]
+    a, T = rig.beam.accel_max_m_s2, rig.period_s
+    travel = v * np.abs(v) / (2 * a)
+    # per beam: free for the lag (at v, or accelerating to v ± a L, which brakes v L further), the
+    # sampled plant's ½ a T per second of motion; the middle unit's winch, at rest, may move too
+    speed = np.abs(v)
+    latency = 2 * speed * lag_s + a * lag_s**2 + 0.5 * a * T * (lag_s + speed / a + T)
+    aw = rig.winch.accel_max_m_s2
+    winch = aw * lag_s**2 + 0.5 * aw * T * (2 * lag_s + T)
+    close31 = travel[:, 0] - travel[:, 1] + latency[:, 0] + latency[:, 1] + winch
+    close53 = travel[:, 1] - travel[:, 2] + latency[:, 1] + latency[:, 2] + winch
     return np.maximum(close31, 0.0), np.maximum(close53, 0.0)
 
 
 class SafetyLayer:
     """Args: rig; f31, f53: (K,) boundaries of the reference [m]; delay_steps: τ / T;
     xc: (K, 3) the units' reference x [m] (for the look-ahead; None: check k + delay only);
-    clearance_m: what the look-ahead floors keep the margins above [m]."""
+    clearance_m: what the look-ahead floors keep the margins above [m], plus the braking allowance
+    of a stop with the supervisor's lag ``stop_lag_s`` [s]."""
 
     def __init__(self, rig: Rig, f31: np.ndarray, f53: np.ndarray, delay_steps: int,
-                 xc: np.ndarray | None = None, clearance_m: float = 0.0) -> None:
+                 xc: np.ndarray | None = None, clearance_m: float = 0.0, stop_lag_s: float = 0.0) -> None:
         self.travel = rig.slider_travel_m
         self.f31, self.f53 = f31, f53
         self.delay_steps = delay_steps
@@ -66,7 +75,7 @@ class SafetyLayer:
             f31, f53 = np.asarray(f31)[:K], np.asarray(f53)[:K]
             # xb1 ≥ need1 keeps a1, b1 ≥ clearance (xb3 = 0); xb5 ≤ need5 keeps a2, b2 ≥ clearance,
             # both plus what a protective stop there would take from them (braking_allowance)
-            allow31, allow53 = braking_allowance(xc, rig)
+            allow31, allow53 = braking_allowance(xc, rig, stop_lag_s)
             self.need1 = -(xc[:, 1] - xc[:, 0] - f31) + clearance_m + allow31
             self.need5 = xc[:, 2] - xc[:, 1] - f53 - clearance_m - allow53
             L = int(np.ceil(LOOK_AHEAD_S / rig.period_s))

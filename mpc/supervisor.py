@@ -11,8 +11,8 @@ position at time t of the stop lies in ``[lo(t), hi(t)]``: hi accelerates at +a 
 ``v_max``, reached after ``t₁ = min(L, (v_max − v) / a)``) until L, then brakes at a from
 ``v₁ = v + a t₁`` to rest,
 
-    hi(t) = y + v t_a + ½ a t_a² + v₁ t_c + v₁ t_b − ½ a sign(v₁) t_b² + ½ a T (t + T)
-    t_a = min(t, t₁),  t_c = clip(t − t₁, 0, L − t₁),  t_b = min(max(t − L, 0), |v₁| / a)
+    hi(t) = y + v t_a + ½ a t_a² + v₁ t_c + v₁ t_b − ½ a sign(v₁) t_b² + ½ a T (min(t, t_r) + T)
+    t_a = min(t, t₁),  t_c = clip(t − t₁, 0, L − t₁),  t_b = min(max(t − L, 0), |v₁| / a),  t_r = L + |v₁| / a
 
 (any admissible motion stays below it at every t: a braking path is increasing in its initial
 position and speed; the last term covers the sampled plant, whose velocity changes by ``a T`` per
@@ -31,14 +31,20 @@ supervisor stops now when a margin's worst value for a stop issued *one period l
 the drives after the transport delay (:meth:`mpc.plant.Plant.brake`); the servo lag the learnt
 ``L`` also holds makes it conservative.
 
-The lag: ``[supervisor] delay_max_s`` until the rig has shown its own, then the worst it has shown.
-It is learnt from the residual between the last command sent and the measured position, per axis
-while it moves: in steady motion an axis of delay ``D`` and servo lag ``λ`` trails its newest
-command by ``v (D + λ − T)``, so ``L̂ = T + Σ|r| / Σ|v|`` (sums over about :data:`LAG_WINDOW_S`, of
-the samples where the axis is below :data:`SATURATED_SHARE` of its speed and acceleration limits:
-a saturated axis trails its commands because it cannot go faster, not because it is late).
-A late or sluggish rig (a delay mismatch, a large servo lag, a low gain) shows a larger L̂; the
-supervisor then brakes earlier.
+The lag: ``[supervisor] delay_max_s`` (the prior), or the worst lag the rig has shown when that is
+longer — never less than the prior, so a rig whose delay is within the prior is covered whatever
+its servo lag and gain (the plant's stop bypasses the position loop; neither changes its latency).
+The lag shown is learnt from the residual between the last command sent and the measured position,
+per axis while it moves: in steady motion an axis of delay ``D`` and servo lag ``λ`` trails its
+newest command by ``r = v (D + λ − T)``, so ``L̂ = T + cov(v, r) / var(v)`` (a least-squares slope
+with an intercept, over about :data:`LAG_WINDOW_S`, so a steady offset from a gain error is not
+taken for latency; only samples below :data:`SATURATED_SHARE` of the axis's speed and acceleration
+limits count: a saturated axis trails its commands because it cannot go faster, not because it is
+late). A late or sluggish rig (a delay beyond the prior, a large servo lag) shows a larger L̂; the
+supervisor then brakes earlier. Beyond the prior it is only as good as what the rig has shown.
+
+The measurement: each margin's bound is lowered by :data:`NOISE_SIGMAS` of the interlock sensors'
+noise and resolution in position, and the measured speeds are taken that much less favourably.
 
 It also stops at once when the controller reports that it has no safe command, when a command is
 not finite, or when the interlock's sensors stop reporting (fail-safe).
@@ -64,8 +70,9 @@ LEARN_SPEED_M_S = 0.01
 SATURATED_SHARE = 0.9
 """An axis above this share of its speed or acceleration limit is saturated [-] and teaches no lag."""
 
-SHOWN_AFTER_S = 1.0
-"""The rig has shown its lag after this much motion [s]; until then the prior is used."""
+NOISE_SIGMAS = 3.0
+"""How many standard deviations of the sensors' noise (plus their resolution) the bound allows for,
+in position and in speed [-]."""
 
 
 def margin_matrix() -> np.ndarray:
@@ -101,8 +108,9 @@ def stop_paths(y: np.ndarray, v: np.ndarray, lag_s: float, limits: AxisArrays,
         ta = np.minimum(t, t1)
         tc = np.clip(t - t1, 0.0, lag_s - t1)
         tb = np.minimum(np.maximum(t - lag_s, 0.0), np.abs(v1) / a)
+        rest = lag_s + np.abs(v1) / a                    # the axis is at rest from here on
         return (y + v * ta + 0.5 * a * ta**2 + v1 * tc + v1 * tb - 0.5 * a * np.sign(v1) * tb**2
-                + 0.5 * a * period_s * (t + period_s))
+                + 0.5 * a * period_s * (np.minimum(t, rest) + period_s))
 
     hi = path(y, v, t1, v1)
     lo = -path(-y, -v, s1, w1)
@@ -145,11 +153,14 @@ class Supervisor:
     """The interlock (module docstring).
 
     Args: rig; settings: ``[supervisor]``; f31, f53: (K,) the reference's boundaries [m];
-    initial_m: (9,) the axes at rest at the start [m].
+    initial_m: (9,) the axes at rest at the start [m]; sensor_noise_m, sensor_resolution_m: the
+    interlock sensors' noise standard deviation and resolution [m] (their spec: each margin's
+    bound is lowered by :data:`NOISE_SIGMAS` of them, in position and in the speed differenced
+    from them).
     """
 
     def __init__(self, rig: Rig, settings: SupervisorSettings, f31: np.ndarray, f53: np.ndarray,
-                 initial_m: np.ndarray) -> None:
+                 initial_m: np.ndarray, sensor_noise_m: float = 0.0, sensor_resolution_m: float = 0.0) -> None:
         self.settings = settings
         self.T = rig.period_s
         self.limits = AxisArrays.of(rig)
@@ -161,42 +172,54 @@ class Supervisor:
         self.prev = np.asarray(initial_m, dtype=float).copy()
         self.prev_v = np.zeros(9)
         self.beta = float(np.exp(-self.T / LAG_WINDOW_S))
-        self.sum_r = np.zeros(9)
-        self.sum_v = np.zeros(9)
-        self.moving_s = 0.0
+        self.s_w, self.s_v, self.s_r, self.s_vv, self.s_vr = (np.zeros(9) for _ in range(5))
         self.lag_shown_s = 0.0
+        # the interlock sensors' noise and resolution: position and speed uncertainty [m], [m/s]
+        sensed = sensor_noise_m + sensor_resolution_m
+        self.dy = NOISE_SIGMAS * sensed
+        self.dv = NOISE_SIGMAS * math.sqrt(2.0) * sensed / self.T
         self.lag_max_used_s = 0.0
 
     @property
     def lag_s(self) -> float:
-        """The lag the braking distance uses now [s]."""
-        if self.moving_s < SHOWN_AFTER_S or not self.settings.learn:
-            return max(self.settings.delay_max_s, self.lag_shown_s, self.T)
-        return max(self.lag_shown_s, self.T)
+        """The lag the braking distance uses now [s]: the prior, or the worst the rig has shown
+        when that is longer (never less than the prior: a rig within it is covered whatever its
+        gain or servo lag make the residual look like)."""
+        return max(self.settings.delay_max_s, self.lag_shown_s, self.T)
 
     def _learn(self, y: np.ndarray, v: np.ndarray, last_command: np.ndarray) -> None:
+        """Update the lag the rig has shown from the residual ``r = c_{k−1} − y_k`` and the
+        measured speed ``v`` [m/s] of each free, moving axis: the slope of r over v (a windowed
+        least-squares fit with an intercept, so a steady offset from a gain error is not taken for
+        latency) is ``L − T``."""
         r = last_command - y
         accel = (v - self.prev_v) / self.T
         self.prev_v = v
         # an axis at its speed or acceleration limit trails its commands because it saturates (a
         # stuck axis catching up), not because it is late: it teaches nothing
         free = (np.abs(v) < SATURATED_SHARE * self.limits.speed) & (np.abs(accel) < SATURATED_SHARE * self.limits.accel)
-        moving = (np.abs(v) > LEARN_SPEED_M_S) & (r * v > 0) & free
-        self.sum_r = self.beta * self.sum_r + np.where(moving, np.abs(r), 0.0)
-        self.sum_v = self.beta * self.sum_v + np.where(moving, np.abs(v), 0.0)
-        if moving.any():
-            self.moving_s += self.T
-        # an axis teaches the lag once its sums hold about a window of motion at the learning speed
-        taught = self.sum_v * self.T > LEARN_SPEED_M_S * LAG_WINDOW_S
+        w = ((np.abs(v) > LEARN_SPEED_M_S) & free).astype(float)
+        b = self.beta
+        self.s_w = b * self.s_w + w
+        self.s_v = b * self.s_v + w * v
+        self.s_r = b * self.s_r + w * r
+        self.s_vv = b * self.s_vv + w * v * v
+        self.s_vr = b * self.s_vr + w * v * r
+        n = np.where(self.s_w > 0, self.s_w, 1.0)
+        var_v = self.s_vv / n - (self.s_v / n) ** 2
+        cov = self.s_vr / n - (self.s_v / n) * (self.s_r / n)
+        # an axis teaches the lag once its window holds enough samples spread over enough speeds
+        taught = (self.s_w * self.T > LAG_WINDOW_S / 2) & (var_v > LEARN_SPEED_M_S**2)
         if taught.any():
-            lag = self.T + float(np.max(self.sum_r[taught] / self.sum_v[taught]))
+            lag = self.T + float(np.max(cov[taught] / var_v[taught]))
             self.lag_shown_s = max(self.lag_shown_s, lag)
 
     def worst_margins(self, y: np.ndarray, v: np.ndarray, k: int, lag_s: float) -> np.ndarray:
         """(4,) each margin's worst value [m] at any time of a stop whose brake starts ``lag_s``
         [s] after the measurement ``y`` at sample ``k``."""
         j = min(k + 1, len(self.f) - 1)
-        f = np.maximum(self.f[min(k, len(self.f) - 1)], self.f[j])
+        f = np.maximum(self.f[min(k, len(self.f) - 1)], self.f[j]) + self.M_abs @ np.full(9, self.dy)
+        v = np.sign(v) * (np.abs(v) + self.dv)          # the measured speed, less favourable by its noise
         # first the crude bound: every axis as far as it can get either way, all at once
         a = self.limits.accel
         fastest = np.abs(v) + a * lag_s
@@ -217,6 +240,9 @@ class Supervisor:
         lag = self.lag_s
         if measurement.valid is not None and not np.all(measurement.valid):
             return StopDecision(k, t, "the interlock's sensors stopped reporting", "", float("nan"), lag)
+        if not np.all(np.isfinite(y)):
+            return StopDecision(k, t, "the interlock's sensors report a value that is not finite", "",
+                                float("nan"), lag)
         v = (y - self.prev) / self.T
         self.prev = y
         if self.settings.learn:
@@ -230,8 +256,8 @@ class Supervisor:
             return StopDecision(k, t, "the controller's command is not finite", "", float("nan"), lag)
         # the plant acts on whole periods: a stop issued at k + 1 brakes from the sample after k + 1 + ⌈D/T⌉ − 1
         worst = self.worst_margins(y, v, k, self.T * math.ceil(lag / self.T - WHOLE_PERIODS_TOL))
-        i = int(np.argmin(worst))
-        if worst[i] < self.settings.floor_m:
+        i = int(np.argmin(np.where(np.isfinite(worst), worst, -np.inf)))
+        if not worst[i] >= self.settings.floor_m:
             return StopDecision(k, t, f"{MARGINS[i]} could fall to {1e3 * worst[i]:.1f} mm within the braking "
                                 f"distance (floor {1e3 * self.settings.floor_m:g} mm, lag {1e3 * lag:.0f} ms)",
                                 MARGINS[i], float(worst[i]), lag)

@@ -365,6 +365,8 @@ FAULT_NAMES: tuple[str, ...] = ("dropout", "noise-burst", "stuck-axis", "delay-m
                                  "solver-fail", "reference-jump")
 AXIS_NAMES: tuple[str, ...] = tuple(f"{a}{u}" for u in UNITS for a in ("xa", "xb", "za"))
 FAULT_CHANNELS: tuple[str, ...] = ("controller", "interlock", "both")
+FACTOR_MAX = 1000.0
+"""Largest fault factor accepted (a noise burst of ×1000) [-]."""
 JUMP_MAX_M = 10.0
 """Largest reference jump a fault may inject [m]."""
 DEFAULT_FAULT_DURATION_S = 2.0
@@ -379,7 +381,8 @@ class Fault:
         name: one of :data:`FAULT_NAMES`.
         start_s, end_s: the window [s] (``end_s`` > ``start_s``).
         axis: the axis concerned (``xa1`` … ``za5``) or ``all`` (dropout, stuck-axis, slow-axis).
-        factor: noise-burst: noise multiplier; slow-axis: the remaining share of the speed limit.
+        factor: noise-burst: noise multiplier [-]; slow-axis: the remaining share of the speed limit
+            [-] (≤ 1); 0: the fault's default.
         delay_s: delay-mismatch: the plant's delay during the window [s], used as given.
         jump_m: reference-jump: how far unit 3's reference steps in x [m].
         channel: dropout: whose sensors stop reporting, ``controller`` (default), ``interlock``
@@ -400,7 +403,9 @@ class Fault:
         _require(0 <= self.start_s < self.end_s, "start_s", f"a window with 0 ≤ start < end, got "
                  f"{self.start_s}..{self.end_s}")
         _require(self.axis in ("", "all", *AXIS_NAMES), "axis", f"all or one of {', '.join(AXIS_NAMES)}")
-        _require(self.factor >= 0, "factor", "a factor ≥ 0")
+        _require(0 <= self.factor <= FACTOR_MAX, "factor", f"a factor in [0, {FACTOR_MAX:g}]")
+        _require(self.name != "slow-axis" or self.factor <= 1, "factor",
+                 "a share of the speed limit in [0, 1] (0: the default 0.2)")
         _require(0 < self.delay_s <= DELAY_MAX_S, "delay_s", f"a delay in (0, {DELAY_MAX_S}] s")
         _require(abs(self.jump_m) <= JUMP_MAX_M, "jump_m", f"a jump of at most {JUMP_MAX_M} m")
         _require(self.channel in FAULT_CHANNELS, "channel", f"one of {', '.join(FAULT_CHANNELS)}")

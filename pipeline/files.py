@@ -136,6 +136,10 @@ class AtomicBatch:
         return Path(self._pending[-1][0])
 
     def _discard(self) -> None:
+        with held_signals():
+            self._discard_now()
+
+    def _discard_now(self) -> None:
         for tmp, _, fh in self._pending:
             with contextlib.suppress(OSError, ValueError):
                 fh.close()
@@ -175,19 +179,30 @@ def swap_in(moves: list[tuple[Path, Path]]) -> None:
             if os.path.lexists(dest):
                 aside = dest.with_name(f".{dest.name}.old-{os.getpid()}")
                 _remove(aside)
-                os.rename(dest, aside)
+                try:
+                    if not dest.is_file() or dest.is_symlink():
+                        raise IsADirectoryError
+                    os.link(dest, aside)          # the old file stays in place until replaced at once
+                except OSError:
+                    os.rename(dest, aside)        # a folder (or no hard links): moved aside, then replaced
             os.replace(src, dest)
             done.append((src, dest, aside))
     except OSError as err:
         failed = dest
-        if aside is not None and not os.path.lexists(dest):
+        if aside is not None:
             with contextlib.suppress(OSError):
-                os.rename(aside, dest)
+                if os.path.lexists(dest) and not dest.is_dir():
+                    _remove(aside)                # the link of a file never moved: nothing to undo
+                else:
+                    os.rename(aside, dest)
         for src, dest, aside in reversed(done):
             with contextlib.suppress(OSError):
-                os.replace(dest, src)
-                if aside is not None:
-                    os.rename(aside, dest)
+                if aside is not None and not dest.is_dir():
+                    os.replace(aside, dest)       # the old file back over the new one
+                else:
+                    os.replace(dest, src)
+                    if aside is not None:
+                        os.rename(aside, dest)
         raise OutputError(failed, f"cannot be replaced ({err.strerror or err})") from None
     for _, dest, aside in done:
         _swapped.append(dest)
@@ -357,6 +372,8 @@ class StagedFolder:
             self._lock = None
             raise OutputError(self.folder, "another gravcomp run is writing into this folder (its lock "
                               f"{self.LOCK} is held); nothing written") from None
+        for stale in self.folder.glob(".gravcomp-stage-*"):   # a run killed outright (SIGKILL) left it
+            shutil.rmtree(stale, ignore_errors=True)
         try:
             self.stage = Path(tempfile.mkdtemp(prefix=".gravcomp-stage-", dir=self.folder))
         except OSError as err:
@@ -385,6 +402,10 @@ class StagedFolder:
                     _remove(self.folder / name)
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        with held_signals():
+            self._release()
+
+    def _release(self) -> None:
         if self.stage is not None:
             shutil.rmtree(self.stage, ignore_errors=True)
             self.stage = None

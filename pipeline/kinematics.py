@@ -30,6 +30,7 @@ import pinocchio as pin
 from pipeline.campaign import Interface, Mount
 from pipeline.errors import InputError
 from pipeline.files import check_file
+from pipeline.keyframes import EXCERPT_CHARS
 
 BASE_DOF = 3
 """Generalized coordinates of the base in frame A: x [m], z [m], yaw about +y [rad]."""
@@ -77,6 +78,12 @@ MIMIC_TOL = 1e-9
 """A locked mimic joint must be this close to its relation [rad or m]."""
 
 MOVING_JOINTS = ("revolute", "continuous", "prismatic", "planar", "floating")
+"""URDF joint types whose ``<axis>`` is used (a fixed joint's is ignored)."""
+
+
+def _short(text: str) -> str:
+    """A name as an error message shows it (at most :data:`~pipeline.keyframes.EXCERPT_CHARS`)."""
+    return text[:EXCERPT_CHARS]
 
 
 def check_urdf_tree(robot: ElementTree.Element, path: Path) -> dict[str, tuple[str, float, float]]:
@@ -94,18 +101,18 @@ def check_urdf_tree(robot: ElementTree.Element, path: Path) -> dict[str, tuple[s
     """
     mimics: dict[str, tuple[str, float, float]] = {}
     if robot.tag != "robot":
-        raise InputError(path, "", f"a URDF whose root element is <robot>, got <{robot.tag[:40]}>")
+        raise InputError(path, "", f"a URDF whose root element is <robot>, got <{_short(robot.tag)}>")
     links = [link.get("name", "") for link in robot.findall("link")]
     seen: set[str] = set()
     for name in links:
         if name in seen:
-            raise InputError(path, f"link {name[:40]!r}", "a link name used once (it is defined twice)")
+            raise InputError(path, f"link {_short(name)!r}", "a link name used once (it is defined twice)")
         seen.add(name)
     parent_of: dict[str, str] = {}
     joint_names: set[str] = set()
     for joint in robot.findall("joint"):
         name = joint.get("name", "")
-        where = f"joint {name[:40]!r}"
+        where = f"joint {_short(name)!r}"
         if name in joint_names:
             raise InputError(path, where, "a joint name used once (it is defined twice)")
         joint_names.add(name)
@@ -114,7 +121,8 @@ def check_urdf_tree(robot: ElementTree.Element, path: Path) -> dict[str, tuple[s
             raise InputError(path, where, "<parent link=…> and <child link=…> naming links of this URDF")
         p, c = parent.get("link", ""), child.get("link", "")
         if c in parent_of:
-            raise InputError(path, where, f"a tree of links: link {c[:40]!r} already has parent {parent_of[c][:40]!r} "
+            raise InputError(path, where, f"a tree of links: link {_short(c)!r} already has parent "
+                             f"{_short(parent_of[c])!r} "
                              "(a kinematic loop)")
         if p == c:
             raise InputError(path, where, "a child link other than its parent (a kinematic loop)")
@@ -134,21 +142,25 @@ def check_urdf_tree(robot: ElementTree.Element, path: Path) -> dict[str, tuple[s
                 xyz = []
             if len(xyz) != 3 or not all(math.isfinite(v) for v in xyz) or math.hypot(*xyz) < AXIS_NORM_MIN:
                 raise InputError(path, where, f"an <axis xyz> of three finite numbers with a direction, got "
-                                 f"{axis.get('xyz', '')[:40]!r}")
-    for link in parent_of:                  # follow parents: a cycle never reaches a root
-        steps, node = 0, link
-        while node in parent_of:
+                                 f"{_short(axis.get('xyz', ''))!r}")
+    rooted: set[str] = set()                # follow parents: a cycle never reaches a root (linear time)
+    for link in parent_of:
+        chain: set[str] = set()
+        node = link
+        while node in parent_of and node not in rooted:
+            if node in chain:
+                raise InputError(path, f"link {_short(link)!r}", "a tree of links (it is on a kinematic loop)")
+            chain.add(node)
             node = parent_of[node]
-            steps += 1
-            if steps > len(parent_of):
-                raise InputError(path, f"link {link[:40]!r}", "a tree of links (it is on a kinematic loop)")
+        rooted |= chain
     roots = [name for name in links if name not in parent_of]
     if len(roots) != 1:
-        raise InputError(path, "", f"one root link, found {len(roots)}: {', '.join(r[:40] for r in roots[:5])}")
+        raise InputError(path, "", f"one root link, found {len(roots)}: "
+                         f"{', '.join(_short(r) for r in roots[:5])}")
     for name, (master, _, _) in mimics.items():
         if master not in joint_names:
-            raise InputError(path, f"joint {name[:40]!r}",
-                             f"a <mimic joint> naming a joint of this URDF, got {master[:40]!r}")
+            raise InputError(path, f"joint {_short(name)!r}",
+                             f"a <mimic joint> naming a joint of this URDF, got {_short(master)!r}")
     return mimics
 
 
@@ -234,6 +246,8 @@ class ArmModel:
         for name, (master, multiplier, offset) in mimics.items():
             # Pinocchio does not couple a mimic joint: right only when both are locked where the
             # mimic relation holds (a gripper's fingers)
+            if not (full.existJointName(name) and full.existJointName(master)):
+                continue                      # a fixed joint has nothing to couple
             j, m = full.getJointId(name), full.getJointId(master)
             if j in driven or m in driven or abs(
                     q_ref[full.idx_qs[j]] - (multiplier * q_ref[full.idx_qs[m]] + offset)) > MIMIC_TOL:

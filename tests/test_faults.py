@@ -7,10 +7,8 @@ import math
 import pytest
 
 from cli import main
-from mpc.controller import MPCController
 from mpc.faults import jumped_reference
-from mpc.plant import Plant
-from mpc.rehearsal import initial_positions, planned_reference, run
+from mpc.rehearsal import make_controller, rehearse_controller
 from pipeline.campaign import FAULT_NAMES, parse_fault
 from pipeline.errors import InputError
 from pipeline.feasibility import check_campaign
@@ -33,12 +31,8 @@ def rehearse(campaign, reference, check, spec: str):
     jumped = jumped_reference(reference, (fault,))
     if jumped is not reference:
         check = check_campaign(campaign, jumped)
-    ref = planned_reference(jumped, check)
-    ctl = MPCController(campaign, ref)
-    start = initial_positions(ref, check)
-    ctl.reset(start)
-    res = run(campaign, ref, ctl, Plant.for_campaign(campaign, start), check.bounds.f31, check.bounds.f53,
-              steps=STEPS, faults=(fault,))
+    res = rehearse_controller("mpc", make_controller("mpc", campaign, jumped, check), campaign, jumped, check,
+                              (fault,), steps=STEPS)
     return res, res.metrics["faults"][0]
 
 

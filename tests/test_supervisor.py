@@ -172,10 +172,44 @@ def test_the_plant_brakes_after_its_delay_and_at_its_limit(campaign) -> None:
     moving = np.array(moving)
     # two more periods on the commands in flight (0.03 s = 3 periods, the third brakes) …
     np.testing.assert_allclose(moving[:2], np.tile(v0, (2, 1)), atol=1e-9)
-    # … then the velocity falls by accel · T per period to exactly zero
+    # … then the velocity falls by exactly accel · T per period to exactly zero
+    aT = AxisArrays.of(rig).accel * rig.period_s
     dv = np.diff(np.vstack([v0, moving]), axis=0)
-    assert np.all(dv[2:] >= -AxisArrays.of(rig).accel * rig.period_s - 1e-12)
+    np.testing.assert_allclose(dv[2], -np.minimum(np.abs(v0), aT) * np.sign(v0), atol=1e-12)
+    stopped = np.argmax(np.all(moving == 0.0, axis=1))
+    np.testing.assert_allclose(stopped, 2 + np.ceil(np.abs(v0).max() / aT.min() - 1e-9), atol=1)
     assert plant.at_rest and np.all(moving[-1] == 0.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(delay_periods=st.integers(1, 6), speed=st.floats(-1.0, 1.0), pattern=st.lists(st.booleans(), min_size=6,
+       max_size=6), gain=st.floats(0.5, 1.5), start=st.floats(-0.5, 0.5))
+def test_the_real_plant_stops_inside_the_envelope(campaign, delay_periods: int, speed: float, pattern: list[bool],
+                                                  gain: float, start: float) -> None:
+    """The plant itself, driven at a speed, then sent extreme commands (full acceleration either
+    way, as the commands in flight when a stop comes may be), then stopped: every axis stays within
+    :func:`stop_paths` of its state when the stop was issued, at every sample until at rest."""
+    rig = campaign.rig
+    T = rig.period_s
+    limits = AxisArrays.of(rig)
+    off = dataclasses.replace(campaign.plant, servo_lag_s=0.0, noise_std_m=0.0, encoder_resolution_m=0.0,
+                              gain=(gain,) * 9)
+    plant = Plant(rig, off, delay_periods * T, np.full(9, start))
+    v = speed * limits.speed
+    for k in range(1, 101):                        # up to speed (the plant saturates the start)
+        plant.step(start + v * T * k)
+    for up in pattern:                             # the commands in flight: full acceleration either way
+        plant.step(plant.position + (10.0 if up else -10.0))
+    y, vel = plant.position.copy(), plant.velocity.copy()
+    lo, hi = stop_paths(y, vel, delay_periods * T, limits, T)
+    plant.brake()
+    j = 0
+    while not plant.at_rest:
+        plant.step(np.zeros(9))
+        j += 1
+        row = min(j, len(lo) - 1)
+        assert np.all(lo[row] - 1e-12 <= plant.position) and np.all(plant.position <= hi[row] + 1e-12), j
+    assert j < len(lo) + 1
 
 
 def test_fractional_delay_interpolates_setpoints(campaign) -> None:
