@@ -67,6 +67,9 @@ LAG_WINDOW_S = 0.2
 LEARN_SPEED_M_S = 0.01
 """An axis counts as moving, and teaches the lag, above this measured speed [m/s]."""
 
+LEARN_EVERY = 5
+"""The lag shown is updated every this many periods (the sums every period)."""
+
 SATURATED_SHARE = 0.9
 """An axis above this share of its speed or acceleration limit is saturated [-] and teaches no lag."""
 
@@ -172,7 +175,8 @@ class Supervisor:
         self.prev = np.asarray(initial_m, dtype=float).copy()
         self.prev_v = np.zeros(9)
         self.beta = float(np.exp(-self.T / LAG_WINDOW_S))
-        self.s_w, self.s_v, self.s_r, self.s_vv, self.s_vr = (np.zeros(9) for _ in range(5))
+        self.sums = np.zeros((5, 9))
+        self.learnt = 0
         self.lag_shown_s = 0.0
         # the interlock sensors' noise and resolution: position and speed uncertainty [m], [m/s]
         sensed = sensor_noise_m + sensor_resolution_m
@@ -199,17 +203,17 @@ class Supervisor:
         # stuck axis catching up), not because it is late: it teaches nothing
         free = (np.abs(v) < SATURATED_SHARE * self.limits.speed) & (np.abs(accel) < SATURATED_SHARE * self.limits.accel)
         w = ((np.abs(v) > LEARN_SPEED_M_S) & free).astype(float)
-        b = self.beta
-        self.s_w = b * self.s_w + w
-        self.s_v = b * self.s_v + w * v
-        self.s_r = b * self.s_r + w * r
-        self.s_vv = b * self.s_vv + w * v * v
-        self.s_vr = b * self.s_vr + w * v * r
-        n = np.where(self.s_w > 0, self.s_w, 1.0)
-        var_v = self.s_vv / n - (self.s_v / n) ** 2
-        cov = self.s_vr / n - (self.s_v / n) * (self.s_r / n)
+        self.sums *= self.beta                          # windowed sums of w · [1, v, r, v², v r]
+        self.sums += w * np.stack([np.ones(9), v, r, v * v, v * r])
+        self.learnt += 1
+        if self.learnt % LEARN_EVERY:
+            return
+        s_w, s_v, s_r, s_vv, s_vr = self.sums
+        n = np.where(s_w > 0, s_w, 1.0)
+        var_v = s_vv / n - (s_v / n) ** 2
+        cov = s_vr / n - (s_v / n) * (s_r / n)
         # an axis teaches the lag once its window holds enough samples spread over enough speeds
-        taught = (self.s_w * self.T > LAG_WINDOW_S / 2) & (var_v > LEARN_SPEED_M_S**2)
+        taught = (s_w * self.T > LAG_WINDOW_S / 2) & (var_v > LEARN_SPEED_M_S**2)
         if taught.any():
             lag = self.T + float(np.max(cov[taught] / var_v[taught]))
             self.lag_shown_s = max(self.lag_shown_s, lag)
