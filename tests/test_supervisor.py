@@ -91,12 +91,14 @@ def test_the_collisions_found_end_safely(campaign, short, case: dict, name: str)
 
 def test_the_supervisor_stops_where_the_controller_would_collide(campaign, short) -> None:
     """Without the supervisor's stop the PID under a 0.1 s delay mismatch went to −45.7 mm: with
-    it, the stop comes while the braking still keeps the floor, and the lag it learnt is the rig's."""
+    it, the stop comes while the braking still keeps the floor. The MPC, whose winches move through
+    the window, shows the supervisor the late rig: the lag it learns covers the 0.1 s."""
     faults = (Fault("delay-mismatch", 20.0, 22.0, delay_s=0.1),)
     res = _rehearse(campaign, short, faults, "pid")
     stop = res.metrics["protective_stop"]
     assert stop is not None and stop["t_s"] >= 20.0 and stop["margin"] in ("a1", "a2", "b1", "b2")
-    assert stop["lag_s"] >= 0.1                       # it learnt the late rig …
+    _assert_safe(res, campaign.supervisor.floor_m)
+    res = _rehearse(campaign, short, faults, "mpc")
     assert res.metrics["supervisor"]["lag_learnt_s"] >= 0.1
     _assert_safe(res, campaign.supervisor.floor_m)
 
