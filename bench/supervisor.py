@@ -4,8 +4,7 @@ the first 18 s of Table 2, every controller, counted.
 Within the prior (plant delay ≤ ``[supervisor] delay_max_s``; servo lag to 2 s, gain 0.5–1.5) no run
 may have a negative true margin; a realistic rig (servo lag ≤ 20 ms, gain 0.9–1.1) should mostly
 ride its faults out; beyond the prior (delay to 0.3 s) the braking distance is only as good as the lag the rig has
-shown, so some may: each is counted and reported. Also: stops vs ride-outs, the lag learnt, and the
-supervisor's share of the loop time.
+shown, so some may: each is counted and reported. Also: stops vs ride-outs and the lag learnt.
 
     python bench/supervisor.py [--runs 40] [--seed 0]
 """
@@ -25,6 +24,7 @@ from pipeline.feasibility import check_campaign
 from pipeline.reference import build_reference
 
 STEPS = 1800
+"""The first 18 s of Table 2 (the crossings at 15 s)."""
 
 
 def main() -> None:

@@ -24,7 +24,7 @@
   negative_margin, negative_margin_samples`` (both over the whole run) ``, worst_margin_during_mm,
   tracking_error_during_mm, tracking_error_after_mm, recovery_time_s, fallbacks, estimated,
   safety_corrections, unsafe}``;
-- ``supervisor`` → ``{floor_mm, lag_prior_s, lag_learnt_s, lag_used_max_s}`` (:mod:`mpc.supervisor`);
+- ``supervisor`` → ``{floor_mm, delay_max_s, lag_learnt_s, lag_used_max_s}`` (:mod:`mpc.supervisor`);
 - ``protective_stop``: null, or, when the supervisor stopped the rig, ``{t_s, reason, margin,
   predicted_margin_mm, lag_s, min_margin_through_braking_mm, at_rest_t_s, rest_state_m,
   last_safe_t_s, last_safe_margins_mm, last_safe_state_m}`` (the last state whose true margins

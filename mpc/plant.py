@@ -81,11 +81,6 @@ class Plant:
         while len(self.sent) < self.m + 1:
             self.sent.insert(0, self.sent[0].copy())
 
-    @property
-    def delay_steps(self) -> float:
-        """The delay in periods (≥ 1, not necessarily whole)."""
-        return self.delay_s / self.T
-
     @classmethod
     def for_campaign(cls, campaign: Campaign, initial_m: np.ndarray) -> Plant:
         return cls(campaign.rig, campaign.plant, campaign.plant_delay_s, initial_m)

@@ -197,7 +197,7 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
     worst_error = np.maximum(np.abs(log.error_x).max(axis=1), np.abs(log.error_z).max(axis=1))[:controlled]
     result["faults"] = [fault_figures(f, log.t_s, worst_error, m, records) for f in faults]
     result["supervisor"] = {"floor_mm": 1e3 * campaign.supervisor.floor_m,
-                            "lag_prior_s": campaign.supervisor.delay_max_s,
+                            "delay_max_s": campaign.supervisor.delay_max_s,
                             "lag_learnt_s": supervisor.lag_shown_s or None,
                             "lag_used_max_s": supervisor.lag_max_used_s}
     result["protective_stop"] = None if decision is None else _stop_record(decision, log, campaign.supervisor.floor_m)

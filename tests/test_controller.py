@@ -204,12 +204,13 @@ def test_infeasible_reference_is_reported_not_hidden(campaign) -> None:
     # still keeps every true margin ≥ its floor, before any controller runs out of safe commands
     stop = res.metrics["protective_stop"]
     assert stop is not None and "within the braking distance" in stop["reason"] and stop["margin"] in MARGINS
-    assert 1.0 < stop["t_s"] < 10.0 and stop["predicted_margin_mm"] < 5.0
+    floor_mm = 1e3 * campaign.supervisor.floor_m
+    assert 1.0 < stop["t_s"] < 10.0 and stop["predicted_margin_mm"] < floor_mm
     k = res.log.controlled
-    assert k == round(stop["t_s"] / 0.01) and res.metrics["braking_steps"] == len(res.log.t_s) - k > 0
+    assert k == round(stop["t_s"] / campaign.rig.period_s) and res.metrics["braking_steps"] == len(res.log.t_s) - k > 0
     assert res.log.margins[k:].min() >= 0.0 and stop["min_margin_through_braking_mm"] >= 0.0
     assert set(stop["last_safe_state_m"]) == {f"{a}{u}" for u in (1, 3, 5) for a in ("xa", "xb", "za")}
-    assert min(stop["last_safe_margins_mm"].values()) >= 5.0
+    assert min(stop["last_safe_margins_mm"].values()) >= floor_mm
     assert np.all(res.log.position[-1] == res.log.position[-2])   # at rest at the end of the log
     assert res.metrics["negative_margin_samples"] == 0
     rig = campaign.rig

@@ -92,6 +92,7 @@ def test_signals_at_random_instants_leave_old_or_new(campaign_copy: Path, tmp_pa
         assert "Traceback" not in err, err
         after = _state(out)
         assert not _temporaries(out), _temporaries(out)
+        assert not (out / StagedFolder.LOCK).exists()     # the lock goes with the run that held it
         assert (out / "keep.txt").read_text() == "not ours\n"
         new = _assert_old_or_new(before, after)
         if proc.returncode in (130, 143):
