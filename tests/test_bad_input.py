@@ -182,3 +182,16 @@ def test_bad_reference_csv(case: str, tmp_path: Path, capsys) -> None:
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and re.search(needle, err), err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("target", [CSV, URDF, TOML])
+def test_files_too_large_are_refused_before_they_are_read(target: str, campaign_copy: Path, tmp_path: Path,
+                                                          capsys) -> None:
+    path = {TOML: campaign_copy, CSV: campaign_copy.parent / CSV,
+            URDF: campaign_copy.parents[2] / "urdf" / URDF}[target]
+    with open(path, "ab") as fh:   # a sparse tail: the size is checked, never the bytes
+        fh.truncate(65 * 1024**2)
+    code = main(["check", str(campaign_copy), "-o", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and re.search(r"of at most \d+ MiB, got 65 MiB", err[0]), err
+    assert target in err[0] and not (tmp_path / "out").exists()
