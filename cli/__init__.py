@@ -182,6 +182,25 @@ def _check_output_dir(path: Path) -> None:
         raise InputError(path, "", f"cannot write in {ancestor} (permission denied)")
 
 
+def _check_outputs(outputs: list[Path], inputs: list[Path]) -> None:
+    """Fail early, before any work: no output is one of the ``inputs`` or an existing file that is
+    not a regular one (a device), and each output's directory can be made and written."""
+    from pipeline.files import refuse_inputs, refuse_special
+
+    refuse_inputs(outputs, inputs)
+    for path in outputs:
+        refuse_special(path)
+        _check_output_dir(path)
+
+
+def _output_folder(path: Path) -> None:
+    """``-o`` names a folder: it must be a directory if it exists."""
+    from pipeline.errors import InputError
+
+    if path.exists() and not path.is_dir():
+        raise InputError("command line", "-o", f"a directory, {path} is not one")
+
+
 def _prepare_output_dir(path: Path) -> None:
     """Create the directory that will hold ``path`` (just before writing)."""
     from pipeline.errors import InputError
@@ -196,16 +215,12 @@ def _prepare_output_dir(path: Path) -> None:
 def _cmd_reference(args: argparse.Namespace) -> int:
     from cli.progress import Progress
     from pipeline.errors import InputError
-    from pipeline.files import refuse_inputs, refuse_special
     from pipeline.reference import build_reference, meta_path, reference_meta, write_reference
 
     campaign = _load_campaign(args.campaign)
     if args.output.is_dir():
         raise InputError("command line", "-o", f"a file to write, {args.output} is a directory")
-    refuse_inputs([args.output, meta_path(args.output)], _campaign_inputs(campaign))
-    refuse_special(args.output)
-    refuse_special(meta_path(args.output))
-    _check_output_dir(args.output)
+    _check_outputs([args.output, meta_path(args.output)], _campaign_inputs(campaign))
     bar = Progress("reference")
     try:
         reference = build_reference(campaign, args.retime, progress=bar)
@@ -260,13 +275,10 @@ def _cmd_check(args: argparse.Namespace) -> int:
         finally:
             bar.close()
     from pipeline.feasibility_report import FIGURES
-    from pipeline.files import refuse_inputs
 
     inputs = _campaign_inputs(campaign) + ([args.reference] if args.reference is not None else [])
-    if args.output.exists() and not args.output.is_dir():
-        raise InputError("command line", "-o", f"a directory, {args.output} is not one")
-    refuse_inputs([args.output / n for n in ("report.md", "report.json", *FIGURES)], inputs)
-    _check_output_dir(args.output / "report.json")
+    _output_folder(args.output)
+    _check_outputs([args.output / n for n in ("report.md", "report.json", *FIGURES)], inputs)
     result = check_campaign(campaign, reference)
     _prepare_output_dir(args.output / "report.json")
     data = write_report(result, campaign, args.output, args.reference)
@@ -283,11 +295,7 @@ def _cmd_place(args: argparse.Namespace) -> int:
 
     campaign = _load_campaign(args.campaign)
     if args.write is not None:
-        from pipeline.files import refuse_inputs, refuse_special
-
-        refuse_inputs([args.write], _campaign_inputs(campaign))
-        refuse_special(args.write)
-        _check_output_dir(args.write)
+        _check_outputs([args.write], _campaign_inputs(campaign))
     bar = Progress("place")
     try:
         search = search_placement(campaign, args.yaw_steps, args.grid, args.span_m, progress=bar)
@@ -366,8 +374,7 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     faults_given = [parse_fault(spec) for spec in args.fault]
     campaign = _load_campaign(args.campaign)
     faults = (*campaign.faults, *faults_given)
-    if args.output.exists() and not args.output.is_dir():
-        raise InputError("command line", "-o", f"a directory, {args.output} is not one")
+    _output_folder(args.output)
     refuse_inputs([args.output / e for e in _rehearse_entries()], _campaign_inputs(campaign))
     for name in [*names, "check"]:
         _check_output_dir(args.output / name / "metrics.json")

@@ -180,8 +180,8 @@ class Supervisor:
         self.lag_shown_s = 0.0
         # the interlock sensors' noise and resolution: position and speed uncertainty [m], [m/s]
         sensed = sensor_noise_m + sensor_resolution_m
-        self.dy = NOISE_SIGMAS * sensed
         self.dv = NOISE_SIGMAS * math.sqrt(2.0) * sensed / self.T
+        self.noise_margin = self.M_abs.sum(axis=1) * NOISE_SIGMAS * sensed   # (4,) [m], per margin
         self.lag_max_used_s = 0.0
 
     @property
@@ -204,7 +204,8 @@ class Supervisor:
         free = (np.abs(v) < SATURATED_SHARE * self.limits.speed) & (np.abs(accel) < SATURATED_SHARE * self.limits.accel)
         w = ((np.abs(v) > LEARN_SPEED_M_S) & free).astype(float)
         self.sums *= self.beta                          # windowed sums of w · [1, v, r, v², v r]
-        self.sums += w * np.stack([np.ones(9), v, r, v * v, v * r])
+        wv = w * v
+        self.sums += np.stack([w, wv, w * r, wv * v, wv * r])
         self.learnt += 1
         if self.learnt % LEARN_EVERY:
             return
@@ -222,7 +223,7 @@ class Supervisor:
         """(4,) each margin's worst value [m] at any time of a stop whose brake starts ``lag_s``
         [s] after the measurement ``y`` at sample ``k``."""
         j = min(k + 1, len(self.f) - 1)
-        f = np.maximum(self.f[min(k, len(self.f) - 1)], self.f[j]) + self.M_abs @ np.full(9, self.dy)
+        f = np.maximum(self.f[min(k, len(self.f) - 1)], self.f[j]) + self.noise_margin
         v = np.sign(v) * (np.abs(v) + self.dv)          # the measured speed, less favourable by its noise
         # first the crude bound: every axis as far as it can get either way, all at once
         a = self.limits.accel

@@ -30,7 +30,7 @@ import pinocchio as pin
 from pipeline.campaign import Interface, Mount
 from pipeline.errors import InputError
 from pipeline.files import check_file
-from pipeline.keyframes import EXCERPT_CHARS
+from pipeline.keyframes import excerpt
 
 BASE_DOF = 3
 """Generalized coordinates of the base in frame A: x [m], z [m], yaw about +y [rad]."""
@@ -81,11 +81,6 @@ MOVING_JOINTS = ("revolute", "continuous", "prismatic", "planar", "floating")
 """URDF joint types whose ``<axis>`` is used (a fixed joint's is ignored)."""
 
 
-def _short(text: str) -> str:
-    """A name as an error message shows it (at most :data:`~pipeline.keyframes.EXCERPT_CHARS`)."""
-    return text[:EXCERPT_CHARS]
-
-
 def check_urdf_tree(robot: ElementTree.Element, path: Path) -> dict[str, tuple[str, float, float]]:
     """What Pinocchio's parser does not check, or crashes on, checked first: the root is a
     ``<robot>``; link and joint names are unique; every joint's parent and child are links; no link
@@ -101,18 +96,18 @@ def check_urdf_tree(robot: ElementTree.Element, path: Path) -> dict[str, tuple[s
     """
     mimics: dict[str, tuple[str, float, float]] = {}
     if robot.tag != "robot":
-        raise InputError(path, "", f"a URDF whose root element is <robot>, got <{_short(robot.tag)}>")
+        raise InputError(path, "", f"a URDF whose root element is <robot>, got {excerpt(robot.tag)}")
     links = [link.get("name", "") for link in robot.findall("link")]
     seen: set[str] = set()
     for name in links:
         if name in seen:
-            raise InputError(path, f"link {_short(name)!r}", "a link name used once (it is defined twice)")
+            raise InputError(path, f"link {excerpt(name)}", "a link name used once (it is defined twice)")
         seen.add(name)
     parent_of: dict[str, str] = {}
     joint_names: set[str] = set()
     for joint in robot.findall("joint"):
         name = joint.get("name", "")
-        where = f"joint {_short(name)!r}"
+        where = f"joint {excerpt(name)}"
         if name in joint_names:
             raise InputError(path, where, "a joint name used once (it is defined twice)")
         joint_names.add(name)
@@ -121,8 +116,8 @@ def check_urdf_tree(robot: ElementTree.Element, path: Path) -> dict[str, tuple[s
             raise InputError(path, where, "<parent link=…> and <child link=…> naming links of this URDF")
         p, c = parent.get("link", ""), child.get("link", "")
         if c in parent_of:
-            raise InputError(path, where, f"a tree of links: link {_short(c)!r} already has parent "
-                             f"{_short(parent_of[c])!r} "
+            raise InputError(path, where, f"a tree of links: link {excerpt(c)} already has parent "
+                             f"{excerpt(parent_of[c])} "
                              "(a kinematic loop)")
         if p == c:
             raise InputError(path, where, "a child link other than its parent (a kinematic loop)")
@@ -142,25 +137,25 @@ def check_urdf_tree(robot: ElementTree.Element, path: Path) -> dict[str, tuple[s
                 xyz = []
             if len(xyz) != 3 or not all(math.isfinite(v) for v in xyz) or math.hypot(*xyz) < AXIS_NORM_MIN:
                 raise InputError(path, where, f"an <axis xyz> of three finite numbers with a direction, got "
-                                 f"{_short(axis.get('xyz', ''))!r}")
+                                 f"{excerpt(axis.get('xyz', ''))}")
     rooted: set[str] = set()                # follow parents: a cycle never reaches a root (linear time)
     for link in parent_of:
         chain: set[str] = set()
         node = link
         while node in parent_of and node not in rooted:
             if node in chain:
-                raise InputError(path, f"link {_short(link)!r}", "a tree of links (it is on a kinematic loop)")
+                raise InputError(path, f"link {excerpt(link)}", "a tree of links (it is on a kinematic loop)")
             chain.add(node)
             node = parent_of[node]
         rooted |= chain
     roots = [name for name in links if name not in parent_of]
     if len(roots) != 1:
         raise InputError(path, "", f"one root link, found {len(roots)}: "
-                         f"{', '.join(_short(r) for r in roots[:5])}")
+                         f"{', '.join(excerpt(r) for r in roots[:5])}")
     for name, (master, _, _) in mimics.items():
         if master not in joint_names:
-            raise InputError(path, f"joint {_short(name)!r}",
-                             f"a <mimic joint> naming a joint of this URDF, got {_short(master)!r}")
+            raise InputError(path, f"joint {excerpt(name)}",
+                             f"a <mimic joint> naming a joint of this URDF, got {excerpt(master)}")
     return mimics
 
 
