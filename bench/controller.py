@@ -25,13 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
-from cli import main as gravcomp
-from mpc.controller import MPCController
-from mpc.plant import Plant
-from mpc.rehearsal import initial_positions, run
-from pipeline.campaign import default_campaign_path, load_campaign
-from pipeline.feasibility import check_feasibility
-from pipeline.reference import build_reference
+from gravcomp.cli import main as gravcomp
+from gravcomp.mpc.controller import MPCController
+from gravcomp.mpc.plant import Plant
+from gravcomp.mpc.rehearsal import initial_positions, run
+from gravcomp.pipeline.campaign import default_campaign_path, load_campaign
+from gravcomp.pipeline.feasibility import check_feasibility
+from gravcomp.pipeline.reference import build_reference
 
 
 def main() -> None:

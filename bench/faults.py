@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import argparse
 
-from mpc.faults import jumped_reference
-from mpc.rehearsal import make_controller, rehearse_controller
-from pipeline.campaign import FAULT_NAMES, default_campaign_path, load_campaign, parse_fault
-from pipeline.feasibility import check_campaign
-from pipeline.reference import build_reference
+from gravcomp.mpc.faults import jumped_reference
+from gravcomp.mpc.rehearsal import make_controller, rehearse_controller
+from gravcomp.pipeline.campaign import FAULT_NAMES, default_campaign_path, load_campaign, parse_fault
+from gravcomp.pipeline.feasibility import check_campaign
+from gravcomp.pipeline.reference import build_reference
 
 
 def main() -> None:

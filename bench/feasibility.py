@@ -16,11 +16,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from pipeline.campaign import default_campaign_path, load_campaign
-from pipeline.feasibility import check_feasibility
-from pipeline.feasibility_report import write_report
-from pipeline.placement import search_placement
-from pipeline.reference import build_reference
+from gravcomp.pipeline.campaign import default_campaign_path, load_campaign
+from gravcomp.pipeline.feasibility import check_feasibility
+from gravcomp.pipeline.feasibility_report import write_report
+from gravcomp.pipeline.placement import search_placement
+from gravcomp.pipeline.reference import build_reference
 
 
 def main() -> None:

@@ -18,11 +18,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from cli import main as gravcomp
-from pipeline.campaign import default_campaign_path, load_campaign
-from pipeline.collision import boundaries
-from pipeline.plan import plan_offsets
-from pipeline.reference import build_reference
+from gravcomp.cli import main as gravcomp
+from gravcomp.pipeline.campaign import default_campaign_path, load_campaign
+from gravcomp.pipeline.collision import boundaries
+from gravcomp.pipeline.plan import plan_offsets
+from gravcomp.pipeline.reference import build_reference
 
 
 def main() -> None:

@@ -14,8 +14,8 @@ import argparse
 import statistics
 import time
 
-from pipeline.campaign import default_campaign_path, load_campaign
-from pipeline.reference import build_reference
+from gravcomp.pipeline.campaign import default_campaign_path, load_campaign
+from gravcomp.pipeline.reference import build_reference
 
 
 def main() -> None:

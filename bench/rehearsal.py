@@ -13,7 +13,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from cli import main as gravcomp
+from gravcomp.cli import main as gravcomp
 
 
 def main() -> None:

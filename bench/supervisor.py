@@ -17,11 +17,11 @@ import time
 
 import numpy as np
 
-from mpc.faults import jumped_reference
-from mpc.rehearsal import CONTROLLERS, make_controller, rehearse_controller
-from pipeline.campaign import FAULT_NAMES, Fault, default_campaign_path, load_campaign
-from pipeline.feasibility import check_campaign
-from pipeline.reference import build_reference
+from gravcomp.mpc.faults import jumped_reference
+from gravcomp.mpc.rehearsal import CONTROLLERS, make_controller, rehearse_controller
+from gravcomp.pipeline.campaign import FAULT_NAMES, Fault, default_campaign_path, load_campaign
+from gravcomp.pipeline.feasibility import check_campaign
+from gravcomp.pipeline.reference import build_reference
 
 STEPS = 1800
 """The first 18 s of Table 2 (the crossings at 15 s)."""

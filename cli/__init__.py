@@ -105,8 +105,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     import threading
     import warnings
 
-    from pipeline.errors import GravcompError, Interrupted
-    from pipeline.files import interrupt, reset_interrupts, swapped
+    from gravcomp.pipeline.errors import GravcompError, Interrupted
+    from gravcomp.pipeline.files import interrupt, reset_interrupts, swapped
 
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -161,7 +161,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _load_campaign(path: Path | None):
-    from pipeline.campaign import default_campaign_path, load_campaign
+    from gravcomp.pipeline.campaign import default_campaign_path, load_campaign
 
     return load_campaign(path if path is not None else default_campaign_path())
 
@@ -171,7 +171,7 @@ def _check_output_dir(path: Path) -> None:
     written: its nearest existing ancestor must be a writable directory. Nothing is created."""
     import os
 
-    from pipeline.errors import InputError
+    from gravcomp.pipeline.errors import InputError
 
     ancestor = path.parent if str(path.parent) else Path(".")
     while not ancestor.exists():
@@ -185,7 +185,7 @@ def _check_output_dir(path: Path) -> None:
 def _check_outputs(outputs: list[Path], inputs: list[Path]) -> None:
     """Fail early, before any work: no output is one of the ``inputs`` or an existing file that is
     not a regular one (a device), and each output's directory can be made and written."""
-    from pipeline.files import refuse_inputs, refuse_special
+    from gravcomp.pipeline.files import refuse_inputs, refuse_special
 
     refuse_inputs(outputs, inputs)
     for path in outputs:
@@ -195,7 +195,7 @@ def _check_outputs(outputs: list[Path], inputs: list[Path]) -> None:
 
 def _output_folder(path: Path) -> None:
     """``-o`` names a folder: it must be a directory if it exists."""
-    from pipeline.errors import InputError
+    from gravcomp.pipeline.errors import InputError
 
     if path.exists() and not path.is_dir():
         raise InputError("command line", "-o", f"a directory, {path} is not one")
@@ -203,7 +203,7 @@ def _output_folder(path: Path) -> None:
 
 def _prepare_output_dir(path: Path) -> None:
     """Create the directory that will hold ``path`` (just before writing)."""
-    from pipeline.errors import InputError
+    from gravcomp.pipeline.errors import InputError
 
     _check_output_dir(path)
     try:
@@ -213,9 +213,9 @@ def _prepare_output_dir(path: Path) -> None:
 
 
 def _cmd_reference(args: argparse.Namespace) -> int:
-    from cli.progress import Progress
-    from pipeline.errors import InputError
-    from pipeline.reference import build_reference, meta_path, reference_meta, write_reference
+    from gravcomp.cli.progress import Progress
+    from gravcomp.pipeline.errors import InputError
+    from gravcomp.pipeline.reference import build_reference, meta_path, reference_meta, write_reference
 
     campaign = _load_campaign(args.campaign)
     if args.output.is_dir():
@@ -236,7 +236,7 @@ def summarise_reference(reference, path: Path) -> str:
     """One line: duration, samples, workspace of each interface [mm], peak interface speed."""
     import numpy as np
 
-    from pipeline.campaign import UNITS
+    from gravcomp.pipeline.campaign import UNITS
 
     parts = []
     for i, unit in enumerate(UNITS):
@@ -250,11 +250,11 @@ def summarise_reference(reference, path: Path) -> str:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from cli.progress import Progress
-    from pipeline.errors import InputError
-    from pipeline.feasibility import check_campaign
-    from pipeline.feasibility_report import verdict_line, write_report
-    from pipeline.reference import build_reference, load_reference
+    from gravcomp.cli.progress import Progress
+    from gravcomp.pipeline.errors import InputError
+    from gravcomp.pipeline.feasibility import check_campaign
+    from gravcomp.pipeline.feasibility_report import verdict_line, write_report
+    from gravcomp.pipeline.reference import build_reference, load_reference
 
     if args.reference is not None:
         if args.campaign_opt is None or args.campaign is not None:
@@ -274,7 +274,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
             reference = build_reference(campaign, args.retime, progress=bar)
         finally:
             bar.close()
-    from pipeline.feasibility_report import FIGURES
+    from gravcomp.pipeline.feasibility_report import FIGURES
 
     inputs = _campaign_inputs(campaign) + ([args.reference] if args.reference is not None else [])
     _output_folder(args.output)
@@ -290,8 +290,8 @@ def _cmd_check(args: argparse.Namespace) -> int:
 def _cmd_place(args: argparse.Namespace) -> int:
     import math
 
-    from cli.progress import Progress
-    from pipeline.placement import search_placement, write_placed_campaign
+    from gravcomp.cli.progress import Progress
+    from gravcomp.pipeline.placement import search_placement, write_placed_campaign
 
     campaign = _load_campaign(args.campaign)
     if args.write is not None:
@@ -322,7 +322,7 @@ def _cmd_place(args: argparse.Namespace) -> int:
 def _cmd_model(args: argparse.Namespace) -> int:
     import json
 
-    from mpc.review import design_review
+    from gravcomp.mpc.review import design_review
 
     campaign = _load_campaign(args.campaign)
     review = design_review(campaign, args.preset)
@@ -343,8 +343,8 @@ def _cmd_model(args: argparse.Namespace) -> int:
 
 def _rehearse_entries() -> tuple[str, ...]:
     """Everything ``rehearse`` writes directly in its folder."""
-    from mpc.comparison import FIGURES
-    from mpc.rehearsal import CONTROLLERS
+    from gravcomp.mpc.comparison import FIGURES
+    from gravcomp.mpc.rehearsal import CONTROLLERS
 
     return ("check", *CONTROLLERS, "comparison.json", "comparison.md", "report.html", "topview.gif", *FIGURES)
 
@@ -354,17 +354,17 @@ def _campaign_inputs(campaign) -> list[Path]:
 
 
 def _cmd_rehearse(args: argparse.Namespace) -> int:
-    from cli.progress import Progress
-    from mpc.comparison import animate, write_comparison
-    from mpc.faults import jumped_reference
-    from mpc.outputs import write_rehearsal
-    from mpc.rehearsal import CONTROLLERS, make_controller, rehearse_controller
-    from pipeline.campaign import parse_fault
-    from pipeline.errors import InputError
-    from pipeline.feasibility import check_campaign
-    from pipeline.feasibility_report import verdict_line, write_report
-    from pipeline.files import StagedFolder, refuse_inputs
-    from pipeline.reference import build_reference
+    from gravcomp.cli.progress import Progress
+    from gravcomp.mpc.comparison import animate, write_comparison
+    from gravcomp.mpc.faults import jumped_reference
+    from gravcomp.mpc.outputs import write_rehearsal
+    from gravcomp.mpc.rehearsal import CONTROLLERS, make_controller, rehearse_controller
+    from gravcomp.pipeline.campaign import parse_fault
+    from gravcomp.pipeline.errors import InputError
+    from gravcomp.pipeline.feasibility import check_campaign
+    from gravcomp.pipeline.feasibility_report import verdict_line, write_report
+    from gravcomp.pipeline.files import StagedFolder, refuse_inputs
+    from gravcomp.pipeline.reference import build_reference
 
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]
     unknown = [n for n in names if n not in CONTROLLERS]

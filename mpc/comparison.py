@@ -22,11 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from mpc.interface import XA, XB, ZA
-from mpc.rehearsal import Rehearsal
-from pipeline.campaign import UNITS
-from pipeline.collision import MARGINS
-from pipeline.files import AtomicBatch, json_text, write_outputs
+from gravcomp.mpc.interface import XA, XB, ZA
+from gravcomp.mpc.rehearsal import Rehearsal
+from gravcomp.pipeline.campaign import UNITS
+from gravcomp.pipeline.collision import MARGINS
+from gravcomp.pipeline.files import AtomicBatch, json_text, write_outputs
 
 FIGURES = ("fig15_error_x_compared.png", "fig16_error_z_compared.png", "fig19_states_7_9_compared.png",
            "fig20_states_10_11_compared.png", "inputs_compared.png")

@@ -1,6 +1,6 @@
 """The state-extended MPC: ``command = controller.step(measurement)``.
 
-Built once per campaign from the model (:mod:`mpc.model`), the reference and the rig limits;
+Built once per campaign from the model (:mod:`gravcomp.mpc.model`), the reference and the rig limits;
 each step only forms the state, the linear term ``g`` and the right-hand sides ``b``.
 
 Per step k (``λ = [x̃_k; ũ_{k−1}]``, ``D`` = the reference disturbance over the horizon):
@@ -23,7 +23,7 @@ changes within ``accel · T²`` (so the drives never saturate on a planned move)
 (``u + v v_max / a_b`` within travel, ``a_b`` 80 % of the axis's acceleration: an invariant set,
 so no axis runs into a stop it cannot brake for beyond the horizon), and the four margins of the
 predicted states ≥ ``clearance_m`` plus what a protective stop there would take from them
-(:func:`mpc.safety.braking_allowance`, so the supervisor need not stop a rig the MPC holds at
+(:func:`gravcomp.mpc.safety.braking_allowance`, so the supervisor need not stop a rig the MPC holds at
 its clearance; f from the reference), lowered to what the reference allows
 where the reference itself leaves less, and funnelled up from the measured margins where the rig
 starts below the clearance (both reported as relaxed).
@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mpc.interface import (
+from gravcomp.mpc.interface import (
     XA,
     XB,
     ZA,
@@ -55,15 +55,15 @@ from mpc.interface import (
     new_counts,
     rate_limited,
 )
-from mpc.model import C_MARGIN, NU, NX, Prediction, build_prediction, reference_disturbance
-from mpc.qp import DenseQP
-from mpc.safety import SafetyLayer, braking_allowance
-from pipeline.campaign import Campaign
-from pipeline.collision import MARGIN_OFFSET_GAIN, MARGIN_PAIR, boundaries
-from pipeline.errors import InputError
-from pipeline.feasibility import pointwise
-from pipeline.plan import BRAKE_ACCEL_SHARE
-from pipeline.reference import Reference
+from gravcomp.mpc.model import C_MARGIN, NU, NX, Prediction, build_prediction, reference_disturbance
+from gravcomp.mpc.qp import DenseQP
+from gravcomp.mpc.safety import SafetyLayer, braking_allowance
+from gravcomp.pipeline.campaign import Campaign
+from gravcomp.pipeline.collision import MARGIN_OFFSET_GAIN, MARGIN_PAIR, boundaries
+from gravcomp.pipeline.errors import InputError
+from gravcomp.pipeline.feasibility import pointwise
+from gravcomp.pipeline.plan import BRAKE_ACCEL_SHARE
+from gravcomp.pipeline.reference import Reference
 
 FAST_PATH_TOL = 1e-9
 """A constraint row counts as satisfied by the unconstrained minimiser within this [m]."""

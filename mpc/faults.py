@@ -23,10 +23,10 @@ import dataclasses
 
 import numpy as np
 
-from mpc.interface import Measurement
-from mpc.plant import Plant
-from pipeline.campaign import AXIS_NAMES, Fault
-from pipeline.reference import Reference
+from gravcomp.mpc.interface import Measurement
+from gravcomp.mpc.plant import Plant
+from gravcomp.pipeline.campaign import AXIS_NAMES, Fault
+from gravcomp.pipeline.reference import Reference
 
 CHANNEL_TEXT = {"controller": "the controller", "interlock": "the interlock",
                 "both": "the controller and the interlock"}

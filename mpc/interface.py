@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from pipeline.campaign import Rig
+from gravcomp.pipeline.campaign import Rig
 
 XA = (0, 3, 6)
 """Input indices of the beams (units 1, 3, 5)."""

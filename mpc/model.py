@@ -11,7 +11,7 @@ The delay is the first-order Padé ``d/dt p(t − τ) = (p(t) − p(t − τ)) /
     B3 = (1/τ) [[−1, 0, 0, 2, 0, 0, −1, 0, 0], [−1, 0, 0, 2, 2, 0, −1, 0, 0]]
     E = [0 (9); −(ḟ31 − ḟ53); −(ḟ31 − ḟ53)]
 
-Error model about the reference ``x_P``, ``u_P`` (:mod:`pipeline.reference`):
+Error model about the reference ``x_P``, ``u_P`` (:mod:`gravcomp.pipeline.reference`):
 ``dx̃/dt = A x̃ + B ũ + E + F`` with ``F = A x_P + B u_P − ẋ_P``. With the planned offsets ``xb`` in
 states 7–9 and their feed-forward ``ub = xb + τ ẋb`` (beams ``xc + τ ẋc − ub``), and balance
 references ``σ10, σ11`` in states 10–11, rows 1–9 of F vanish and

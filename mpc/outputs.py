@@ -10,11 +10,11 @@
   ``s10 = a1 − a2``, ``s11 = b1 − b2``;
 - ``balance_mm`` → ``s10, s11`` → ``{max, std}`` (the same as in ``states_mm``), and
   ``balance_bound_mm``: the least max(|s10|, |s11|) any schedule within the winch limits can hold
-  (:func:`pipeline.plan.balance_bound`; null without a plan);
+  (:func:`gravcomp.pipeline.plan.balance_bound`; null without a plan);
 - ``min_margin_mm`` → ``{a1, a2, b1, b2}`` along the true positions (f of the reference), braking
   included;
 - ``margin_efficiency`` → ``{min, p5, median, share_95, excluded_samples}``: per sample, the worst
-  margin over ``min(m*, plan.margin_target_m)``, m* the best achievable (:mod:`pipeline.plan`);
+  margin over ``min(m*, plan.margin_target_m)``, m* the best achievable (:mod:`gravcomp.pipeline.plan`);
 - ``negative_margin_samples``;
 - ``solver`` → ``{fast_path_share, qp_solves, failures, fallbacks, safety_corrections,
   unsafe_commands, relaxed_margin_steps}``;
@@ -24,7 +24,7 @@
   negative_margin, negative_margin_samples`` (both over the whole run) ``, worst_margin_during_mm,
   tracking_error_during_mm, tracking_error_after_mm, recovery_time_s, fallbacks, estimated,
   safety_corrections, unsafe}``;
-- ``supervisor`` → ``{floor_mm, delay_max_s, lag_learnt_s, lag_used_max_s}`` (:mod:`mpc.supervisor`);
+- ``supervisor`` → ``{floor_mm, delay_max_s, lag_learnt_s, lag_used_max_s}`` (:mod:`gravcomp.mpc.supervisor`);
 - ``protective_stop``: null, or, when the supervisor stopped the rig, ``{t_s, reason, margin,
   predicted_margin_mm, lag_s, min_margin_through_braking_mm, at_rest_t_s, rest_state_m,
   last_safe_t_s, last_safe_margins_mm, last_safe_state_m}`` (the last state whose true margins
@@ -43,11 +43,11 @@ from pathlib import Path
 
 import numpy as np
 
-from mpc.interface import XA, XB, ZA
-from mpc.rehearsal import Rehearsal
-from pipeline.campaign import UNITS
-from pipeline.collision import MARGINS
-from pipeline.files import finite_or_raise, json_text, write_outputs
+from gravcomp.mpc.interface import XA, XB, ZA
+from gravcomp.mpc.rehearsal import Rehearsal
+from gravcomp.pipeline.campaign import UNITS
+from gravcomp.pipeline.collision import MARGINS
+from gravcomp.pipeline.files import finite_or_raise, json_text, write_outputs
 
 TRACKING_TRADE_MM = 1.0
 """A max tracking error above this means tracking was traded for something else [mm]."""

@@ -10,7 +10,7 @@ reference's ``u_P``), derivative on the measurement (no kick on reference steps)
 back-calculation (where the command sent differs from the PID's — clipped by the axis's speed or
 acceleration, or moved by the safety layer — the integral takes up the difference instead of
 integrating further). The
-paper's safety layer stays active, with its look-ahead (:mod:`mpc.safety`), so the PID run
+paper's safety layer stays active, with its look-ahead (:mod:`gravcomp.mpc.safety`), so the PID run
 cannot collide; its corrections are counted.
 
 Tuning (:func:`tune`) is the SIMC rule (Skogestad 2003) for a first-order-plus-dead-time axis
@@ -27,11 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mpc.interface import XA, XB, ZA, AxisArrays, CommandHistory, Measurement, StepRecord, new_counts, rate_limited
-from mpc.safety import SafetyLayer
-from pipeline.campaign import Campaign
-from pipeline.collision import boundaries
-from pipeline.reference import Reference
+from gravcomp.mpc.interface import XA, XB, ZA, AxisArrays, CommandHistory, Measurement, StepRecord, new_counts, rate_limited
+from gravcomp.mpc.safety import SafetyLayer
+from gravcomp.pipeline.campaign import Campaign
+from gravcomp.pipeline.collision import boundaries
+from gravcomp.pipeline.reference import Reference
 
 WINDUP_TOL_M = 1e-9
 """A sent command further than this from the PID's own stops the integral from winding up [m]."""

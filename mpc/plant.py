@@ -36,8 +36,8 @@ import math
 
 import numpy as np
 
-from mpc.interface import AxisArrays, Measurement
-from pipeline.campaign import WHOLE_PERIODS_TOL, Campaign, PlantSettings, Rig
+from gravcomp.mpc.interface import AxisArrays, Measurement
+from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL, Campaign, PlantSettings, Rig
 
 
 class Plant:

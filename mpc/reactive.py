@@ -1,6 +1,6 @@
 """The paper's comparative avoidance strategy (§4.3.3): act only when a collision is imminent.
 
-The units track the reference as the PID does (:mod:`mpc.pid`); the winch offsets stay at zero
+The units track the reference as the PID does (:mod:`gravcomp.mpc.pid`); the winch offsets stay at zero
 until a margin of a pair (at the time the command takes effect) falls below the threshold
 ``controller.reactive_threshold_m``; then the outer unit of that pair (winch 1 for a1/b1, winch 5
 for a2/b2) moves out, as fast as the winch can, to restore the threshold; once the pair's margin
@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from mpc.interface import XB
-from mpc.pid import BACK_OFF_SPEED_SHARE, PIDController, PIDGains
-from pipeline.campaign import Campaign
-from pipeline.reference import Reference
+from gravcomp.mpc.interface import XB
+from gravcomp.mpc.pid import BACK_OFF_SPEED_SHARE, PIDController, PIDGains
+from gravcomp.pipeline.campaign import Campaign
+from gravcomp.pipeline.reference import Reference
 
 
 class ReactiveController(PIDController):

@@ -12,14 +12,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mpc.interface import XA, XB, ZA, Controller
-from mpc.plant import Plant
-from mpc.supervisor import StopDecision, Supervisor
-from pipeline.campaign import AXIS_NAMES, UNITS, Campaign, Fault
-from pipeline.collision import MARGINS, gaps, margins
-from pipeline.feasibility import Feasibility
-from pipeline.plan import margin_efficiency
-from pipeline.reference import Reference
+from gravcomp.mpc.interface import XA, XB, ZA, Controller
+from gravcomp.mpc.plant import Plant
+from gravcomp.mpc.supervisor import StopDecision, Supervisor
+from gravcomp.pipeline.campaign import AXIS_NAMES, UNITS, Campaign, Fault
+from gravcomp.pipeline.collision import MARGINS, gaps, margins
+from gravcomp.pipeline.feasibility import Feasibility
+from gravcomp.pipeline.plan import margin_efficiency
+from gravcomp.pipeline.reference import Reference
 
 
 @dataclass(frozen=True)
@@ -116,18 +116,18 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
         progress: Callable[[int, int], None] | None = None, steps: int | None = None,
         faults: tuple[Fault, ...] = (), balance_bound_m: float | None = None) -> Rehearsal:
     """Run the closed loop over the reference (or its first ``steps`` samples); any controller
-    with ``step(measurement) -> command`` (:class:`mpc.interface.Controller`), under the
-    supervisor (:mod:`mpc.supervisor`).
+    with ``step(measurement) -> command`` (:class:`gravcomp.mpc.interface.Controller`), under the
+    supervisor (:mod:`gravcomp.mpc.supervisor`).
 
-    ``faults`` are injected (:mod:`mpc.faults`). ``balance_bound_m``: the plan's balance bound
-    (:func:`pipeline.plan.balance_bound`), reported beside the run's balance. When the supervisor
+    ``faults`` are injected (:mod:`gravcomp.mpc.faults`). ``balance_bound_m``: the plan's balance bound
+    (:func:`gravcomp.pipeline.plan.balance_bound`), reported beside the run's balance. When the supervisor
     stops the rig (a margin could fall below its floor within the braking distance, or the
     controller has no safe command), the arm is halted (the reference freezes), every axis brakes
     at its limit and the log goes on until the rig is at rest: the margins through the braking are
     the plant's true ones. The protective stop is recorded (time, reason, the last state whose
     margins were ≥ the floor, the rest state).
     """
-    from mpc.faults import FaultInjector, fault_figures
+    from gravcomp.mpc.faults import FaultInjector, fault_figures
 
     K = reference.samples if steps is None else min(steps, reference.samples)
     T = campaign.rig.period_s
@@ -231,7 +231,7 @@ def _max_std(values: np.ndarray) -> dict[str, float]:
 
 
 def metrics(log: RehearsalLog, wall_time_s: float, preset: str, counts: dict, solver: str) -> dict:
-    """The ``metrics.json`` content (schema in :mod:`mpc.outputs`)."""
+    """The ``metrics.json`` content (schema in :mod:`gravcomp.mpc.outputs`)."""
     K = log.controlled
     err = {}
     for i, u in enumerate(UNITS):
@@ -274,10 +274,10 @@ def make_controller(name: str, campaign: Campaign, reference: Reference, feasibi
                     preset: str | None = None) -> Controller:
     """One of :data:`CONTROLLERS` for the campaign: the MPC tracks the check's plan (its offsets
     and balance, :func:`planned_reference`); the baselines keep their own offsets."""
-    from mpc.controller import MPCController
-    from mpc.pid import PIDController
-    from mpc.reactive import ReactiveController
-    from mpc.spread import SpreadController
+    from gravcomp.mpc.controller import MPCController
+    from gravcomp.mpc.pid import PIDController
+    from gravcomp.mpc.reactive import ReactiveController
+    from gravcomp.mpc.spread import SpreadController
 
     if name == "mpc":
         return MPCController(campaign, planned_reference(reference, feasibility), preset=preset)
@@ -295,7 +295,7 @@ def rehearse_controller(name: str, controller: Controller, campaign: Campaign, r
                         progress: Callable[[int, int], None] | None = None) -> Rehearsal:
     """The closed loop of one controller (from :func:`make_controller`) on a fresh plant, started
     at rest on the first sample where the controller wants it, under the supervisor."""
-    from mpc.spread import SpreadController
+    from gravcomp.mpc.spread import SpreadController
 
     layout = controller.layout() if isinstance(controller, SpreadController) else None
     tracked = planned_reference(reference, feasibility) if name == "mpc" else reference

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from mpc.controller import NU, MPCController
-from mpc.model import NX, controllability_ranks
-from pipeline.campaign import Campaign
-from pipeline.reference import build_reference
+from gravcomp.mpc.controller import NU, MPCController
+from gravcomp.mpc.model import NX, controllability_ranks
+from gravcomp.pipeline.campaign import Campaign
+from gravcomp.pipeline.reference import build_reference
 
 
 def _m(a: np.ndarray) -> list:

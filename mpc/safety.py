@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mpc.interface import XA, XB, StepRecord, rate_limited
-from pipeline.campaign import Rig
+from gravcomp.mpc.interface import XA, XB, StepRecord, rate_limited
+from gravcomp.pipeline.campaign import Rig
 
 
 def safety_margins(xa: np.ndarray, xb: np.ndarray, f31: float, f53: float) -> np.ndarray:
@@ -37,7 +37,7 @@ REACH_ACCEL_SHARE = 0.8
 def braking_allowance(xc: np.ndarray, rig: Rig, lag_s: float) -> tuple[np.ndarray, np.ndarray]:
     """(K,), (K,) about how much a protective stop at each sample closes the gaps of the pairs 31
     and 53 [m], so that a controller holding its clearance plus this is not stopped
-    (:mod:`mpc.supervisor`, whose bound is the guarantee; this is an estimate of it): each unit's
+    (:mod:`gravcomp.mpc.supervisor`, whose bound is the guarantee; this is an estimate of it): each unit's
     beam brakes at its limit from the reference's speed ``v``, travelling ``v |v| / (2 a)``; the
     pair closes by the left unit's travel less the right one's, and, per beam, by what the
     supervisor's bound adds for the lag ``lag_s`` [s] (``2 |v| L + a L²``) and the sampled plant

@@ -1,7 +1,7 @@
 """The ``spread`` baseline: the best worst margin, and what balance costs, in one row.
 
-The units track the reference as the PID does (:mod:`mpc.pid`); the winch offsets hold the layout
-that maximises the worst margin for three units (:mod:`pipeline.plan`): the outer winches at their
+The units track the reference as the PID does (:mod:`gravcomp.mpc.pid`); the winch offsets hold the layout
+that maximises the worst margin for three units (:mod:`gravcomp.pipeline.plan`): the outer winches at their
 outward travel limits, the inner one centred, ``xb = (+B, 0, −B)``. It is a constant, so it costs no
 QP and no speed, and gives ``m* = B + min(d31, d53)`` at every sample; its balance states are
 whatever that layout leaves. The safety layer stays active.
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mpc.pid import PIDController
+from gravcomp.mpc.pid import PIDController
 
 
 class SpreadController(PIDController):

@@ -2,7 +2,7 @@
 
 Every period it reads the interlock's own measurement of the nine axes (positions ``y_k``, velocities
 ``v_k = (y_k − y_{k−1}) / T``) and decides whether the rig must stop now. A stop (the plant's
-:meth:`~mpc.plant.Plant.brake`) reaches the drives after the rig's lag; until then an axis may
+:meth:`~gravcomp.mpc.plant.Plant.brake`) reaches the drives after the rig's lag; until then an axis may
 still accelerate at its limit ``a`` either way (the commands in flight), then it brakes at ``a`` to
 rest. The lag ``L`` is counted from a command to the position it makes (one period at
 least: the command sent at k is the position at k + 1 at the earliest), so a stop issued at k + 1,
@@ -21,14 +21,14 @@ continuous path), ``lo`` the mirror image, both clipped to the axis's travel. An
 reach a hard stop while still free can come back from it at rest: from the earliest time ``t_h``
 its ``hi`` reaches the upper stop, ``lo`` is also kept below ``upper − ½ a (t − t_h)²`` (until the
 lag ends; ``upper − a (L − t_h)²`` after it), and the mirror image at the lower stop. Every margin is
-linear in the axis positions with coefficients ±1 (:func:`pipeline.collision.margins`), so its
+linear in the axis positions with coefficients ±1 (:func:`gravcomp.pipeline.collision.margins`), so its
 worst value at t is the sum of each axis's worst side at t, less the largest f over the next sample
 (the arm is halted with the rig); the supervisor takes the least over t, sampled every period
 until every axis is at rest. The
 supervisor stops now when a margin's worst value for a stop issued *one period later* is below
 ``floor_m``: the check of the period before guaranteed the stop issued now, so the margins stay ≥
 ``floor_m`` ≥ 0 through the braking whenever the lag and the limits hold. The plant's stop acts in
-the drives after the transport delay (:meth:`mpc.plant.Plant.brake`); the servo lag the learnt
+the drives after the transport delay (:meth:`gravcomp.mpc.plant.Plant.brake`); the servo lag the learnt
 ``L`` also holds makes it conservative.
 
 The lag: ``[supervisor] delay_max_s`` (the prior), or the worst lag the rig has shown when that is
@@ -57,9 +57,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mpc.interface import AxisArrays, Measurement
-from pipeline.campaign import WHOLE_PERIODS_TOL, Rig, SupervisorSettings
-from pipeline.collision import MARGINS, margins
+from gravcomp.mpc.interface import AxisArrays, Measurement
+from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL, Rig, SupervisorSettings
+from gravcomp.pipeline.collision import MARGINS, margins
 
 LAG_WINDOW_S = 0.2
 """Time constant of the residual and speed sums the lag is learnt from [s]."""
@@ -80,7 +80,7 @@ in position and in speed [-]."""
 
 def margin_matrix() -> np.ndarray:
     """(4, 9) the margins ``[a1, a2, b1, b2]`` as a linear map of the axis positions (input order)
-    plus ``−f``: read off :func:`pipeline.collision.margins` on unit vectors."""
+    plus ``−f``: read off :func:`gravcomp.pipeline.collision.margins` on unit vectors."""
     M = np.zeros((4, 9))
     zero = margins(np.zeros(3), np.zeros(3), 0.0, 0.0)[0]
     for i in range(9):

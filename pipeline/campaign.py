@@ -2,7 +2,7 @@
 
 A campaign is a TOML file whose keys carry their units (``_m``, ``_s``, ``_rad``, ``_m_s``,
 ``_m_s2``); paths are relative to the file. :func:`load_campaign` validates every key and returns a
-frozen :class:`Campaign`; any problem is an :class:`~pipeline.errors.InputError` naming the file, the
+frozen :class:`Campaign`; any problem is an :class:`~gravcomp.pipeline.errors.InputError` naming the file, the
 key and what was expected. The embedded default campaign (Table 2 of the seed paper on the default
 7-DOF arm) is found by :func:`default_campaign_path`.
 """
@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pipeline.errors import InputError
-from pipeline.files import check_file, sha256_file
+from gravcomp.pipeline.errors import InputError
+from gravcomp.pipeline.files import check_file, sha256_file
 
 UNITS: tuple[int, ...] = (1, 3, 5)
 """The suspension units, left to right in x: unit 1 on the left beam, 3 in the middle, 5 right."""
@@ -35,18 +35,13 @@ WHOLE_PERIODS_TOL = 1e-9
 def default_campaign_path() -> Path:
     """Path of the embedded default campaign (``examples/table2/campaign.toml``).
 
-    Looks inside the installed package first (the wheel carries it under ``pipeline/_data``),
-    then in the source tree of an editable install.
+    The same relative path from this module in the wheel (``gravcomp/examples``, package data)
+    and in the source tree of an editable install (``examples/`` beside ``pipeline/``).
     """
-    here = Path(__file__).resolve().parent
-    candidates = (
-        here / "_data" / "examples" / "table2" / "campaign.toml",
-        here.parent / "examples" / "table2" / "campaign.toml",
-    )
-    for candidate in candidates:
-        if candidate.is_file():
-            return candidate
-    raise InputError(candidates[-1], "", "the embedded default campaign is missing from this install")
+    candidate = Path(__file__).resolve().parent.parent / "examples" / "table2" / "campaign.toml"
+    if candidate.is_file():
+        return candidate
+    raise InputError(candidate, "", "the embedded default campaign is missing from this install")
 
 
 # --------------------------------------------------------------------------- parameter types
@@ -255,7 +250,7 @@ class ControllerSettings:
 
 @dataclass(frozen=True)
 class PlanSettings:
-    """The optimal-avoidance plan (``[plan]``, :mod:`pipeline.plan`).
+    """The optimal-avoidance plan (``[plan]``, :mod:`gravcomp.pipeline.plan`).
 
     Attributes:
         margin_target_m: every margin is planned ≥ ``min(m*(t) − backoff_m, margin_target_m)`` where
@@ -293,7 +288,7 @@ class PlantSettings:
 
     Attributes:
         delay_s: transport delay of every axis [s], any value in [0, :data:`DELAY_MAX_S`]
-            (default τ; below one period it acts as one period, :mod:`mpc.plant`).
+            (default τ; below one period it acts as one period, :mod:`gravcomp.mpc.plant`).
         servo_lag_s: first-order servo time constant [s]; 0 = none.
         gain: (9,) per-axis gain on commanded increments [-] (a number: every axis), in input order
             ``xa1, xb1, za1, xa3, …``; 1 = none.
@@ -342,7 +337,7 @@ NOISE_MAX_M = 0.01
 
 @dataclass(frozen=True)
 class SupervisorSettings:
-    """The interlock that stops the rig (``[supervisor]``, :mod:`mpc.supervisor`).
+    """The interlock that stops the rig (``[supervisor]``, :mod:`gravcomp.mpc.supervisor`).
 
     Attributes:
         delay_max_s: the prior on the rig's worst lag (transport delay plus servo lag) [s], used

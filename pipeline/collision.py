@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.campaign import Rig
+from gravcomp.pipeline.campaign import Rig
 
 MARGINS: tuple[str, ...] = ("a1", "a2", "b1", "b2")
 

@@ -3,7 +3,7 @@
 Given a reference (each unit's global x ``xc_i`` and the sliders' z ``zc_i``, which the rig must
 follow exactly), the free quantities are the winch offsets ``xb_i``; beam i sits at
 ``xa_i = xc_i − xb_i``. With ``d31 = xc3 − xc1 − f31`` and ``d53 = xc5 − xc3 − f53`` the margins of
-:mod:`pipeline.collision` become
+:mod:`gravcomp.pipeline.collision` become
 
     a1 = d31 + xb1 − xb3     a2 = d53 + xb3 − xb5     b1 = d31 + xb1     b2 = d53 − xb5
 
@@ -19,7 +19,7 @@ other. A sample is avoidable iff ``m* ≥ 0``, i.e. ``xc3 − xc1 ≥ f31 − B`
 ``xb1 + xb5 = d53 − d31``, reachable iff ``|d53 − d31| ≤ 2B``; the deficit is
 ``max(0, |d53 − d31| − 2B)``. Where it is positive the paper's weights trade tracking for balance.
 
-**Plan.** The offsets the rig follows come from :mod:`pipeline.plan`: margins as large as the rig
+**Plan.** The offsets the rig follows come from :mod:`gravcomp.pipeline.plan`: margins as large as the rig
 allows first, then balance, within every limit less a reserve. A campaign is FEASIBLE when that plan
 exists with every margin ≥ the controller's clearance; where the best achievable margin is below the
 clearance, or the limits admit no plan, it is NOT FEASIBLE, and the minimum-offset schedule below
@@ -44,14 +44,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.sparse as sp
 
-from pipeline.campaign import UNITS, AxisLimits, Campaign, PlanSettings, Rig
-from pipeline.collision import Boundaries, boundaries, gaps, margins
-from pipeline.errors import InputError, SolverError
-from pipeline.plan import Plan, plan_offsets
-from pipeline.qp import QPSolution, solve_qp
+from gravcomp.pipeline.campaign import UNITS, AxisLimits, Campaign, PlanSettings, Rig
+from gravcomp.pipeline.collision import Boundaries, boundaries, gaps, margins
+from gravcomp.pipeline.errors import InputError, SolverError
+from gravcomp.pipeline.plan import Plan, plan_offsets
+from gravcomp.pipeline.qp import QPSolution, solve_qp
 
 if TYPE_CHECKING:
-    from pipeline.reference import Reference
+    from gravcomp.pipeline.reference import Reference
 
 SCHEDULE_CLEARANCE_M = 1e-6
 """The schedule keeps each margin at least this far above zero, so that the solver's tolerance

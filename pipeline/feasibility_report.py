@@ -22,7 +22,7 @@
 - ``clearance_m``: the margin FEASIBLE asks of every sample (the controller's clearance);
 - ``plan``: null when the limits admit no plan, else ``{min_margin_m, margin_share_95,
   balance_max_m, balance_std_m, travel_used_m (per winch), wall_time_s, knot_step_s,
-  shortfall_windows: [{start_s, end_s, shortfall_m}]}`` (:mod:`pipeline.plan`);
+  shortfall_windows: [{start_s, end_s, shortfall_m}]}`` (:mod:`gravcomp.pipeline.plan`);
 - ``balance_bound_m``: the least max(|s10|, |s11|) any schedule can hold within the winch limits
   (null without a plan);
 - ``samples``, ``duration_s``, ``period_s``; ``campaign``, ``campaign_sha256``, ``urdf``,
@@ -36,10 +36,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.campaign import UNITS, Campaign
-from pipeline.collision import MARGINS
-from pipeline.feasibility import AXIS_NAMES, Feasibility, Window
-from pipeline.files import json_text, sha256_file, write_outputs
+from gravcomp.pipeline.campaign import UNITS, Campaign
+from gravcomp.pipeline.collision import MARGINS
+from gravcomp.pipeline.feasibility import AXIS_NAMES, Feasibility, Window
+from gravcomp.pipeline.files import json_text, sha256_file, write_outputs
 
 SCHEMA = "gravcomp.feasibility/1"
 FIGURES = ("margins.png", "topview.png", "boundaries.png", "schedule.png")

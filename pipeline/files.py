@@ -27,7 +27,7 @@ from typing import IO
 
 import numpy as np
 
-from pipeline.errors import InputError, Interrupted, OutputError
+from gravcomp.pipeline.errors import InputError, Interrupted, OutputError
 
 _received: list[int] = []
 """The signals received since :func:`reset_interrupts` (an interrupt raised inside a finaliser or a

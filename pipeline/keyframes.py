@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import InputError
-from pipeline.files import check_file
+from gravcomp.pipeline.errors import InputError
+from gravcomp.pipeline.files import check_file
 
 LENGTH_UNITS: dict[str, float] = {"m": 1.0, "mm": 1e-3}
 ANGLE_UNITS: dict[str, float] = {"rad": 1.0, "deg": math.pi / 180.0}

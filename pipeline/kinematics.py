@@ -27,10 +27,10 @@ from xml.etree import ElementTree
 import numpy as np
 import pinocchio as pin
 
-from pipeline.campaign import Interface, Mount
-from pipeline.errors import InputError
-from pipeline.files import check_file
-from pipeline.keyframes import excerpt
+from gravcomp.pipeline.campaign import Interface, Mount
+from gravcomp.pipeline.errors import InputError
+from gravcomp.pipeline.files import check_file
+from gravcomp.pipeline.keyframes import excerpt
 
 BASE_DOF = 3
 """Generalized coordinates of the base in frame A: x [m], z [m], yaw about +y [rad]."""

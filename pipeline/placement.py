@@ -23,13 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.campaign import Campaign, Mount
-from pipeline.collision import boundaries
-from pipeline.errors import InputError
-from pipeline.feasibility import pointwise
-from pipeline.files import atomic_write_text
-from pipeline.reference import campaign_keyframes, campaign_model, compute_reference
-from pipeline.timing import quintic_motion, toppra_motion
+from gravcomp.pipeline.campaign import Campaign, Mount
+from gravcomp.pipeline.collision import boundaries
+from gravcomp.pipeline.errors import InputError
+from gravcomp.pipeline.feasibility import pointwise
+from gravcomp.pipeline.files import atomic_write_text
+from gravcomp.pipeline.reference import campaign_keyframes, campaign_model, compute_reference
+from gravcomp.pipeline.timing import quintic_motion, toppra_motion
 
 MARGIN_RESOLUTION_M = 1e-3
 """Margins closer than this rank as equal, so the next criterion decides [m]."""

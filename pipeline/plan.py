@@ -2,7 +2,7 @@
 
 The units' global x ``xc_i`` and the sliders' z follow the reference; the winch offsets ``xb_i``
 are free, and beam i sits at ``xa_i = xc_i − xb_i``. With ``d31 = xc3 − xc1 − f31`` and
-``d53 = xc5 − xc3 − f53`` (:mod:`pipeline.feasibility`) the margins are
+``d53 = xc5 − xc3 − f53`` (:mod:`gravcomp.pipeline.feasibility`) the margins are
 
     a1 = d31 + xb1 − xb3     a2 = d53 + xb3 − xb5     b1 = d31 + xb1     b2 = d53 − xb5
 
@@ -57,10 +57,10 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from pipeline.campaign import AxisLimits, PlanSettings, Rig
-from pipeline.collision import MARGIN_OFFSET_GAIN, MARGIN_PAIR, gaps, margins
-from pipeline.errors import SolverError
-from pipeline.qp import QPSolution, solve_qp
+from gravcomp.pipeline.campaign import AxisLimits, PlanSettings, Rig
+from gravcomp.pipeline.collision import MARGIN_OFFSET_GAIN, MARGIN_PAIR, gaps, margins
+from gravcomp.pipeline.errors import SolverError
+from gravcomp.pipeline.qp import QPSolution, solve_qp
 
 INFEASIBLE = ("PrimalInfeasible", "AlmostPrimalInfeasible")
 """Clarabel's statuses for a QP whose rows admit no solution."""
@@ -86,7 +86,7 @@ FAST_ROW_M = 1e-3
 constraint generation at every sample, not only at the knots [m]."""
 
 BRAKE_ACCEL_SHARE = 0.95
-"""Share of an axis's acceleration limit the MPC's braking rows count on (:mod:`mpc.controller`:
+"""Share of an axis's acceleration limit the MPC's braking rows count on (:mod:`gravcomp.mpc.controller`:
 ``u + (v_max / a_b) · Δu/T`` within travel, ``a_b`` this share of the limit) [-]: the share the
 plan's default ``limit_reserve`` leaves. The plan keeps its winches inside the same envelope, so
 that the MPC can follow it up to the travel limits (with 0.8 the MPC could not follow the plan in
@@ -177,7 +177,7 @@ class Plan:
 
     @property
     def travel_used_m(self) -> dict[str, float]:
-        from pipeline.campaign import UNITS
+        from gravcomp.pipeline.campaign import UNITS
 
         return {f"xb{u}": float(np.abs(self.xb[:, i]).max()) for i, u in enumerate(UNITS)}
 
@@ -390,7 +390,7 @@ def _limit_rows(lay: _Layout, grid: _Grid, xc: np.ndarray, rig: Rig) -> list[_Ro
 def _margin_rows(lay: _Layout, grid: _Grid, d: tuple[np.ndarray, np.ndarray], bound: np.ndarray, B: float,
                  first: np.ndarray, slack: tuple[sp.spmatrix, sp.spmatrix] | None = None) -> list[_Rows]:
     """``margin ≥ bound`` at every sample, as ``−Σ_u G_mu J xb_u (− J e_pair) ≤ d_pair − bound`` with
-    ``G = MARGIN_OFFSET_GAIN`` (:mod:`pipeline.collision`).
+    ``G = MARGIN_OFFSET_GAIN`` (:mod:`gravcomp.pipeline.collision`).
 
     Rows that hold whatever the offsets within ±B are left out; the first round of constraint
     generation takes the rows at the knots and where ``first`` (N,) is set."""

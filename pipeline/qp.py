@@ -1,7 +1,7 @@
 """Sparse quadratic programs solved with Clarabel.
 
 ``minimize ½ xᵀ P x + qᵀ x  subject to  A x ≤ b`` (and optional equalities), with scipy sparse
-matrices. A status other than Solved becomes a :class:`~pipeline.errors.SolverError` that carries
+matrices. A status other than Solved becomes a :class:`~gravcomp.pipeline.errors.SolverError` that carries
 it; the caller decides what a failure means.
 """
 
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from pipeline.errors import SolverError
+from gravcomp.pipeline.errors import SolverError
 
 SOLVED = ("Solved",)
 

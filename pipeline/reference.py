@@ -6,7 +6,7 @@ For units i ∈ (1, 3, 5) with interface position ``(xc_i, zc_i)`` in frame A (m
     x_P = [xc1, zc1, xc3, zc3, xc5, zc5, xb1, xb3, xb5, ·, ·]                (11,)
     u_P = [xc1 + τ ẋc1 − ub1, ub1, zc1 + τ żc1, …],   ub_i = xb_i + τ ẋb_i    (9,)
 
-with ``xb`` the planned winch offsets (:mod:`pipeline.plan`, zero until a plan is attached by
+with ``xb`` the planned winch offsets (:mod:`gravcomp.pipeline.plan`, zero until a plan is attached by
 :meth:`Reference.with_offsets`): each unit's global x, each slider and each winch is commanded
 ahead by the delay τ (velocity feed-forward), and the beam takes the difference. States 10–11 of
 ``x_P`` depend on the collision boundaries, which the controller knows; here they are 0.
@@ -26,12 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.campaign import UNITS, Campaign
-from pipeline.errors import InputError
-from pipeline.files import AtomicBatch, check_file, finite_or_raise, json_text, sha256_file
-from pipeline.keyframes import Keyframes, excerpt, load_keyframes
-from pipeline.kinematics import ArmModel
-from pipeline.timing import SAMPLES_MAX, Motion, quintic_motion, toppra_motion
+from gravcomp.pipeline.campaign import UNITS, Campaign
+from gravcomp.pipeline.errors import InputError
+from gravcomp.pipeline.files import AtomicBatch, check_file, finite_or_raise, json_text, sha256_file
+from gravcomp.pipeline.keyframes import Keyframes, excerpt, load_keyframes
+from gravcomp.pipeline.kinematics import ArmModel
+from gravcomp.pipeline.timing import SAMPLES_MAX, Motion, quintic_motion, toppra_motion
 
 UNIFORM_STEP_TOL_S = 1e-7
 """Largest deviation of a reference CSV's time step from its period [s]."""

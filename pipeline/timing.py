@@ -26,10 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.campaign import Rig, Timing
-from pipeline.errors import InputError, RetimingError
-from pipeline.keyframes import Keyframes
-from pipeline.kinematics import BASE_DOF, ArmModel
+from gravcomp.pipeline.campaign import Rig, Timing
+from gravcomp.pipeline.errors import InputError, RetimingError
+from gravcomp.pipeline.keyframes import Keyframes
+from gravcomp.pipeline.kinematics import BASE_DOF, ArmModel
 
 SAMPLE_TIME_TOL_S = 1e-9
 """A campaign duration within this of a whole number of periods counts as one [s]."""

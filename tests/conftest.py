@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.campaign import Campaign, default_campaign_path, load_campaign
-from pipeline.kinematics import ArmModel
-from pipeline.reference import Reference, build_reference, campaign_model
+from gravcomp.pipeline.campaign import Campaign, default_campaign_path, load_campaign
+from gravcomp.pipeline.kinematics import ArmModel
+from gravcomp.pipeline.reference import Reference, build_reference, campaign_model
 
 REPO = Path(__file__).resolve().parents[1]
 

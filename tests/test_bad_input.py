@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from cli import main
+from gravcomp.cli import main
 from tests.conftest import replace_in
 
 COMMANDS = {
@@ -175,7 +175,7 @@ def test_bad_reference_csv(case: str, tmp_path: Path, capsys) -> None:
     lines = ref.read_text().splitlines()[:200]
     ref.write_text("\n".join(edit(lines)) + "\n")
     out = tmp_path / "check"
-    from pipeline.campaign import default_campaign_path
+    from gravcomp.pipeline.campaign import default_campaign_path
 
     capsys.readouterr()
     code = main(["check", "--reference", str(ref), "--campaign", str(default_campaign_path()), "-o", str(out)])

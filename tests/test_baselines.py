@@ -12,17 +12,17 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mpc.comparison import FIGURES, animate, comparison_dict, write_comparison
-from mpc.controller import MPCController
-from mpc.interface import XB
-from mpc.outputs import write_rehearsal
-from mpc.pid import PIDController, PIDGains, tune
-from mpc.plant import Plant
-from mpc.reactive import ReactiveController
-from mpc.rehearsal import initial_positions, run
-from pipeline.campaign import PlantSettings
-from pipeline.feasibility import check_feasibility
-from pipeline.reference import Reference
+from gravcomp.mpc.comparison import FIGURES, animate, comparison_dict, write_comparison
+from gravcomp.mpc.controller import MPCController
+from gravcomp.mpc.interface import XB
+from gravcomp.mpc.outputs import write_rehearsal
+from gravcomp.mpc.pid import PIDController, PIDGains, tune
+from gravcomp.mpc.plant import Plant
+from gravcomp.mpc.reactive import ReactiveController
+from gravcomp.mpc.rehearsal import initial_positions, run
+from gravcomp.pipeline.campaign import PlantSettings
+from gravcomp.pipeline.feasibility import check_feasibility
+from gravcomp.pipeline.reference import Reference
 from tests.test_feasibility import synthetic
 
 PERFECT = PlantSettings(servo_lag_s=0.0, saturate=False, encoder_resolution_m=0.0, noise_std_m=0.0)

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from cli import main
-from mpc.outputs import FIGURES, log_columns
+from gravcomp.cli import main
+from gravcomp.mpc.outputs import FIGURES, log_columns
 
 
 def test_model_json_is_a_design_review(capsys) -> None:

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cli import main
-from pipeline.reference import load_reference
+from gravcomp.cli import main
+from gravcomp.pipeline.reference import load_reference
 from tests.conftest import panda_urdf, replace_in
 
 
@@ -206,7 +206,7 @@ def test_bad_command_line(capsys) -> None:
 
 
 def test_debug_shows_the_traceback(tmp_path: Path) -> None:
-    from pipeline.errors import InputError
+    from gravcomp.pipeline.errors import InputError
 
     with pytest.raises(InputError):
         main(["--debug", "reference", str(tmp_path / "nope.toml")])

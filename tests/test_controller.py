@@ -8,16 +8,16 @@ import dataclasses
 import numpy as np
 import pytest
 
-from mpc.controller import MPCController, tracking_gain_is_stable
-from mpc.interface import XA, XB, ZA, Measurement, StepRecord
-from mpc.plant import Plant
-from mpc.qp import CLARABEL_TOL, DenseQP
-from mpc.rehearsal import initial_positions, planned_reference, run
-from mpc.safety import safety_margins
-from pipeline.campaign import PlantSettings
-from pipeline.collision import MARGINS, boundaries
-from pipeline.feasibility import check_feasibility
-from pipeline.reference import Reference
+from gravcomp.mpc.controller import MPCController, tracking_gain_is_stable
+from gravcomp.mpc.interface import XA, XB, ZA, Measurement, StepRecord
+from gravcomp.mpc.plant import Plant
+from gravcomp.mpc.qp import CLARABEL_TOL, DenseQP
+from gravcomp.mpc.rehearsal import initial_positions, planned_reference, run
+from gravcomp.mpc.safety import safety_margins
+from gravcomp.pipeline.campaign import PlantSettings
+from gravcomp.pipeline.collision import MARGINS, boundaries
+from gravcomp.pipeline.feasibility import check_feasibility
+from gravcomp.pipeline.reference import Reference
 from tests.test_feasibility import _crossing, synthetic
 
 PERFECT = PlantSettings(servo_lag_s=0.0, saturate=False, encoder_resolution_m=0.0, noise_std_m=0.0)
@@ -161,7 +161,7 @@ def test_default_plant_meets_the_tracking_target(campaign, reference, check) -> 
 
 
 def test_paper_preset_trades_tracking_and_says_so(campaign, reference, check) -> None:
-    from mpc.outputs import report_markdown, traded
+    from gravcomp.mpc.outputs import report_markdown, traded
 
     _, res = loop(campaign, reference, check, steps=12000, preset="paper")
     assert traded(res.metrics)  # x errors of tens of mm where balance pulls

@@ -6,12 +6,12 @@ import math
 
 import pytest
 
-from cli import main
-from mpc.faults import jumped_reference
-from mpc.rehearsal import make_controller, rehearse_controller
-from pipeline.campaign import FAULT_NAMES, parse_fault
-from pipeline.errors import InputError
-from pipeline.feasibility import check_campaign
+from gravcomp.cli import main
+from gravcomp.mpc.faults import jumped_reference
+from gravcomp.mpc.rehearsal import make_controller, rehearse_controller
+from gravcomp.pipeline.campaign import FAULT_NAMES, parse_fault
+from gravcomp.pipeline.errors import InputError
+from gravcomp.pipeline.feasibility import check_campaign
 
 STEPS = 3500
 """The short campaign: the first 35 s of Table 2."""
@@ -83,7 +83,7 @@ def test_rehearse_with_a_fault_from_the_command_line(tmp_path, capsys) -> None:
 def test_faults_in_the_campaign_file(campaign_copy, tmp_path, capsys) -> None:
     with open(campaign_copy, "a") as fh:
         fh.write('\n[[faults]]\nname = "noise-burst"\nstart_s = 5.0\nend_s = 6.0\nfactor = 10.0\n')
-    from pipeline.campaign import load_campaign
+    from gravcomp.pipeline.campaign import load_campaign
 
     faults = load_campaign(campaign_copy).faults
     assert len(faults) == 1 and faults[0].factor_or_default == 10.0

@@ -12,18 +12,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cli import main
-from pipeline.campaign import load_campaign
-from pipeline.collision import boundary, closing_speed, k_factor
-from pipeline.feasibility import (
+from gravcomp.cli import main
+from gravcomp.pipeline.campaign import load_campaign
+from gravcomp.pipeline.collision import boundary, closing_speed, k_factor
+from gravcomp.pipeline.feasibility import (
     SCHEDULE_CLEARANCE_M,
     best_margin_lp,
     check_feasibility,
     pointwise,
 )
-from pipeline.placement import search_placement
-from pipeline.reference import Reference, reference_meta, write_reference
-from pipeline.timing import sample_times
+from gravcomp.pipeline.placement import search_placement
+from gravcomp.pipeline.reference import Reference, reference_meta, write_reference
+from gravcomp.pipeline.timing import sample_times
 
 EXACT_M = 1e-12
 """Closed-form identities hold to rounding [m]."""
@@ -138,7 +138,7 @@ def test_unbalanceable_window_is_reported(campaign) -> None:
 @given(xc=st.lists(st.floats(-3, 3), min_size=3, max_size=3), f31=st.floats(0, 1), f53=st.floats(0, 1),
        travel=st.floats(0.05, 1.0))
 def test_closed_form_equals_the_lp(campaign, xc: list[float], f31: float, f53: float, travel: float) -> None:
-    from pipeline.collision import Boundaries
+    from gravcomp.pipeline.collision import Boundaries
 
     x = np.array([xc])
     bounds = Boundaries(*(np.zeros(1),) * 6, f31=np.array([f31]), f53=np.array([f53]))

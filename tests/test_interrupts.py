@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from cli import main
-from pipeline.files import StagedFolder
+from gravcomp.cli import main
+from gravcomp.pipeline.files import StagedFolder
 from tests.conftest import REPO
 
 SHORT_KEYFRAMES = """duration_s,j1_deg,j2_deg,j3_deg,j4_deg,j5_deg,j6_deg,j7_deg,base_x_mm,base_z_mm,base_yaw_deg
@@ -48,7 +48,7 @@ def _temporaries(folder: Path) -> list[str]:
 
 def _run(args: list[str], **kw) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    return subprocess.Popen([sys.executable, "-m", "cli", *args], cwd=REPO, env=env, stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-m", "gravcomp", *args], cwd=REPO, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, **kw)
 
 

@@ -12,9 +12,9 @@ import yourdfpy
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.campaign import Interface, Mount
-from pipeline.errors import InputError
-from pipeline.kinematics import ArmModel
+from gravcomp.pipeline.campaign import Interface, Mount
+from gravcomp.pipeline.errors import InputError
+from gravcomp.pipeline.kinematics import ArmModel
 from tests.conftest import panda_urdf
 
 POSITION_TOL_M = 1e-9

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.signal import cont2discrete
 
-from mpc.model import (
+from gravcomp.mpc.model import (
     C_MARGIN,
     NU,
     NX,
@@ -107,7 +107,7 @@ def test_with_the_plan_f_rows_1_to_9_still_vanish_and_the_plan_is_a_model_trajec
     """Planned offsets in states 7–9 (feed-forward leading by τ) and the plan's own balance in
     states 10–11: F from its definition matches the closed form of the model docstring, and
     ``E + F`` vanishes (the plan is a trajectory of the model)."""
-    from pipeline.collision import boundaries
+    from gravcomp.pipeline.collision import boundaries
 
     n, T = reference.samples, reference.period_s
     t = reference.t_s

@@ -9,14 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mpc.controller import MPCController
-from mpc.plant import Plant
-from mpc.rehearsal import initial_positions, run
-from pipeline.campaign import PlanSettings
-from pipeline.collision import boundaries
-from pipeline.feasibility import check_feasibility
-from pipeline.plan import _Grid, balance_bound, margin_efficiency, plan_offsets, reserved_rig, spline_basis
-from pipeline.reference import Reference
+from gravcomp.mpc.controller import MPCController
+from gravcomp.mpc.plant import Plant
+from gravcomp.mpc.rehearsal import initial_positions, run
+from gravcomp.pipeline.campaign import PlanSettings
+from gravcomp.pipeline.collision import boundaries
+from gravcomp.pipeline.feasibility import check_feasibility
+from gravcomp.pipeline.plan import _Grid, balance_bound, margin_efficiency, plan_offsets, reserved_rig, spline_basis
+from gravcomp.pipeline.reference import Reference
 from tests.test_feasibility import _crossing, synthetic
 
 HAND_TOL_M = 1e-5
@@ -212,7 +212,7 @@ def panda_y_up_campaign(folder: Path) -> Path:
 def test_a_second_arm_that_checks_feasible_rehearses_without_a_stop(tmp_path) -> None:
     import json
 
-    from cli import main
+    from gravcomp.cli import main
 
     camp = panda_y_up_campaign(tmp_path)
     out = tmp_path / "out"

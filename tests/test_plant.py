@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from mpc.plant import Plant
-from pipeline.campaign import PlantSettings
+from gravcomp.mpc.plant import Plant
+from gravcomp.pipeline.campaign import PlantSettings
 
 OFF = PlantSettings(servo_lag_s=0.0, saturate=False, encoder_resolution_m=0.0, noise_std_m=0.0)
 

@@ -11,11 +11,11 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pipeline.campaign import load_campaign
-from pipeline.collision import Boundaries, boundaries, boundary, margins
-from pipeline.errors import InputError
-from pipeline.feasibility import pointwise
-from pipeline.keyframes import load_keyframes
+from gravcomp.pipeline.campaign import load_campaign
+from gravcomp.pipeline.collision import Boundaries, boundaries, boundary, margins
+from gravcomp.pipeline.errors import InputError
+from gravcomp.pipeline.feasibility import pointwise
+from gravcomp.pipeline.keyframes import load_keyframes
 
 finite = st.floats(allow_nan=False, allow_infinity=False, min_value=-1e6, max_value=1e6)
 

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.campaign import load_campaign
-from pipeline.errors import InputError
-from pipeline.files import sha256_file
-from pipeline.reference import (
+from gravcomp.pipeline.campaign import load_campaign
+from gravcomp.pipeline.errors import InputError
+from gravcomp.pipeline.files import sha256_file
+from gravcomp.pipeline.reference import (
     Reference,
     build_reference,
     load_reference,

@@ -13,14 +13,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mpc.faults import jumped_reference
-from mpc.interface import AxisArrays, Measurement
-from mpc.plant import Plant
-from mpc.rehearsal import CONTROLLERS, make_controller, rehearse_controller
-from mpc.supervisor import Supervisor, margin_matrix, stop_paths
-from pipeline.campaign import FAULT_NAMES, Campaign, Fault
-from pipeline.collision import margins
-from pipeline.feasibility import check_campaign
+from gravcomp.mpc.faults import jumped_reference
+from gravcomp.mpc.interface import AxisArrays, Measurement
+from gravcomp.mpc.plant import Plant
+from gravcomp.mpc.rehearsal import CONTROLLERS, make_controller, rehearse_controller
+from gravcomp.mpc.supervisor import Supervisor, margin_matrix, stop_paths
+from gravcomp.pipeline.campaign import FAULT_NAMES, Campaign, Fault
+from gravcomp.pipeline.collision import margins
+from gravcomp.pipeline.feasibility import check_campaign
 
 CASES = tomllib.loads((Path(__file__).parent / "data" / "supervisor_cases.toml").read_text())["case"]
 

@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.keyframes import Keyframes
-from pipeline.reference import campaign_keyframes
-from pipeline.timing import TOPPRA_LIMIT_TOL, limit_usage, quintic_motion, toppra_motion
+from gravcomp.pipeline.keyframes import Keyframes
+from gravcomp.pipeline.reference import campaign_keyframes
+from gravcomp.pipeline.timing import TOPPRA_LIMIT_TOL, limit_usage, quintic_motion, toppra_motion
 
 KEYFRAME_TOL = 1e-12
 """Keyframes are reached exactly (to rounding) [rad or m]."""

@@ -1,7 +1,0 @@
-"""``python -m cli`` runs the ``gravcomp`` command."""
-
-import sys
-
-from cli import main
-
-sys.exit(main())
