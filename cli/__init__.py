@@ -13,6 +13,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from gravcomp._version import __version__
+
 EXIT_OK = 0
 EXIT_FAILED_CHECK = 1
 EXIT_BAD_INPUT = 2
@@ -39,7 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="gravcomp", description="Ground-test toolkit for a multi-point "
                      "suspension gravity-compensation rig: reference, feasibility, rehearsal.")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser.add_argument("--version", action="version", version=f"gravcomp {__version__}")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser)
 
     ref = sub.add_parser("reference", help="keyframes → suspension-interface reference CSV")
     _campaign_arg(ref)
@@ -110,6 +113,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command is None:   # bare ``gravcomp``: what it can do
+        parser.print_help()
+        return EXIT_OK
     reset_interrupts()
     previous = None
     hook = sys.unraisablehook
@@ -213,8 +219,8 @@ def _prepare_output_dir(path: Path) -> None:
 
 
 def _cmd_reference(args: argparse.Namespace) -> int:
-    from gravcomp.cli.progress import Progress
     from gravcomp.pipeline.errors import InputError
+    from gravcomp.pipeline.progress import Progress
     from gravcomp.pipeline.reference import build_reference, meta_path, reference_meta, write_reference
 
     campaign = _load_campaign(args.campaign)
@@ -236,7 +242,7 @@ def summarise_reference(reference, path: Path) -> str:
     """One line: duration, samples, workspace of each interface [mm], peak interface speed."""
     import numpy as np
 
-    from gravcomp.pipeline.campaign import UNITS
+    from gravcomp.pipeline.axes import UNITS
 
     parts = []
     for i, unit in enumerate(UNITS):
@@ -250,10 +256,10 @@ def summarise_reference(reference, path: Path) -> str:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from gravcomp.cli.progress import Progress
     from gravcomp.pipeline.errors import InputError
     from gravcomp.pipeline.feasibility import check_campaign
     from gravcomp.pipeline.feasibility_report import verdict_line, write_report
+    from gravcomp.pipeline.progress import Progress
     from gravcomp.pipeline.reference import build_reference, load_reference
 
     if args.reference is not None:
@@ -290,8 +296,8 @@ def _cmd_check(args: argparse.Namespace) -> int:
 def _cmd_place(args: argparse.Namespace) -> int:
     import math
 
-    from gravcomp.cli.progress import Progress
     from gravcomp.pipeline.placement import search_placement, write_placed_campaign
+    from gravcomp.pipeline.progress import Progress
 
     campaign = _load_campaign(args.campaign)
     if args.write is not None:
@@ -341,28 +347,15 @@ def _cmd_model(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _rehearse_entries() -> tuple[str, ...]:
-    """Everything ``rehearse`` writes directly in its folder."""
-    from gravcomp.mpc.comparison import FIGURES
-    from gravcomp.mpc.rehearsal import CONTROLLERS
-
-    return ("check", *CONTROLLERS, "comparison.json", "comparison.md", "report.html", "topview.gif", *FIGURES)
-
-
 def _campaign_inputs(campaign) -> list[Path]:
     return [campaign.path, campaign.urdf_path, campaign.keyframes_path]
 
 
 def _cmd_rehearse(args: argparse.Namespace) -> int:
-    from gravcomp.cli.progress import Progress
-    from gravcomp.mpc.comparison import animate, write_comparison
-    from gravcomp.mpc.faults import jumped_reference
-    from gravcomp.mpc.outputs import write_rehearsal
-    from gravcomp.mpc.rehearsal import CONTROLLERS, make_controller, rehearse_controller
+    from gravcomp.mpc.rehearsal import CONTROLLERS
+    from gravcomp.mpc.workflow import check_fault_windows, output_entries, rehearse
     from gravcomp.pipeline.campaign import parse_fault
     from gravcomp.pipeline.errors import InputError
-    from gravcomp.pipeline.feasibility import check_campaign
-    from gravcomp.pipeline.feasibility_report import verdict_line, write_report
     from gravcomp.pipeline.files import StagedFolder, refuse_inputs
     from gravcomp.pipeline.reference import build_reference
 
@@ -373,57 +366,35 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
                          f"got {args.controllers!r}")
     faults_given = [parse_fault(spec) for spec in args.fault]
     campaign = _load_campaign(args.campaign)
-    faults = (*campaign.faults, *faults_given)
     _output_folder(args.output)
-    refuse_inputs([args.output / e for e in _rehearse_entries()], _campaign_inputs(campaign))
+    refuse_inputs([args.output / e for e in output_entries(names)], _campaign_inputs(campaign))
     for name in [*names, "check"]:
         _check_output_dir(args.output / name / "metrics.json")
-    reference = jumped_reference(build_reference(campaign, args.retime), faults)
-    end = float(reference.t_s[-1])
-    late = [f for f in faults if f.start_s > end]
-    if late:
-        raise InputError("command line" if late[0] in faults_given else campaign.path, f"fault {late[0].name}",
-                         f"a window that starts within the campaign (0 to {end:g} s), got {late[0].start_s:g} s")
-    with StagedFolder(args.output, stale=_rehearse_entries()) as out:   # the lock, then the work
-        check = check_campaign(campaign, reference)
-        # every setting checked before any output
-        controllers = {name: make_controller(name, campaign, reference, check, args.preset) for name in names}
-        for name in [*names, "check"]:
-            out.path(name).mkdir()
-        check_data = write_report(check, campaign, out.path("check"))
-        verdict = verdict_line(check_data)
-        print(f"check: {verdict}")
-        results, metrics = {}, {}
-        for name in names:
-            bar = Progress(f"rehearse {name}")
-            try:
-                results[name] = rehearse_controller(name, controllers[name], campaign, reference, check, faults,
-                                                    progress=bar)
-            finally:
-                bar.close()
-            metrics[name] = write_rehearsal(results[name], out.path(name), {**check_data, "verdict": verdict})
-            print(summarise_rehearsal(metrics[name], args.output / name, name))
-            for f in metrics[name]["faults"]:
-                rec = "not within the run" if f["recovery_time_s"] is None else f"{f['recovery_time_s']:.2f} s"
-                print(f"  fault {f['name']} {f['start_s']:g}-{f['end_s']:g} s: {f['what_happened']}; worst margin "
-                      f"{f['worst_margin_mm']:.1f} mm over the run ({f['negative_margin_samples']} negative samples); "
-                      f"error during {f['tracking_error_during_mm']:.3f} mm; recovery {rec}")
-            stop = metrics[name]["protective_stop"]
-            if stop:
-                print(f"  PROTECTIVE STOP at {stop['t_s']:.2f} s: {stop['reason']}; at rest at "
-                      f"{stop['at_rest_t_s']:.2f} s, min margin through the braking "
-                      f"{stop['min_margin_through_braking_mm']:.1f} mm")
-        write_comparison(results, metrics, out.path(""), verdict, {n: out.path(n) for n in names})
-        if args.animate:
-            frames = animate(results[names[0]], check.bounds.f31, check.bounds.f53, out.path("topview.gif"))
+    reference = build_reference(campaign, args.retime)
+    check_fault_windows(faults_given, reference, "command line")
+    with StagedFolder(args.output, stale=output_entries(names)) as out:   # the lock, then the work
+        rehearsal = rehearse(campaign, names, faults_given, reference=reference, progress=True, preset=args.preset)
+        rehearsal.write_staged(out, animate=args.animate)
         out.commit()
+    print(f"check: {rehearsal.verdict}")
+    for name, metrics in rehearsal.metrics.items():
+        print(summarise_rehearsal(metrics, args.output / name, name))
+        for f in metrics["faults"]:
+            rec = "not within the run" if f["recovery_time_s"] is None else f"{f['recovery_time_s']:.2f} s"
+            print(f"  fault {f['name']} {f['start_s']:g}-{f['end_s']:g} s: {f['what_happened']}; worst margin "
+                  f"{f['worst_margin_mm']:.1f} mm over the run ({f['negative_margin_samples']} negative samples); "
+                  f"error during {f['tracking_error_during_mm']:.3f} mm; recovery {rec}")
+        stop = metrics["protective_stop"]
+        if stop:
+            print(f"  PROTECTIVE STOP at {stop['t_s']:.2f} s: {stop['reason']}; at rest at "
+                  f"{stop['at_rest_t_s']:.2f} s, min margin through the braking "
+                  f"{stop['min_margin_through_braking_mm']:.1f} mm")
     print(f"comparison: {args.output / 'comparison.md'}, {args.output / 'report.html'}")
     if args.animate:
-        print(f"animation: {args.output / 'topview.gif'} ({frames} frames)")
-    stopped = [n for n in names if metrics[n]["protective_stop"]]
-    if stopped or not check.feasible:
-        why = [f"protective stop in {', '.join(stopped)}"] if stopped else []
-        why += [] if check.feasible else ["the campaign is NOT FEASIBLE"]
+        print(f"animation: {args.output / 'topview.gif'}")
+    if not rehearsal.passed:
+        why = [f"protective stop in {', '.join(rehearsal.stopped)}"] if rehearsal.stopped else []
+        why += [] if rehearsal.feasibility.feasible else ["the campaign is NOT FEASIBLE"]
         print(f"FAILED: {'; '.join(why)}")
         return EXIT_FAILED_CHECK
     return EXIT_OK

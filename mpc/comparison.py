@@ -22,10 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gravcomp.mpc.interface import XA, XB, ZA
-from gravcomp.mpc.rehearsal import Rehearsal
-from gravcomp.pipeline.campaign import UNITS
-from gravcomp.pipeline.collision import MARGINS
+from gravcomp.mpc.rehearsal import ControllerRun
+from gravcomp.pipeline.axes import MARGINS, UNITS, XA, XB, ZA
 from gravcomp.pipeline.files import AtomicBatch, json_text, write_outputs
 
 FIGURES = ("fig15_error_x_compared.png", "fig16_error_z_compared.png", "fig19_states_7_9_compared.png",
@@ -120,7 +118,7 @@ def comparison_markdown(metrics: dict[str, dict], verdict: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _figures(results: dict[str, Rehearsal]) -> dict[str, object]:
+def _figures(results: dict[str, ControllerRun]) -> dict[str, object]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -214,7 +212,7 @@ def report_html(metrics: dict[str, dict], verdict: str, images: dict[str, bytes]
             f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n")
 
 
-def animate(result: Rehearsal, f31: np.ndarray, f53: np.ndarray, out: Path, frames: int = GIF_FRAMES) -> int:
+def animate(result: ControllerRun, f31: np.ndarray, f53: np.ndarray, out: Path, frames: int = GIF_FRAMES) -> int:
     """A GIF of the top view (beams, sliders, units, interfaces, the boundaries f31 and f53) over
     the campaign, ``frames`` frames time-compressed; returns the frame count."""
     import matplotlib
@@ -225,7 +223,7 @@ def animate(result: Rehearsal, f31: np.ndarray, f53: np.ndarray, out: Path, fram
 
     log = result.log
     idx = np.linspace(0, len(log.t_s) - 1, frames).round().astype(int)
-    xa, xb, za = log.position[:, list(XA)], log.position[:, list(XB)], log.position[:, list(ZA)]
+    xa, xb, za = log.position[:, XA], log.position[:, XB], log.position[:, ZA]
     x_all = np.concatenate([xa.ravel(), log.ref_x.ravel()])
     z_all = np.concatenate([za.ravel(), log.ref_z.ravel()])
     fig, ax = plt.subplots(figsize=(6, 6))
@@ -251,7 +249,7 @@ def animate(result: Rehearsal, f31: np.ndarray, f53: np.ndarray, out: Path, fram
     return len(idx)
 
 
-def write_comparison(results: dict[str, Rehearsal], metrics: dict[str, dict], out_dir: Path, verdict: str,
+def write_comparison(results: dict[str, ControllerRun], metrics: dict[str, dict], out_dir: Path, verdict: str,
                      controller_figures: dict[str, Path]) -> None:
     """Write the comparison files (see the module docstring) into ``out_dir``."""
     figs = _figures(results)

@@ -39,25 +39,17 @@ Presets:
 
 from __future__ import annotations
 
-import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from gravcomp.mpc.interface import (
-    XA,
-    XB,
-    ZA,
-    AxisArrays,
-    CommandHistory,
-    Measurement,
-    StepRecord,
-    new_counts,
-    rate_limited,
-)
-from gravcomp.mpc.model import C_MARGIN, NU, NX, Prediction, build_prediction, reference_disturbance
+from gravcomp.mpc.estimator import Estimator
+from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, rate_limited
+from gravcomp.mpc.model import C_MARGIN, Prediction, build_prediction, reference_disturbance
 from gravcomp.mpc.qp import DenseQP
 from gravcomp.mpc.safety import SafetyLayer, braking_allowance
+from gravcomp.pipeline.axes import N_AXES, N_STATES, XA, XB, ZA, AxisArrays
 from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.collision import MARGIN_OFFSET_GAIN, MARGIN_PAIR, boundaries
 from gravcomp.pipeline.errors import InputError
@@ -137,7 +129,7 @@ class MPCController:
         rig, settings = campaign.rig, campaign.controller
         self.preset = preset or settings.preset
         if self.preset not in ("tracking-priority", "paper"):
-            raise InputError("command line", "--preset", f"tracking-priority or paper, got {self.preset!r}")
+            raise InputError("controller", "preset", f"tracking-priority or paper, got {self.preset!r}")
         self.solver_name = solver or settings.solver
         self.rig = rig
         self.T = rig.period_s
@@ -154,8 +146,6 @@ class MPCController:
         self.stop_lag_s = campaign.supervisor.delay_max_s
         self._prepare_reference(reference, rig, settings)
         self._prepare_qp(Q, R)
-        self.records: list[StepRecord] = []
-        self.counts = new_counts()
         self.safety = SafetyLayer(rig, self.f31, self.f53, self.delay_steps)
         self.reset(self.u_P[0])
 
@@ -195,7 +185,7 @@ class MPCController:
         w = reference_disturbance(xd_P, f31_rate, f53_rate)
         self.x_P = x_P[idx]
         self.u_P = u_P[idx]
-        self.du_P = np.vstack([np.zeros((1, NU)), np.diff(self.u_P, axis=0)])
+        self.du_P = np.vstack([np.zeros((1, N_AXES)), np.diff(self.u_P, axis=0)])
         self.d = (w @ self.model.Gamma.T)[idx]                     # (K+pad, 11) d_k = Γ (E + F)_k
         self.r_margin = r_margin[idx]
         clearance_m = settings.clearance_m
@@ -216,7 +206,7 @@ class MPCController:
         self.ddu_max = lim.accel * self.T**2
         self.brake_gain = lim.speed / (BRAKE_ACCEL_SHARE * lim.accel * self.T)   # v_max / (a_b T) [-]
         # second differences of u_P over the horizon (the i = 0 row uses the last command's step)
-        self.ddu_P = np.vstack([np.zeros((1, NU)), np.diff(self.du_P, axis=0)])
+        self.ddu_P = np.vstack([np.zeros((1, N_AXES)), np.diff(self.du_P, axis=0)])
 
     def _prepare_qp(self, Q: np.ndarray, R: np.ndarray) -> None:
         """H, A, the gains of g and of b: everything that does not change per step."""
@@ -226,9 +216,9 @@ class MPCController:
         H = 2.0 * (m.W.T @ Qb @ m.W + Rb)
         G_lam = 2.0 * m.W.T @ Qb @ m.V           # g = G_lam λ + G_D D
         G_D = 2.0 * m.W.T @ Qb @ m.Z
-        L = np.kron(np.tril(np.ones((N, N))), np.eye(NU))
-        eye = np.eye(NU * N)
-        Dif = np.kron(np.eye(N) - np.eye(N, k=-1), np.eye(NU))   # Δũ_{k+i} − Δũ_{k+i−1}
+        L = np.kron(np.tril(np.ones((N, N))), np.eye(N_AXES))
+        eye = np.eye(N_AXES * N)
+        Dif = np.kron(np.eye(N) - np.eye(N, k=-1), np.eye(N_AXES))   # Δũ_{k+i} − Δũ_{k+i−1}
         CM = np.kron(np.eye(N), C_MARGIN)
         # braking: u + (v_max / a_b) · Δu/T within travel, a_b = BRAKE_ACCEL_SHARE · a. The set is
         # invariant under braking at a_b (Δ' = Δ − a_b T² keeps u' + gΔ' ≤ u + gΔ whenever
@@ -240,11 +230,11 @@ class MPCController:
         A_full = np.vstack(blocks)
         self._CM_V, self._CM_Z = CM @ m.V, CM @ m.Z
         if self.preset == "tracking-priority":
-            M = np.zeros((NU * N, 3 * N))
+            M = np.zeros((N_AXES * N, 3 * N))
             for j in range(N):
                 for i in range(3):
-                    M[NU * j + XB[i], 3 * j + i] = 1.0
-                    M[NU * j + XA[i], 3 * j + i] = -1.0
+                    M[N_AXES * j + XB[i], 3 * j + i] = 1.0
+                    M[N_AXES * j + XA[i], 3 * j + i] = -1.0
             self._c_cols = np.array([XA[0], XA[1], XA[2], ZA[0], ZA[1], ZA[2]])  # step-0 entries of c
             self.M = M
             Hb = M.T @ H @ M
@@ -264,11 +254,11 @@ class MPCController:
         self.A_eq = None
         if self.M is not None and not self.eliminate:
             # the full nine-input QP with the tracking equalities: Δũ_xa + Δũ_xb = c_x, Δũ_za = c_z
-            A_eq = np.zeros((6 * N, NU * N))
+            A_eq = np.zeros((6 * N, N_AXES * N))
             for j in range(N):
                 for i in range(3):
-                    A_eq[6 * j + i, [NU * j + XA[i], NU * j + XB[i]]] = 1.0
-                    A_eq[6 * j + 3 + i, NU * j + ZA[i]] = 1.0
+                    A_eq[6 * j + i, [N_AXES * j + XA[i], N_AXES * j + XB[i]]] = 1.0
+                    A_eq[6 * j + 3 + i, N_AXES * j + ZA[i]] = 1.0
             self.A_eq = A_eq
             self.H, self.A, self._keep = H, A_full, np.ones(A_full.shape[0], dtype=bool)
             self._g_lam, self._g_D = G_lam, G_D
@@ -284,27 +274,26 @@ class MPCController:
         # layer then keeps the margins)
         self.qp_limits = DenseQP(self.H, self.A[: self.A.shape[0] - n_margin], self.solver_name, self.A_eq) \
             if n_margin else None
-        self.solver_fault = None  # callable t_s -> bool: the optimisation reports failure (faults)
+        self._solver_fault: Callable[[float], bool] | None = None
 
     def reset(self, command: np.ndarray) -> None:
         """Start from a known previous command (9,) (the rig's initial positions)."""
         self.u_prev = np.asarray(command, dtype=float).copy()
-        self.du_prev = np.zeros(NU)
+        self.du_prev = np.zeros(N_AXES)
         self.fb = np.zeros(6)
         self.plan = np.tile(self.u_prev, (self.N, 1))
-        self.history = CommandHistory(self.delay_steps, self.u_prev)
-        self.k = 0
+        self.estimator = Estimator(self.delay_steps, self.u_prev)
 
     # ------------------------------------------------------------------ one step
 
     def state(self, positions: np.ndarray, k: int) -> np.ndarray:
         """(11,) extended state from measured axis positions (9,) at sample k."""
         p = positions
-        x = np.empty(NX)
-        x[0:6:2] = p[list(XA)] + p[list(XB)]
-        x[1:6:2] = p[list(ZA)]
-        x[6:9] = p[list(XB)]
-        xa = p[list(XA)]
+        x = np.empty(N_STATES)
+        x[0:6:2] = p[XA] + p[XB]
+        x[1:6:2] = p[ZA]
+        x[6:9] = p[XB]
+        xa = p[XA]
         x[9] = (2 * xa[1] - xa[0] - xa[2]) - (self.f31[k] - self.f53[k])
         x[10] = x[9] + 2 * p[XB[1]]
         return x
@@ -337,8 +326,8 @@ class MPCController:
     def formulate(self, measurement: Measurement, funnel: bool = False) -> Formulation:
         """This step's QP data (no controller state is changed); ``funnel``: bound the margins
         from the measured ones up to the clearance (the retry after an infeasible QP)."""
-        k = min(round(measurement.t_s / self.T), self.K - 1)
-        positions, estimated = measurement.filled(self.history.estimate())
+        k = min(measurement.k, self.K - 1)
+        positions, estimated = self.estimator.positions(measurement)
         x = self.state(positions, k)
         u_t_prev = self.u_prev - self.u_P[max(k - 1, 0)]
         lam = np.concatenate([x - self.x_P[k], u_t_prev])
@@ -350,8 +339,8 @@ class MPCController:
             # the feed-forward (after a fallback or a safety correction too), and moves at most
             # TRACKING_STEP_LIMIT_M per period
             last = np.empty(6)
-            last[0::2] = u_t_prev[list(XA)] + u_t_prev[list(XB)]
-            last[1::2] = u_t_prev[list(ZA)]
+            last[0::2] = u_t_prev[XA] + u_t_prev[XB]
+            last[1::2] = u_t_prev[ZA]
             fb = last + np.clip(self.gain * (self.x_P[k, :6] - x[:6]), -TRACKING_STEP_LIMIT_M,
                                 TRACKING_STEP_LIMIT_M)
             c_vals = np.concatenate([fb[0::2] - last[0::2], fb[1::2] - last[1::2]])
@@ -385,16 +374,24 @@ class MPCController:
         funnel = now[None, :] + self._recovery[:, None]
         return np.minimum(cap, funnel), bool(np.any(funnel < cap))
 
-    def step(self, measurement: Measurement) -> np.ndarray:
-        """One control period: the command (9,) ``[xa1, xb1, za1, …]`` [m] for the rig."""
-        start = time.perf_counter()
+    def describe(self) -> ControllerDescription:
+        """The preset and QP solver, for the metrics."""
+        return ControllerDescription(self.preset, self.solver_name)
+
+    def set_solver_fault(self, active: Callable[[float], bool] | None) -> None:
+        """The ``solver-fail`` hook: while ``active(t_s)``, the optimisation reports failure and
+        the step falls back (None: never)."""
+        self._solver_fault = active
+
+    def step(self, measurement: Measurement) -> Command:
+        """One control period: the command (9,) ``[xa1, xb1, za1, …]`` [m] for the rig and how
+        the step went."""
         f = self.formulate(measurement)
         k = f.k
         self.fb = f.fb
-        rec = StepRecord(relaxed=f.relaxed, estimated=f.estimated)
-        self.counts["estimated"] += rec.estimated
+        rec = StepInfo(relaxed=f.relaxed, estimated=f.estimated)
         z = None
-        if self.solver_fault is not None and self.solver_fault(measurement.t_s):
+        if self._solver_fault is not None and self._solver_fault(measurement.t_s):
             rec.path, rec.status = "fallback", "InjectedFailure"
         elif self.fast_path and np.all(self.A @ (z_star := self._unconstrained(f.lam, f.D, f.c_vals))
                                        <= f.b + FAST_PATH_TOL):
@@ -412,7 +409,6 @@ class MPCController:
                     if res.solved:
                         rec.relaxed = True
                         rec.margins_dropped = True
-                        self.counts["margins_dropped"] += 1
             rec.iterations, rec.solve_ms, rec.status = res.iterations, 1e3 * res.solve_time_s, res.status
             if res.solved:
                 rec.path = "qp"
@@ -425,36 +421,27 @@ class MPCController:
             plan = self.plan_of(f, z)
             command = plan[0].copy()
         else:
-            self.counts["failures"] += 1
             plan = np.vstack([self.plan[1:], self._feed_forward(k + self.N - 1, self.plan[-1])])
             command = np.clip(rate_limited(plan[0], self.u_prev, self.du_prev, self.du_max, self.ddu_max),
                               self.u_min, self.u_max)
-        self.counts[rec.path] += 1
         if self.safety_layer:
             command = self.safety.correct(command, k, self.u_prev, self.du_prev, rec)
-            self.counts["safety_corrections"] += rec.corrected
-            self.counts["unsafe"] += rec.unsafe
         self.plan = plan
         self.du_prev = command - self.u_prev
         self.u_prev = command
-        self.history.push(command)
-        self.k = k + 1
-        rec.step_ms = 1e3 * (time.perf_counter() - start)
-        self.records.append(rec)
-        if rec.relaxed:
-            self.counts["relaxed"] += 1
-        return command
+        self.estimator.sent(command)
+        return Command(command, rec)
 
     def _feed_forward(self, k: int, last: np.ndarray) -> np.ndarray:
         """(9,) a command beyond the plan: the units on their feed-forward (plus the tracking
         feedback), the winch offsets held where the plan left them."""
         k = min(k, len(self.u_P) - 1)
         out = self.u_P[k].copy()
-        xb = last[list(XB)]
+        xb = last[XB]
         # each unit's global x on its feed-forward (beam + planned offset) plus the feedback
-        out[list(XA)] += out[list(XB)] + self.fb[0::2] - xb
-        out[list(XB)] = xb
-        out[list(ZA)] += self.fb[1::2]
+        out[XA] += out[XB] + self.fb[0::2] - xb
+        out[XB] = xb
+        out[ZA] += self.fb[1::2]
         return out
 
     def plan_of(self, f: Formulation, z: np.ndarray) -> np.ndarray:
@@ -462,7 +449,7 @@ class MPCController:
         dU = self.M @ z if self.M is not None and self.A_eq is None else z.copy()
         if f.c_vals is not None:
             dU[self._c_cols] += f.c_vals
-        u_tilde = f.u_t_prev + np.cumsum(dU.reshape(self.N, NU), axis=0)
+        u_tilde = f.u_t_prev + np.cumsum(dU.reshape(self.N, N_AXES), axis=0)
         return u_tilde + self.u_P[f.k:f.k + self.N]
 
     def _unconstrained(self, lam: np.ndarray, D: np.ndarray, c_vals: np.ndarray | None) -> np.ndarray:

@@ -20,13 +20,19 @@ after the window and the recovery time.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from gravcomp.mpc.interface import Measurement
-from gravcomp.mpc.plant import Plant
-from gravcomp.pipeline.campaign import AXIS_NAMES, Fault
+from gravcomp.mpc.plant import Health, Plant
+from gravcomp.pipeline.axes import AXIS_NAMES, N_AXES
+from gravcomp.pipeline.campaign import Fault
 from gravcomp.pipeline.reference import Reference
+
+if TYPE_CHECKING:
+    from gravcomp.mpc.rehearsal import RehearsalLog
 
 CHANNEL_TEXT = {"controller": "the controller", "interlock": "the interlock",
                 "both": "the controller and the interlock"}
@@ -39,7 +45,7 @@ RECOVERY_HOLD_S = 1.0
 
 
 def _mask(axis: str) -> np.ndarray:
-    m = np.zeros(9, dtype=bool)
+    m = np.zeros(N_AXES, dtype=bool)
     if axis == "all":
         m[:] = True
     else:
@@ -59,63 +65,88 @@ def jumped_reference(reference: Reference, faults: tuple[Fault, ...]) -> Referen
     return dataclasses.replace(reference, position=position)
 
 
-class FaultInjector:
-    """Applies the faults to the plant, the measurements and the controller, sample by sample."""
+class FaultyPlant:
+    """A plant with the faults applied: a :class:`gravcomp.mpc.interface.PlantProtocol` around
+    another (:class:`gravcomp.mpc.plant.Plant`, which the plant-side faults need: they act
+    through its :meth:`~gravcomp.mpc.plant.Plant.set_health` and
+    :meth:`~gravcomp.mpc.plant.Plant.set_delay`), and a measurement filter (dropouts blank
+    axes of the controller's measurement, the interlock's, or both).
 
-    def __init__(self, faults: tuple[Fault, ...], plant: Plant, controller) -> None:
-        self.faults = faults
+    Each period's health is that of the fault windows at the period's start: ``step(command)``
+    sets it from the plant's current time, then steps the plant.
+    """
+
+    def __init__(self, plant: Plant, faults: tuple[Fault, ...]) -> None:
         self.plant = plant
-        self.controller = controller
+        self.faults = faults
         self.nominal_delay_s = plant.delay_s
-        self.T = plant.T
-        if any(f.name == "solver-fail" for f in faults) and hasattr(controller, "solver_fault"):
-            windows = [f for f in faults if f.name == "solver-fail"]
-            controller.solver_fault = lambda t: any(f.active(t) for f in windows)
 
-    def before_step(self, t_s: float) -> None:
-        """Set the plant's state of health for the step from ``t_s``."""
-        p = self.plant
-        p.noise_scale = 1.0
-        p.stuck = None
-        p.speed_scale = np.ones(9)
+    @property
+    def true_positions(self) -> np.ndarray:
+        return self.plant.true_positions
+
+    @property
+    def at_rest(self) -> bool:
+        return self.plant.at_rest
+
+    def brake(self) -> None:
+        self.plant.brake()
+
+    def _health(self, t_s: float) -> None:
+        stuck: np.ndarray | None = None
+        noise, speed = 1.0, np.ones(N_AXES)
         delay = self.nominal_delay_s
         for f in self.faults:
             if not f.active(t_s):
                 continue
             if f.name == "noise-burst":
-                p.noise_scale = f.factor_or_default
+                noise = f.factor_or_default
             elif f.name == "stuck-axis":
-                p.stuck = _mask(f.axis_or_default) if p.stuck is None else p.stuck | _mask(f.axis_or_default)
+                stuck = _mask(f.axis_or_default) if stuck is None else stuck | _mask(f.axis_or_default)
             elif f.name == "slow-axis":
-                p.speed_scale = np.where(_mask(f.axis_or_default), f.factor_or_default, p.speed_scale)
+                speed = np.where(_mask(f.axis_or_default), f.factor_or_default, speed)
             elif f.name == "delay-mismatch":
                 delay = f.delay_s
-        if delay != p.delay_s:
-            p.set_delay(delay)
+        self.plant.set_health(Health(noise_scale=noise, stuck=stuck, speed_scale=speed))
+        if delay != self.plant.delay_s:
+            self.plant.set_delay(delay)
 
     def _lost(self, m: Measurement, channels: tuple[str, ...]) -> Measurement:
-        lost = np.zeros(9, dtype=bool)
+        lost = np.zeros(N_AXES, dtype=bool)
         for f in self.faults:
             if f.name == "dropout" and f.channel in channels and f.active(m.t_s):
                 lost |= _mask(f.axis_or_default)
         return dataclasses.replace(m, valid=~lost) if lost.any() else m
 
-    def measurement(self, m: Measurement) -> Measurement:
+    def measure(self) -> Measurement:
         """The measurement as the controller receives it (dropouts mark axes as not reporting)."""
+        return self._lost(self.plant.measure(), ("controller", "both"))
+
+    def interlock(self) -> Measurement:
+        """The interlock's measurement (blanked only by a dropout of its own channel)."""
+        return self._lost(self.plant.interlock(), ("interlock", "both"))
+
+    def step(self, command: np.ndarray) -> Measurement:
+        self._health(self.plant.t_s)
+        m = self.plant.step(command)
         return self._lost(m, ("controller", "both"))
 
-    def interlock(self, m: Measurement) -> Measurement:
-        """The interlock's measurement (blanked only by a dropout of its own channel)."""
-        return self._lost(m, ("interlock", "both"))
+
+def solver_fault(faults: tuple[Fault, ...]) -> Callable[[float], bool] | None:
+    """The ``solver-fail`` windows as the hook :meth:`set_solver_fault` takes (None: there are none)."""
+    windows = [f for f in faults if f.name == "solver-fail"]
+    if not windows:
+        return None
+    return lambda t_s: any(f.active(t_s) for f in windows)
 
 
-def fault_figures(fault: Fault, t_s: np.ndarray, error: np.ndarray, margins: np.ndarray, records: list) -> dict:
+def fault_figures(fault: Fault, log: RehearsalLog, error: np.ndarray) -> dict:
     """What one fault did, from the rehearsal's log.
 
-    Args: t_s (K,) the whole log, braking included; error (C,) worst |tracking error| over the
-    units' x and z [m] of the C rows under control; margins (K, 4); records: the controller's C
-    step records.
+    Args: log: the whole log, braking included; error (C,) worst |tracking error| over the
+    units' x and z [m] of the C rows under control.
     """
+    t_s, margins = log.t_s, log.margins
     during_all = (t_s >= fault.start_s) & (t_s < fault.end_s)
     worst = float(margins.min())
     worst_during = float(margins[during_all].min()) if during_all.any() else None
@@ -124,9 +155,10 @@ def fault_figures(fault: Fault, t_s: np.ndarray, error: np.ndarray, margins: np.
     t_s = t_s[:C]
     during = during_all[:C]
     after = t_s >= fault.end_s
-    recs = [r for r, d in zip(records, during, strict=False) if d]
-    events = {"fallbacks": sum(r.path == "fallback" for r in recs), "estimated": sum(r.estimated for r in recs),
-              "safety_corrections": sum(r.corrected for r in recs), "unsafe": sum(r.unsafe for r in recs)}
+    events = {"fallbacks": int(np.count_nonzero(log.path[:C][during] == "fallback")),
+              "estimated": int(np.count_nonzero(log.estimated[:C][during])),
+              "safety_corrections": int(np.count_nonzero(log.corrected[:C][during])),
+              "unsafe": int(np.count_nonzero(log.unsafe[:C][during]))}
     recovery = None
     if after.any():
         ok = error[after] < RECOVERY_TOL_MM * 1e-3

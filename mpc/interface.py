@@ -1,25 +1,30 @@
-"""What passes between a controller and the rig: measurements, commands, per-step records, and
-the nine axes with their limits.
+"""What passes between a controller, the loop and the rig: measurements, commands, the step's
+account, and the nine axes with their limits.
 
 Axis order (the inputs of the model): ``[xa1, xb1, za1, xa3, xb3, za3, xa5, xb5, za5]`` — beam x,
-winch offset, slider z for units 1, 3, 5. Every controller has ``step(measurement) -> command``.
+winch offset, slider z for units 1, 3, 5.
+
+The seams (the do-mpc pattern; the loop, :func:`gravcomp.mpc.rehearsal.run`, owns the data):
+
+- a :class:`Controller` has ``reset(positions_m)`` and ``step(measurement) -> command``, nothing
+  else; the command is a :class:`Command` (positions and the step's :class:`StepInfo`) or bare
+  positions (9,) [m]. The loop times every step, logs it and counts its paths.
+- a :class:`PlantProtocol` is what the loop and the supervisor drive: ``step(command) ->
+  measurement``, ``measure()``, ``interlock()`` (the supervisor's own channel),
+  ``true_positions``, ``brake()`` and ``at_rest``. :class:`gravcomp.mpc.plant.Plant` is the
+  simulated rig; faults wrap a plant (:class:`gravcomp.mpc.faults.FaultyPlant`).
+- optional hooks a controller may have: ``describe() -> ControllerDescription`` (what the
+  metrics call its preset and QP solver) and ``set_solver_fault(active)`` (the ``solver-fail``
+  fault: ``active(t_s)`` says whether the optimisation is to report failure).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
-
-from gravcomp.pipeline.campaign import Rig
-
-XA = (0, 3, 6)
-"""Input indices of the beams (units 1, 3, 5)."""
-XB = (1, 4, 7)
-"""Input indices of the winch offsets."""
-ZA = (2, 5, 8)
-"""Input indices of the sliders."""
 
 
 @dataclass(frozen=True)
@@ -27,36 +32,33 @@ class Measurement:
     """What the rig reports at one sample.
 
     Attributes:
+        k: the sample index of the loop (0 at the first reference sample); a controller reads its
+            reference at ``k``, never from ``t_s``.
         t_s: sample time [s].
         positions_m: (9,) measured axis positions ``[xa1, xb1, za1, xa3, xb3, za3, xa5, xb5, za5]``
             [m], beams and sliders in frame A, winches along their sliders.
         valid: (9,) which axes reported this sample (None: all).
     """
 
+    k: int
     t_s: float
     positions_m: np.ndarray
     valid: np.ndarray | None = None
 
-    def filled(self, estimate: np.ndarray) -> tuple[np.ndarray, bool]:
-        """(9,) positions with the axes that did not report replaced by ``estimate``; and whether
-        any was (a dropout: the controller runs on its estimate and says so)."""
-        positions = np.asarray(self.positions_m, dtype=float)
-        if self.valid is None or bool(np.all(self.valid)):
-            return positions, False
-        return np.where(self.valid, positions, estimate), True
-
 
 @dataclass
-class StepRecord:
-    """How one controller step went (the rehearsal logs it).
+class StepInfo:
+    """How one controller step went, as the controller tells it (the loop logs it, with the step's
+    time it measures itself).
 
-    ``path``: fast, qp or fallback (the baselines: ``pid`` or ``reactive``); ``status``: solver
-    status (``unconstrained`` on the fast path); ``violation``: largest excess of a QP row at the
-    solution [m]; ``iterations``; ``solve_ms``: QP time [ms]; ``step_ms``: whole step [ms];
-    ``corrected``: the safety layer changed the command; ``unsafe``: not even the corrected
-    command keeps every margin ≥ 0; ``relaxed``: a margin bound was below the clearance;
-    ``margins_dropped``: no plan kept the margins, the QP ran without its margin rows;
-    ``estimated``: some axes did not report, the controller used its own estimate for them.
+    ``path``: fast, qp or fallback (the baselines: their name; a controller without a
+    :class:`StepInfo`: ``custom``); ``status``: solver status (``unconstrained`` on the fast
+    path); ``violation``: largest excess of a QP row at the solution [m]; ``iterations``;
+    ``solve_ms``: QP time [ms]; ``corrected``: the safety layer changed the command; ``unsafe``:
+    not even the corrected command keeps every margin ≥ 0 (the supervisor stops the rig);
+    ``relaxed``: a margin bound was below the clearance; ``margins_dropped``: no plan kept the
+    margins, the QP ran without its margin rows; ``estimated``: some axes did not report, the
+    controller used its estimate for them.
     """
 
     path: str = "fast"
@@ -64,7 +66,6 @@ class StepRecord:
     violation: float = 0.0
     iterations: int = 0
     solve_ms: float = 0.0
-    step_ms: float = 0.0
     corrected: bool = False
     unsafe: bool = False
     relaxed: bool = False
@@ -72,25 +73,88 @@ class StepRecord:
     estimated: bool = False
 
 
+CUSTOM_PATH = "custom"
+"""The path logged for a controller whose step returns bare positions."""
+
+
 @dataclass(frozen=True)
-class AxisArrays:
-    """Per-axis limits in input order, each (9,): travel [m], speed [m/s], acceleration [m/s²]."""
+class Command:
+    """A controller's output for one period.
 
-    lower: np.ndarray
-    upper: np.ndarray
-    speed: np.ndarray
-    accel: np.ndarray
+    Attributes:
+        positions_m: (9,) axis setpoints ``[xa1, xb1, za1, …]`` [m], in the order of
+            :class:`Measurement`.
+        info: how the step went (None: a controller that says nothing, logged as ``custom``).
+    """
 
-    @classmethod
-    def of(cls, rig: Rig) -> AxisArrays:
-        arr = {k: np.zeros(9) for k in ("lower", "upper", "speed", "accel")}
-        for axes, lim in ((XA, rig.beam), (XB, rig.winch), (ZA, rig.slider)):
-            idx = list(axes)
-            arr["lower"][idx] = lim.travel_min_m
-            arr["upper"][idx] = lim.travel_max_m
-            arr["speed"][idx] = lim.speed_max_m_s
-            arr["accel"][idx] = lim.accel_max_m_s2
-        return cls(**arr)
+    positions_m: np.ndarray
+    info: StepInfo | None = None
+
+
+def as_command(output: Command | np.ndarray) -> Command:
+    """A controller's output as a :class:`Command` (bare positions (9,) are accepted)."""
+    if isinstance(output, Command):
+        return output
+    return Command(np.asarray(output, dtype=float).reshape(9), None)
+
+
+@dataclass(frozen=True)
+class ControllerDescription:
+    """What the metrics report of a controller: ``preset`` and ``qp_solver`` (``none``: not an
+    optimiser)."""
+
+    preset: str
+    qp_solver: str = "none"
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """All a controller must have to be rehearsed."""
+
+    def reset(self, positions_m: np.ndarray) -> None:
+        """Start again with the rig at rest at ``positions_m`` (9,) [m] (also the last command)."""
+
+    def step(self, measurement: Measurement) -> Command | np.ndarray:
+        """The command for the period starting at ``measurement.k``."""
+
+
+@runtime_checkable
+class Describes(Protocol):
+    """Optional: a controller that names its preset and QP solver for the metrics."""
+
+    def describe(self) -> ControllerDescription: ...
+
+
+@runtime_checkable
+class AcceptsSolverFaults(Protocol):
+    """Optional: a controller whose optimisation can be made to fail (the ``solver-fail`` fault)."""
+
+    def set_solver_fault(self, active: Callable[[float], bool] | None) -> None: ...
+
+
+@runtime_checkable
+class PlantProtocol(Protocol):
+    """What the loop and the supervisor drive: the rig, simulated or wrapped by faults."""
+
+    @property
+    def true_positions(self) -> np.ndarray:
+        """(9,) the axes' true positions now [m] (margins are judged on these)."""
+
+    @property
+    def at_rest(self) -> bool:
+        """A stop was issued and every axis has come to rest."""
+
+    def measure(self) -> Measurement:
+        """The controller's measurement of the current sample."""
+
+    def interlock(self) -> Measurement:
+        """The supervisor's own measurement of the current sample."""
+
+    def step(self, command: np.ndarray) -> Measurement:
+        """Apply ``command`` (9,) [m] for one period; the controller's next measurement."""
+
+    def brake(self) -> None:
+        """A protective stop: every axis brakes to rest, commands are ignored from now on."""
 
 
 def rate_limited(target: np.ndarray, prev: np.ndarray, dprev: np.ndarray, d_max: np.ndarray | float,
@@ -100,38 +164,3 @@ def rate_limited(target: np.ndarray, prev: np.ndarray, dprev: np.ndarray, d_max:
     ``d_max`` (speed · T) [m]."""
     step = np.clip(target - prev, dprev - dd_max, dprev + dd_max)
     return prev + np.clip(step, -d_max, d_max)
-
-
-def new_counts() -> dict[str, int]:
-    """The counters every controller keeps."""
-    return {"fast": 0, "qp": 0, "fallback": 0, "failures": 0, "safety_corrections": 0, "unsafe": 0,
-            "relaxed": 0, "margins_dropped": 0, "estimated": 0}
-
-
-class CommandHistory:
-    """The last commands sent: the estimate of where an axis is when it does not report is the
-    command issued one delay ago (the plant's nominal response)."""
-
-    def __init__(self, delay_steps: int, command: np.ndarray) -> None:
-        self.delay_steps = delay_steps
-        self.sent = [np.asarray(command, dtype=float).copy()] * max(delay_steps, 1)
-
-    def push(self, command: np.ndarray) -> None:
-        self.sent.append(np.asarray(command, dtype=float).copy())
-        del self.sent[: -max(self.delay_steps, 1)]
-
-    def estimate(self) -> np.ndarray:
-        return self.sent[0]
-
-
-class Controller(Protocol):
-    """What the rehearsal needs of a controller."""
-
-    preset: str
-    solver_name: str
-    records: list[StepRecord]
-    counts: dict[str, int]
-
-    def reset(self, command: np.ndarray) -> None: ...
-
-    def step(self, measurement: Measurement) -> np.ndarray: ...

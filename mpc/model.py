@@ -40,8 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-NX = 11
-NU = 9
+from gravcomp.pipeline.axes import N_AXES, N_STATES
+
 NX_TRACK = 6
 
 S_ROWS = np.array([[1, 0, -2, 0, 1, 0, -1, 2, -1],
@@ -51,7 +51,7 @@ B3_ROWS = np.array([[-1, 0, 0, 2, 0, 0, -1, 0, 0],
 
 # margins as functions of the state: margin = C_MARGIN[m] · x (+ xc differences − f)
 # state indices: X1 0, Z1 1, X3 2, Z3 3, X5 4, Z5 5, xb1 6, xb3 7, xb5 8
-C_MARGIN = np.zeros((4, NX))
+C_MARGIN = np.zeros((4, N_STATES))
 C_MARGIN[0, [2, 7, 0, 6]] = [1, -1, -1, 1]   # a1 = (X3 − xb3) − (X1 − xb1) − f31
 C_MARGIN[1, [4, 8, 2, 7]] = [1, -1, -1, 1]   # a2 = (X5 − xb5) − (X3 − xb3) − f53
 C_MARGIN[2, [2, 0, 6]] = [1, -1, 1]          # b1 = X3 − X1 + xb1 − f31
@@ -63,7 +63,7 @@ def continuous_matrices(delay_s: float) -> tuple[np.ndarray, np.ndarray]:
     if delay_s <= 0:
         raise ValueError("delay_s must be positive")
     inv = 1.0 / delay_s
-    A = np.zeros((NX, NX))
+    A = np.zeros((N_STATES, N_STATES))
     A[:9, :9] = -inv * np.eye(9)
     A[9:, :9] = inv * S_ROWS
     B1 = inv * np.array([[1.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
@@ -95,7 +95,7 @@ def reference_disturbance(x_P_rate: np.ndarray, f31_rate: np.ndarray, f53_rate: 
         f31_rate, f53_rate: (N,) ``ḟ31``, ``ḟ53`` [m/s].
     """
     r = x_P_rate
-    out = np.zeros((len(r), NX))
+    out = np.zeros((len(r), N_STATES))
     f_term = -(f31_rate - f53_rate)
     units = 2.0 * r[:, 2] - r[:, 0] - r[:, 4]
     out[:, 9] = f_term + units + (r[:, 6] - 2.0 * r[:, 7] + r[:, 8]) - r[:, 9]
@@ -117,7 +117,7 @@ def controllability_ranks(delay_s: float) -> dict[str, int]:
     A, B = continuous_matrices(delay_s)
     A6 = -np.eye(NX_TRACK) / delay_s
     B6 = np.kron(np.eye(3), np.array([[1.0, 1.0, 0.0], [0.0, 0.0, 1.0]])) / delay_s
-    return {"extended": controllability_rank(A, B), "extended_states": NX,
+    return {"extended": controllability_rank(A, B), "extended_states": N_STATES,
             "original": controllability_rank(A6, B6), "original_states": NX_TRACK}
 
 
@@ -154,26 +154,26 @@ def build_prediction(delay_s: float, period_s: float, horizon: int) -> Predictio
     """Build every model matrix once for a campaign (τ, T, N)."""
     A, B = continuous_matrices(delay_s)
     Ad, Bd, Gamma = discretize(A, B, period_s)
-    nl = NX + NU
+    nl = N_STATES + N_AXES
     At = np.zeros((nl, nl))
-    At[:NX, :NX] = Ad
-    At[:NX, NX:] = Bd
-    At[NX:, NX:] = np.eye(NU)
-    Bt = np.vstack([Bd, np.eye(NU)])
+    At[:N_STATES, :N_STATES] = Ad
+    At[:N_STATES, N_STATES:] = Bd
+    At[N_STATES:, N_STATES:] = np.eye(N_AXES)
+    Bt = np.vstack([Bd, np.eye(N_AXES)])
     powers = [np.eye(nl)]
     for _ in range(horizon):
         powers.append(At @ powers[-1])
     N = horizon
-    V = np.zeros((NX * N, nl))
-    W = np.zeros((NX * N, NU * N))
-    Z = np.zeros((NX * N, NX * N))
-    Z_held = np.zeros((NX * N, nl))
+    V = np.zeros((N_STATES * N, nl))
+    W = np.zeros((N_STATES * N, N_AXES * N))
+    Z = np.zeros((N_STATES * N, N_STATES * N))
+    Z_held = np.zeros((N_STATES * N, nl))
     for j in range(1, N + 1):
-        rows = slice(NX * (j - 1), NX * j)
-        V[rows] = powers[j][:NX]
+        rows = slice(N_STATES * (j - 1), N_STATES * j)
+        V[rows] = powers[j][:N_STATES]
         for i in range(j):
-            W[rows, NU * i:NU * (i + 1)] = (powers[j - 1 - i] @ Bt)[:NX]
-            Z[rows, NX * i:NX * (i + 1)] = powers[j - 1 - i][:NX, :NX]
-            Z_held[rows] += powers[i][:NX]
+            W[rows, N_AXES * i:N_AXES * (i + 1)] = (powers[j - 1 - i] @ Bt)[:N_STATES]
+            Z[rows, N_STATES * i:N_STATES * (i + 1)] = powers[j - 1 - i][:N_STATES, :N_STATES]
+            Z_held[rows] += powers[i][:N_STATES]
     return Prediction(A=A, B=B, Ad=Ad, Bd=Bd, Gamma=Gamma, At=At, Bt=Bt, V=V, W=W, Z=Z, Z_held=Z_held, N=N,
                       period_s=period_s, delay_s=delay_s)

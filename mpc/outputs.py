@@ -43,10 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gravcomp.mpc.interface import XA, XB, ZA
-from gravcomp.mpc.rehearsal import Rehearsal
-from gravcomp.pipeline.campaign import UNITS
-from gravcomp.pipeline.collision import MARGINS
+from gravcomp.mpc.rehearsal import ControllerRun
+from gravcomp.pipeline.axes import MARGINS, UNITS, XA, XB, ZA
 from gravcomp.pipeline.files import finite_or_raise, json_text, write_outputs
 
 TRACKING_TRADE_MM = 1.0
@@ -67,10 +65,10 @@ def log_columns() -> list[str]:
 
 def _by_axis(values: np.ndarray) -> np.ndarray:
     """(K, 9) in input order → (K, 9) as ``xa1, xa3, xa5, xb1, xb3, xb5, za1, za3, za5``."""
-    return values[:, [*XA, *XB, *ZA]]
+    return values[:, np.concatenate([XA, XB, ZA])]
 
 
-def log_csv(result: Rehearsal) -> str:
+def log_csv(result: ControllerRun) -> str:
     log = result.log
     numeric = np.column_stack([log.t_s, log.ref_x, log.ref_z, _by_axis(log.command), _by_axis(log.position),
                                log.states, log.margins])
@@ -88,9 +86,9 @@ def traded(metrics: dict) -> list[str]:
     return [k for k, v in metrics["tracking_error_mm"].items() if v["max"] > TRACKING_TRADE_MM]
 
 
-def report_markdown(result: Rehearsal, feasibility_line: str) -> str:
+def report_markdown(result: ControllerRun, feasibility_line: str) -> str:
     m = result.metrics
-    lines = [f"# Rehearsal: {result.name} (preset {m['preset']})", "", f"Feasibility check: {feasibility_line}", ""]
+    lines = [f"# ControllerRun: {result.name} (preset {m['preset']})", "", f"Feasibility check: {feasibility_line}", ""]
     trade = traded(m)
     if trade:
         worst = max(trade, key=lambda k: m["tracking_error_mm"][k]["max"])
@@ -138,7 +136,7 @@ def report_markdown(result: Rehearsal, feasibility_line: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _figures(result: Rehearsal) -> dict:
+def _figures(result: ControllerRun) -> dict:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -146,8 +144,8 @@ def _figures(result: Rehearsal) -> dict:
 
     log = result.log
     t = log.t_s
-    X = log.position[:, list(XA)] + log.position[:, list(XB)]
-    Z = log.position[:, list(ZA)]
+    X = log.position[:, XA] + log.position[:, XB]
+    Z = log.position[:, ZA]
     figs = {}
 
     def series(name: str, title: str, ylabel: str, curves: list[tuple[np.ndarray, str, dict]]) -> None:
@@ -189,11 +187,18 @@ def _figures(result: Rehearsal) -> dict:
     return figs
 
 
-def write_rehearsal(result: Rehearsal, out_dir: Path, feasibility: dict) -> dict:
-    """Write ``metrics.json``, ``log.csv``, ``report.md`` and the figures into ``out_dir``."""
-    metrics = dict(result.metrics)
-    metrics["feasibility"] = {"feasible": feasibility["feasible"], "min_margin_m": feasibility["min_margin_m"]}
-    metrics["tracking_traded"] = bool(traded(metrics))
-    write_outputs(out_dir, {"metrics.json": json_text(metrics, out_dir / "metrics.json"), "log.csv": log_csv(result),
-                            "report.md": report_markdown(result, feasibility["verdict"])}, _figures(result), dpi=100)
-    return metrics
+def completed_metrics(metrics: dict, check_report: dict) -> dict:
+    """A run's metrics with the check's verdict on the campaign (``feasibility``) and whether the
+    tracking was traded for the margins (``tracking_traded``): the ``metrics.json`` content."""
+    out = dict(metrics)
+    out["feasibility"] = {"feasible": check_report["feasible"], "min_margin_m": check_report["min_margin_m"]}
+    out["tracking_traded"] = bool(traded(out))
+    return out
+
+
+def write_rehearsal(result: ControllerRun, out_dir: Path, verdict: str) -> None:
+    """Write ``metrics.json``, ``log.csv``, ``report.md`` and the figures into ``out_dir``;
+    ``verdict``: the check's first line."""
+    write_outputs(out_dir, {"metrics.json": json_text(result.metrics, out_dir / "metrics.json"),
+                            "log.csv": log_csv(result), "report.md": report_markdown(result, verdict)},
+                  _figures(result), dpi=100)

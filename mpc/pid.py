@@ -22,13 +22,14 @@ derivative for a first-order axis (``Kd = 0``); the term is there for campaigns 
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from gravcomp.mpc.interface import XA, XB, ZA, AxisArrays, CommandHistory, Measurement, StepRecord, new_counts, rate_limited
+from gravcomp.mpc.estimator import Estimator
+from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, rate_limited
 from gravcomp.mpc.safety import SafetyLayer
+from gravcomp.pipeline.axes import XA, XA_ZA, XB, ZA, AxisArrays
 from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.collision import boundaries
 from gravcomp.pipeline.reference import Reference
@@ -72,7 +73,7 @@ class PIDController:
     """
 
     preset = "pid"
-    solver_name = "none"
+    """The name its steps are logged under (the path), and its preset in the metrics."""
 
     def __init__(self, campaign: Campaign, reference: Reference, gains: PIDGains | None = None,
                  feed_forward: bool = True) -> None:
@@ -85,7 +86,7 @@ class PIDController:
         self.r[:, 1::2] = reference.position[:, :, 2]
         # the units' own feed-forward xc + τ ẋc (a plan's offsets are not the baselines')
         u_P = reference.without_offsets().u_P
-        self.u_ff = u_P[:, [0, 2, 3, 5, 6, 8]] if feed_forward else self.r.copy()
+        self.u_ff = u_P[:, XA_ZA] if feed_forward else self.r.copy()
         lim = AxisArrays.of(rig)
         self.u_min, self.u_max = lim.lower, lim.upper
         self.du_max, self.ddu_max = lim.speed * self.T, lim.accel * self.T**2
@@ -93,10 +94,8 @@ class PIDController:
         self.safety = SafetyLayer(rig, bounds.f31, bounds.f53, rig.delay_steps, reference.position[:, :, 0],
                                   clearance_m=campaign.controller.clearance_m,
                                   stop_lag_s=campaign.supervisor.delay_max_s)
-        self.records: list[StepRecord] = []
-        self.counts = new_counts()
         start = np.zeros(9)
-        start[list(XA)], start[list(ZA)] = self.u_ff[0, 0::2], self.u_ff[0, 1::2]
+        start[XA], start[ZA] = self.u_ff[0, 0::2], self.u_ff[0, 1::2]
         self.reset(start)
 
     def reset(self, command: np.ndarray) -> None:
@@ -104,7 +103,7 @@ class PIDController:
         self.du_prev = np.zeros(9)
         self.integral = np.zeros(6)
         self.cv_prev: np.ndarray | None = None
-        self.history = CommandHistory(self.safety.delay_steps, self.u_prev)
+        self.estimator = Estimator(self.safety.delay_steps, self.u_prev)
 
     def _limit(self, u: np.ndarray) -> np.ndarray:
         return np.clip(rate_limited(u, self.u_prev, self.du_prev, self.du_max, self.ddu_max), self.u_min, self.u_max)
@@ -112,7 +111,7 @@ class PIDController:
     def _offset_step(self, xb: np.ndarray, X: np.ndarray) -> np.ndarray:
         """Move the offsets toward ``xb`` (3,) only as fast as both the winch and its beam allow,
         the beam carrying ``X − xb`` (speed per period, acceleration per period²)."""
-        a, b = list(XA), list(XB)
+        a, b = XA, XB
         prev, dprev = self.u_prev[b], self.du_prev[b]
         dX = X - (self.u_prev[a] + prev)
         dxa_prev = self.du_prev[a]
@@ -125,20 +124,22 @@ class PIDController:
     def offsets(self, k: int, X_command: np.ndarray) -> np.ndarray:
         """(3,) winch offset commands [m]: zero; where the safety layer has moved them, they return
         to zero at :data:`BACK_OFF_SPEED_SHARE` of the winch speed."""
-        xb = self.u_prev[list(XB)]
+        xb = self.u_prev[XB]
         rate = BACK_OFF_SPEED_SHARE * self.du_max[XB[0]]
         return xb - np.clip(xb, -rate, rate)
 
-    def step(self, measurement: Measurement) -> np.ndarray:
-        """One control period: the command (9,) [m]."""
-        start = time.perf_counter()
-        k = min(round(measurement.t_s / self.T), self.K - 1)
-        rec = StepRecord(path=self.preset, status=self.preset)
-        y, rec.estimated = measurement.filled(self.history.estimate())
-        self.counts["estimated"] += rec.estimated
+    def describe(self) -> ControllerDescription:
+        """The baseline's name as its preset; no QP solver."""
+        return ControllerDescription(self.preset)
+
+    def step(self, measurement: Measurement) -> Command:
+        """One control period: the command (9,) [m] and how the step went."""
+        k = min(measurement.k, self.K - 1)
+        rec = StepInfo(path=self.preset, status=self.preset)
+        y, rec.estimated = self.estimator.positions(measurement)
         cv = np.empty(6)
-        cv[0::2] = y[list(XA)] + y[list(XB)]
-        cv[1::2] = y[list(ZA)]
+        cv[0::2] = y[XA] + y[XB]
+        cv[1::2] = y[ZA]
         e = self.r[k] - cv
         dcv = np.zeros(6) if self.cv_prev is None else (cv - self.cv_prev) / self.T
         self.cv_prev = cv
@@ -150,24 +151,19 @@ class PIDController:
         xb[0], xb[2] = max(xb[0], min(low1, self.u_max[XB[0]])), min(xb[2], max(high5, self.u_min[XB[2]]))
         xb = self._offset_step(xb, out6[0::2])
         command = np.empty(9)
-        command[list(XB)] = xb
-        command[list(XA)] = out6[0::2] - xb
-        command[list(ZA)] = out6[1::2]
+        command[XB] = xb
+        command[XA] = out6[0::2] - xb
+        command[ZA] = out6[1::2]
         command = self.safety.correct(command, k, self.u_prev, self.du_prev, rec)
         command = self._limit(command)
         # anti-windup by back-calculation: where what was sent differs from the PID's own command,
         # the integral takes up the difference instead of integrating the error further
         sent = np.empty(6)
-        sent[0::2] = command[list(XA)] + command[list(XB)]
-        sent[1::2] = command[list(ZA)]
+        sent[0::2] = command[XA] + command[XB]
+        sent[1::2] = command[ZA]
         gap = sent - out6
         self.integral = self.integral + np.where(np.abs(gap) > WINDUP_TOL_M, gap, g.ki * self.T * e)
-        self.counts[self.preset] = self.counts.get(self.preset, 0) + 1
-        self.counts["safety_corrections"] += rec.corrected
-        self.counts["unsafe"] += rec.unsafe
         self.du_prev = command - self.u_prev
         self.u_prev = command
-        self.history.push(command)
-        rec.step_ms = 1e3 * (time.perf_counter() - start)
-        self.records.append(rec)
-        return command
+        self.estimator.sent(command)
+        return Command(command, rec)

@@ -28,16 +28,39 @@ Defaults (campaign ``[plant]``) and why they are realistic for a large gantry ri
 about 80 Hz bandwidth with velocity feed-forward); saturation at the campaign's axis limits (the
 drives enforce them); 1 µm encoder resolution and 2 µm noise (linear scales on metre-class axes).
 With every imperfection off the plant is a pure delay.
+
+Faults change the plant's state of health through :meth:`Plant.set_health` and
+:meth:`Plant.set_delay` only (:class:`gravcomp.mpc.faults.FaultyPlant`).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from gravcomp.mpc.interface import AxisArrays, Measurement
+from gravcomp.mpc.interface import Measurement
+from gravcomp.pipeline.axes import N_AXES, AxisArrays
 from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL, Campaign, PlantSettings, Rig
+
+
+@dataclass(frozen=True)
+class Health:
+    """The plant's state of health for one period (what faults change).
+
+    Attributes:
+        noise_scale: multiplies ``noise_std_m`` [-]. stuck: (9,) the axes that ignore their
+            commands (None: none). speed_scale: (9,) fraction of each axis's speed limit [-].
+    """
+
+    noise_scale: float = 1.0
+    stuck: np.ndarray | None = None
+    speed_scale: np.ndarray = field(default_factory=lambda: np.ones(N_AXES))
+
+
+NOMINAL = Health()
+"""Every axis healthy."""
 
 
 class Plant:
@@ -54,7 +77,7 @@ class Plant:
         self.settings = settings
         self.limits = AxisArrays.of(rig)
         self.position = np.asarray(initial_m, dtype=float).copy()
-        self.velocity = np.zeros(9)
+        self.velocity = np.zeros(N_AXES)
         self.gain = np.broadcast_to(np.asarray(settings.gain, dtype=float), (9,)).copy()
         self.unit_gain = bool(np.all(self.gain == 1.0))
         self.sent = [self.position.copy()]          # the commands in flight, newest last
@@ -67,9 +90,18 @@ class Plant:
         self.t_s = 0.0
         self.k = 0
         self.brake_from: int | None = None           # the first sample the brake acts on
-        self.stuck: np.ndarray | None = None       # per-axis mask: the axis ignores commands (faults)
-        self.speed_scale = np.ones(9)               # per-axis fraction of the speed limit (faults)
-        self.noise_scale = 1.0                      # multiplies noise_std_m (faults)
+        self.set_health(NOMINAL)
+
+    def set_health(self, health: Health) -> None:
+        """The state of health from this period on (faults)."""
+        self.noise_scale = health.noise_scale
+        self.stuck = health.stuck
+        self.speed_scale = health.speed_scale
+
+    @property
+    def true_positions(self) -> np.ndarray:
+        """(9,) the axes' true positions now [m]."""
+        return self.position
 
     def set_delay(self, delay_s: float) -> None:
         """Set the axes' delay [s] (also a fault): a longer one holds the oldest command in
@@ -89,18 +121,18 @@ class Plant:
         s = self.settings
         y = self.position
         if s.noise_std_m > 0:
-            y = y + rng.normal(0.0, s.noise_std_m * self.noise_scale, 9)
+            y = y + rng.normal(0.0, s.noise_std_m * self.noise_scale, N_AXES)
         if s.encoder_resolution_m > 0:
             y = np.round(y / s.encoder_resolution_m) * s.encoder_resolution_m
         return y
 
     def measure(self) -> Measurement:
         """The controller's measurement: true positions plus noise, quantised."""
-        return Measurement(t_s=self.t_s, positions_m=self._sensed(self.rng))
+        return Measurement(k=self.k, t_s=self.t_s, positions_m=self._sensed(self.rng))
 
     def interlock(self) -> Measurement:
         """The interlock sensors' measurement: the same axes, their own noise."""
-        return Measurement(t_s=self.t_s, positions_m=self._sensed(self.interlock_rng))
+        return Measurement(k=self.k, t_s=self.t_s, positions_m=self._sensed(self.interlock_rng))
 
     def brake(self) -> None:
         """Start a protective stop now: from ``D`` later every axis brakes at its acceleration

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from gravcomp.mpc.interface import XB
 from gravcomp.mpc.pid import BACK_OFF_SPEED_SHARE, PIDController, PIDGains
+from gravcomp.pipeline.axes import XB
 from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.reference import Reference
 
@@ -35,7 +35,7 @@ class ReactiveController(PIDController):
 
     def offsets(self, k: int, X_command: np.ndarray) -> np.ndarray:
         j = min(k + self.delay_steps, self.K - 1)
-        xb = self.u_prev[list(XB)].copy()
+        xb = self.u_prev[XB].copy()
         d31 = X_command[1] - X_command[0] - self.safety.f31[j]
         d53 = X_command[2] - X_command[1] - self.safety.f53[j]
         step = self.du_max[XB[0]]

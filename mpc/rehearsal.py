@@ -12,11 +12,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gravcomp.mpc.interface import XA, XB, ZA, Controller
+from gravcomp.mpc.interface import (
+    CUSTOM_PATH,
+    AcceptsSolverFaults,
+    Controller,
+    ControllerDescription,
+    Describes,
+    PlantProtocol,
+    StepInfo,
+    as_command,
+)
 from gravcomp.mpc.plant import Plant
 from gravcomp.mpc.supervisor import StopDecision, Supervisor
-from gravcomp.pipeline.campaign import AXIS_NAMES, UNITS, Campaign, Fault
-from gravcomp.pipeline.collision import MARGINS, gaps, margins
+from gravcomp.pipeline.axes import AXIS_NAMES, MARGINS, N_AXES, UNITS, XA, XB, ZA, global_x
+from gravcomp.pipeline.campaign import Campaign, Fault
+from gravcomp.pipeline.collision import gaps, margins
+from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.feasibility import Feasibility
 from gravcomp.pipeline.plan import margin_efficiency
 from gravcomp.pipeline.reference import Reference
@@ -24,15 +35,18 @@ from gravcomp.pipeline.reference import Reference
 
 @dataclass(frozen=True)
 class RehearsalLog:
-    """Everything a rehearsal records, one row per step.
+    """Everything a rehearsal records, one row per step; the loop fills it.
 
     Attributes:
         t_s: (K,) [s]. ref_x, ref_z: (K, 3) the reference of the units [m].
         command: (K, 9) commands sent [m]. position: (K, 9) true axis positions at t (before
             noise) [m]. states: (K, 5) ``s7 … s11`` from the true positions [m].
         margins: (K, 4) ``[a1, a2, b1, b2]`` from the true positions, f of the reference [m].
-        path, status: (K,) per step (``stop`` / ``braking`` after a protective stop). step_ms: (K,)
-            controller step time [ms].
+        path, status: (K,) str per step, from the controller's :class:`StepInfo` (``stop`` /
+            ``braking`` after a protective stop). step_ms: (K,) controller step time the loop
+            measured [ms]. violation [m], iterations, solve_ms [ms]: (K,) the QP's, per step.
+        corrected, unsafe, relaxed, margins_dropped, estimated: (K,) bool, per step (see
+            :class:`StepInfo`).
         controlled: the rows under the controller; after them the rig was braking to rest.
     """
 
@@ -43,31 +57,92 @@ class RehearsalLog:
     position: np.ndarray
     states: np.ndarray
     margins: np.ndarray
-    path: list[str]
-    status: list[str]
+    path: np.ndarray
+    status: np.ndarray
     step_ms: np.ndarray
+    violation: np.ndarray
+    iterations: np.ndarray
+    solve_ms: np.ndarray
+    corrected: np.ndarray
+    unsafe: np.ndarray
+    relaxed: np.ndarray
+    margins_dropped: np.ndarray
+    estimated: np.ndarray
     controlled: int
 
     @property
     def error_x(self) -> np.ndarray:
         """(K, 3) global x of the units minus the reference [m]."""
-        return self.position[:, list(XA)] + self.position[:, list(XB)] - self.ref_x
+        return global_x(self.position) - self.ref_x
 
     @property
     def error_z(self) -> np.ndarray:
         """(K, 3) slider z minus the reference [m]."""
-        return self.position[:, list(ZA)] - self.ref_z
+        return self.position[:, ZA] - self.ref_z
+
+    def counts(self) -> dict[str, int]:
+        """How often each path was taken over the controlled rows, and the events counted."""
+        C = self.controlled
+        paths, n = np.unique(self.path[:C].astype(str), return_counts=True)
+        out = {"fast": 0, "qp": 0, "fallback": 0}
+        out.update({str(p): int(c) for p, c in zip(paths, n, strict=True)})
+        out["failures"] = out.get("fallback", 0)
+        for name, flags in (("safety_corrections", self.corrected), ("unsafe", self.unsafe),
+                            ("relaxed", self.relaxed), ("margins_dropped", self.margins_dropped),
+                            ("estimated", self.estimated)):
+            out[name] = int(np.count_nonzero(flags[:C]))
+        return out
+
+
+class _StepBuffers:
+    """The per-step columns of the log, preallocated for ``K`` rows (the hot path writes into them)."""
+
+    FLAGS = ("corrected", "unsafe", "relaxed", "margins_dropped", "estimated")
+
+    def __init__(self, K: int) -> None:
+        self.path = np.empty(K, dtype=object)
+        self.status = np.empty(K, dtype=object)
+        self.step_ms = np.zeros(K)
+        self.violation = np.zeros(K)
+        self.iterations = np.zeros(K, dtype=int)
+        self.solve_ms = np.zeros(K)
+        self.flags = np.zeros((len(self.FLAGS), K), dtype=bool)
+
+    def put(self, k: int, info: StepInfo | None, step_ms: float) -> None:
+        self.step_ms[k] = step_ms
+        if info is None:
+            self.path[k], self.status[k] = CUSTOM_PATH, ""
+            return
+        self.path[k], self.status[k] = info.path, info.status
+        self.violation[k], self.iterations[k], self.solve_ms[k] = info.violation, info.iterations, info.solve_ms
+        f = self.flags
+        f[0, k], f[1, k], f[2, k], f[3, k], f[4, k] = (info.corrected, info.unsafe, info.relaxed,
+                                                      info.margins_dropped, info.estimated)
+
+    def columns(self, controlled: int, rows: int) -> dict[str, np.ndarray]:
+        """The columns of ``rows`` rows: the ``controlled`` ones, then the braking (``stop``)."""
+        C, extra = controlled, rows - controlled
+        out: dict[str, np.ndarray] = {
+            "path": np.concatenate([self.path[:C], np.full(extra, "stop", dtype=object)]),
+            "status": np.concatenate([self.status[:C], np.full(extra, "braking", dtype=object)]),
+        }
+        for name in ("step_ms", "violation", "iterations", "solve_ms"):
+            col = getattr(self, name)
+            out[name] = np.concatenate([col[:C], np.zeros(extra, dtype=col.dtype)])
+        for i, name in enumerate(self.FLAGS):
+            out[name] = np.concatenate([self.flags[i, :C], np.zeros(extra, dtype=bool)])
+        return out
 
 
 @dataclass(frozen=True)
-class Rehearsal:
-    """A finished rehearsal: its log, metrics and the controller's counters."""
+class ControllerRun:
+    """One controller's finished rehearsal: its log and metrics, and the counts of its steps."""
 
     name: str
     preset: str
     log: RehearsalLog
     metrics: dict
-    counts: dict = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)
 
 
 def planned_reference(reference: Reference, feasibility: Feasibility) -> Reference:
@@ -92,15 +167,15 @@ def initial_positions(reference: Reference, feasibility: Feasibility | None,
     else:
         xb = feasibility.schedule.xb[0]
     out = np.zeros(9)
-    out[list(XB)] = xb
-    out[list(XA)] = reference.position[0, :, 0] - xb
-    out[list(ZA)] = reference.position[0, :, 2]
+    out[XB] = xb
+    out[XA] = reference.position[0, :, 0] - xb
+    out[ZA] = reference.position[0, :, 2]
     return out
 
 
 def state_log(position: np.ndarray, f31: np.ndarray, f53: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(K, 5) states 7–11 and (K, 4) margins from axis positions (K, 9) and f."""
-    xa, xb = position[:, list(XA)], position[:, list(XB)]
+    xa, xb = position[:, XA], position[:, XB]
     m = margins(xa, xb, f31, f53)
     s10 = m[:, 0] - m[:, 1]
     s11 = m[:, 2] - m[:, 3]
@@ -111,45 +186,59 @@ BRAKE_MAX_S = 30.0
 """Longest a protective stop's braking is simulated [s] (every axis is at rest long before)."""
 
 
-def run(campaign: Campaign, reference: Reference, controller: Controller, plant: Plant,
+def run(campaign: Campaign, reference: Reference, controller: Controller, plant: PlantProtocol,
         f31: np.ndarray, f53: np.ndarray, name: str = "mpc",
         progress: Callable[[int, int], None] | None = None, steps: int | None = None,
-        faults: tuple[Fault, ...] = (), balance_bound_m: float | None = None) -> Rehearsal:
-    """Run the closed loop over the reference (or its first ``steps`` samples); any controller
-    with ``step(measurement) -> command`` (:class:`gravcomp.mpc.interface.Controller`), under the
-    supervisor (:mod:`gravcomp.mpc.supervisor`).
+        faults: tuple[Fault, ...] = (), balance_bound_m: float | None = None) -> ControllerRun:
+    """Run the closed loop over the reference (or its first ``steps`` samples): any controller
+    with ``reset`` and ``step(measurement) -> command`` (:class:`Controller`) on any plant
+    (:class:`PlantProtocol`), under the supervisor (:mod:`gravcomp.mpc.supervisor`). The loop owns
+    the log: it times every step and counts the paths the steps report.
 
-    ``faults`` are injected (:mod:`gravcomp.mpc.faults`). ``balance_bound_m``: the plan's balance bound
-    (:func:`gravcomp.pipeline.plan.balance_bound`), reported beside the run's balance. When the supervisor
-    stops the rig (a margin could fall below its floor within the braking distance, or the
-    controller has no safe command), the arm is halted (the reference freezes), every axis brakes
-    at its limit and the log goes on until the rig is at rest: the margins through the braking are
-    the plant's true ones. The protective stop is recorded (time, reason, the last state whose
-    margins were ≥ the floor, the rest state).
+    ``faults`` are injected (:class:`gravcomp.mpc.faults.FaultyPlant` around the plant; the
+    ``solver-fail`` windows through the controller's ``set_solver_fault`` hook, when it has one).
+    ``balance_bound_m``: the plan's balance bound (:func:`gravcomp.pipeline.plan.balance_bound`),
+    reported beside the run's balance. When the supervisor stops the rig (a margin could fall below
+    its floor within the braking distance, the controller has no safe command or fails), the arm is
+    halted (the reference freezes), every axis brakes at its limit and the log goes on until the
+    rig is at rest: the margins through the braking are the plant's true ones. The protective stop
+    is recorded (time, reason, the last state whose margins were ≥ the floor, the rest state).
     """
-    from gravcomp.mpc.faults import FaultInjector, fault_figures
+    from gravcomp.mpc.faults import FaultyPlant, fault_figures, solver_fault
 
     K = reference.samples if steps is None else min(steps, reference.samples)
     T = campaign.rig.period_s
-    supervisor = Supervisor(campaign.rig, campaign.supervisor, f31[:K], f53[:K], plant.position,
+    start_positions = np.array(plant.true_positions, dtype=float)
+    supervisor = Supervisor(campaign.rig, campaign.supervisor, f31[:K], f53[:K], start_positions,
                             campaign.plant.noise_std_m, campaign.plant.encoder_resolution_m)
-    command, position = np.zeros((K, 9)), np.zeros((K, 9))
-    injector = FaultInjector(faults, plant, controller) if faults else None
+    if faults:
+        if not isinstance(plant, Plant):
+            raise TypeError(f"faults need the simulated plant (gravcomp.mpc.plant.Plant), got {type(plant).__name__}")
+        plant = FaultyPlant(plant, faults)
+    hook = solver_fault(faults)
+    if hook is not None and isinstance(controller, AcceptsSolverFaults):
+        controller.set_solver_fault(hook)
+    description = controller.describe() if isinstance(controller, Describes) else ControllerDescription(CUSTOM_PATH)
+    command, position = np.zeros((K, N_AXES)), np.zeros((K, N_AXES))
+    buffers = _StepBuffers(K)
     measurement = plant.measure()
-    last = plant.position.copy()
+    last = start_positions.copy()
     every = max(1, K // 200)
     decision = None
-    start = time.perf_counter()
+    clock = time.perf_counter
+    start = clock()
     for k in range(K):
-        position[k] = plant.position
-        t_s = float(reference.t_s[k])
+        position[k] = plant.true_positions
         interlock = plant.interlock()
-        if injector is not None:
-            injector.before_step(t_s)
-            measurement = injector.measurement(measurement)
-            interlock = injector.interlock(interlock)
-        proposed = controller.step(measurement)
-        decision = supervisor.check(k, interlock, last, proposed, controller.records[-1].unsafe)
+        t0 = clock()
+        try:
+            out = as_command(controller.step(measurement))
+        except Exception as exc:   # a controller that fails is stopped, never trusted again
+            decision = supervisor.failed(k, interlock, f"the controller failed: {type(exc).__name__}: {exc}")
+        else:
+            buffers.put(k, out.info, 1e3 * (clock() - t0))
+            proposed = out.positions_m
+            decision = supervisor.check(k, interlock, last, proposed, out.info is not None and out.info.unsafe)
         if decision is not None:
             plant.brake()
             K = k + 1
@@ -160,16 +249,15 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
         measurement = plant.step(proposed)
         if progress is not None and k % every == 0:
             progress(k, K)
-    wall = time.perf_counter() - start
+    wall = clock() - start
     controlled = K - (decision is not None)
-    records = controller.records[-K:][:controlled]
     f31, f53 = np.asarray(f31[:K], dtype=float), np.asarray(f53[:K], dtype=float)
     t_s, ref_x, ref_z = reference.t_s[:K], reference.position[:K, :, 0], reference.position[:K, :, 2]
     if decision is not None:   # brake to rest, the arm halted: reference and f frozen at the stop
         braking = []
         for _ in range(round(BRAKE_MAX_S / T)):
             plant.step(last)
-            braking.append(plant.position.copy())
+            braking.append(np.array(plant.true_positions, dtype=float))
             if plant.at_rest:
                 break
         n = len(braking)
@@ -179,29 +267,21 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
         ref_x, ref_z = (np.vstack([r, np.tile(r[-1], (n, 1))]) for r in (ref_x, ref_z))
         f31, f53 = (np.concatenate([f, np.full(n, f[-1])]) for f in (f31, f53))
     states, m = state_log(position, f31, f53)
-    rows = len(t_s)
-    path = [r.path for r in records] + ["stop"] * (rows - controlled)
-    status = [r.status for r in records] + ["braking"] * (rows - controlled)
-    step_ms = np.concatenate([[r.step_ms for r in records], np.zeros(rows - controlled)])
     log = RehearsalLog(t_s=t_s, ref_x=ref_x, ref_z=ref_z, command=command, position=position, states=states,
-                       margins=m, path=path, status=status, step_ms=step_ms, controlled=controlled)
-    counts = dict(controller.counts)
-    if decision is not None:   # the stop step's command was not sent: its path is not counted
-        last_path = controller.records[-1].path
-        if counts.get(last_path, 0) > 0:
-            counts[last_path] -= 1
-    result = metrics(log, wall, controller.preset, counts, controller.solver_name)
+                       margins=m, controlled=controlled, **buffers.columns(controlled, len(t_s)))
+    counts = log.counts()
+    result = metrics(log, wall, description.preset, counts, description.qp_solver)
     best = campaign.rig.slider_travel_m + np.minimum(*gaps(ref_x[:controlled], f31[:controlled], f53[:controlled]))
     result["margin_efficiency"] = margin_efficiency(m[:controlled].min(axis=1), best, campaign.plan.margin_target_m)
     result["balance_bound_mm"] = None if balance_bound_m is None else 1e3 * balance_bound_m
     worst_error = np.maximum(np.abs(log.error_x).max(axis=1), np.abs(log.error_z).max(axis=1))[:controlled]
-    result["faults"] = [fault_figures(f, log.t_s, worst_error, m, records) for f in faults]
+    result["faults"] = [fault_figures(f, log, worst_error) for f in faults]
     result["supervisor"] = {"floor_mm": 1e3 * campaign.supervisor.floor_m,
                             "delay_max_s": campaign.supervisor.delay_max_s,
                             "lag_learnt_s": supervisor.lag_shown_s or None,
                             "lag_used_max_s": supervisor.lag_max_used_s}
     result["protective_stop"] = None if decision is None else _stop_record(decision, log, campaign.supervisor.floor_m)
-    return Rehearsal(name=name, preset=controller.preset, log=log, metrics=result, counts=counts)
+    return ControllerRun(name=name, preset=description.preset, log=log, metrics=result, counts=counts)
 
 
 def _stop_record(decision: StopDecision, log: RehearsalLog, floor_m: float) -> dict:
@@ -287,21 +367,39 @@ def make_controller(name: str, campaign: Campaign, reference: Reference, feasibi
         return ReactiveController(campaign, reference)
     if name == "spread":
         return SpreadController(campaign, reference)
-    raise ValueError(f"unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
+    raise InputError("controllers", name, f"one of {', '.join(CONTROLLERS)}")
 
 
-def rehearse_controller(name: str, controller: Controller, campaign: Campaign, reference: Reference,
-                        feasibility: Feasibility, faults: tuple[Fault, ...] = (), steps: int | None = None,
-                        progress: Callable[[int, int], None] | None = None) -> Rehearsal:
-    """The closed loop of one controller (from :func:`make_controller`) on a fresh plant, started
-    at rest on the first sample where the controller wants it, under the supervisor."""
+PlantFactory = Callable[[Campaign, np.ndarray], PlantProtocol]
+"""Makes each controller its own plant: ``plant(campaign, initial_positions_m)``, the rig at rest at
+``initial_positions_m`` (9,) [m]."""
+
+
+def simulated_plant(campaign: Campaign, initial_m: np.ndarray) -> PlantProtocol:
+    """The default :data:`PlantFactory`: the campaign's simulated rig (:class:`Plant`)."""
+    return Plant.for_campaign(campaign, initial_m)
+
+
+def start_positions(name: str, controller: Controller, reference: Reference, feasibility: Feasibility) -> np.ndarray:
+    """(9,) where the rig starts for a controller, at rest on the first sample: the MPC on the
+    plan's offsets, the spread baseline on its layout, any other with zero offsets where zero
+    keeps every margin ≥ 0 (else the feasibility schedule's)."""
     from gravcomp.mpc.spread import SpreadController
 
     layout = controller.layout() if isinstance(controller, SpreadController) else None
     tracked = planned_reference(reference, feasibility) if name == "mpc" else reference
-    start = initial_positions(tracked, feasibility, layout)
+    return initial_positions(tracked, feasibility, layout)
+
+
+def rehearse_controller(name: str, controller: Controller, campaign: Campaign, reference: Reference,
+                        feasibility: Feasibility, faults: tuple[Fault, ...] = (), steps: int | None = None,
+                        progress: Callable[[int, int], None] | None = None,
+                        plant: PlantFactory = simulated_plant) -> ControllerRun:
+    """The closed loop of one controller on a fresh plant from ``plant``, started at rest on the
+    first sample where the controller wants it (:func:`start_positions`), under the supervisor."""
+    start = start_positions(name, controller, reference, feasibility)
     controller.reset(start)
-    plant = Plant.for_campaign(campaign, start)
     bound = feasibility.plan.balance_bound_m if feasibility.plan is not None else None
-    return run(campaign, reference, controller, plant, feasibility.bounds.f31, feasibility.bounds.f53, name=name,
-               progress=progress, steps=steps, faults=faults, balance_bound_m=bound)
+    return run(campaign, reference, controller, plant(campaign, start), feasibility.bounds.f31,
+               feasibility.bounds.f53, name=name, progress=progress, steps=steps, faults=faults,
+               balance_bound_m=bound)

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from gravcomp.mpc.controller import NU, MPCController
-from gravcomp.mpc.model import NX, controllability_ranks
+from gravcomp.mpc.controller import MPCController
+from gravcomp.mpc.model import controllability_ranks
+from gravcomp.pipeline.axes import N_AXES, N_STATES, XA, XB, ZA
 from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.reference import build_reference
 
@@ -17,22 +18,22 @@ def _m(a: np.ndarray) -> list:
 def closed_loop_matrix(ctl: MPCController) -> np.ndarray:
     """(20, 20) ``λ_{k+1} = (Ã + B̃ G) λ_k`` of the unconstrained controller, disturbance and the
     tracking integrator held at zero; G maps λ to the first input increment."""
-    n = NX + NU
-    G = np.zeros((NU, n))
-    zero_D = np.zeros(NX * ctl.N)
+    n = N_STATES + N_AXES
+    G = np.zeros((N_AXES, n))
+    zero_D = np.zeros(N_STATES * ctl.N)
     for j in range(n):
         lam = np.zeros(n)
         lam[j] = 1.0
-        u_prev = lam[NX:]
+        u_prev = lam[N_STATES:]
         c_vals = None
         if ctl.M is not None and ctl.A_eq is None:
-            c_vals = np.concatenate([-(u_prev[[0, 3, 6]] + u_prev[[1, 4, 7]]), -u_prev[[2, 5, 8]]])
+            c_vals = np.concatenate([-(u_prev[XA] + u_prev[XB]), -u_prev[ZA]])
         z = ctl._unconstrained(lam, zero_D, c_vals)
         dU = ctl.M @ z if ctl.M is not None and ctl.A_eq is None else z
         if c_vals is not None:
             dU = dU.copy()
             dU[ctl._c_cols] += c_vals
-        G[:, j] = dU[:NU]
+        G[:, j] = dU[:N_AXES]
     return ctl.model.At + ctl.model.Bt @ G
 
 
@@ -44,7 +45,8 @@ def design_review(campaign: Campaign, preset: str | None = None) -> dict:
     eig = np.linalg.eigvals(closed_loop_matrix(ctl))
     eig = eig[np.argsort(-np.abs(eig))]
     return {
-        "preset": ctl.preset, "nx": NX, "nu": NU, "horizon": ctl.N, "period_s": m.period_s, "delay_s": m.delay_s,
+        "preset": ctl.preset, "nx": N_STATES, "nu": N_AXES, "horizon": ctl.N, "period_s": m.period_s,
+        "delay_s": m.delay_s,
         "A": _m(m.A), "B": _m(m.B), "Ad": _m(m.Ad), "Bd": _m(m.Bd), "disturbance_gain": _m(m.Gamma),
         "H": _m(ctl.H), "qp_variables": int(ctl.H.shape[0]), "qp_rows": int(ctl.A.shape[0]),
         "controllability_rank": controllability_ranks(m.delay_s),

@@ -16,7 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from gravcomp.mpc.interface import XA, XB, StepRecord, rate_limited
+from gravcomp.mpc.interface import StepInfo, rate_limited
+from gravcomp.pipeline.axes import XA, XB
 from gravcomp.pipeline.campaign import Rig
 
 
@@ -94,11 +95,11 @@ class SafetyLayer:
         return float(np.max(self.need1[j0:j1] - reach)), float(np.min(self.need5[j0:j1] + reach))
 
     def correct(self, command: np.ndarray, k: int, u_prev: np.ndarray, du_prev: np.ndarray,
-                rec: StepRecord) -> np.ndarray:
+                rec: StepInfo) -> np.ndarray:
         """The command (9,), corrected if needed; ``rec.corrected`` / ``rec.unsafe`` say what happened."""
         j = min(k + self.delay_steps, len(self.f31) - 1)
         f31, f53 = self.f31[j], self.f53[j]
-        xa, xb = command[list(XA)], command[list(XB)]
+        xa, xb = command[XA], command[XB]
         low1, high5 = self.floors(k)
         B = self.travel
         low1, high5 = min(low1, B), max(high5, -B)
@@ -115,10 +116,10 @@ class SafetyLayer:
             new[1] = 0.0
             new[0] = min(max(xb[0], -d31), B)
             new[2] = max(min(xb[2], d53), -B)
-        prev, dprev = u_prev[list(XB)], du_prev[list(XB)]
+        prev, dprev = u_prev[XB], du_prev[XB]
         new = rate_limited(new, prev, dprev, self.du_max, self.ddu_max)
         out = command.copy()
-        out[list(XB)] = new
-        out[list(XA)] = X - new
-        rec.unsafe = bool(safety_margins(out[list(XA)], new, f31, f53).min() < 0.0)
+        out[XB] = new
+        out[XA] = X - new
+        rec.unsafe = bool(safety_margins(out[XA], new, f31, f53).min() < 0.0)
         return out

@@ -57,9 +57,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gravcomp.mpc.interface import AxisArrays, Measurement
+from gravcomp.mpc.interface import Measurement
+from gravcomp.pipeline.axes import MARGINS, XA, XB, AxisArrays
 from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL, Rig, SupervisorSettings
-from gravcomp.pipeline.collision import MARGINS, margins
+from gravcomp.pipeline.collision import margins
 
 LAG_WINDOW_S = 0.2
 """Time constant of the residual and speed sums the lag is learnt from [s]."""
@@ -86,7 +87,7 @@ def margin_matrix() -> np.ndarray:
     for i in range(9):
         e = np.zeros(9)
         e[i] = 1.0
-        M[:, i] = margins(e[[0, 3, 6]], e[[1, 4, 7]], 0.0, 0.0)[0] - zero
+        M[:, i] = margins(e[XA], e[XB], 0.0, 0.0)[0] - zero
     return M
 
 
@@ -235,6 +236,10 @@ class Supervisor:
             return crude
         lo, hi = stop_paths(y, v, lag_s, self.limits, self.T)
         return (lo @ self.M_pos + hi @ self.M_neg).min(axis=0) - f
+
+    def failed(self, k: int, measurement: Measurement, reason: str) -> StopDecision:
+        """The stop when the controller gave no command at ``k`` (it raised): ``reason``."""
+        return StopDecision(k, measurement.t_s, reason, "", float("nan"), self.lag_s)
 
     def check(self, k: int, measurement: Measurement, last_command: np.ndarray,
               command: np.ndarray, controller_unsafe: bool = False) -> StopDecision | None:

@@ -17,11 +17,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gravcomp.pipeline.axes import AXIS_NAMES, N_AXES, N_STATES, UNITS
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.files import check_file, sha256_file
-
-UNITS: tuple[int, ...] = (1, 3, 5)
-"""The suspension units, left to right in x: unit 1 on the left beam, 3 in the middle, 5 right."""
 
 TIMING_MODES: tuple[str, ...] = ("keyframes", "toppra")
 
@@ -188,8 +186,6 @@ class Timing:
                  f"an integer in [10, {GRIDPOINTS_MAX}]")
 
 
-N_STATES = 11
-N_INPUTS = 9
 HORIZON_MAX = 200
 """Longest MPC horizon accepted [periods] (the QP grows as N²; 200 is ~30 × the default's size)."""
 GRIDPOINTS_MAX = 100_000
@@ -244,8 +240,8 @@ class ControllerSettings:
         _require(self.plan_backoff_m >= 0, "plan_backoff_m", "a back-off ≥ 0 [m]")
         _require(len(self.q_diag) == N_STATES and all(0 <= w <= WEIGHT_MAX for w in self.q_diag),
                  "q_diag", f"{N_STATES} weights in [0, {WEIGHT_MAX:g}]")
-        _require(len(self.r_diag) == N_INPUTS and all(WEIGHT_MIN <= w <= WEIGHT_MAX for w in self.r_diag),
-                 "r_diag", f"{N_INPUTS} weights in [{WEIGHT_MIN:g}, {WEIGHT_MAX:g}]")
+        _require(len(self.r_diag) == N_AXES and all(WEIGHT_MIN <= w <= WEIGHT_MAX for w in self.r_diag),
+                 "r_diag", f"{N_AXES} weights in [{WEIGHT_MIN:g}, {WEIGHT_MAX:g}]")
 
 
 @dataclass(frozen=True)
@@ -358,7 +354,6 @@ class SupervisorSettings:
 
 FAULT_NAMES: tuple[str, ...] = ("dropout", "noise-burst", "stuck-axis", "delay-mismatch", "slow-axis",
                                  "solver-fail", "reference-jump")
-AXIS_NAMES: tuple[str, ...] = tuple(f"{a}{u}" for u in UNITS for a in ("xa", "xb", "za"))
 FAULT_CHANNELS: tuple[str, ...] = ("controller", "interlock", "both")
 FACTOR_MAX = 1000.0
 """Largest fault factor accepted (a noise burst of ×1000) [-]."""

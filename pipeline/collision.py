@@ -25,8 +25,6 @@ import numpy as np
 
 from gravcomp.pipeline.campaign import Rig
 
-MARGINS: tuple[str, ...] = ("a1", "a2", "b1", "b2")
-
 MARGIN_PAIR: tuple[int, ...] = (0, 1, 0, 1)
 """The gap each margin starts from, with the units' x fixed: d31 for a1 and b1, d53 for a2 and b2."""
 

@@ -44,7 +44,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.sparse as sp
 
-from gravcomp.pipeline.campaign import UNITS, AxisLimits, Campaign, PlanSettings, Rig
+from gravcomp.pipeline.axes import AXIS_NAMES, UNITS
+from gravcomp.pipeline.campaign import AxisLimits, Campaign, PlanSettings, Rig
 from gravcomp.pipeline.collision import Boundaries, boundaries, gaps, margins
 from gravcomp.pipeline.errors import InputError, SolverError
 from gravcomp.pipeline.plan import Plan, plan_offsets
@@ -443,7 +444,6 @@ def point_f53(point: Pointwise, xc: np.ndarray) -> np.ndarray:
 
 # --------------------------------------------------------------------------- the whole check
 
-AXIS_NAMES: tuple[str, ...] = tuple(f"{a}{u}" for a in ("xa", "za", "xb") for u in UNITS)
 """The nine rig axes: beams ``xa``, sliders ``za``, winches ``xb``, for units 1, 3, 5."""
 
 

@@ -36,9 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
-from gravcomp.pipeline.campaign import UNITS, Campaign
-from gravcomp.pipeline.collision import MARGINS
-from gravcomp.pipeline.feasibility import AXIS_NAMES, Feasibility, Window
+from gravcomp.pipeline.axes import AXIS_NAMES, MARGINS, UNITS
+from gravcomp.pipeline.campaign import Campaign
+from gravcomp.pipeline.feasibility import Feasibility, Window
 from gravcomp.pipeline.files import json_text, sha256_file, write_outputs
 
 SCHEMA = "gravcomp.feasibility/1"
@@ -54,7 +54,7 @@ def _crossings(xc: np.ndarray) -> dict[str, dict]:
     return out
 
 
-def report_dict(result: Feasibility, campaign: Campaign, reference_path: Path | None) -> dict:
+def report_dict(result: Feasibility, campaign: Campaign, reference_path: Path | None = None) -> dict:
     """The ``report.json`` content (schema in the module docstring)."""
     sched = result.schedule.margins
     zero = result.point.zero_offset_margins_m

@@ -177,7 +177,7 @@ class Plan:
 
     @property
     def travel_used_m(self) -> dict[str, float]:
-        from gravcomp.pipeline.campaign import UNITS
+        from gravcomp.pipeline.axes import UNITS
 
         return {f"xb{u}": float(np.abs(self.xb[:, i]).max()) for i, u in enumerate(UNITS)}
 

@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gravcomp.pipeline.campaign import UNITS, Campaign
+from gravcomp.pipeline.axes import AXIS_KINDS, UNITS
+from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.files import AtomicBatch, check_file, finite_or_raise, json_text, sha256_file
 from gravcomp.pipeline.keyframes import Keyframes, excerpt, load_keyframes
@@ -39,8 +40,6 @@ UNIFORM_STEP_TOL_S = 1e-7
 CSV_FORMAT = "%.12g"
 """Number format of the reference CSV (12 significant digits: well below 1 nm over 10 km)."""
 
-AXES = ("xa", "xb", "za")
-"""Input order within one unit: beam x, winch offset, slider z."""
 
 
 def reference_columns(n_joints: int) -> list[str]:
@@ -48,7 +47,7 @@ def reference_columns(n_joints: int) -> list[str]:
     cols = ["t_s", *[f"q{j + 1}_rad" for j in range(n_joints)], "base_x_m", "base_z_m", "base_yaw_rad"]
     cols += [f"sp{u}_{c}_m" for u in UNITS for c in "xyz"]
     cols += [f"sp{u}_v{c}_m_s" for u in UNITS for c in "xyz"]
-    cols += [f"up_{a}{u}_m" for a in AXES for u in UNITS]
+    cols += [f"up_{a}{u}_m" for a in AXIS_KINDS for u in UNITS]
     return cols
 
 
@@ -149,7 +148,7 @@ class Reference:
     def table(self) -> np.ndarray:
         """(N, columns) the CSV body, in :func:`reference_columns` order."""
         u = self.u_P
-        inputs = np.column_stack([u[:, 3 * i + AXES.index(a)] for a in AXES for i in range(3)])
+        inputs = np.column_stack([u[:, 3 * i + AXIS_KINDS.index(a)] for a in AXIS_KINDS for i in range(3)])
         return np.column_stack([self.t_s, self.q, self.base,
                                 self.position.reshape(self.samples, 9),
                                 self.velocity.reshape(self.samples, 9), inputs])

@@ -14,12 +14,12 @@ from PIL import Image
 
 from gravcomp.mpc.comparison import FIGURES, animate, comparison_dict, write_comparison
 from gravcomp.mpc.controller import MPCController
-from gravcomp.mpc.interface import XB
 from gravcomp.mpc.outputs import write_rehearsal
 from gravcomp.mpc.pid import PIDController, PIDGains, tune
 from gravcomp.mpc.plant import Plant
 from gravcomp.mpc.reactive import ReactiveController
 from gravcomp.mpc.rehearsal import initial_positions, run
+from gravcomp.pipeline.axes import XB
 from gravcomp.pipeline.campaign import PlantSettings
 from gravcomp.pipeline.feasibility import check_feasibility
 from gravcomp.pipeline.reference import Reference
@@ -69,7 +69,7 @@ def test_pid_tracks_a_ramp_through_a_pure_delay_with_the_predicted_error(campaig
     # settles at e = vT / (1 + Kp) and the integral removes it; u_P = r + τ ṙ is exact for a ramp
     expected = v * T / (1 + gains.kp) if gains.ki == 0 else 0.0
     np.testing.assert_allclose(res.log.error_x[-100:], -expected, atol=EXACT_M)
-    assert res.counts["safety_corrections"] == 0 and np.all(res.log.command[:, list(XB)] == 0.0)
+    assert res.counts["safety_corrections"] == 0 and np.all(res.log.command[:, XB] == 0.0)
 
 
 def test_reactive_stays_at_zero_until_a_margin_falls_below_the_threshold(campaign) -> None:

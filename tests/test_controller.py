@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 
 from gravcomp.mpc.controller import MPCController, tracking_gain_is_stable
-from gravcomp.mpc.interface import XA, XB, ZA, Measurement, StepRecord
+from gravcomp.mpc.interface import Measurement, StepInfo
 from gravcomp.mpc.plant import Plant
 from gravcomp.mpc.qp import CLARABEL_TOL, DenseQP
 from gravcomp.mpc.rehearsal import initial_positions, planned_reference, run
 from gravcomp.mpc.safety import safety_margins
+from gravcomp.pipeline.axes import MARGINS, XA, XB, ZA
 from gravcomp.pipeline.campaign import PlantSettings
-from gravcomp.pipeline.collision import MARGINS, boundaries
+from gravcomp.pipeline.collision import boundaries
 from gravcomp.pipeline.feasibility import check_feasibility
 from gravcomp.pipeline.reference import Reference
 from tests.test_feasibility import _crossing, synthetic
@@ -215,7 +216,7 @@ def test_infeasible_reference_is_reported_not_hidden(campaign) -> None:
     assert res.metrics["negative_margin_samples"] == 0
     rig = campaign.rig
     assert np.all(np.isfinite(res.log.command))
-    xb = res.log.command[:, list(XB)]
+    xb = res.log.command[:, XB]
     assert np.all(np.abs(xb) <= rig.slider_travel_m + 1e-9)
 
 
@@ -226,20 +227,20 @@ def test_safety_layer_corrects_a_colliding_command(campaign, reference) -> None:
     ctl.f31[j], ctl.f53[j] = 1.0, 0.0   # unit 3 level with unit 1 …
     X = np.array([0.0, 0.9995, 2.0])     # … and 0.5 mm short of G to its right
     command = np.zeros(9)
-    command[list(XA)], command[list(ZA)] = X, [0.0, 0.0, 3.0]
+    command[XA], command[ZA] = X, [0.0, 0.0, 3.0]
     ctl.u_prev = command.copy()
     ctl.du_prev = np.zeros(9)
     ctl.du_prev[XB[0]] = 0.5e-3          # winch 1 already moving out at 0.05 m/s
     assert safety_margins(X, np.zeros(3), 1.0, 0.0).min() < 0
-    rec = StepRecord()
+    rec = StepInfo()
     out = ctl.safety.correct(command, k, ctl.u_prev, ctl.du_prev, rec)
     assert rec.corrected and not rec.unsafe
-    np.testing.assert_allclose(out[list(XA)] + out[list(XB)], X, atol=1e-15)  # units stay on the reference
-    assert safety_margins(out[list(XA)], out[list(XB)], 1.0, 0.0).min() >= -1e-15
+    np.testing.assert_allclose(out[XA] + out[XB], X, atol=1e-15)  # units stay on the reference
+    assert safety_margins(out[XA], out[XB], 1.0, 0.0).min() >= -1e-15
     # a correction beyond what the winch can reach in one period is applied as far as it can go, and flagged
     deep = command.copy()
     deep[XA[1]] = 0.9
-    rec = StepRecord()
+    rec = StepInfo()
     out = ctl.safety.correct(deep, k, ctl.u_prev, ctl.du_prev, rec)
     assert rec.corrected and rec.unsafe
     assert out[XB[0]] - ctl.u_prev[XB[0]] <= ctl.du_prev[XB[0]] + ctl.ddu_max[XB[0]] + 1e-15
@@ -255,7 +256,7 @@ def test_measurement_state_uses_the_reference_f(campaign, reference) -> None:
     ctl = MPCController(campaign, reference)
     p = np.arange(9, dtype=float) / 10
     x = ctl.state(p, 10)
-    xa = p[list(XA)]
+    xa = p[XA]
     b = boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], campaign.rig)
     assert x[9] == pytest.approx((2 * xa[1] - xa[0] - xa[2]) - (b.f31[10] - b.f53[10]))
     assert Measurement(0.0, p).positions_m is p

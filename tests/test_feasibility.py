@@ -15,12 +15,7 @@ from hypothesis import strategies as st
 from gravcomp.cli import main
 from gravcomp.pipeline.campaign import load_campaign
 from gravcomp.pipeline.collision import boundary, closing_speed, k_factor
-from gravcomp.pipeline.feasibility import (
-    SCHEDULE_CLEARANCE_M,
-    best_margin_lp,
-    check_feasibility,
-    pointwise,
-)
+from gravcomp.pipeline.feasibility import SCHEDULE_CLEARANCE_M, best_margin_lp, check_feasibility, pointwise
 from gravcomp.pipeline.placement import search_placement
 from gravcomp.pipeline.reference import Reference, reference_meta, write_reference
 from gravcomp.pipeline.timing import sample_times

@@ -10,14 +10,13 @@ from scipy.signal import cont2discrete
 
 from gravcomp.mpc.model import (
     C_MARGIN,
-    NU,
-    NX,
     build_prediction,
     continuous_matrices,
     controllability_ranks,
     discretize,
     reference_disturbance,
 )
+from gravcomp.pipeline.axes import N_AXES, N_STATES, XA, XB, ZA
 
 TAU = 0.01
 T = 0.01
@@ -27,7 +26,7 @@ MATRIX_TOL = 1e-12
 
 def states_from_positions(p: np.ndarray, f31: float = 0.0, f53: float = 0.0) -> np.ndarray:
     """The 11 states from delayed axis positions p = [xa1, xb1, za1, xa3, …] by their definitions."""
-    xa, xb, za = p[[0, 3, 6]], p[[1, 4, 7]], p[[2, 5, 8]]
+    xa, xb, za = p[XA], p[XB], p[ZA]
     s10 = (2 * xa[1] - xa[0] - xa[2]) - (f31 - f53)
     return np.array([xa[0] + xb[0], za[0], xa[1] + xb[1], za[1], xa[2] + xb[2], za[2], *xb, s10, s10 + 2 * xb[1]])
 
@@ -64,10 +63,11 @@ def test_controllability_rank_is_nine_not_the_papers_eleven() -> None:
 def test_zoh_against_scipy_cont2discrete() -> None:
     A, B = continuous_matrices(TAU)
     Ad, Bd, Gamma = discretize(A, B, T)
-    ref_Ad, ref_Bd, *_ = cont2discrete((A, B, np.eye(NX), np.zeros((NX, NU))), T, method="zoh")
+    ref_Ad, ref_Bd, *_ = cont2discrete((A, B, np.eye(N_STATES), np.zeros((N_STATES, N_AXES))), T, method="zoh")
     np.testing.assert_allclose(Ad, ref_Ad, atol=MATRIX_TOL)
     np.testing.assert_allclose(Bd, ref_Bd, atol=MATRIX_TOL)
-    _, ref_Gamma, *_ = cont2discrete((A, np.eye(NX), np.eye(NX), np.zeros((NX, NX))), T, method="zoh")
+    _, ref_Gamma, *_ = cont2discrete((A, np.eye(N_STATES), np.eye(N_STATES), np.zeros((N_STATES, N_STATES))), T,
+                                       method="zoh")
     np.testing.assert_allclose(Gamma, ref_Gamma, atol=MATRIX_TOL)
     assert Ad[0, 0] == pytest.approx(np.exp(-T / TAU))
 
@@ -77,26 +77,26 @@ def test_zoh_against_scipy_cont2discrete() -> None:
 def test_stacked_prediction_equals_stepping_the_delta_u_model(seed: int, horizon: int) -> None:
     rng = np.random.default_rng(seed)
     m = build_prediction(TAU, T, horizon)
-    lam = rng.normal(size=NX + NU)
-    dU = rng.normal(size=(horizon, NU))
-    d = rng.normal(size=(horizon, NX))
+    lam = rng.normal(size=N_STATES + N_AXES)
+    dU = rng.normal(size=(horizon, N_AXES))
+    d = rng.normal(size=(horizon, N_STATES))
     Y = m.V @ lam + m.W @ dU.ravel() + m.Z @ d.ravel()
-    x = lam[:NX].copy()
-    u = lam[NX:].copy()
+    x = lam[:N_STATES].copy()
+    u = lam[N_STATES:].copy()
     for j in range(horizon):
         u = u + dU[j]                       # ũ_k = ũ_{k−1} + Δũ_k
         x = m.Ad @ x + m.Bd @ u + d[j]      # x̃_{k+1} = Ad x̃ + Bd ũ + d_k
-        np.testing.assert_allclose(Y[NX * j:NX * (j + 1)], x, atol=1e-9)
+        np.testing.assert_allclose(Y[N_STATES * j:N_STATES * (j + 1)], x, atol=1e-9)
     # the paper's Z for a disturbance held at d̃_k is the special case of equal blocks
     held = np.tile(d[0], horizon)
-    np.testing.assert_allclose(m.Z @ held, m.Z_held @ np.concatenate([d[0], np.zeros(NU)]), atol=1e-9)
+    np.testing.assert_allclose(m.Z @ held, m.Z_held @ np.concatenate([d[0], np.zeros(N_AXES)]), atol=1e-9)
 
 
 def test_margin_rows_are_the_margin_definitions() -> None:
     rng = np.random.default_rng(5)
     p = rng.uniform(-2, 2, 9)
     x = states_from_positions(p)
-    xa, xb = p[[0, 3, 6]], p[[1, 4, 7]]
+    xa, xb = p[XA], p[XB]
     expected = [xa[1] - xa[0], xa[2] - xa[1], xa[1] + xb[1] - xa[0], xa[2] - xa[1] - xb[1]]
     np.testing.assert_allclose(C_MARGIN @ x, expected, atol=MATRIX_TOL)
     # and states 10, 11 are the margin differences a1 − a2, b1 − b2 (f = 0 here)

@@ -39,6 +39,12 @@ class Progress:
         self.stream.flush()
         self.drawn = True
 
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def close(self) -> None:
         """Clear the bar line, if one was drawn."""
         if self.drawn:

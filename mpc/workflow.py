@@ -1,0 +1,207 @@
+"""A whole campaign's rehearsal, as the library runs it: the check, every controller on its own
+plant under the supervisor, their metrics and the comparison; written all together or not at all.
+
+``rehearse(campaign)`` is what ``gravcomp rehearse`` runs; :meth:`Rehearsal.write` writes the files
+the command writes (``check/``, one folder per controller, the comparison, ``report.html``).
+Controllers are the shipped ones by name (:data:`gravcomp.mpc.rehearsal.CONTROLLERS`) or any
+objects with ``reset`` and ``step`` (:class:`gravcomp.mpc.interface.Controller`), by name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from collections.abc import Callable, Mapping, Sequence
+from contextlib import nullcontext
+from dataclasses import dataclass
+from pathlib import Path
+
+from gravcomp.mpc.interface import Controller
+from gravcomp.mpc.rehearsal import (
+    CONTROLLERS,
+    ControllerRun,
+    PlantFactory,
+    make_controller,
+    rehearse_controller,
+    simulated_plant,
+)
+from gravcomp.pipeline.campaign import Campaign, Fault
+from gravcomp.pipeline.errors import InputError
+from gravcomp.pipeline.feasibility import Feasibility, check_campaign
+from gravcomp.pipeline.files import StagedFolder
+from gravcomp.pipeline.reference import Reference, build_reference
+
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+"""A controller's name: it names its output folder."""
+
+COMPARISON_ENTRIES: tuple[str, ...] = ("comparison.json", "comparison.md", "report.html", "topview.gif")
+"""The files beside the controllers' folders (with the comparison figures)."""
+
+
+def output_entries(names: Sequence[str] = CONTROLLERS) -> tuple[str, ...]:
+    """Everything a rehearsal writes directly in its folder (the shipped controllers' folders
+    always among them, so that an earlier run's are replaced too)."""
+    from gravcomp.mpc.comparison import FIGURES
+
+    return tuple(dict.fromkeys(("check", *CONTROLLERS, *names, *COMPARISON_ENTRIES, *FIGURES)))
+
+
+def _reserved() -> tuple[str, ...]:
+    """Names a controller cannot have: the check's folder and the comparison's files."""
+    from gravcomp.mpc.comparison import FIGURES
+
+    return ("check", *COMPARISON_ENTRIES, *FIGURES)
+
+
+def check_fault_windows(faults: Sequence[Fault], reference: Reference, where: str | Path) -> None:
+    """Every fault's window starts within the campaign (0 to its last sample), else InputError at
+    ``where``."""
+    end = float(reference.t_s[-1])
+    for f in faults:
+        if f.start_s > end:
+            raise InputError(where, f"fault {f.name}", f"a window that starts within the campaign (0 to {end:g} s), "
+                             f"got {f.start_s:g} s")
+
+
+@dataclass(frozen=True)
+class Rehearsal:
+    """A finished rehearsal of a campaign.
+
+    Attributes:
+        campaign, reference (with any ``reference-jump`` applied), feasibility: what was rehearsed.
+        faults: every fault injected (the campaign's, then those given).
+        check_report: the check's ``report.json`` content. verdict: its first line.
+        runs: name → :class:`gravcomp.mpc.rehearsal.ControllerRun`, in the order given; each
+            run's ``metrics`` is its ``metrics.json`` content.
+    """
+
+    campaign: Campaign
+    reference: Reference
+    feasibility: Feasibility
+    faults: tuple[Fault, ...]
+    check_report: dict
+    verdict: str
+    runs: dict[str, ControllerRun]
+
+    @property
+    def metrics(self) -> dict[str, dict]:
+        """name → ``metrics.json`` content."""
+        return {name: run.metrics for name, run in self.runs.items()}
+
+    @property
+    def stopped(self) -> list[str]:
+        """The controllers whose run ended in a protective stop."""
+        return [name for name, run in self.runs.items() if run.metrics["protective_stop"]]
+
+    @property
+    def passed(self) -> bool:
+        """The campaign is feasible and no run ended in a protective stop."""
+        return self.feasibility.feasible and not self.stopped
+
+    def write(self, out_dir: str | Path, animate: bool = False) -> Path:
+        """Write every output into ``out_dir`` (created if needed), replacing an earlier run's all
+        together or not at all (other files there are kept); return ``out_dir``."""
+        out = Path(out_dir)
+        with StagedFolder(out, stale=output_entries(list(self.runs))) as staged:
+            self.write_staged(staged, animate)
+            staged.commit()
+        return out
+
+    def write_staged(self, staged: StagedFolder, animate: bool = False) -> None:
+        """Write every output into an open :class:`gravcomp.pipeline.files.StagedFolder` (its
+        caller commits it): ``check/``, ``<name>/`` per controller, the comparison beside them and,
+        with ``animate``, ``topview.gif`` of the first controller."""
+        from gravcomp.mpc.comparison import animate as animate_run
+        from gravcomp.mpc.comparison import write_comparison
+        from gravcomp.mpc.outputs import write_rehearsal
+        from gravcomp.pipeline.feasibility_report import write_report
+
+        names = list(self.runs)
+        for name in [*names, "check"]:
+            staged.path(name).mkdir()
+        write_report(self.feasibility, self.campaign, staged.path("check"))
+        for name, run in self.runs.items():
+            write_rehearsal(run, staged.path(name), self.verdict)
+        write_comparison(self.runs, self.metrics, staged.path(""), self.verdict, {n: staged.path(n) for n in names})
+        if animate:
+            first = self.runs[names[0]]
+            animate_run(first, self.feasibility.bounds.f31, self.feasibility.bounds.f53, staged.path("topview.gif"))
+
+
+def _controllers(controllers: Sequence[str] | Mapping[str, Controller], campaign: Campaign, reference: Reference,
+                 feasibility: Feasibility, preset: str | None) -> dict[str, Controller]:
+    if isinstance(controllers, str):
+        raise InputError("controllers", "", "a sequence of names or a mapping name → controller, got a string")
+    if isinstance(controllers, Mapping):
+        given = dict(controllers)
+    else:
+        names = list(controllers)
+        if len(set(names)) != len(names):
+            raise InputError("controllers", "", f"distinct names, got {', '.join(names)}")
+        given = {n: make_controller(n, campaign, reference, feasibility, preset) for n in names}
+    if not given:
+        raise InputError("controllers", "", "at least one controller")
+    for name, controller in given.items():
+        if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name) or name in _reserved():
+            raise InputError("controllers", repr(name), "a name of letters, digits, '_', '-' or '.' (it names a "
+                             "folder) other than 'check' and the comparison's files")
+        if not isinstance(controller, Controller):
+            raise InputError("controllers", name, f"an object with reset(positions_m) and step(measurement), got "
+                             f"{type(controller).__name__}")
+    return given
+
+
+def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Controller] = CONTROLLERS,
+             faults: Sequence[Fault] = (), reference: Reference | None = None,
+             feasibility: Feasibility | None = None, plant: PlantFactory | None = None,
+             progress: bool | Callable[[str], Callable[[int, int], None]] = False,
+             preset: str | None = None, retime: str | None = None) -> Rehearsal:
+    """Rehearse a campaign: the check, then every controller closed-loop on its own plant under
+    the supervisor, over the whole reference.
+
+    Args:
+        campaign: from :func:`gravcomp.pipeline.campaign.load_campaign`.
+        controllers: names of shipped controllers (:data:`gravcomp.mpc.rehearsal.CONTROLLERS`), or
+            a mapping name → any object with ``reset(positions_m)`` and ``step(measurement) ->
+            command`` (each name becomes an output folder).
+        faults: injected in addition to the campaign's ``[[faults]]``.
+        reference: the reference to rehearse (default: built from the campaign, timing
+            ``retime`` or the campaign's). ``reference-jump`` faults are applied to it.
+        feasibility: its check (default: :func:`gravcomp.pipeline.feasibility.check_campaign`).
+        plant: makes each controller its own plant, ``plant(campaign, initial_positions_m)``
+            (default: the simulated rig of the campaign's ``[plant]``).
+        progress: True draws a progress bar per controller on stderr (when it is a terminal); a
+            callable ``progress(label)`` returns a ``(done, total)`` callback instead.
+        preset: the MPC's preset (default: the campaign's).
+
+    Raises:
+        InputError: a controller name or object that cannot be rehearsed, a fault window beyond
+            the campaign, or any invalid setting (before any controller runs).
+    """
+    from gravcomp.mpc.faults import jumped_reference
+    from gravcomp.mpc.outputs import completed_metrics
+    from gravcomp.pipeline.feasibility_report import report_dict, verdict_line
+    from gravcomp.pipeline.progress import Progress
+
+    every_fault = (*campaign.faults, *faults)
+    if reference is None:
+        reference = build_reference(campaign, retime)
+    check_fault_windows(campaign.faults, reference, campaign.path)
+    check_fault_windows(faults, reference, "faults")
+    reference = jumped_reference(reference, every_fault)
+    if feasibility is None:
+        feasibility = check_campaign(campaign, reference)
+    chosen = _controllers(controllers, campaign, reference, feasibility, preset)
+    check_report = report_dict(feasibility, campaign)
+    verdict = verdict_line(check_report)
+    bars: Callable[[str], Callable[[int, int], None]] | None
+    bars = Progress if progress is True else (progress or None)   # type: ignore[assignment]
+    runs: dict[str, ControllerRun] = {}
+    for name, controller in chosen.items():
+        bar = bars(f"rehearse {name}") if bars is not None else None
+        with bar if isinstance(bar, Progress) else nullcontext():
+            run = rehearse_controller(name, controller, campaign, reference, feasibility, every_fault,
+                                      progress=bar, plant=plant or simulated_plant)
+        runs[name] = dataclasses.replace(run, metrics=completed_metrics(run.metrics, check_report))
+    return Rehearsal(campaign=campaign, reference=reference, feasibility=feasibility, faults=every_fault,
+                     check_report=check_report, verdict=verdict, runs=runs)
