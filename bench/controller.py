@@ -27,8 +27,7 @@ import numpy as np
 
 from gravcomp.cli import main as gravcomp
 from gravcomp.mpc.controller import MPCController
-from gravcomp.mpc.plant import Plant
-from gravcomp.mpc.rehearsal import initial_positions, run
+from gravcomp.mpc.rehearsal import rehearse_controller
 from gravcomp.pipeline.campaign import default_campaign_path, load_campaign
 from gravcomp.pipeline.feasibility import check_feasibility
 from gravcomp.pipeline.reference import build_reference
@@ -41,16 +40,13 @@ def main() -> None:
     campaign = load_campaign(default_campaign_path())
     reference = build_reference(campaign)
     check = check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig)
-    start = initial_positions(reference, check)
     variants = {"fast+daqp": {"solver": "daqp"}, "fast+clarabel": {"solver": "clarabel"},
                 "full+clarabel": {"solver": "clarabel", "eliminate": False}}
     walls = {}
     for name, kwargs in variants.items():
         ctl = MPCController(campaign, reference, **kwargs)
-        ctl.reset(start)
-        plant = Plant.for_campaign(campaign, start)
         t0 = time.perf_counter()
-        res = run(campaign, reference, ctl, plant, check.bounds.f31, check.bounds.f53, steps=args.steps)
+        res = rehearse_controller("mpc", ctl, campaign, reference, check, steps=args.steps)
         walls[name] = time.perf_counter() - t0
         st = res.log.step_ms
         worst = max(v["max"] for v in res.metrics["tracking_error_mm"].values())

@@ -14,11 +14,10 @@ from PIL import Image
 
 from gravcomp.mpc.comparison import FIGURES, animate, comparison_dict, write_comparison
 from gravcomp.mpc.controller import MPCController
-from gravcomp.mpc.outputs import write_rehearsal
+from gravcomp.mpc.outputs import completed_metrics, write_rehearsal
 from gravcomp.mpc.pid import PIDController, PIDGains, tune
-from gravcomp.mpc.plant import Plant
 from gravcomp.mpc.reactive import ReactiveController
-from gravcomp.mpc.rehearsal import initial_positions, run
+from gravcomp.mpc.rehearsal import rehearse_controller
 from gravcomp.pipeline.axes import XB
 from gravcomp.pipeline.campaign import PlantSettings
 from gravcomp.pipeline.feasibility import check_feasibility
@@ -38,10 +37,7 @@ def reference_of(xc: np.ndarray, zc: np.ndarray) -> Reference:
 
 def loop(campaign, ref, controller, steps=None):
     chk = check_feasibility(ref.t_s, ref.position, ref.velocity, campaign.rig)
-    start = initial_positions(ref, chk)
-    controller.reset(start)
-    return run(campaign, ref, controller, Plant.for_campaign(campaign, start), chk.bounds.f31, chk.bounds.f53,
-               name=controller.preset, steps=steps), chk
+    return rehearse_controller(controller.preset, controller, campaign, ref, chk, steps=steps), chk
 
 
 def test_simc_tuning() -> None:
@@ -98,16 +94,15 @@ def three(campaign, reference, tmp_path_factory):
     """A short rehearsal (the first 20 s) of all three controllers, with their outputs."""
     out = tmp_path_factory.mktemp("compare")
     chk = check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig)
-    start = initial_positions(reference, chk)
     results, metrics = {}, {}
-    data = {"feasible": chk.feasible, "min_margin_m": chk.min_margin_m, "verdict": "FEASIBLE"}
+    data = {"feasible": chk.feasible, "min_margin_m": chk.min_margin_m}
     for name, ctl in (("mpc", MPCController(campaign, reference)), ("pid", PIDController(campaign, reference)),
                       ("reactive", ReactiveController(campaign, reference))):
-        ctl.reset(start)
-        results[name] = run(campaign, reference, ctl, Plant.for_campaign(campaign, start), chk.bounds.f31,
-                            chk.bounds.f53, name=name, steps=2000)
+        run = rehearse_controller(name, ctl, campaign, reference, chk, steps=2000)
+        results[name] = dataclasses.replace(run, metrics=completed_metrics(run.metrics, data))
+        metrics[name] = results[name].metrics
         (out / name).mkdir()
-        metrics[name] = write_rehearsal(results[name], out / name, data)
+        write_rehearsal(results[name], out / name, "FEASIBLE")
     write_comparison(results, metrics, out, "FEASIBLE", {n: out / n for n in results})
     return out, results, chk
 

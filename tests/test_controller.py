@@ -12,7 +12,7 @@ from gravcomp.mpc.controller import MPCController, tracking_gain_is_stable
 from gravcomp.mpc.interface import Measurement, StepInfo
 from gravcomp.mpc.plant import Plant
 from gravcomp.mpc.qp import CLARABEL_TOL, DenseQP
-from gravcomp.mpc.rehearsal import initial_positions, planned_reference, run
+from gravcomp.mpc.rehearsal import initial_positions, planned_reference, rehearse_controller
 from gravcomp.mpc.safety import safety_margins
 from gravcomp.pipeline.axes import MARGINS, XA, XB, ZA
 from gravcomp.pipeline.campaign import PlantSettings
@@ -35,13 +35,10 @@ def check(reference, campaign):
 
 
 def loop(campaign, reference, check, steps=None, plant=None, **kwargs):
+    """The MPC built with ``kwargs``, rehearsed as ``gravcomp rehearse`` runs it (on ``plant``)."""
     camp = dataclasses.replace(campaign, plant=plant) if plant is not None else campaign
     ctl = MPCController(camp, reference, **kwargs)
-    start = initial_positions(reference, check)
-    ctl.reset(start)
-    result = run(camp, reference, ctl, Plant.for_campaign(camp, start), check.bounds.f31, check.bounds.f53,
-                 steps=steps)
-    return ctl, result
+    return ctl, rehearse_controller("mpc", ctl, camp, reference, check, steps=steps)
 
 
 def test_fast_path_equals_clarabel_and_clarabel_is_used_when_a_constraint_binds(campaign, reference, check) -> None:
@@ -54,8 +51,8 @@ def test_fast_path_equals_clarabel_and_clarabel_is_used_when_a_constraint_binds(
     seen = set()
     for _ in range(1500):
         f = ctl.formulate(meas)
-        command = ctl.step(meas)
-        rec = ctl.records[-1]
+        out = ctl.step(meas)
+        command, rec = out.positions_m, out.info
         ref = clarabel.solve(f.g, f.b)
         assert ref.solved
         plan = ctl.plan_of(f, ref.x)
@@ -75,6 +72,7 @@ def test_daqp_and_clarabel_agree_on_the_paper_preset(campaign, reference, check)
     clarabel = DenseQP(ctl.H, ctl.A, "clarabel")
     plant = Plant.for_campaign(camp, start)
     meas = plant.measure()
+    paths = []
     for _ in range(1500):
         f = ctl.formulate(meas)
         daqp = ctl.qp.solve(f.g, f.b)
@@ -87,8 +85,10 @@ def test_daqp_and_clarabel_agree_on_the_paper_preset(campaign, reference, check)
         assert abs(cost[0] - cost[1]) <= gap
         d = daqp.x - ref.x
         assert 0.5 * d @ ctl.H @ d <= 2 * gap
-        meas = plant.step(ctl.step(meas))
-    assert ctl.counts["qp"] > 0
+        out = ctl.step(meas)
+        paths.append(out.info.path)
+        meas = plant.step(out.positions_m)
+    assert "qp" in paths
 
 
 def test_eliminated_equals_full_qp_with_equalities(campaign, reference, check) -> None:
@@ -100,23 +100,26 @@ def test_eliminated_equals_full_qp_with_equalities(campaign, reference, check) -
     elim.reset(start)
     plant = Plant.for_campaign(camp, start)
     meas = plant.measure()
+    paths = {"elim": [], "full": []}
     for _ in range(600):
         full.u_prev, full.du_prev, full.fb = elim.u_prev.copy(), elim.du_prev.copy(), elim.fb.copy()
         expected = full.step(meas)
         command = elim.step(meas)
-        np.testing.assert_allclose(command, expected, atol=SOLVER_TOL)
-        meas = plant.step(command)
-    assert elim.counts["qp"] > 0 and full.counts["qp"] == 600
+        np.testing.assert_allclose(command.positions_m, expected.positions_m, atol=SOLVER_TOL)
+        paths["elim"].append(command.info.path)
+        paths["full"].append(expected.info.path)
+        meas = plant.step(command.positions_m)
+    assert "qp" in paths["elim"] and paths["full"] == ["qp"] * 600
 
 
 def test_every_constraint_holds_at_every_step(campaign, reference, check) -> None:
     # the MPC as rehearse runs it, on the check's plan: no protective stop, every command within the limits
-    ctl, res = loop(campaign, planned_reference(reference, check), check, steps=6000)
+    _, res = loop(campaign, planned_reference(reference, check), check, steps=6000)
     assert res.metrics["protective_stop"] is None
     rig = campaign.rig
     T = rig.period_s
     cmd = res.log.command
-    assert max(r.violation for r in ctl.records) <= ROW_TOL_M
+    assert res.log.violation.max() <= ROW_TOL_M
     assert res.counts["qp"] > 100 and res.counts["fallback"] == 0
     for axes, lim in ((XA, rig.beam), (XB, rig.winch), (ZA, rig.slider)):
         c = cmd[:, list(axes)]
@@ -172,12 +175,10 @@ def test_paper_preset_trades_tracking_and_says_so(campaign, reference, check) ->
 def test_forced_solver_failure_falls_back_and_is_counted(campaign, reference, check) -> None:
     camp = dataclasses.replace(campaign, plant=PERFECT)
     ctl = MPCController(camp, reference)
-    ctl.solver_fault = lambda t: 1.0 <= t < 1.5
-    start = initial_positions(reference, check)
-    ctl.reset(start)
-    res = run(camp, reference, ctl, Plant.for_campaign(camp, start), check.bounds.f31, check.bounds.f53, steps=300)
+    ctl.set_solver_fault(lambda t: 1.0 <= t < 1.5)
+    res = rehearse_controller("mpc", ctl, camp, reference, check, steps=300)
     assert res.counts["failures"] == 50 and res.counts["fallback"] == 50
-    assert res.log.path[100:150] == ["fallback"] * 50 and res.log.status[120] == "InjectedFailure"
+    assert list(res.log.path[100:150]) == ["fallback"] * 50 and res.log.status[120] == "InjectedFailure"
     assert np.all(np.isfinite(res.log.command))
     assert res.metrics["solver"]["fallbacks"] == 50
     assert np.abs(res.log.error_x[-50:]).max() < 1e-5  # back on track after the window
@@ -259,4 +260,4 @@ def test_measurement_state_uses_the_reference_f(campaign, reference) -> None:
     xa = p[XA]
     b = boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], campaign.rig)
     assert x[9] == pytest.approx((2 * xa[1] - xa[0] - xa[2]) - (b.f31[10] - b.f53[10]))
-    assert Measurement(0.0, p).positions_m is p
+    assert Measurement(10, 0.1, p).positions_m is p

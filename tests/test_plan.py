@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 
 from gravcomp.mpc.controller import MPCController
-from gravcomp.mpc.plant import Plant
-from gravcomp.mpc.rehearsal import initial_positions, run
+from gravcomp.mpc.rehearsal import rehearse_controller
 from gravcomp.pipeline.campaign import PlanSettings
 from gravcomp.pipeline.collision import boundaries
 from gravcomp.pipeline.feasibility import check_feasibility
@@ -147,10 +146,7 @@ def test_feasible_hand_built_references_rehearse_without_a_stop(campaign, case: 
     chk = check_feasibility(t, pos, vel, campaign.rig, campaign.plan, campaign.controller.clearance_m)
     assert chk.feasible and chk.plan is not None
     planned = ref.with_offsets(chk.plan.xb, chk.plan.xb_rate)
-    ctl = MPCController(campaign, planned)
-    start = initial_positions(planned, chk)
-    ctl.reset(start)
-    res = run(campaign, planned, ctl, Plant.for_campaign(campaign, start), chk.bounds.f31, chk.bounds.f53)
+    res = rehearse_controller("mpc", MPCController(campaign, planned), campaign, ref, chk)
     assert res.metrics["protective_stop"] is None and res.metrics["negative_margin_samples"] == 0
     # the MPC holds the plan's worst margin less its back-off (within the plant's noise, 1 mm)
     worst = float(res.log.margins.min())
