@@ -19,12 +19,16 @@ import base64
 import html
 import io
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from gravcomp.mpc.rehearsal import ControllerRun
 from gravcomp.pipeline.axes import MARGINS, UNITS, XA, XB, ZA
 from gravcomp.pipeline.files import AtomicBatch, json_text, write_outputs
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 FIGURES = ("fig15_error_x_compared.png", "fig16_error_z_compared.png", "fig19_states_7_9_compared.png",
            "fig20_states_10_11_compared.png", "inputs_compared.png")
@@ -118,13 +122,13 @@ def comparison_markdown(metrics: dict[str, dict], verdict: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _figures(results: dict[str, ControllerRun]) -> dict[str, object]:
+def _figures(results: dict[str, ControllerRun]) -> dict[str, Figure]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figs = {}
+    figs: dict[str, Figure] = {}
 
     def grid(name: str, title: str, ylabel: str, series) -> None:
         fig, axes = plt.subplots(3, 1, figsize=(11, 7), sharex=True)
@@ -168,7 +172,7 @@ def _figures(results: dict[str, ControllerRun]) -> dict[str, object]:
     return figs
 
 
-def _png(fig) -> bytes:
+def _png(fig: Figure) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90)
     return buf.getvalue()

@@ -40,12 +40,16 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from gravcomp.mpc.rehearsal import ControllerRun
 from gravcomp.pipeline.axes import MARGINS, UNITS, XA, XB, ZA
 from gravcomp.pipeline.files import finite_or_raise, json_text, write_outputs
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 TRACKING_TRADE_MM = 1.0
 """A max tracking error above this means tracking was traded for something else [mm]."""
@@ -136,7 +140,7 @@ def report_markdown(result: ControllerRun, feasibility_line: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _figures(result: ControllerRun) -> dict:
+def _figures(result: ControllerRun) -> dict[str, Figure]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -146,7 +150,7 @@ def _figures(result: ControllerRun) -> dict:
     t = log.t_s
     X = log.position[:, XA] + log.position[:, XB]
     Z = log.position[:, ZA]
-    figs = {}
+    figs: dict[str, Figure] = {}
 
     def series(name: str, title: str, ylabel: str, curves: list[tuple[np.ndarray, str, dict]]) -> None:
         fig, ax = plt.subplots(figsize=(11, 4))

@@ -70,7 +70,8 @@ class SafetyLayer:
         self.delay_steps = delay_steps
         self.du_max = rig.winch.speed_max_m_s * rig.period_s
         self.ddu_max = rig.winch.accel_max_m_s2 * rig.period_s**2
-        self.need1 = self.need5 = None
+        self.need1: np.ndarray | None = None
+        self.need5: np.ndarray | None = None
         if xc is not None:
             K = len(xc)
             f31, f53 = np.asarray(f31)[:K], np.asarray(f53)[:K]
@@ -87,7 +88,7 @@ class SafetyLayer:
 
     def floors(self, k: int) -> tuple[float, float]:
         """The least xb1 and the largest xb5 [m] from which the next second's needs stay reachable."""
-        if self.need1 is None:
+        if self.need1 is None or self.need5 is None:      # no look-ahead (both are set together)
             return -np.inf, np.inf
         j0 = min(k + self.delay_steps, len(self.need1) - 1)
         j1 = min(j0 + len(self.reach), len(self.need1))

@@ -579,7 +579,7 @@ def _read(t: _Table, cls: type, **given: Any) -> Any:
     for f in dataclasses.fields(cls):
         if f.name in kwargs:
             continue
-        default = f.default if f.default is not dataclasses.MISSING else _REQUIRED
+        default: Any = f.default if f.default is not dataclasses.MISSING else _REQUIRED
         hint = hints[f.name]
         if hint is bool:
             kwargs[f.name] = t.boolean(f.name, default)

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from dataclasses import asdict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -40,6 +41,9 @@ from gravcomp.pipeline.axes import AXIS_NAMES, MARGINS, UNITS
 from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.feasibility import Feasibility, Window
 from gravcomp.pipeline.files import json_text, sha256_file, write_outputs
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 SCHEMA = "gravcomp.feasibility/1"
 FIGURES = ("margins.png", "topview.png", "boundaries.png", "schedule.png")
@@ -211,14 +215,14 @@ def _shade(ax, windows: list[Window], color: str, label: str) -> None:
         ax.axvspan(w.start_s, w.end_s, color=color, alpha=0.25, lw=0, label=label if k == 0 else None)
 
 
-def _figures(result: Feasibility) -> dict[str, object]:
+def _figures(result: Feasibility) -> dict[str, Figure]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     t = result.t_s
-    figs = {}
+    figs: dict[str, Figure] = {}
     fig, ax = plt.subplots(figsize=(11, 4.5))
     for j, name in enumerate(MARGINS):
         ax.plot(t, 1e3 * result.schedule.margins[:, j], lw=0.8, label=f"{name} (plan)")

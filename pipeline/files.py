@@ -21,13 +21,16 @@ import signal
 import stat
 import tempfile
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
 import numpy as np
 
 from gravcomp.pipeline.errors import InputError, Interrupted, OutputError
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 _received: list[int] = []
 """The signals received since :func:`reset_interrupts` (an interrupt raised inside a finaliser or a
@@ -417,7 +420,7 @@ class StagedFolder:
             self._lock = None
 
 
-def write_outputs(out_dir: Path, texts: dict[str, str], figures: dict[str, object], dpi: int = 100) -> None:
+def write_outputs(out_dir: Path, texts: dict[str, str], figures: Mapping[str, Figure], dpi: int = 100) -> None:
     """Write text files and matplotlib figures (as PNG) into ``out_dir``, all or none; the
     figures are closed afterwards either way."""
     import matplotlib.pyplot as plt

@@ -190,9 +190,9 @@ def load_keyframes(path: str | Path, joint_kinds: list[str],
             bad_rows = np.nonzero((q[:, j] < lower[j]) | (q[:, j] > upper[j]))[0]
             if bad_rows.size:
                 r = int(bad_rows[0])
-                col = header[scale[f"j{j + 1}"][0]]
+                heading = header[scale[f"j{j + 1}"][0]]
                 factor = scale[f"j{j + 1}"][1]
-                raise InputError(source, f"row {lines[r + 1]}, column {col!r}",
+                raise InputError(source, f"row {lines[r + 1]}, column {heading!r}",
                                  f"joint {names[j]} within its URDF limits "
                                  f"[{lower[j] / factor:.6g}, {upper[j] / factor:.6g}], "
                                  f"got {q[r, j] / factor:.6g}")

@@ -19,9 +19,10 @@ import math
 import os
 import sys
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 from xml.etree import ElementTree
 
 import numpy as np
@@ -254,7 +255,8 @@ class ArmModel:
         self.data = self.model.createData()
         arm = range(2, self.model.njoints)
         self.joint_names: tuple[str, ...] = tuple(self.model.names[j] for j in arm)
-        self.joint_kinds: tuple[str, ...] = tuple(_joint_kind(self.model.joints[j]) for j in arm)
+        # every joint left in the model is a driven one, whose kind was checked not None above
+        self.joint_kinds = cast("tuple[str, ...]", tuple(_joint_kind(self.model.joints[j]) for j in arm))
         self.n = len(self.joint_names)
         self.lower = np.array(self.model.lowerPositionLimit[BASE_DOF:])
         self.upper = np.array(self.model.upperPositionLimit[BASE_DOF:])
@@ -308,7 +310,7 @@ class ArmModel:
     # ------------------------------------------------------------------ kinematics
 
     def interface_states(self, q_full: np.ndarray, v_full: np.ndarray,
-                         progress: object | None = None) -> InterfaceStates:
+                         progress: Callable[[int, int], None] | None = None) -> InterfaceStates:
         """Interface positions and velocities in A for N samples.
 
         Args:

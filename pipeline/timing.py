@@ -179,8 +179,7 @@ def _pieces(ss: np.ndarray, waypoints: np.ndarray) -> list[_Piece]:
     for i in range(1, len(ss) - 1):
         if np.all(slopes[i] <= STOP_SLOPE_TOL * scale) or still[i - 1] or still[i]:
             cuts.add(i)
-    cuts = sorted(cuts)
-    return [_Piece(a, b, bool(np.all(still[a:b]))) for a, b in itertools.pairwise(cuts)]
+    return [_Piece(a, b, bool(np.all(still[a:b]))) for a, b in itertools.pairwise(sorted(cuts))]
 
 
 def _interface_constraints(model: ArmModel, vmax: np.ndarray, amax: np.ndarray):
@@ -328,7 +327,7 @@ def _retime_pieces(pieces: list[_Piece], ss: np.ndarray, waypoints: np.ndarray, 
     import toppra.constraint
 
     vlim, alim, vmax, amax = limits
-    out = []
+    out: list[tuple[float, Callable[[np.ndarray, int], np.ndarray]]] = []
     span = ss[-1] - ss[0]
     for piece in pieces:
         a, b = piece.first, piece.last
