@@ -249,10 +249,10 @@ def summarise_reference(reference, path: Path) -> str:
         x, z = reference.position[:, i, 0] * 1e3, reference.position[:, i, 2] * 1e3
         parts.append(f"sp{unit} x [{x.min():.0f}, {x.max():.0f}] z [{z.min():.0f}, {z.max():.0f}]")
     speed = np.linalg.norm(reference.velocity[:, :, [0, 2]], axis=2)
-    k, i = np.unravel_index(np.argmax(speed), speed.shape)
+    k, j = np.unravel_index(np.argmax(speed), speed.shape)      # the sample and unit of the peak
     return (f"reference ({reference.mode}): {reference.duration_s:.2f} s, {reference.samples} samples; "
-            f"workspace mm: {'; '.join(parts)}; peak interface speed {1e3 * speed[k, i]:.0f} mm/s "
-            f"(sp{UNITS[i]} at {reference.t_s[k]:.2f} s) -> {path}")
+            f"workspace mm: {'; '.join(parts)}; peak interface speed {1e3 * speed[k, j]:.0f} mm/s "
+            f"(sp{UNITS[j]} at {reference.t_s[k]:.2f} s) -> {path}")
 
 
 def _cmd_check(args: argparse.Namespace) -> int:

@@ -236,7 +236,7 @@ class MPCController:
                     M[N_AXES * j + XB[i], 3 * j + i] = 1.0
                     M[N_AXES * j + XA[i], 3 * j + i] = -1.0
             self._c_cols = np.array([XA[0], XA[1], XA[2], ZA[0], ZA[1], ZA[2]])  # step-0 entries of c
-            self.M = M
+            self.M: np.ndarray | None = M
             Hb = M.T @ H @ M
             self._g_lam, self._g_D = M.T @ G_lam, M.T @ G_D
             self._g_c = (M.T @ H)[:, self._c_cols]
@@ -404,7 +404,7 @@ class MPCController:
                     f = retry
                     rec.relaxed = True
                     res = self.qp.solve(f.g, f.b, f.b_eq)
-                if not res.solved:
+                if not res.solved and self.qp_limits is not None:   # built exactly with hard margins
                     res = self.qp_limits.solve(f.g, f.b[: len(f.b) - self._n_margin_rows], f.b_eq)
                     if res.solved:
                         rec.relaxed = True

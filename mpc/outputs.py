@@ -92,7 +92,7 @@ def traded(metrics: dict) -> list[str]:
 
 def report_markdown(result: ControllerRun, feasibility_line: str) -> str:
     m = result.metrics
-    lines = [f"# ControllerRun: {result.name} (preset {m['preset']})", "", f"Feasibility check: {feasibility_line}", ""]
+    lines = [f"# Rehearsal: {result.name} (preset {m['preset']})", "", f"Feasibility check: {feasibility_line}", ""]
     trade = traded(m)
     if trade:
         worst = max(trade, key=lambda k: m["tracking_error_mm"][k]["max"])

@@ -119,7 +119,7 @@ def stop_paths(y: np.ndarray, v: np.ndarray, lag_s: float, limits: AxisArrays,
     hi = path(y, v, t1, v1)
     lo = -path(-y, -v, s1, w1)
 
-    def rebound(reach: np.ndarray, limit: np.ndarray, toward: np.ndarray) -> np.ndarray:
+    def rebound(reach: np.ndarray, limit: np.ndarray, toward: float) -> np.ndarray:
         """How far back from ``limit`` an axis can be at t after hitting its hard stop there (at
         rest) while still free, at the earliest time ``reach`` gets there: ``½ a (t − t_h)²`` until
         the lag ends, then at most ``a (L − t_h)²`` through its braking."""

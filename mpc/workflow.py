@@ -195,7 +195,7 @@ def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Contr
     check_report = report_dict(feasibility, campaign)
     verdict = verdict_line(check_report)
     bars: Callable[[str], Callable[[int, int], None]] | None
-    bars = Progress if progress is True else (progress or None)   # type: ignore[assignment]
+    bars = Progress if progress is True else (progress or None)
     runs: dict[str, ControllerRun] = {}
     for name, controller in chosen.items():
         bar = bars(f"rehearse {name}") if bars is not None else None

@@ -31,6 +31,9 @@ AXIS_KINDS: tuple[str, ...] = ("xa", "xb", "za")
 AXIS_NAMES: tuple[str, ...] = tuple(f"{a}{u}" for u in UNITS for a in AXIS_KINDS)
 """The axes in input order: ``xa1, xb1, za1, xa3, …``."""
 
+AXES_BY_KIND: tuple[str, ...] = tuple(f"{a}{u}" for a in ("xa", "za", "xb") for u in UNITS)
+"""The same axes grouped by kind, beams, sliders, then winches (the check's tables list them so)."""
+
 N_UNITS = len(UNITS)
 N_AXES = len(AXIS_NAMES)
 """Inputs of the model: three axes per unit."""

@@ -95,8 +95,9 @@ def gaps(xc: np.ndarray, f31: np.ndarray, f53: np.ndarray) -> tuple[np.ndarray, 
     return xc[:, 1] - xc[:, 0] - f31, xc[:, 2] - xc[:, 1] - f53
 
 
-def margins(xa: np.ndarray, xb: np.ndarray, f31: np.ndarray, f53: np.ndarray) -> np.ndarray:
-    """(N, 4) margins ``[a1, a2, b1, b2]`` [m] from beam x (N, 3), winch offsets (N, 3) and f."""
+def margins(xa: np.ndarray, xb: np.ndarray, f31: np.ndarray | float, f53: np.ndarray | float) -> np.ndarray:
+    """(N, 4) margins ``[a1, a2, b1, b2]`` [m] from beam x (N, 3), winch offsets (N, 3) and f
+    ((N,) or one value for every sample)."""
     xa = np.atleast_2d(xa)
     xb = np.atleast_2d(xb)
     a1 = xa[:, 1] - xa[:, 0] - f31

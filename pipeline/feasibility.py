@@ -44,7 +44,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.sparse as sp
 
-from gravcomp.pipeline.axes import AXIS_NAMES, UNITS
+from gravcomp.pipeline.axes import AXES_BY_KIND, UNITS
 from gravcomp.pipeline.campaign import AxisLimits, Campaign, PlanSettings, Rig
 from gravcomp.pipeline.collision import Boundaries, boundaries, gaps, margins
 from gravcomp.pipeline.errors import InputError, SolverError
@@ -204,7 +204,8 @@ class _Family:
     unit: str = "m"
 
     def values(self, xb: np.ndarray) -> np.ndarray:
-        return sum(coef * np.diff(xb[:, u], self.order) for u, coef in self.terms)
+        # np.asarray: without terms, the sum is the int 0 (a 0-d array here)
+        return np.asarray(sum(coef * np.diff(xb[:, u], self.order) for u, coef in self.terms))
 
 
 _STENCIL = {0: (1.0,), 1: (-1.0, 1.0), 2: (1.0, -2.0, 1.0)}
@@ -299,7 +300,7 @@ def _assemble(fams: list[_Family], masks: list[np.ndarray], free: tuple[int, ...
     """Stack the active rows; in elastic mode, one slack column per active soft row."""
     col = {u: j * n for j, u in enumerate(free)}
     rows, cols, vals, rhs = [], [], [], []
-    soft_rows: list[tuple[int, np.ndarray]] = []  # (family index, k) for each slack column
+    soft_rows: list[tuple[int, np.ndarray, int]] = []  # (family index, its active k, their first row)
     r0 = 0
     for fi, (fam, mask) in enumerate(zip(fams, masks, strict=True)):
         ks = np.flatnonzero(mask)
@@ -511,7 +512,7 @@ def axis_positions(xc: np.ndarray, zc: np.ndarray, xb: np.ndarray) -> dict[str, 
         out[f"xa{u}"] = xc[:, i] - xb[:, i]
         out[f"za{u}"] = zc[:, i]
         out[f"xb{u}"] = xb[:, i]
-    return {name: out[name] for name in AXIS_NAMES}
+    return {name: out[name] for name in AXES_BY_KIND}
 
 
 def _slider_windows(t_s: np.ndarray, zc: np.ndarray, rig: Rig) -> list[Window]:
@@ -578,7 +579,7 @@ def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarra
         windows=windows, balance_windows=windows_of(t_s, point.balance_deficit_m, "balance"),
         zero_offset_windows=windows_of(t_s, zero_short, "zero offsets"),
         peak_speed_m_s=peak_speed, peak_accel_m_s2=peak_accel,
-        limits={a: _axis_limits(rig, a) for a in AXIS_NAMES},
+        limits={a: _axis_limits(rig, a) for a in AXES_BY_KIND},
         travel_used_m={f"xb{u}": float(np.abs(schedule.xb[:, i]).max()) for i, u in enumerate(UNITS)},
         plan=planned, clearance_m=clearance_m, wall_time_s=time.perf_counter() - start)
 

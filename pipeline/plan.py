@@ -401,7 +401,7 @@ def _margin_rows(lay: _Layout, grid: _Grid, d: tuple[np.ndarray, np.ndarray], bo
     for pair, gain in zip(MARGIN_PAIR, MARGIN_OFFSET_GAIN, strict=True):
         G = sp.csr_matrix((J.shape[0], lay.n))
         for u in np.flatnonzero(gain):
-            G = G + lay.unit(u, -gain[u] * J)
+            G = G + lay.unit(int(u), -gain[u] * J)
         if slack is not None:
             G = G - slack[pair]
         h = d[pair] - bound - SAMPLING_ALLOWANCE_M

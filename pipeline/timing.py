@@ -23,6 +23,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -318,6 +319,17 @@ def limit_usage(motion: Motion, model: ArmModel, rig: Rig, timing: Timing) -> Li
         interface_acceleration=np.abs(itf_a[:, :, XZ]).reshape(len(q), 6).max(axis=0) / amax)
 
 
+def _held(value: np.ndarray) -> Callable[[np.ndarray, int], np.ndarray]:
+    """``evaluate(t, order)`` of a held piece: ``value`` (n,) at every time of ``t`` (M,) for
+    ``order`` 0, zeros for the derivatives → (M, n)."""
+    return lambda t, order: np.broadcast_to(value if order == 0 else 0.0 * value, (len(t), len(value))).copy()
+
+
+def _evaluated(trajectory: Any) -> Callable[[np.ndarray, int], np.ndarray]:
+    """``evaluate(t, order)`` of a toppra trajectory: its ``order``-th derivative at ``t`` (M,) → (M, n)."""
+    return lambda t, order: np.asarray(trajectory(t, order))
+
+
 def _retime_pieces(pieces: list[_Piece], ss: np.ndarray, waypoints: np.ndarray, model: ArmModel,
                    limits: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
                    gridpoints: int, attempt: int) -> list[tuple[float, Callable[[np.ndarray, int], np.ndarray]]]:
@@ -332,10 +344,7 @@ def _retime_pieces(pieces: list[_Piece], ss: np.ndarray, waypoints: np.ndarray, 
     for piece in pieces:
         a, b = piece.first, piece.last
         if piece.hold:
-            value = waypoints[a]
-            out.append((float(ss[b] - ss[a]),
-                        lambda t, order, v=value: np.broadcast_to(v if order == 0 else 0.0 * v,
-                                                                  (len(t), len(v))).copy()))
+            out.append((float(ss[b] - ss[a]), _held(waypoints[a])))
             continue
         path = _toppra_path(ss[a:b + 1], waypoints[a:b + 1])
         count = max(MIN_PIECE_GRIDPOINTS, round(gridpoints * (ss[b] - ss[a]) / span))
@@ -353,7 +362,7 @@ def _retime_pieces(pieces: list[_Piece], ss: np.ndarray, waypoints: np.ndarray, 
             code = getattr(instance.problem_data, "return_code", "unknown")
             raise RetimingError(str(code), len(grid),
                                 f"keyframes {a + 1}–{b + 1} (CSV rows {a + 2}–{b + 2}), pass {attempt + 1}")
-        out.append((float(trajectory.duration), lambda t, order, tr=trajectory: np.asarray(tr(t, order))))
+        out.append((float(trajectory.duration), _evaluated(trajectory)))
     return out
 
 

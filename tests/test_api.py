@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -40,7 +41,8 @@ def _differences(stored: object, now: object, where: str = "") -> list[str]:
     if isinstance(stored, list) and isinstance(now, list):
         if len(stored) != len(now):
             return [f"{where}: {len(stored)} items, now {len(now)}"]
-        return [d for i, (a, b) in enumerate(zip(stored, now, strict=True)) for d in _differences(a, b, f"{where}[{i}]")]
+        pairs = enumerate(zip(stored, now, strict=True))
+        return [d for i, (a, b) in pairs for d in _differences(a, b, f"{where}[{i}]")]
     if isinstance(stored, float | int) and isinstance(now, float | int) and not isinstance(stored, bool):
         ok = abs(stored - now) <= METRICS_TOL * max(1.0, abs(stored))
         return [] if ok else [f"{where}: {stored!r}, now {now!r}"]
@@ -168,9 +170,12 @@ def test_the_editable_install_has_one_top_level_name(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_the_wheel_installs_gravcomp_and_nothing_else(tmp_path: Path) -> None:
-    wheels, site = tmp_path / "wheels", tmp_path / "site"
+    wheels, site, src = tmp_path / "wheels", tmp_path / "site", tmp_path / "src"
+    # built from a copy: the build writes its intermediate folders into the source tree
+    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(".*", "build", "dist", "*.egg-info", "__pycache__",
+                                                             "gravcomp-out"))
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q",
-                            "-w", str(wheels), str(REPO)], capture_output=True, text=True, timeout=600)
+                            "-w", str(wheels), str(src)], capture_output=True, text=True, timeout=600)
     assert build.returncode == 0, build.stderr
     wheel = next(wheels.glob("gravcomp-*.whl"))
     install = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site),
