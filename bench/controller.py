@@ -49,7 +49,7 @@ def main() -> None:
         res = rehearse_controller("mpc", ctl, campaign, reference, check, steps=args.steps)
         walls[name] = time.perf_counter() - t0
         st = res.log.step_ms
-        worst = max(v["max"] for v in res.metrics["tracking_error_mm"].values())
+        worst = max(v.max for v in res.metrics.tracking_error_mm.values())
         print(f"{name:14s} {len(st)} steps: loop {walls[name]:7.2f} s; step p50 {np.percentile(st, 50):.3f} ms, "
               f"p99 {np.percentile(st, 99):.3f} ms, max {st.max():.3f} ms; QP steps {res.counts['qp']}, "
               f"fallbacks {res.counts['fallback']}; max tracking error {worst:.4f} mm")

@@ -29,12 +29,12 @@ def main() -> None:
         check = check_campaign(campaign, jumped)
         res = rehearse_controller("mpc", make_controller("mpc", campaign, jumped, check), campaign, jumped, check,
                                   (fault,))
-        f = res.metrics["faults"][0]
-        stop = res.metrics["protective_stop"]
-        rec = "not within the run" if f["recovery_time_s"] is None else f"{f['recovery_time_s']:.2f} s"
-        print(f"{name:15s} worst margin {f['worst_margin_mm']:8.1f} mm; negative-margin samples "
-              f"{res.metrics['negative_margin_samples']:5d}; error during {f['tracking_error_during_mm']:8.3f} mm; "
-              f"recovery {rec}; " + (f"protective stop at {stop['t_s']:.2f} s" if stop else "ran to the end"))
+        f = res.metrics.faults[0]
+        stop = res.metrics.protective_stop
+        rec = "not within the run" if f.recovery_time_s is None else f"{f.recovery_time_s:.2f} s"
+        print(f"{name:15s} worst margin {f.worst_margin_mm:8.1f} mm; negative-margin samples "
+              f"{res.metrics.negative_margin_samples:5d}; error during {f.tracking_error_during_mm:8.3f} mm; "
+              f"recovery {rec}; " + (f"protective stop at {stop.t_s:.2f} s" if stop else "ran to the end"))
 
 
 if __name__ == "__main__":

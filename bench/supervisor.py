@@ -64,15 +64,15 @@ def main() -> None:
         print("  controller  runs  stops  negative runs  negative samples  worst margin [mm]  lag learnt p50/max [s]")
         for name in CONTROLLERS:
             mine = [r for r in rows if r[0] == name]
-            negative = [r for r in mine if r[2].metrics["negative_margin_samples"] > 0]
-            samples = sum(r[2].metrics["negative_margin_samples"] for r in mine)
+            negative = [r for r in mine if r[2].metrics.negative_margin_samples > 0]
+            samples = sum(r[2].metrics.negative_margin_samples for r in mine)
             worst = min(float(r[2].log.margins.min()) for r in mine)
-            stops = sum(r[2].metrics["protective_stop"] is not None for r in mine)
-            lags = [r[2].metrics["supervisor"]["lag_learnt_s"] or 0.0 for r in mine]
+            stops = sum(r[2].metrics.protective_stop is not None for r in mine)
+            lags = [r[2].metrics.supervisor.lag_learnt_s or 0.0 for r in mine]
             print(f"  {name:10s}  {len(mine):4d}  {stops:5d}  {len(negative):13d}  {samples:16d}  "
                   f"{1e3 * worst:17.1f}  {np.median(lags):.3f}/{max(lags):.3f}")
             for _, delay, res, _ in negative:
-                print(f"      negative: plant delay {delay:.3f} s, {res.metrics['negative_margin_samples']} samples, "
+                print(f"      negative: plant delay {delay:.3f} s, {res.metrics.negative_margin_samples} samples, "
                       f"worst {1e3 * res.log.margins.min():.1f} mm")
 
 

@@ -12,8 +12,12 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from gravcomp._version import __version__
+
+if TYPE_CHECKING:
+    from gravcomp.mpc.metrics import Metrics
 
 EXIT_OK = 0
 EXIT_FAILED_CHECK = 1
@@ -379,16 +383,16 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     print(f"check: {rehearsal.verdict}")
     for name, metrics in rehearsal.metrics.items():
         print(summarise_rehearsal(metrics, args.output / name, name))
-        for f in metrics["faults"]:
-            rec = "not within the run" if f["recovery_time_s"] is None else f"{f['recovery_time_s']:.2f} s"
-            print(f"  fault {f['name']} {f['start_s']:g}-{f['end_s']:g} s: {f['what_happened']}; worst margin "
-                  f"{f['worst_margin_mm']:.1f} mm over the run ({f['negative_margin_samples']} negative samples); "
-                  f"error during {f['tracking_error_during_mm']:.3f} mm; recovery {rec}")
-        stop = metrics["protective_stop"]
+        for f in metrics.faults:
+            rec = "not within the run" if f.recovery_time_s is None else f"{f.recovery_time_s:.2f} s"
+            print(f"  fault {f.name} {f.start_s:g}-{f.end_s:g} s: {f.what_happened}; worst margin "
+                  f"{f.worst_margin_mm:.1f} mm over the run ({f.negative_margin_samples} negative samples); "
+                  f"error during {f.tracking_error_during_mm:.3f} mm; recovery {rec}")
+        stop = metrics.protective_stop
         if stop:
-            print(f"  PROTECTIVE STOP at {stop['t_s']:.2f} s: {stop['reason']}; at rest at "
-                  f"{stop['at_rest_t_s']:.2f} s, min margin through the braking "
-                  f"{stop['min_margin_through_braking_mm']:.1f} mm")
+            print(f"  PROTECTIVE STOP at {stop.t_s:.2f} s: {stop.reason}; at rest at "
+                  f"{stop.at_rest_t_s:.2f} s, min margin through the braking "
+                  f"{stop.min_margin_through_braking_mm:.1f} mm")
     print(f"comparison: {args.output / 'comparison.md'}, {args.output / 'report.html'}")
     if args.animate:
         print(f"animation: {args.output / 'topview.gif'}")
@@ -400,20 +404,19 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def summarise_rehearsal(metrics: dict, out_dir: Path, name: str = "mpc") -> str:
+def summarise_rehearsal(metrics: Metrics, out_dir: Path, name: str = "mpc") -> str:
     """One line: steps, wall time, worst tracking errors, worst margin, solver use."""
-    err = metrics["tracking_error_mm"]
-    ex = max(err[k]["max"] for k in ("xc1", "xc3", "xc5"))
-    eff, bal = metrics["margin_efficiency"], metrics["balance_mm"]
-    ez = max(err[k]["max"] for k in ("zc1", "zc3", "zc5"))
-    s = metrics["solver"]
-    traded = " TRACKING ABOVE 1 MM (see report.md);" if metrics["tracking_traded"] else ""
-    return (f"rehearsal {name} ({metrics['preset']}): {metrics['steps']} steps in "
-            f"{metrics['wall_time_s']:.1f} s;{traded} "
+    err = metrics.tracking_error_mm
+    ex = max(v.max for k, v in err.items() if k.startswith("xc"))
+    ez = max(v.max for k, v in err.items() if k.startswith("zc"))
+    eff, bal, s = metrics.margin_efficiency, metrics.balance_mm, metrics.solver
+    traded = " TRACKING ABOVE 1 MM (see report.md);" if metrics.tracking_traded else ""
+    return (f"rehearsal {name} ({metrics.preset}): {metrics.steps} steps in "
+            f"{metrics.wall_time_s:.1f} s;{traded} "
             f"max tracking error x {ex:.4f} mm, z {ez:.4f} mm; min margin "
-            f"{min(metrics['min_margin_mm'].values()):.1f} mm, {metrics['negative_margin_samples']} negative samples, "
-            f"margin efficiency min {eff['min']:.3f} (>= 0.95 in {100 * eff['share_95']:.1f} %); balance max "
-            f"s10 {bal['s10']['max']:.0f} mm, s11 {bal['s11']['max']:.0f} mm; "
-            f"fast path {100 * s['fast_path_share']:.0f} %, {s['fallbacks']} fallbacks, "
-            f"{s['safety_corrections']} safety corrections; step p50 {metrics['step_time_ms']['p50']:.3f} ms "
+            f"{metrics.worst_margin_mm:.1f} mm, {metrics.negative_margin_samples} negative samples, "
+            f"margin efficiency min {eff.min:.3f} (>= 0.95 in {100 * eff.share_95:.1f} %); balance max "
+            f"s10 {bal['s10'].max:.0f} mm, s11 {bal['s11'].max:.0f} mm; "
+            f"fast path {100 * s.fast_path_share:.0f} %, {s.fallbacks} fallbacks, "
+            f"{s.safety_corrections} safety corrections; step p50 {metrics.step_time_ms.p50:.3f} ms "
             f"-> {out_dir}")

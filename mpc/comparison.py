@@ -18,11 +18,14 @@ from __future__ import annotations
 import base64
 import html
 import io
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gravcomp.mpc.metrics import Metrics, Spread
 from gravcomp.mpc.rehearsal import ControllerRun
 from gravcomp.pipeline.axes import MARGINS, UNITS, XA, XB, ZA
 from gravcomp.pipeline.files import AtomicBatch, json_text, write_outputs
@@ -39,87 +42,118 @@ GIF_FRAMES = 200
 GIF_FPS = 20
 
 
-def comparison_dict(metrics: dict[str, dict]) -> dict[str, dict]:
+def comparison_dict(metrics: dict[str, Metrics]) -> dict[str, dict]:
     """``comparison.json``: name → metrics (the same keys as each ``metrics.json``)."""
-    return {name: m for name, m in metrics.items()}
+    return {name: m.to_dict() for name, m in metrics.items()}
 
 
-def _table(rows: list[str], names: list[str], cell) -> list[str]:
-    out = ["| | " + " | ".join(f"{n} max" for n in names) + " | " + " | ".join(f"{n} std" for n in names) + " |",
-           "|---|" + "---|" * (2 * len(names))]
-    for r in rows:
-        out.append(f"| {r} | " + " | ".join(cell(n, r, "max") for n in names) + " | "
-                   + " | ".join(cell(n, r, "std") for n in names) + " |")
-    return out
+@dataclass(frozen=True)
+class Section:
+    """One part of the comparison: a title and a table (a header and rows of cells), or
+    statements; the markdown and the HTML are both rendered from these."""
+
+    title: str
+    header: tuple[str, ...] = ()
+    rows: tuple[tuple[str, ...], ...] = ()
+    statements: tuple[str, ...] = ()
 
 
-def verdicts(metrics: dict[str, dict]) -> list[str]:
+def _max_std_rows(rows: list[str], names: list[str], cell: Callable[[str, str], Spread], digits: int,
+                  ) -> tuple[tuple[str, ...], tuple[tuple[str, ...], ...]]:
+    header = ("", *(f"{n} max" for n in names), *(f"{n} std" for n in names))
+    body = tuple((r, *(f"{cell(n, r).max:.{digits}f}" for n in names), *(f"{cell(n, r).std:.{digits}f}" for n in names))
+                 for r in rows)
+    return header, body
+
+
+def verdicts(metrics: dict[str, Metrics]) -> list[str]:
     """Plain statements of where the MPC wins and where it does not."""
     if "mpc" not in metrics:
         return []
     mpc = metrics["mpc"]
-    lines = [f"PROTECTIVE STOP: {n} stopped at {m['protective_stop']['t_s']:.2f} s ({m['protective_stop']['reason']}); "
-             f"a run cut short is a failed run and is not ranked." for n, m in metrics.items() if m["protective_stop"]]
-    if mpc["protective_stop"]:
+    lines = [f"PROTECTIVE STOP: {n} stopped at {m.protective_stop.t_s:.2f} s ({m.protective_stop.reason}); "
+             f"a run cut short is a failed run and is not ranked." for n, m in metrics.items() if m.protective_stop]
+    if mpc.protective_stop:
         return lines
-    for other in (n for n in metrics if n != "mpc" and not metrics[n]["protective_stop"]):
+    for other in (n for n in metrics if n != "mpc" and not metrics[n].protective_stop):
         m = metrics[other]
         lost = []
-        if min(mpc["min_margin_mm"].values()) <= min(m["min_margin_mm"].values()):
+        if mpc.worst_margin_mm <= m.worst_margin_mm:
             lost.append("worst margin")
-        if mpc["margin_efficiency"]["share_95"] < m["margin_efficiency"]["share_95"]:
+        if mpc.margin_efficiency.share_95 < m.margin_efficiency.share_95:
             lost.append("margin efficiency (share of samples ≥ 95 % of the best)")
         for st in ("s10", "s11"):
             for k in ("max", "std"):
-                if mpc["balance_mm"][st][k] >= m["balance_mm"][st][k]:
+                if getattr(mpc.balance_mm[st], k) >= getattr(m.balance_mm[st], k):
                     lost.append(f"balance {st} {k}")
         lines.append(f"The MPC does not beat {other} on: {', '.join(lost)}." if lost else
                      f"The MPC beats {other} on worst margin, margin efficiency and balance (max and std).")
-        worse = [t for t, v in mpc["tracking_error_mm"].items() if v["max"] >= m["tracking_error_mm"][t]["max"]]
+        worse = [t for t, v in mpc.tracking_error_mm.items() if v.max >= m.tracking_error_mm[t].max]
         if worse:
             lines.append(f"The MPC does not beat {other} on max tracking error in {', '.join(worse)}.")
         else:
             lines.append(f"The MPC beats {other} on max tracking error in every trajectory.")
-        s_mpc = max(mpc["states_mm"][s]["std"] for s in ("s10", "s11"))
-        s_oth = max(m["states_mm"][s]["std"] for s in ("s10", "s11"))
+        s_mpc = max(mpc.states_mm[s].std for s in ("s10", "s11"))
+        s_oth = max(m.states_mm[s].std for s in ("s10", "s11"))
         rel = "closer to" if s_mpc < s_oth else "not closer to"
         lines.append(f"States 10–11 (balance): std up to {s_mpc:.1f} mm for the MPC against {s_oth:.1f} mm for "
                      f"{other} — the MPC keeps them {rel} zero.")
-        if m["negative_margin_samples"] or mpc["negative_margin_samples"]:
-            lines.append(f"Negative-margin samples: MPC {mpc['negative_margin_samples']}, {other} "
-                         f"{m['negative_margin_samples']}.")
+        if m.negative_margin_samples or mpc.negative_margin_samples:
+            lines.append(f"Negative-margin samples: MPC {mpc.negative_margin_samples}, {other} "
+                         f"{m.negative_margin_samples}.")
     return lines
 
 
-def comparison_markdown(metrics: dict[str, dict], verdict: str) -> str:
+INTRO = "Same reference, same plant, same initial state; the baselines keep the safety layer."
+
+
+def comparison_sections(metrics: dict[str, Metrics]) -> list[Section]:
+    """The comparison's tables and verdicts, controller by controller in the given order."""
     names = list(metrics)
-    lines = ["# Comparison of controllers", "", f"Feasibility check: {verdict}", "",
-             "Same reference, same plant, same initial state; the baselines keep the safety layer.", "",
-             "## Tracking error [mm] (paper Table 4 layout)", ""]
-    traj = list(next(iter(metrics.values()))["tracking_error_mm"])
-    lines += _table(traj, names, lambda n, r, k: f"{metrics[n]['tracking_error_mm'][r][k]:.4f}")
-    lines += ["", "## States 7–11 [mm]", ""]
-    lines += _table([f"s{j}" for j in range(7, 12)], names, lambda n, r, k: f"{metrics[n]['states_mm'][r][k]:.1f}")
-    lines += ["", "## Minimum margins [mm]", "", "| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-    for mg in MARGINS:
-        lines.append(f"| {mg} | " + " | ".join(f"{metrics[n]['min_margin_mm'][mg]:.1f}" for n in names) + " |")
-    lines.append("| negative samples | " + " | ".join(str(metrics[n]["negative_margin_samples"]) for n in names) + " |")
-    lines.append("| safety corrections | " + " | ".join(str(metrics[n]["solver"]["safety_corrections"])
-                                                        for n in names) + " |")
-    lines.append("| margin efficiency min | " + " | ".join(f"{metrics[n]['margin_efficiency']['min']:.3f}"
-                                                          for n in names) + " |")
-    lines.append("| ≥ 95 % of best [%] | " + " | ".join(f"{100 * metrics[n]['margin_efficiency']['share_95']:.2f}"
-                                                       for n in names) + " |")
-    lines.append("| protective stop | " + " | ".join(
-        "none" if not metrics[n]["protective_stop"] else f"{metrics[n]['protective_stop']['t_s']:.2f} s"
-        for n in names) + " |")
-    bound = next(iter(metrics.values())).get("balance_bound_mm")
-    if bound is not None:
-        lines.append(f"| balance bound [mm] | {bound:.1f} (no schedule within the winch limits holds max(|s10|, "
-                     f"|s11|) lower) |" + " |" * (len(names) - 1))
-    lines.append("| step p50 [ms] | " + " | ".join(f"{metrics[n]['step_time_ms']['p50']:.3f}" for n in names) + " |")
-    lines += ["", "## Verdict", ""] + [f"- {v}" for v in verdicts(metrics)]
-    return "\n".join(lines) + "\n"
+    first = next(iter(metrics.values()))
+    header, rows = _max_std_rows(list(first.tracking_error_mm), names, lambda n, r: metrics[n].tracking_error_mm[r], 4)
+    out = [Section("Tracking error [mm] (paper Table 4 layout)", header, rows)]
+    header, rows = _max_std_rows([f"s{j}" for j in range(7, 12)], names, lambda n, r: metrics[n].states_mm[r], 1)
+    out.append(Section("States 7–11 [mm]", header, rows))
+    margins: list[tuple[str, ...]] = [(mg, *(f"{metrics[n].min_margin_mm[mg]:.1f}" for n in names)) for mg in MARGINS]
+    margins += [
+        ("negative samples", *(str(metrics[n].negative_margin_samples) for n in names)),
+        ("safety corrections", *(str(metrics[n].solver.safety_corrections) for n in names)),
+        ("margin efficiency min", *(f"{metrics[n].margin_efficiency.min:.3f}" for n in names)),
+        ("≥ 95 % of best [%]", *(f"{100 * metrics[n].margin_efficiency.share_95:.2f}" for n in names)),
+        ("protective stop", *("none" if not (stop := metrics[n].protective_stop) else f"{stop.t_s:.2f} s"
+                              for n in names)),
+    ]
+    if first.balance_bound_mm is not None:
+        margins.append(("balance bound [mm]", f"{first.balance_bound_mm:.1f} (no schedule within the winch limits "
+                        "holds max(|s10|, |s11|) lower)", *([""] * (len(names) - 1))))
+    margins.append(("step p50 [ms]", *(f"{metrics[n].step_time_ms.p50:.3f}" for n in names)))
+    out.append(Section("Minimum margins [mm]", ("", *names), tuple(margins)))
+    out.append(Section("Verdict", statements=tuple(verdicts(metrics))))
+    return out
+
+
+ESCAPED_PIPE = "\\|"
+"""A ``|`` inside a markdown table cell."""
+
+
+def _md_row(cells: tuple[str, ...]) -> str:
+    """A markdown table row; a ``|`` inside a cell is escaped."""
+    return "|" + "|".join(f" {c.replace('|', ESCAPED_PIPE)} " if c else " " for c in cells) + "|"
+
+
+def comparison_markdown(metrics: dict[str, Metrics], verdict: str) -> str:
+    """``comparison.md``."""
+    lines = ["# Comparison of controllers", "", f"Feasibility check: {verdict}", "", INTRO, ""]
+    for section in comparison_sections(metrics):
+        lines += [f"## {section.title}", ""]
+        if section.header:
+            lines.append(_md_row(section.header))
+            lines.append("|" + "---|" * len(section.header))
+            lines += [_md_row(row) for row in section.rows]
+        lines += [f"- {v}" for v in section.statements]
+        lines.append("")
+    return "\n".join(lines[:-1]) + "\n"
 
 
 def _figures(results: dict[str, ControllerRun]) -> dict[str, Figure]:
@@ -178,38 +212,22 @@ def _png(fig: Figure) -> bytes:
     return buf.getvalue()
 
 
-def report_html(metrics: dict[str, dict], verdict: str, images: dict[str, bytes]) -> str:
+def report_html(metrics: dict[str, Metrics], verdict: str, images: dict[str, bytes]) -> str:
     """One self-contained page: verdict, tables, every figure as an embedded PNG."""
-    md = comparison_markdown(metrics, verdict).splitlines()
-    body = [f"<h1>gravcomp rehearsal</h1><p><b>Feasibility check:</b> {html.escape(verdict)}</p>"]
-    table: list[str] = []
-
-    def flush() -> None:
-        if table:
-            rows = [r.strip("|").split("|") for r in table if not set(r) <= set("|-")]
-            head, *rest = rows
-            body.append("<table><tr>" + "".join(f"<th>{html.escape(c.strip())}</th>" for c in head) + "</tr>"
-                        + "".join("<tr>" + "".join(f"<td>{html.escape(c.strip())}</td>" for c in r) + "</tr>"
-                                  for r in rest) + "</table>")
-            table.clear()
-
-    for line in md[4:]:
-        if line.startswith("|"):
-            table.append(line)
-            continue
-        flush()
-        if line.startswith("## "):
-            body.append(f"<h2>{html.escape(line[3:])}</h2>")
-        elif line.startswith("- "):
-            body.append(f"<p>{html.escape(line[2:])}</p>")
-        elif line:
-            body.append(f"<p>{html.escape(line)}</p>")
-    flush()
+    esc = html.escape
+    body = [f"<h1>gravcomp rehearsal</h1><p><b>Feasibility check:</b> {esc(verdict)}</p><p>{esc(INTRO)}</p>"]
+    for section in comparison_sections(metrics):
+        body.append(f"<h2>{esc(section.title)}</h2>")
+        if section.header:
+            body.append("<table><tr>" + "".join(f"<th>{esc(c)}</th>" for c in section.header) + "</tr>"
+                        + "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in row) + "</tr>" for row in section.rows)
+                        + "</table>")
+        body += [f"<p>{esc(v)}</p>" for v in section.statements]
     body.append("<h2>Figures</h2>")
     for name, data in images.items():
         b64 = base64.b64encode(data).decode("ascii")
-        body.append(f'<figure><img alt="{html.escape(name)}" src="data:image/png;base64,{b64}">'
-                    f"<figcaption>{html.escape(name)}</figcaption></figure>")
+        body.append(f'<figure><img alt="{esc(name)}" src="data:image/png;base64,{b64}">'
+                    f"<figcaption>{esc(name)}</figcaption></figure>")
     style = ("body{font-family:sans-serif;max-width:1200px;margin:auto}table{border-collapse:collapse}"
              "td,th{border:1px solid #999;padding:2px 6px;text-align:right}img{max-width:100%}")
     return (f"<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>gravcomp rehearsal</title>"
@@ -253,7 +271,7 @@ def animate(result: ControllerRun, f31: np.ndarray, f53: np.ndarray, out: Path, 
     return len(idx)
 
 
-def write_comparison(results: dict[str, ControllerRun], metrics: dict[str, dict], out_dir: Path, verdict: str,
+def write_comparison(results: dict[str, ControllerRun], metrics: dict[str, Metrics], out_dir: Path, verdict: str,
                      controller_figures: dict[str, Path]) -> None:
     """Write the comparison files (see the module docstring) into ``out_dir``."""
     figs = _figures(results)

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from gravcomp.mpc.interface import Measurement
+from gravcomp.mpc.metrics import FaultFigures
 from gravcomp.mpc.plant import Health, Plant
 from gravcomp.pipeline.axes import AXIS_NAMES, N_AXES
 from gravcomp.pipeline.campaign import Fault
@@ -140,7 +141,7 @@ def solver_fault(faults: tuple[Fault, ...]) -> Callable[[float], bool] | None:
     return lambda t_s: any(f.active(t_s) for f in windows)
 
 
-def fault_figures(fault: Fault, log: RehearsalLog, error: np.ndarray) -> dict:
+def fault_figures(fault: Fault, log: RehearsalLog, error: np.ndarray) -> FaultFigures:
     """What one fault did, from the rehearsal's log.
 
     Args: log: the whole log, braking included; error (C,) worst |tracking error| over the
@@ -180,10 +181,10 @@ def fault_figures(fault: Fault, log: RehearsalLog, error: np.ndarray) -> dict:
         "solver-fail": f"the optimisation failed; {events['fallbacks']} steps fell back",
         "reference-jump": f"unit 3's reference stepped by {fault.jump_m:g} m",
     }[fault.name]
-    return {"name": fault.name, "start_s": fault.start_s, "end_s": fault.end_s, "axis": fault.axis_or_default,
-            "what_happened": what, "worst_margin_mm": 1e3 * worst, "negative_margin": bool(worst < 0),
-            "negative_margin_samples": negative,
-            "worst_margin_during_mm": None if worst_during is None else 1e3 * worst_during,
-            "tracking_error_during_mm": 1e3 * float(error[during].max()) if during.any() else 0.0,
-            "tracking_error_after_mm": 1e3 * float(error[after].max()) if after.any() else 0.0,
-            "recovery_time_s": recovery, **events}
+    return FaultFigures(name=fault.name, start_s=fault.start_s, end_s=fault.end_s, axis=fault.axis_or_default,
+                        what_happened=what, worst_margin_mm=1e3 * worst, negative_margin=bool(worst < 0),
+                        negative_margin_samples=negative,
+                        worst_margin_during_mm=None if worst_during is None else 1e3 * worst_during,
+                        tracking_error_during_mm=1e3 * float(error[during].max()) if during.any() else 0.0,
+                        tracking_error_after_mm=1e3 * float(error[after].max()) if after.any() else 0.0,
+                        recovery_time_s=recovery, **events)

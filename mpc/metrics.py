@@ -12,6 +12,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from gravcomp.pipeline.plan import MarginEfficiency
+
 TRACKING_TRADE_MM = 1.0
 """A max tracking error above this means tracking was traded for something else [mm]."""
 
@@ -53,18 +55,6 @@ class StepTimes:
     p50: float
     p99: float
     max: float
-
-
-@dataclass(frozen=True)
-class MarginEfficiency:
-    """Per sample, the worst margin over ``min(m*, margin target)`` [-]: its min, 5th percentile,
-    median, the share of samples ≥ 95 %, and the samples excluded (where that reference is ≤ 0)."""
-
-    min: float
-    p5: float
-    median: float
-    share_95: float
-    excluded_samples: int
 
 
 @dataclass(frozen=True)

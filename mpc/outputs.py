@@ -38,12 +38,14 @@ pos_{xa,xb,za}{1,3,5}_m; s7_m … s11_m; a1_m, a2_m, b1_m, b2_m; path, status, s
 
 from __future__ import annotations
 
+import dataclasses
 import io
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gravcomp.mpc.metrics import TRACKING_TRADE_MM, CheckSummary, Metrics
 from gravcomp.mpc.rehearsal import ControllerRun
 from gravcomp.pipeline.axes import MARGINS, UNITS, XA, XB, ZA
 from gravcomp.pipeline.files import finite_or_raise, json_text, write_outputs
@@ -51,8 +53,7 @@ from gravcomp.pipeline.files import finite_or_raise, json_text, write_outputs
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-TRACKING_TRADE_MM = 1.0
-"""A max tracking error above this means tracking was traded for something else [mm]."""
+    from gravcomp.pipeline.feasibility import Feasibility
 
 FIGURES = ("fig10_x.png", "fig11_z.png", "fig12_xz.png", "fig13_error_x.png", "fig14_error_z.png",
            "fig17_states_7_9.png", "fig18_states_10_11.png", "fig21_inputs_xa.png", "fig22_inputs_xb.png",
@@ -85,58 +86,55 @@ def log_csv(result: ControllerRun) -> str:
     return ",".join(log_columns()) + "\n" + "\n".join(rows) + "\n"
 
 
-def traded(metrics: dict) -> list[str]:
-    """The trajectories whose max tracking error exceeds :data:`TRACKING_TRADE_MM`."""
-    return [k for k, v in metrics["tracking_error_mm"].items() if v["max"] > TRACKING_TRADE_MM]
-
-
 def report_markdown(result: ControllerRun, feasibility_line: str) -> str:
+    """``report.md`` of one controller's run; ``feasibility_line``: the check's verdict."""
     m = result.metrics
-    lines = [f"# Rehearsal: {result.name} (preset {m['preset']})", "", f"Feasibility check: {feasibility_line}", ""]
-    trade = traded(m)
+    lines = [f"# Rehearsal: {result.name} (preset {m.preset})", "", f"Feasibility check: {feasibility_line}", ""]
+    trade = m.traded
     if trade:
-        worst = max(trade, key=lambda k: m["tracking_error_mm"][k]["max"])
+        worst = max(trade, key=lambda k: m.tracking_error_mm[k].max)
         why = ("This preset gives up tracking for balance where the balanced state needs it; gravity "
-               "compensation needs tracking." if m["preset"] in ("tracking-priority", "paper") else
+               "compensation needs tracking." if m.preset in ("tracking-priority", "paper") else
                "This controller tracks each axis on its own; where its winches move out of the way, the "
                "beams must mirror them and reach their limits.")
         lines += [f"**Tracking was traded:** the max error exceeds {TRACKING_TRADE_MM} mm on {', '.join(trade)} "
-                  f"(worst {worst}: {m['tracking_error_mm'][worst]['max']:.1f} mm). {why}", ""]
-    lines += [f"{m['steps']} steps in {m['wall_time_s']:.1f} s; controller step p50 {m['step_time_ms']['p50']:.3f} ms, "
-              f"p99 {m['step_time_ms']['p99']:.3f} ms, max {m['step_time_ms']['max']:.3f} ms.", "",
+                  f"(worst {worst}: {m.tracking_error_mm[worst].max:.1f} mm). {why}", ""]
+    t = m.step_time_ms
+    lines += [f"{m.steps} steps in {m.wall_time_s:.1f} s; controller step p50 {t.p50:.3f} ms, "
+              f"p99 {t.p99:.3f} ms, max {t.max:.3f} ms.", "",
               "## Tracking error (paper Table 4 layout)", "", "| trajectory | max [mm] | std [mm] |", "|---|---|---|"]
-    for k, v in m["tracking_error_mm"].items():
-        lines.append(f"| {k} | {v['max']:.4f} | {v['std']:.4f} |")
+    for k, v in m.tracking_error_mm.items():
+        lines.append(f"| {k} | {v.max:.4f} | {v.std:.4f} |")
     lines += ["", "## States 7–11", "", "| state | max [mm] | std [mm] |", "|---|---|---|"]
-    for k, v in m["states_mm"].items():
-        lines.append(f"| {k} | {v['max']:.2f} | {v['std']:.2f} |")
+    for k, v in m.states_mm.items():
+        lines.append(f"| {k} | {v.max:.2f} | {v.std:.2f} |")
     lines += ["", "## Safety", "", "| margin | min [mm] |", "|---|---|"]
-    for k, v in m["min_margin_mm"].items():
-        lines.append(f"| {k} | {v:.2f} |")
-    s = m["solver"]
-    lines += ["", f"Samples with a negative margin: {m['negative_margin_samples']}.",
-              f"Steps: fast path {100 * s['fast_path_share']:.1f} %, QP ({m['qp_solver']}) {s['qp_solves']}, "
-              f"solver failures {s['failures']}, fallbacks {s['fallbacks']}, safety-layer corrections "
-              f"{s['safety_corrections']} (of which still unsafe {s['unsafe_commands']}), steps with the margin "
-              f"target lowered because the reference allows less {s['relaxed_margin_steps']}.", "",
+    for k, mm in m.min_margin_mm.items():
+        lines.append(f"| {k} | {mm:.2f} |")
+    s = m.solver
+    lines += ["", f"Samples with a negative margin: {m.negative_margin_samples}.",
+              f"Steps: fast path {100 * s.fast_path_share:.1f} %, QP ({m.qp_solver}) {s.qp_solves}, "
+              f"solver failures {s.failures}, fallbacks {s.fallbacks}, safety-layer corrections "
+              f"{s.safety_corrections} (of which still unsafe {s.unsafe_commands}), steps with the margin "
+              f"target lowered because the reference allows less {s.relaxed_margin_steps}.", "",
               "Figures: " + ", ".join(f"`{f}`" for f in FIGURES) + "."]
-    stop = m.get("protective_stop")
+    stop = m.protective_stop
     if stop:
-        safe = ("no earlier state kept every margin above the floor" if stop["last_safe_t_s"] is None else
-                f"the last state with every margin ≥ the floor was at {stop['last_safe_t_s']:.2f} s")
-        lines += ["", f"**Protective stop at {stop['t_s']:.2f} s:** {stop['reason']}. The arm was halted and every "
-                  f"axis braked at its limit; at rest at {stop['at_rest_t_s']:.2f} s, the least margin through the "
-                  f"braking was {stop['min_margin_through_braking_mm']:.1f} mm (true positions); {safe} "
+        safe = ("no earlier state kept every margin above the floor" if stop.last_safe_t_s is None else
+                f"the last state with every margin ≥ the floor was at {stop.last_safe_t_s:.2f} s")
+        lines += ["", f"**Protective stop at {stop.t_s:.2f} s:** {stop.reason}. The arm was halted and every "
+                  f"axis braked at its limit; at rest at {stop.at_rest_t_s:.2f} s, the least margin through the "
+                  f"braking was {stop.min_margin_through_braking_mm:.1f} mm (true positions); {safe} "
                   "(`metrics.json` has both states)."]
-    if m.get("faults"):
+    if m.faults:
         lines += ["", "## Faults", "", "Worst margin and negative samples over the whole run.", "",
                   "| fault | window [s] | what happened | worst margin [mm] | negative samples | "
                   "error during [mm] | error after [mm] | recovery [s] |", "|---|---|---|---|---|---|---|---|"]
-        for f in m["faults"]:
-            rec = "—" if f["recovery_time_s"] is None else f"{f['recovery_time_s']:.2f}"
-            lines.append(f"| {f['name']} | {f['start_s']:g}–{f['end_s']:g} | {f['what_happened']} | "
-                         f"{f['worst_margin_mm']:.1f} | {f['negative_margin_samples']} | "
-                         f"{f['tracking_error_during_mm']:.3f} | {f['tracking_error_after_mm']:.3f} | {rec} |")
+        for f in m.faults:
+            rec = "—" if f.recovery_time_s is None else f"{f.recovery_time_s:.2f}"
+            lines.append(f"| {f.name} | {f.start_s:g}–{f.end_s:g} | {f.what_happened} | "
+                         f"{f.worst_margin_mm:.1f} | {f.negative_margin_samples} | "
+                         f"{f.tracking_error_during_mm:.3f} | {f.tracking_error_after_mm:.3f} | {rec} |")
     return "\n".join(lines) + "\n"
 
 
@@ -191,18 +189,15 @@ def _figures(result: ControllerRun) -> dict[str, Figure]:
     return figs
 
 
-def completed_metrics(metrics: dict, check_report: dict) -> dict:
-    """A run's metrics with the check's verdict on the campaign (``feasibility``) and whether the
-    tracking was traded for the margins (``tracking_traded``): the ``metrics.json`` content."""
-    out = dict(metrics)
-    out["feasibility"] = {"feasible": check_report["feasible"], "min_margin_m": check_report["min_margin_m"]}
-    out["tracking_traded"] = bool(traded(out))
-    return out
+def completed_metrics(metrics: Metrics, feasibility: Feasibility) -> Metrics:
+    """A run's metrics with the check's verdict on the campaign: the ``metrics.json`` content."""
+    return dataclasses.replace(metrics, feasibility=CheckSummary(feasible=feasibility.feasible,
+                                                                 min_margin_m=feasibility.min_margin_m))
 
 
 def write_rehearsal(result: ControllerRun, out_dir: Path, verdict: str) -> None:
     """Write ``metrics.json``, ``log.csv``, ``report.md`` and the figures into ``out_dir``;
     ``verdict``: the check's first line."""
-    write_outputs(out_dir, {"metrics.json": json_text(result.metrics, out_dir / "metrics.json"),
+    write_outputs(out_dir, {"metrics.json": json_text(result.metrics.to_dict(), out_dir / "metrics.json"),
                             "log.csv": log_csv(result), "report.md": report_markdown(result, verdict)},
                   _figures(result), dpi=100)

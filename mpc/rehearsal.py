@@ -22,6 +22,15 @@ from gravcomp.mpc.interface import (
     StepInfo,
     as_command,
 )
+from gravcomp.mpc.metrics import (
+    FaultFigures,
+    Metrics,
+    ProtectiveStop,
+    SolverUse,
+    Spread,
+    StepTimes,
+    SupervisorFigures,
+)
 from gravcomp.mpc.plant import Plant
 from gravcomp.mpc.supervisor import StopDecision, Supervisor
 from gravcomp.pipeline.axes import AXIS_NAMES, MARGINS, N_AXES, UNITS, XA, XB, ZA, global_x
@@ -29,7 +38,7 @@ from gravcomp.pipeline.campaign import Campaign, Fault
 from gravcomp.pipeline.collision import gaps, margins
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.feasibility import Feasibility
-from gravcomp.pipeline.plan import margin_efficiency
+from gravcomp.pipeline.plan import MarginEfficiency, margin_efficiency
 from gravcomp.pipeline.reference import Reference
 
 
@@ -141,7 +150,7 @@ class ControllerRun:
     name: str
     preset: str
     log: RehearsalLog
-    metrics: dict
+    metrics: Metrics
     counts: dict[str, int] = field(default_factory=dict)
 
 
@@ -270,80 +279,72 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
     log = RehearsalLog(t_s=t_s, ref_x=ref_x, ref_z=ref_z, command=command, position=position, states=states,
                        margins=m, controlled=controlled, **buffers.columns(controlled, len(t_s)))
     counts = log.counts()
-    result = metrics(log, wall, description.preset, counts, description.qp_solver)
     best = campaign.rig.slider_travel_m + np.minimum(*gaps(ref_x[:controlled], f31[:controlled], f53[:controlled]))
-    result["margin_efficiency"] = margin_efficiency(m[:controlled].min(axis=1), best, campaign.plan.margin_target_m)
-    result["balance_bound_mm"] = None if balance_bound_m is None else 1e3 * balance_bound_m
+    efficiency = margin_efficiency(m[:controlled].min(axis=1), best, campaign.plan.margin_target_m)
     worst_error = np.maximum(np.abs(log.error_x).max(axis=1), np.abs(log.error_z).max(axis=1))[:controlled]
-    result["faults"] = [fault_figures(f, log, worst_error) for f in faults]
-    result["supervisor"] = {"floor_mm": 1e3 * campaign.supervisor.floor_m,
-                            "delay_max_s": campaign.supervisor.delay_max_s,
-                            "lag_learnt_s": supervisor.lag_shown_s or None,
-                            "lag_used_max_s": supervisor.lag_max_used_s}
-    result["protective_stop"] = None if decision is None else _stop_record(decision, log, campaign.supervisor.floor_m)
+    figures = SupervisorFigures(floor_mm=1e3 * campaign.supervisor.floor_m,
+                                delay_max_s=campaign.supervisor.delay_max_s,
+                                lag_learnt_s=supervisor.lag_shown_s or None, lag_used_max_s=supervisor.lag_max_used_s)
+    stop = None if decision is None else _stop_record(decision, log, campaign.supervisor.floor_m)
+    result = metrics(log, wall, description, counts, efficiency, balance_bound_m,
+                     tuple(fault_figures(f, log, worst_error) for f in faults), figures, stop)
     return ControllerRun(name=name, preset=description.preset, log=log, metrics=result, counts=counts)
 
 
-def _stop_record(decision: StopDecision, log: RehearsalLog, floor_m: float) -> dict:
-    """The ``protective_stop`` entry: why and when, the last state whose true margins were all ≥
-    the floor, the margins through the braking and the state at rest."""
+def _stop_record(decision: StopDecision, log: RehearsalLog, floor_m: float) -> ProtectiveStop:
+    """The protective stop: why and when, the last state whose true margins were all ≥ the floor,
+    the margins through the braking and the state at rest."""
     k = decision.k
     ok = np.flatnonzero(log.margins[: k + 1].min(axis=1) >= floor_m)
     safe = None if len(ok) == 0 else int(ok[-1])
     through = log.margins[k:]
-    return {"t_s": decision.t_s, "reason": decision.reason, "margin": decision.margin or None,
-            "predicted_margin_mm": None if not np.isfinite(decision.predicted_m) else 1e3 * decision.predicted_m,
-            "lag_s": decision.lag_s,
-            "min_margin_through_braking_mm": 1e3 * float(through.min()),
-            "at_rest_t_s": float(log.t_s[-1]),
-            "rest_state_m": dict(zip(AXIS_NAMES, map(float, log.position[-1]), strict=True)),
-            "last_safe_t_s": None if safe is None else float(log.t_s[safe]),
-            "last_safe_margins_mm": None if safe is None else dict(zip(MARGINS, map(float, 1e3 * log.margins[safe]),
-                                                                        strict=True)),
-            "last_safe_state_m": None if safe is None else dict(zip(AXIS_NAMES, map(float, log.position[safe]),
-                                                                     strict=True))}
+
+    def state(row: int) -> dict[str, float]:
+        return dict(zip(AXIS_NAMES, map(float, log.position[row]), strict=True))
+
+    return ProtectiveStop(
+        t_s=decision.t_s, reason=decision.reason, margin=decision.margin or None,
+        predicted_margin_mm=None if not np.isfinite(decision.predicted_m) else 1e3 * decision.predicted_m,
+        lag_s=decision.lag_s, min_margin_through_braking_mm=1e3 * float(through.min()),
+        at_rest_t_s=float(log.t_s[-1]), rest_state_m=state(-1),
+        last_safe_t_s=None if safe is None else float(log.t_s[safe]),
+        last_safe_margins_mm=None if safe is None else dict(zip(MARGINS, map(float, 1e3 * log.margins[safe]),
+                                                                strict=True)),
+        last_safe_state_m=None if safe is None else state(safe))
 
 
-def _max_std(values: np.ndarray) -> dict[str, float]:
+def _spread(values: np.ndarray) -> Spread:
+    """Max |value| and std of a series [m], in mm."""
     if len(values) == 0:
-        return {"max": 0.0, "std": 0.0}
-    return {"max": float(np.abs(values).max() * 1e3), "std": float(values.std() * 1e3)}
+        return Spread(max=0.0, std=0.0)
+    return Spread(max=float(np.abs(values).max() * 1e3), std=float(values.std() * 1e3))
 
 
-def metrics(log: RehearsalLog, wall_time_s: float, preset: str, counts: dict, solver: str) -> dict:
-    """The ``metrics.json`` content (schema in :mod:`gravcomp.mpc.outputs`)."""
+def metrics(log: RehearsalLog, wall_time_s: float, description: ControllerDescription, counts: dict[str, int],
+            efficiency: MarginEfficiency, balance_bound_m: float | None, faults: tuple[FaultFigures, ...],
+            supervisor: SupervisorFigures, stop: ProtectiveStop | None) -> Metrics:
+    """The run's :class:`Metrics` from its log and the loop's counts."""
     K = log.controlled
     err = {}
     for i, u in enumerate(UNITS):
-        err[f"xc{u}"] = _max_std(log.error_x[:K, i])
+        err[f"xc{u}"] = _spread(log.error_x[:K, i])
     for i, u in enumerate(UNITS):
-        err[f"zc{u}"] = _max_std(log.error_z[:K, i])
-    states = {f"s{7 + j}": _max_std(log.states[:K, j]) for j in range(5)}
+        err[f"zc{u}"] = _spread(log.error_z[:K, i])
+    states = {f"s{7 + j}": _spread(log.states[:K, j]) for j in range(5)}
     steps = np.asarray(log.step_ms[:K])
-    return {
-        "steps": K,
-        "braking_steps": len(log.t_s) - K,
-        "wall_time_s": wall_time_s,
-        "preset": preset,
-        "qp_solver": solver,
-        "tracking_error_mm": err,
-        "states_mm": states,
-        "balance_mm": {"s10": states["s10"], "s11": states["s11"]},
-        "min_margin_mm": {name: float(log.margins[:, j].min() * 1e3) for j, name in enumerate(MARGINS)},
-        "negative_margin_samples": int(np.count_nonzero(log.margins.min(axis=1) < 0)),
-        "solver": {
-            "fast_path_share": counts.get("fast", 0) / K if K else 0.0,
-            "qp_solves": counts.get("qp", 0),
-            "failures": counts.get("failures", 0),
-            "fallbacks": counts.get("fallback", 0),
-            "safety_corrections": counts.get("safety_corrections", 0),
-            "unsafe_commands": counts.get("unsafe", 0),
-            "relaxed_margin_steps": counts.get("relaxed", 0),
-            "margins_dropped_steps": counts.get("margins_dropped", 0),
-        },
-        "step_time_ms": {"p50": float(np.percentile(steps, 50)), "p99": float(np.percentile(steps, 99)),
-                         "max": float(steps.max())} if K else {"p50": 0.0, "p99": 0.0, "max": 0.0},
-    }
+    return Metrics(
+        steps=K, braking_steps=len(log.t_s) - K, wall_time_s=wall_time_s, preset=description.preset,
+        qp_solver=description.qp_solver, tracking_error_mm=err, states_mm=states,
+        min_margin_mm={name: float(log.margins[:, j].min() * 1e3) for j, name in enumerate(MARGINS)},
+        negative_margin_samples=int(np.count_nonzero(log.margins.min(axis=1) < 0)),
+        solver=SolverUse(fast_path_share=counts["fast"] / K if K else 0.0, qp_solves=counts["qp"],
+                         failures=counts["failures"], fallbacks=counts["fallback"],
+                         safety_corrections=counts["safety_corrections"], unsafe_commands=counts["unsafe"],
+                         relaxed_margin_steps=counts["relaxed"], margins_dropped_steps=counts["margins_dropped"]),
+        step_time_ms=StepTimes(p50=float(np.percentile(steps, 50)), p99=float(np.percentile(steps, 99)),
+                               max=float(steps.max())) if K else StepTimes(p50=0.0, p99=0.0, max=0.0),
+        margin_efficiency=efficiency, balance_bound_mm=None if balance_bound_m is None else 1e3 * balance_bound_m,
+        faults=faults, supervisor=supervisor, protective_stop=stop)
 
 
 CONTROLLERS: tuple[str, ...] = ("mpc", "pid", "reactive", "spread")

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gravcomp.mpc.interface import Controller
+from gravcomp.mpc.metrics import Metrics
 from gravcomp.mpc.rehearsal import (
     CONTROLLERS,
     ControllerRun,
@@ -70,7 +71,7 @@ class Rehearsal:
     Attributes:
         campaign, reference (with any ``reference-jump`` applied), feasibility: what was rehearsed.
         faults: every fault injected (the campaign's, then those given).
-        check_report: the check's ``report.json`` content. verdict: its first line.
+        verdict: the check's verdict (the first line of its report).
         runs: name → :class:`gravcomp.mpc.rehearsal.ControllerRun`, in the order given; each
             run's ``metrics`` is its ``metrics.json`` content.
     """
@@ -79,19 +80,18 @@ class Rehearsal:
     reference: Reference
     feasibility: Feasibility
     faults: tuple[Fault, ...]
-    check_report: dict
     verdict: str
     runs: dict[str, ControllerRun]
 
     @property
-    def metrics(self) -> dict[str, dict]:
-        """name → ``metrics.json`` content."""
+    def metrics(self) -> dict[str, Metrics]:
+        """name → the run's metrics (``metrics.json``)."""
         return {name: run.metrics for name, run in self.runs.items()}
 
     @property
     def stopped(self) -> list[str]:
         """The controllers whose run ended in a protective stop."""
-        return [name for name, run in self.runs.items() if run.metrics["protective_stop"]]
+        return [name for name, run in self.runs.items() if run.metrics.protective_stop is not None]
 
     @property
     def passed(self) -> bool:
@@ -180,7 +180,7 @@ def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Contr
     """
     from gravcomp.mpc.faults import jumped_reference
     from gravcomp.mpc.outputs import completed_metrics
-    from gravcomp.pipeline.feasibility_report import report_dict, verdict_line
+    from gravcomp.pipeline.feasibility_report import verdict_of
     from gravcomp.pipeline.progress import Progress
 
     every_fault = (*campaign.faults, *faults)
@@ -192,8 +192,7 @@ def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Contr
     if feasibility is None:
         feasibility = check_campaign(campaign, reference)
     chosen = _controllers(controllers, campaign, reference, feasibility, preset)
-    check_report = report_dict(feasibility, campaign)
-    verdict = verdict_line(check_report)
+    verdict = verdict_of(feasibility, campaign)
     bars: Callable[[str], Callable[[int, int], None]] | None
     bars = Progress if progress is True else (progress or None)
     runs: dict[str, ControllerRun] = {}
@@ -202,6 +201,6 @@ def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Contr
         with bar if isinstance(bar, Progress) else nullcontext():
             run = rehearse_controller(name, controller, campaign, reference, feasibility, every_fault,
                                       progress=bar, plant=plant or simulated_plant)
-        runs[name] = dataclasses.replace(run, metrics=completed_metrics(run.metrics, check_report))
+        runs[name] = dataclasses.replace(run, metrics=completed_metrics(run.metrics, feasibility))
     return Rehearsal(campaign=campaign, reference=reference, feasibility=feasibility, faults=every_fault,
-                     check_report=check_report, verdict=verdict, runs=runs)
+                     verdict=verdict, runs=runs)

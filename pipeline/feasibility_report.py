@@ -124,6 +124,11 @@ def _window_rows(windows: list[Window]) -> list[str]:
     return rows
 
 
+def verdict_of(result: Feasibility, campaign: Campaign) -> str:
+    """The check's verdict: the first line of its report."""
+    return verdict_line(report_dict(result, campaign))
+
+
 def verdict_line(data: dict) -> str:
     """The report's first line."""
     clear = _mm(data["clearance_m"])

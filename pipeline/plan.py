@@ -165,7 +165,7 @@ class Plan:
     def margin_share_95(self) -> float:
         """Share of the samples (where ``min(m*, margin target) > 0``) whose worst margin is ≥ 95 %
         of it (:func:`margin_efficiency`)."""
-        return float(margin_efficiency(self.margins.min(axis=1), self.best_m, self.margin_target_m)["share_95"])
+        return margin_efficiency(self.margins.min(axis=1), self.best_m, self.margin_target_m).share_95
 
     @property
     def balance_max_m(self) -> float:
@@ -186,9 +186,21 @@ EFFICIENCY_SHARE = 0.95
 """``share_95`` counts the samples whose worst margin is at least this share of ``min(m*, target)``."""
 
 
-def margin_efficiency(worst_m: np.ndarray, best_m: np.ndarray, target_m: float) -> dict[str, float | int]:
+@dataclass(frozen=True)
+class MarginEfficiency:
+    """Per sample, the worst margin over ``min(m*, margin target)`` [-]: its min, 5th percentile,
+    median, the share of samples ≥ 95 %, and the samples excluded (where that reference is ≤ 0)."""
+
+    min: float
+    p5: float
+    median: float
+    share_95: float
+    excluded_samples: int
+
+
+def margin_efficiency(worst_m: np.ndarray, best_m: np.ndarray, target_m: float) -> MarginEfficiency:
     """Per sample ``worst margin / min(m*, margin target)`` over the samples where that is
-    positive: ``{min, p5, median, share_95}`` and ``excluded_samples`` (where it is not).
+    positive, and the samples where it is not.
 
     Args: worst_m, best_m: (N,) a schedule's worst margin and m* [m]. target_m: the margin target [m].
     """
@@ -196,9 +208,10 @@ def margin_efficiency(worst_m: np.ndarray, best_m: np.ndarray, target_m: float) 
     ok = ref > 0
     ratio = worst_m[ok] / ref[ok]
     if not ratio.size:
-        return {"min": 0.0, "p5": 0.0, "median": 0.0, "share_95": 0.0, "excluded_samples": len(ref)}
-    return {"min": float(ratio.min()), "p5": float(np.percentile(ratio, 5)), "median": float(np.median(ratio)),
-            "share_95": float(np.mean(ratio >= EFFICIENCY_SHARE)), "excluded_samples": int(np.count_nonzero(~ok))}
+        return MarginEfficiency(min=0.0, p5=0.0, median=0.0, share_95=0.0, excluded_samples=len(ref))
+    return MarginEfficiency(min=float(ratio.min()), p5=float(np.percentile(ratio, 5)), median=float(np.median(ratio)),
+                            share_95=float(np.mean(ratio >= EFFICIENCY_SHARE)),
+                            excluded_samples=int(np.count_nonzero(~ok)))
 
 
 # --------------------------------------------------------------------------- grid

@@ -109,10 +109,10 @@ def test_a_controller_of_ones_own_runs_and_appears_in_the_comparison(campaign, r
     run = rehearsal.runs["follow"]
     assert mine.calls == list(range(len(mine.calls))) and len(mine.calls) == run.log.controlled
     assert set(run.log.path[: run.log.controlled]) == {"custom"}
-    assert run.metrics["preset"] == "custom" and run.metrics["qp_solver"] == "none"
-    if run.metrics["protective_stop"] is None:
+    assert run.metrics.preset == "custom" and run.metrics.qp_solver == "none"
+    if run.metrics.protective_stop is None:
         assert run.log.controlled == len(head.t_s)
-    assert run.metrics["negative_margin_samples"] == 0
+    assert run.metrics.negative_margin_samples == 0
     out = rehearsal.write(tmp_path / "out")
     md = (out / "comparison.md").read_text()
     assert "follow" in md and "pid" in md
@@ -128,8 +128,8 @@ def test_a_controller_that_raises_is_stopped_not_trusted(campaign, reference) ->
 
     head = reference.head(400)
     run = gravcomp.rehearse(campaign, {"broken": Broken(head)}, reference=head).runs["broken"]
-    stop = run.metrics["protective_stop"]
-    assert stop is not None and "RuntimeError: lost the plot" in stop["reason"]
+    stop = run.metrics.protective_stop
+    assert stop is not None and "RuntimeError: lost the plot" in stop.reason
     assert run.log.controlled == 50 and run.log.margins.min() >= 0.0
 
 

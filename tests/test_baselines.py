@@ -14,6 +14,7 @@ from PIL import Image
 
 from gravcomp.mpc.comparison import FIGURES, animate, comparison_dict, write_comparison
 from gravcomp.mpc.controller import MPCController
+from gravcomp.mpc.metrics import Metrics
 from gravcomp.mpc.outputs import completed_metrics, write_rehearsal
 from gravcomp.mpc.pid import PIDController, PIDGains, tune
 from gravcomp.mpc.reactive import ReactiveController
@@ -95,11 +96,10 @@ def three(campaign, reference, tmp_path_factory):
     out = tmp_path_factory.mktemp("compare")
     chk = check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig)
     results, metrics = {}, {}
-    data = {"feasible": chk.feasible, "min_margin_m": chk.min_margin_m}
     for name, ctl in (("mpc", MPCController(campaign, reference)), ("pid", PIDController(campaign, reference)),
                       ("reactive", ReactiveController(campaign, reference))):
         run = rehearse_controller(name, ctl, campaign, reference, chk, steps=2000)
-        results[name] = dataclasses.replace(run, metrics=completed_metrics(run.metrics, data))
+        results[name] = dataclasses.replace(run, metrics=completed_metrics(run.metrics, chk))
         metrics[name] = results[name].metrics
         (out / name).mkdir()
         write_rehearsal(results[name], out / name, "FEASIBLE")
@@ -121,7 +121,8 @@ def test_comparison_values_equal_those_recomputed_from_the_logs(three) -> None:
         assert table[name]["states_mm"]["s10"]["max"] == pytest.approx(1e3 * np.abs(s10).max())
         assert table[name]["min_margin_mm"]["b2"] == pytest.approx(1e3 * log.margins[:, 3].min())
         assert table[name] == json.loads((out / name / "metrics.json").read_text())
-    assert comparison_dict(table) == table
+        assert Metrics.from_dict(table[name]) == res.metrics   # the JSON reads back to the same figures
+    assert comparison_dict({n: r.metrics for n, r in results.items()}) == table
     md = (out / "comparison.md").read_text()
     assert "| xc1 |" in md and "mpc max" in md and "## Verdict" in md
 

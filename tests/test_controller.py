@@ -115,7 +115,7 @@ def test_eliminated_equals_full_qp_with_equalities(campaign, reference, check) -
 def test_every_constraint_holds_at_every_step(campaign, reference, check) -> None:
     # the MPC as rehearse runs it, on the check's plan: no protective stop, every command within the limits
     _, res = loop(campaign, planned_reference(reference, check), check, steps=6000)
-    assert res.metrics["protective_stop"] is None
+    assert res.metrics.protective_stop is None
     rig = campaign.rig
     T = rig.period_s
     cmd = res.log.command
@@ -127,7 +127,7 @@ def test_every_constraint_holds_at_every_step(campaign, reference, check) -> Non
         assert np.abs(np.diff(c, axis=0)).max() <= lim.speed_max_m_s * T + ROW_TOL_M
         assert np.abs(np.diff(c, 2, axis=0)).max() <= lim.accel_max_m_s2 * T * T + ROW_TOL_M
     assert res.log.margins.min() >= 0.0
-    assert res.metrics["negative_margin_samples"] == 0
+    assert res.metrics.negative_margin_samples == 0
 
 
 def test_perfect_plant_tracks_below_a_micrometre_with_weights_on_states_1_to_6(campaign, reference, check) -> None:
@@ -137,7 +137,7 @@ def test_perfect_plant_tracks_below_a_micrometre_with_weights_on_states_1_to_6(c
     q = np.array(campaign.controller.q_diag)
     q[6:] = 0.0
     _, res = loop(campaign, reference, check, plant=PERFECT, q_diag=q, hard_margins=False, safety_layer=False)
-    worst = max(v["max"] for v in res.metrics["tracking_error_mm"].values())
+    worst = max(v.max for v in res.metrics.tracking_error_mm.values())
     assert worst < 1e-3  # mm
     assert res.counts["fallback"] == 0
 
@@ -152,7 +152,7 @@ def test_paper_preset_tracks_within_the_feed_forward_error_on_a_perfect_plant(ca
                   safety_layer=False)
     accel = np.abs(np.diff(reference.velocity[:, :, [0, 2]], axis=0) / reference.period_s).max()
     bound_mm = 0.5 * reference.delay_s**2 * accel * 1e3
-    worst = max(v["max"] for v in res.metrics["tracking_error_mm"].values())
+    worst = max(v.max for v in res.metrics.tracking_error_mm.values())
     assert worst < bound_mm
     assert res.counts["fallback"] == 0
 
@@ -160,15 +160,15 @@ def test_paper_preset_tracks_within_the_feed_forward_error_on_a_perfect_plant(ca
 def test_default_plant_meets_the_tracking_target(campaign, reference, check) -> None:
     _, res = loop(campaign, reference, check)
     m = res.metrics
-    assert all(v["max"] <= 1.0 for v in m["tracking_error_mm"].values())
+    assert all(v.max <= 1.0 for v in m["tracking_error_mm"].values())
     assert m["negative_margin_samples"] == 0 and m["solver"]["fallbacks"] == 0
 
 
 def test_paper_preset_trades_tracking_and_says_so(campaign, reference, check) -> None:
-    from gravcomp.mpc.outputs import report_markdown, traded
+    from gravcomp.mpc.outputs import report_markdown
 
     _, res = loop(campaign, reference, check, steps=12000, preset="paper")
-    assert traded(res.metrics)  # x errors of tens of mm where balance pulls
+    assert res.metrics.tracking_traded  # x errors of tens of mm where balance pulls
     assert "Tracking was traded" in report_markdown(res, "FEASIBLE")
 
 
@@ -180,7 +180,7 @@ def test_forced_solver_failure_falls_back_and_is_counted(campaign, reference, ch
     assert res.counts["failures"] == 50 and res.counts["fallback"] == 50
     assert list(res.log.path[100:150]) == ["fallback"] * 50 and res.log.status[120] == "InjectedFailure"
     assert np.all(np.isfinite(res.log.command))
-    assert res.metrics["solver"]["fallbacks"] == 50
+    assert res.metrics.solver.fallbacks == 50
     assert np.abs(res.log.error_x[-50:]).max() < 1e-5  # back on track after the window
 
 
@@ -192,7 +192,7 @@ def test_avoidance_reference_is_held_safe(campaign) -> None:
     chk = check_feasibility(t, pos, vel, campaign.rig)
     assert chk.feasible and chk.point.zero_offset_margins_m.min() < -0.5
     _, res = loop(campaign, ref, chk)
-    assert res.metrics["negative_margin_samples"] == 0 and res.log.margins.min() > 0
+    assert res.metrics.negative_margin_samples == 0 and res.log.margins.min() > 0
     assert res.log.states[:, 0].max() > 0.5  # unit 1's winch moved out of the way
 
 
@@ -204,17 +204,17 @@ def test_infeasible_reference_is_reported_not_hidden(campaign) -> None:
     _, res = loop(campaign, ref, chk)
     # the collision cannot be avoided while tracking: the supervisor stops the rig while the braking
     # still keeps every true margin ≥ its floor, before any controller runs out of safe commands
-    stop = res.metrics["protective_stop"]
-    assert stop is not None and "within the braking distance" in stop["reason"] and stop["margin"] in MARGINS
+    stop = res.metrics.protective_stop
+    assert stop is not None and "within the braking distance" in stop.reason and stop.margin in MARGINS
     floor_mm = 1e3 * campaign.supervisor.floor_m
-    assert 1.0 < stop["t_s"] < 10.0 and stop["predicted_margin_mm"] < floor_mm
+    assert 1.0 < stop.t_s < 10.0 and stop.predicted_margin_mm < floor_mm
     k = res.log.controlled
-    assert k == round(stop["t_s"] / campaign.rig.period_s) and res.metrics["braking_steps"] == len(res.log.t_s) - k > 0
-    assert res.log.margins[k:].min() >= 0.0 and stop["min_margin_through_braking_mm"] >= 0.0
-    assert set(stop["last_safe_state_m"]) == {f"{a}{u}" for u in (1, 3, 5) for a in ("xa", "xb", "za")}
-    assert min(stop["last_safe_margins_mm"].values()) >= floor_mm
+    assert k == round(stop.t_s / campaign.rig.period_s) and res.metrics.braking_steps == len(res.log.t_s) - k > 0
+    assert res.log.margins[k:].min() >= 0.0 and stop.min_margin_through_braking_mm >= 0.0
+    assert set(stop.last_safe_state_m) == {f"{a}{u}" for u in (1, 3, 5) for a in ("xa", "xb", "za")}
+    assert min(stop.last_safe_margins_mm.values()) >= floor_mm
     assert np.all(res.log.position[-1] == res.log.position[-2])   # at rest at the end of the log
-    assert res.metrics["negative_margin_samples"] == 0
+    assert res.metrics.negative_margin_samples == 0
     rig = campaign.rig
     assert np.all(np.isfinite(res.log.command))
     xb = res.log.command[:, XB]

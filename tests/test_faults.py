@@ -33,7 +33,7 @@ def rehearse(campaign, reference, check, spec: str):
         check = check_campaign(campaign, jumped)
     res = rehearse_controller("mpc", make_controller("mpc", campaign, jumped, check), campaign, jumped, check,
                               (fault,), steps=STEPS)
-    return res, res.metrics["faults"][0]
+    return res, res.metrics.faults[0]
 
 
 # faults after which the rig can still avoid and track: margins stay ≥ 0, tracking recovers
@@ -44,25 +44,25 @@ RECOVERING = ("dropout", "noise-burst", "solver-fail", "reference-jump", "stuck-
 @pytest.mark.parametrize("name", FAULT_NAMES)
 def test_every_fault_is_reported(campaign, reference, check, name: str) -> None:
     res, f = rehearse(campaign, reference, check, name + WINDOW)
-    assert f["name"] == name and (f["start_s"], f["end_s"]) == (20.0, 22.0) and f["what_happened"]
-    assert math.isfinite(f["worst_margin_mm"]) and f["tracking_error_during_mm"] >= 0
+    assert f.name == name and (f.start_s, f.end_s) == (20.0, 22.0) and f.what_happened
+    assert math.isfinite(f.worst_margin_mm) and f.tracking_error_during_mm >= 0
     if name in RECOVERING:
-        assert not f["negative_margin"] and f["worst_margin_mm"] > 0
-        assert res.metrics["protective_stop"] is None and f["recovery_time_s"] is not None
+        assert not f.negative_margin and f.worst_margin_mm > 0
+        assert res.metrics.protective_stop is None and f.recovery_time_s is not None
     if name == "dropout":
-        assert f["estimated"] == 200 and res.counts["estimated"] == 200
+        assert f.estimated == 200 and res.counts["estimated"] == 200
     if name == "solver-fail":
         # the fallback extends the last plan: each unit stays on its feed-forward (beam + planned
         # offset), so tracking holds through 2 s without a solver
-        assert f["fallbacks"] == 200 and f["tracking_error_during_mm"] < 1.0
+        assert f.fallbacks == 200 and f.tracking_error_during_mm < 1.0
     if name == "reference-jump":
-        assert f["tracking_error_during_mm"] == pytest.approx(300.0, abs=1.0)
+        assert f.tracking_error_during_mm == pytest.approx(300.0, abs=1.0)
     if name == "noise-burst":
-        assert f["tracking_error_during_mm"] < 1.0
+        assert f.tracking_error_during_mm < 1.0
     # no fault drives the rig into a collision: either it rides the fault out or it is stopped
-    assert res.metrics["negative_margin_samples"] == 0
-    if res.metrics["protective_stop"] is not None:
-        assert name not in RECOVERING and res.metrics["protective_stop"]["t_s"] >= 20.0
+    assert res.metrics.negative_margin_samples == 0
+    if res.metrics.protective_stop is not None:
+        assert name not in RECOVERING and res.metrics.protective_stop.t_s >= 20.0
 
 
 def test_fault_specs_are_checked() -> None:

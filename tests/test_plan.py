@@ -118,8 +118,8 @@ def test_plan_keeps_every_limit_at_every_sample_on_a_crossing(campaign, depth: f
 def test_margin_efficiency_by_hand() -> None:
     eff = margin_efficiency(np.array([0.1, 0.45, 0.6, -0.2]), np.array([0.2, 0.9, 0.7, -0.1]), 0.5)
     # refs 0.2, 0.5, 0.5 (the fourth excluded): ratios 0.5, 0.9, 1.2
-    assert eff["min"] == pytest.approx(0.5) and eff["median"] == pytest.approx(0.9)
-    assert eff["share_95"] == pytest.approx(1 / 3) and eff["excluded_samples"] == 1
+    assert eff.min == pytest.approx(0.5) and eff.median == pytest.approx(0.9)
+    assert eff.share_95 == pytest.approx(1 / 3) and eff.excluded_samples == 1
 
 
 def _fast_z_pass() -> tuple[np.ndarray, np.ndarray]:
@@ -147,12 +147,12 @@ def test_feasible_hand_built_references_rehearse_without_a_stop(campaign, case: 
     assert chk.feasible and chk.plan is not None
     planned = ref.with_offsets(chk.plan.xb, chk.plan.xb_rate)
     res = rehearse_controller("mpc", MPCController(campaign, planned), campaign, ref, chk)
-    assert res.metrics["protective_stop"] is None and res.metrics["negative_margin_samples"] == 0
+    assert res.metrics.protective_stop is None and res.metrics.negative_margin_samples == 0
     # the MPC holds the plan's worst margin less its back-off (within the plant's noise, 1 mm)
     worst = float(res.log.margins.min())
     assert worst >= chk.plan.min_margin_m - campaign.controller.plan_backoff_m - 1e-3
     assert worst >= campaign.controller.clearance_m
-    assert max(v["max"] for v in res.metrics["tracking_error_mm"].values()) <= 0.05
+    assert max(v.max for v in res.metrics.tracking_error_mm.values()) <= 0.05
 
 
 def test_a_clearance_above_the_best_margin_is_not_feasible(campaign) -> None:

@@ -63,14 +63,14 @@ def _assert_safe(res, floor_m: float) -> None:
     """Every true margin ≥ 0 through the whole log, braking included; a stop is a proper one."""
     assert np.all(np.isfinite(res.log.position))
     assert res.log.margins.min() >= 0.0, (res.name, res.log.margins.min())
-    assert res.metrics["negative_margin_samples"] == 0
-    assert all(f["negative_margin_samples"] == 0 for f in res.metrics["faults"])
-    stop = res.metrics["protective_stop"]
+    assert res.metrics.negative_margin_samples == 0
+    assert all(f.negative_margin_samples == 0 for f in res.metrics.faults)
+    stop = res.metrics.protective_stop
     if stop is not None:
-        assert stop["min_margin_through_braking_mm"] >= 0.0
-        assert stop["last_safe_state_m"] is not None and min(stop["last_safe_margins_mm"].values()) >= 1e3 * floor_m
+        assert stop.min_margin_through_braking_mm >= 0.0
+        assert stop.last_safe_state_m is not None and min(stop.last_safe_margins_mm.values()) >= 1e3 * floor_m
         np.testing.assert_array_equal(res.log.position[-1], res.log.position[-2])   # at rest
-        assert res.log.path[-1] == "stop" and res.metrics["braking_steps"] > 0
+        assert res.log.path[-1] == "stop" and res.metrics.braking_steps > 0
 
 
 @pytest.fixture(scope="module")
@@ -86,8 +86,8 @@ def test_the_collisions_found_end_safely(campaign, short, case: dict, name: str)
     res = _rehearse(rig_campaign, short, faults, name)
     _assert_safe(res, campaign.supervisor.floor_m)
     if "interlock" in case["name"]:   # its sensors gone, the interlock stops the rig at once
-        stop = res.metrics["protective_stop"]
-        assert stop is not None and "interlock's sensors" in stop["reason"] and stop["t_s"] == pytest.approx(10.0)
+        stop = res.metrics.protective_stop
+        assert stop is not None and "interlock's sensors" in stop.reason and stop.t_s == pytest.approx(10.0)
 
 
 def test_the_supervisor_stops_where_the_controller_would_collide(campaign, short) -> None:
@@ -96,11 +96,11 @@ def test_the_supervisor_stops_where_the_controller_would_collide(campaign, short
     the window, shows the supervisor the late rig: the lag it learns covers the 0.1 s."""
     faults = (Fault("delay-mismatch", 20.0, 22.0, delay_s=0.1),)
     res = _rehearse(campaign, short, faults, "pid")
-    stop = res.metrics["protective_stop"]
-    assert stop is not None and stop["t_s"] >= 20.0 and stop["margin"] in ("a1", "a2", "b1", "b2")
+    stop = res.metrics.protective_stop
+    assert stop is not None and stop.t_s >= 20.0 and stop.margin in ("a1", "a2", "b1", "b2")
     _assert_safe(res, campaign.supervisor.floor_m)
     res = _rehearse(campaign, short, faults, "mpc")
-    assert res.metrics["supervisor"]["lag_learnt_s"] >= 0.1
+    assert res.metrics.supervisor.lag_learnt_s >= 0.1
     _assert_safe(res, campaign.supervisor.floor_m)
 
 
@@ -109,8 +109,8 @@ def test_nominal_rehearsals_are_not_stopped(campaign, short) -> None:
     run the first 35 s of Table 2."""
     for name in CONTROLLERS:
         res = _rehearse(campaign, short, (), name)
-        assert res.metrics["protective_stop"] is None, name
-        lag = res.metrics["supervisor"]["lag_learnt_s"]
+        assert res.metrics.protective_stop is None, name
+        lag = res.metrics.supervisor.lag_learnt_s
         assert lag == pytest.approx(campaign.rig.delay_s + campaign.plant.servo_lag_s, abs=0.003), name
 
 
