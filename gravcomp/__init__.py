@@ -39,6 +39,7 @@ if TYPE_CHECKING:
         PlantProtocol,
         StepInfo,
     )
+    from gravcomp.mpc.metrics import Metrics
     from gravcomp.mpc.pid import PIDController
     from gravcomp.mpc.plant import Plant
     from gravcomp.mpc.reactive import ReactiveController
@@ -66,6 +67,7 @@ _LAZY: dict[str, str] = {
     "RehearsalLog": "gravcomp.mpc.rehearsal",
     "SpreadController": "gravcomp.mpc.spread",
     "Rehearsal": "gravcomp.mpc.workflow",
+    "Metrics": "gravcomp.mpc.metrics",
     "rehearse": "gravcomp.mpc.workflow",
     "Campaign": "gravcomp.pipeline.campaign",
     "Fault": "gravcomp.pipeline.campaign",
@@ -106,6 +108,7 @@ __all__ = [
     "InputError",
     "MPCController",
     "Measurement",
+    "Metrics",
     "PIDController",
     "Plant",
     "PlantProtocol",

@@ -148,6 +148,17 @@ def test_version_and_bare_command(capsys) -> None:
     assert "rehearse" in capsys.readouterr().out
 
 
+def test_every_public_name_resolves_and_the_import_is_light(tmp_path: Path) -> None:
+    probe = ("import sys, gravcomp; heavy = [m for m in ('pinocchio', 'matplotlib', 'clarabel', 'daqp') "
+             "if m in sys.modules]; missing = [n for n in gravcomp.__all__ if getattr(gravcomp, n, None) is None]; "
+             "print(heavy, missing)")
+    done = _python_outside(probe, tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[] []"
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        gravcomp.nope  # noqa: B018
+
+
 def _python_outside(code: str, cwd: Path, env_path: str | None = None) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
     args = [sys.executable, "-c", code]

@@ -107,6 +107,7 @@ def three(campaign, reference, tmp_path_factory):
     return out, results, chk
 
 
+@pytest.mark.slow
 def test_comparison_values_equal_those_recomputed_from_the_logs(three) -> None:
     out, results, _ = three
     table = json.loads((out / "comparison.json").read_text())
@@ -140,6 +141,7 @@ class _Images(HTMLParser):
             self.images[a["alt"]] = base64.b64decode(a["src"].split(",", 1)[1])
 
 
+@pytest.mark.slow
 def test_html_report_is_self_contained_with_every_figure(three) -> None:
     out, results, _ = three
     parser = _Images()
@@ -152,6 +154,7 @@ def test_html_report_is_self_contained_with_every_figure(three) -> None:
     assert "Feasibility check:" in text and "<table>" in text
 
 
+@pytest.mark.slow
 def test_gif_has_the_expected_frame_count(three, tmp_path: Path) -> None:
     _, results, chk = three
     gif = tmp_path / "top.gif"

@@ -36,6 +36,7 @@ def rehearsal(tmp_path_factory):
     return code, out
 
 
+@pytest.mark.slow
 def test_rehearse_default_campaign_meets_its_targets(rehearsal) -> None:
     code, out = rehearsal
     assert code == 0
@@ -50,6 +51,7 @@ def test_rehearse_default_campaign_meets_its_targets(rehearsal) -> None:
     assert metrics["feasibility"]["feasible"] is True
 
 
+@pytest.mark.slow
 def test_rehearse_log_and_figures(rehearsal) -> None:
     _, out = rehearsal
     with open(out / "mpc" / "log.csv", newline="") as fh:
@@ -78,6 +80,7 @@ def test_rehearse_refuses_a_bad_campaign_and_writes_nothing(campaign_copy: Path,
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_rehearse_compares_the_four_controllers(rehearsal) -> None:
     _, out = rehearsal
     table = json.loads((out / "comparison.json").read_text())
@@ -98,6 +101,7 @@ def test_rehearse_bad_controllers_option(tmp_path: Path, capsys) -> None:
     assert "--controllers" in capsys.readouterr().err and not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_the_mpc_tracks_the_optimal_avoidance_plan(rehearsal) -> None:
     """Issue 9's figures on the default campaign: margins near the best achievable, balance near
     the plan's, tracking kept, no stop; better than the PID and reactive baselines on each."""

@@ -157,6 +157,7 @@ def test_paper_preset_tracks_within_the_feed_forward_error_on_a_perfect_plant(ca
     assert res.counts["fallback"] == 0
 
 
+@pytest.mark.slow
 def test_default_plant_meets_the_tracking_target(campaign, reference, check) -> None:
     _, res = loop(campaign, reference, check)
     m = res.metrics

@@ -41,7 +41,8 @@ RECOVERING = ("dropout", "noise-burst", "solver-fail", "reference-jump", "stuck-
               "delay-mismatch")
 
 
-@pytest.mark.parametrize("name", FAULT_NAMES)
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n == "reference-jump" else n
+                                  for n in FAULT_NAMES])
 def test_every_fault_is_reported(campaign, reference, check, name: str) -> None:
     res, f = rehearse(campaign, reference, check, name + WINDOW)
     assert f.name == name and (f.start_s, f.end_s) == (20.0, 22.0) and f.what_happened
@@ -72,6 +73,7 @@ def test_fault_specs_are_checked() -> None:
             parse_fault(bad)
 
 
+@pytest.mark.slow
 def test_rehearse_with_a_fault_from_the_command_line(tmp_path, capsys) -> None:
     out = tmp_path / "o"
     assert main(["rehearse", "--controllers", "mpc", "-o", str(out), "--fault", "solver-fail@20:22"]) == 0

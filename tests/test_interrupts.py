@@ -69,7 +69,7 @@ def _assert_old_or_new(before: dict[str, int], after: dict[str, int]) -> bool:
     return True
 
 
-@pytest.mark.parametrize("command", ["rehearse", "check"])
+@pytest.mark.parametrize("command", [pytest.param("rehearse", marks=pytest.mark.slow), "check"])
 def test_signals_at_random_instants_leave_old_or_new(campaign_copy: Path, tmp_path: Path, command: str) -> None:
     campaign = _short(campaign_copy)
     out = tmp_path / "out"
@@ -112,6 +112,7 @@ def test_a_second_run_into_the_same_folder_is_refused(campaign_copy: Path, tmp_p
     assert not [p for p in out.iterdir() if p.name != StagedFolder.LOCK]
 
 
+@pytest.mark.slow
 def test_rehearse_keeps_other_files_and_removes_a_stale_run(campaign_copy: Path, tmp_path: Path) -> None:
     campaign = _short(campaign_copy)
     out = tmp_path / "out"

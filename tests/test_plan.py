@@ -205,6 +205,7 @@ def panda_y_up_campaign(folder: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_a_second_arm_that_checks_feasible_rehearses_without_a_stop(tmp_path) -> None:
     import json
 

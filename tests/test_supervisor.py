@@ -241,6 +241,7 @@ def _fault_sets():
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(delay=st.floats(0.0, 0.05), lag=st.floats(0.0, 2.0), gain=st.floats(0.5, 1.5),
        faults=_fault_sets(), name=st.sampled_from(CONTROLLERS))
+@pytest.mark.slow
 def test_random_mismatch_and_faults_never_collide(campaign, short, delay: float, lag: float,
                                                   gain: float, faults, name: str) -> None:
     """Within the prior (plant delay ≤ ``delay_max_s``), whatever the servo lag, gain and faults,
