@@ -64,6 +64,7 @@ def test_fast_path_equals_clarabel_and_clarabel_is_used_when_a_constraint_binds(
     assert seen == {"fast", "qp"}
 
 
+@pytest.mark.slow
 def test_daqp_and_clarabel_agree_on_the_paper_preset(campaign, reference, check) -> None:
     camp = dataclasses.replace(campaign, plant=PERFECT)
     ctl = MPCController(camp, reference, preset="paper", solver="daqp")
@@ -142,6 +143,7 @@ def test_perfect_plant_tracks_below_a_micrometre_with_weights_on_states_1_to_6(c
     assert res.counts["fallback"] == 0
 
 
+@pytest.mark.slow
 def test_paper_preset_tracks_within_the_feed_forward_error_on_a_perfect_plant(campaign, reference, check) -> None:
     # the paper's own tracking problem (its full QP, weights on states 1–6, no margin rows, no
     # safety layer): the error stays below that of the bare feed-forward u_P = xc + τ ẋc through

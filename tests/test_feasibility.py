@@ -226,6 +226,7 @@ def test_check_cli_reference_needs_its_campaign(tmp_path: Path, capsys) -> None:
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_place_cli_writes_a_campaign_that_checks(tmp_path: Path, capsys) -> None:
     out = tmp_path / "placed" / "campaign.toml"
     assert main(["place", "--yaw-steps", "36", "--grid", "3", "--write", str(out)]) == 0

@@ -69,7 +69,7 @@ def _assert_old_or_new(before: dict[str, int], after: dict[str, int]) -> bool:
     return True
 
 
-@pytest.mark.parametrize("command", [pytest.param("rehearse", marks=pytest.mark.slow), "check"])
+@pytest.mark.parametrize("command", [pytest.param(c, marks=pytest.mark.slow) for c in ("rehearse", "check")])
 def test_signals_at_random_instants_leave_old_or_new(campaign_copy: Path, tmp_path: Path, command: str) -> None:
     campaign = _short(campaign_copy)
     out = tmp_path / "out"
@@ -137,6 +137,7 @@ def _with_full_disk(tmp_path: Path):
     return mnt, False
 
 
+@pytest.mark.slow
 def test_a_full_disk_leaves_the_earlier_output_and_no_temporary_file(campaign_copy: Path, tmp_path: Path) -> None:
     campaign = _short(campaign_copy)
     mnt, mounted = _with_full_disk(tmp_path)
