@@ -197,7 +197,7 @@ def _check_outputs(outputs: list[Path], inputs: list[Path]) -> None:
     not a regular one (a device), and each output's directory can be made and written."""
     from gravcomp.pipeline.files import refuse_inputs, refuse_special
 
-    refuse_inputs(outputs, inputs)
+    refuse_inputs(outputs, inputs, ("command line", "-o"))
     for path in outputs:
         refuse_special(path)
         _check_output_dir(path)
@@ -308,7 +308,8 @@ def _cmd_place(args: argparse.Namespace) -> int:
         _check_outputs([args.write], _campaign_inputs(campaign))
     bar = Progress("place")
     try:
-        search = search_placement(campaign, args.yaw_steps, args.grid, args.span_m, progress=bar)
+        search = search_placement(campaign, args.yaw_steps, args.grid, args.span_m, progress=bar,
+                                  where=("command line", "--yaw-steps/--grid/--span-m"))
     finally:
         bar.close()
     print(f"{len(search.candidates)} mount poses ({search.yaw_steps} yaws x {search.grid}x{search.grid} x, z) "
@@ -368,10 +369,10 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     if not names or unknown or len(set(names)) != len(names):
         raise InputError("command line", "--controllers", f"distinct names from {', '.join(CONTROLLERS)}, "
                          f"got {args.controllers!r}")
-    faults_given = [parse_fault(spec) for spec in args.fault]
+    faults_given = [parse_fault(spec, ("command line", f"--fault {spec}")) for spec in args.fault]
     campaign = _load_campaign(args.campaign)
     _output_folder(args.output)
-    refuse_inputs([args.output / e for e in output_entries(names)], _campaign_inputs(campaign))
+    refuse_inputs([args.output / e for e in output_entries(names)], _campaign_inputs(campaign), ("command line", "-o"))
     for name in [*names, "check"]:
         _check_output_dir(args.output / name / "metrics.json")
     reference = build_reference(campaign, args.retime)

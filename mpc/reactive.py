@@ -16,6 +16,7 @@ import numpy as np
 from gravcomp.mpc.pid import BACK_OFF_SPEED_SHARE, PIDController, PIDGains
 from gravcomp.pipeline.axes import XB
 from gravcomp.pipeline.campaign import Campaign
+from gravcomp.pipeline.collision import gaps
 from gravcomp.pipeline.reference import Reference
 
 
@@ -36,8 +37,7 @@ class ReactiveController(PIDController):
     def offsets(self, k: int, X_command: np.ndarray) -> np.ndarray:
         j = min(k + self.delay_steps, self.K - 1)
         xb = self.u_prev[XB].copy()
-        d31 = X_command[1] - X_command[0] - self.safety.f31[j]
-        d53 = X_command[2] - X_command[1] - self.safety.f53[j]
+        d31, d53 = gaps(X_command, self.safety.f31[j], self.safety.f53[j])
         step = self.du_max[XB[0]]
         # pair 31: min(a1, b1) = d31 + xb1 (xb3 = 0); pair 53: min(a2, b2) = d53 − xb5
         for pair, unit, margin, need in ((0, 0, d31 + xb[0], self.threshold - d31),

@@ -19,6 +19,7 @@ import numpy as np
 from gravcomp.mpc.interface import StepInfo, rate_limited
 from gravcomp.pipeline.axes import XA, XB
 from gravcomp.pipeline.campaign import Rig
+from gravcomp.pipeline.collision import gaps
 
 
 def safety_margins(xa: np.ndarray, xb: np.ndarray, f31: float, f53: float) -> np.ndarray:
@@ -108,8 +109,7 @@ class SafetyLayer:
             return command
         rec.corrected = True
         X = xa + xb
-        d31 = X[1] - X[0] - f31
-        d53 = X[2] - X[1] - f53
+        d31, d53 = gaps(X, f31, f53)
         new = xb.copy()
         new[0] = max(new[0], -d31 + max(new[1], 0.0), low1)
         new[2] = min(new[2], d53 + min(new[1], 0.0), high5)

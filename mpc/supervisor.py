@@ -58,9 +58,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from gravcomp.mpc.interface import Measurement
-from gravcomp.pipeline.axes import MARGINS, XA, XB, AxisArrays
+from gravcomp.pipeline.axes import MARGINS, AxisArrays
 from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL, Rig, SupervisorSettings
-from gravcomp.pipeline.collision import margins
+from gravcomp.pipeline.collision import margin_matrix
 
 LAG_WINDOW_S = 0.2
 """Time constant of the residual and speed sums the lag is learnt from [s]."""
@@ -77,18 +77,6 @@ SATURATED_SHARE = 0.9
 NOISE_SIGMAS = 3.0
 """How many standard deviations of the sensors' noise (plus their resolution) the bound allows for,
 in position and in speed [-]."""
-
-
-def margin_matrix() -> np.ndarray:
-    """(4, 9) the margins ``[a1, a2, b1, b2]`` as a linear map of the axis positions (input order)
-    plus ``−f``: read off :func:`gravcomp.pipeline.collision.margins` on unit vectors."""
-    M = np.zeros((4, 9))
-    zero = margins(np.zeros(3), np.zeros(3), 0.0, 0.0)[0]
-    for i in range(9):
-        e = np.zeros(9)
-        e[i] = 1.0
-        M[:, i] = margins(e[XA], e[XB], 0.0, 0.0)[0] - zero
-    return M
 
 
 def stop_paths(y: np.ndarray, v: np.ndarray, lag_s: float, limits: AxisArrays,

@@ -412,8 +412,14 @@ class Fault:
         return self.start_s <= t_s < self.end_s
 
 
-def parse_fault(spec: str) -> Fault:
-    """``NAME[@START_S[:END_S]]`` → :class:`Fault` (bad input names the option)."""
+def parse_fault(spec: str, where: tuple[str, str] | None = None) -> Fault:
+    """``NAME[@START_S[:END_S]]`` → :class:`Fault`.
+
+    Raises:
+        InputError: at ``where`` (the source and the key: default ``("fault", spec)``; the command
+            passes its option) with what was expected.
+    """
+    source, key = where if where is not None else ("fault", spec)
     name, _, window = spec.partition("@")
     try:
         start_text, _, end_text = window.partition(":")
@@ -421,9 +427,9 @@ def parse_fault(spec: str) -> Fault:
         end = float(end_text) if end_text else start + DEFAULT_FAULT_DURATION_S
         return Fault(name=name.strip(), start_s=start, end_s=end)
     except ValueError:
-        raise InputError("command line", f"--fault {spec}", "NAME[@START_S[:END_S]] with numbers in seconds") from None
+        raise InputError(source, key, "NAME[@START_S[:END_S]] with numbers in seconds") from None
     except InputError as exc:
-        raise InputError("command line", f"--fault {spec}", exc.expected) from None
+        raise InputError(source, key, exc.expected) from None
 
 
 @dataclass(frozen=True)

@@ -88,20 +88,35 @@ def boundaries(za: np.ndarray, za_rate: np.ndarray, rig: Rig) -> Boundaries:
                       f31=boundary(z31, k31, rig), f53=boundary(z53, k53, rig))
 
 
-def gaps(xc: np.ndarray, f31: np.ndarray, f53: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``d31 = xc3 − xc1 − f31`` and ``d53 = xc5 − xc3 − f53`` [m] from units' global x (N, 3) and f
-    (N,): the margins with every winch offset at zero."""
-    xc = np.atleast_2d(xc)
-    return xc[:, 1] - xc[:, 0] - f31, xc[:, 2] - xc[:, 1] - f53
+def gaps(xc: np.ndarray, f31: np.ndarray | float, f53: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+    """``d31 = xc3 − xc1 − f31`` and ``d53 = xc5 − xc3 − f53`` [m] from the units' global x (…, 3)
+    and f (…): the margins with every winch offset at zero. The one place the gaps are formed
+    (the check, the plan, the safety layer, the reactive baseline and the rehearsal use it)."""
+    xc = np.asarray(xc, dtype=float)
+    return xc[..., 1] - xc[..., 0] - f31, xc[..., 2] - xc[..., 1] - f53
 
 
 def margins(xa: np.ndarray, xb: np.ndarray, f31: np.ndarray | float, f53: np.ndarray | float) -> np.ndarray:
-    """(N, 4) margins ``[a1, a2, b1, b2]`` [m] from beam x (N, 3), winch offsets (N, 3) and f
-    ((N,) or one value for every sample)."""
-    xa = np.atleast_2d(xa)
-    xb = np.atleast_2d(xb)
-    a1 = xa[:, 1] - xa[:, 0] - f31
-    a2 = xa[:, 2] - xa[:, 1] - f53
-    b1 = xa[:, 1] + xb[:, 1] - xa[:, 0] - f31
-    b2 = xa[:, 2] - xa[:, 1] - xb[:, 1] - f53
-    return np.column_stack([a1, a2, b1, b2])
+    """(…, 4) margins ``[a1, a2, b1, b2]`` [m] from beam x (…, 3), winch offsets (…, 3) and f (…)
+    (one sample: (3,), (3,) and scalars give (4,)). The one place the margins are formed."""
+    xa = np.asarray(xa, dtype=float)
+    xb = np.asarray(xb, dtype=float)
+    a1 = xa[..., 1] - xa[..., 0] - f31
+    a2 = xa[..., 2] - xa[..., 1] - f53
+    b1 = a1 + xb[..., 1]
+    b2 = a2 - xb[..., 1]
+    return np.stack([a1, a2, b1, b2], axis=-1)
+
+
+def margin_matrix() -> np.ndarray:
+    """(4, 9) the margins ``[a1, a2, b1, b2]`` as a linear map of the axis positions (input order)
+    plus ``−f``: read off :func:`margins` on unit vectors."""
+    from gravcomp.pipeline.axes import N_AXES, XA, XB
+
+    zero = margins(np.zeros(3), np.zeros(3), 0.0, 0.0)
+    M = np.zeros((len(zero), N_AXES))
+    for i in range(N_AXES):
+        e = np.zeros(N_AXES)
+        e[i] = 1.0
+        M[:, i] = margins(e[XA], e[XB], 0.0, 0.0) - zero
+    return M

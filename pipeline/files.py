@@ -253,18 +253,18 @@ def refuse_special(dest: Path) -> None:
         raise OutputError(dest, "exists and is not a regular file; refusing to replace it")
 
 
-def refuse_inputs(outputs: list[Path], inputs: list[Path]) -> None:
+def refuse_inputs(outputs: list[Path], inputs: list[Path], where: tuple[str, str] = ("output", "path")) -> None:
     """No output may be, or contain, one of the run's inputs.
 
     Raises:
-        InputError: an output is an input (named on the command line's ``-o``).
+        InputError: an output is an input, at ``where`` (the command passes its ``-o``).
     """
     resolved_inputs = [_resolved(p) for p in inputs]
     for out in outputs:
         target = _resolved(out)
         for given, inp in zip(inputs, resolved_inputs, strict=True):
             if inp == target or target in inp.parents:
-                raise InputError("command line", "-o", f"an output that is not one of the inputs: {out} would "
+                raise InputError(*where, f"an output that is not one of the inputs: {out} would "
                                  f"overwrite {given}")
 
 

@@ -82,13 +82,15 @@ SPAN_MAX_M = 100.0
 
 
 def search_placement(campaign: Campaign, yaw_steps: int = 360, grid: int = 5, span_m: float = 1.0,
-                     progress: Callable[[int, int], None] | None = None) -> PlacementSearch:
+                     progress: Callable[[int, int], None] | None = None,
+                     where: tuple[str, str] = ("search_placement", "yaw_steps/grid/span_m")) -> PlacementSearch:
     """Evaluate ``yaw_steps`` yaws × ``grid × grid`` shifts of x and z around the campaign's mount.
 
-    Yaws are ``2π k / yaw_steps``; x and z are ``mount ± span_m`` in ``grid`` steps.
+    Yaws are ``2π k / yaw_steps``; x and z are ``mount ± span_m`` in ``grid`` steps. Out-of-range
+    counts or span: InputError at ``where`` (the command passes its options).
     """
     if not (1 <= yaw_steps <= YAW_STEPS_MAX and 1 <= grid <= GRID_MAX and 0 <= span_m <= SPAN_MAX_M):
-        raise InputError("command line", "--yaw-steps/--grid/--span-m", f"counts in [1, {YAW_STEPS_MAX}] and "
+        raise InputError(*where, f"counts in [1, {YAW_STEPS_MAX}] and "
                          f"[1, {GRID_MAX}] and a finite span in [0, {SPAN_MAX_M}] m, got {yaw_steps}, {grid}, {span_m}")
     start = time.perf_counter()
     rig = campaign.rig

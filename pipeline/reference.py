@@ -197,7 +197,7 @@ def build_reference(campaign: Campaign, mode: str | None = None,
     elif mode == "toppra":
         motion = toppra_motion(keyframes, model, campaign.rig, campaign.timing)
     else:
-        raise InputError("command line", "--retime", f"keyframes or toppra, got {mode!r}")
+        raise InputError("build_reference", "mode", f"keyframes or toppra, got {mode!r}")
     return compute_reference(model, motion, campaign.rig.period_s, campaign.rig.delay_s, progress)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 
@@ -69,8 +70,10 @@ def test_every_fault_is_reported(campaign, reference, check, name: str) -> None:
 def test_fault_specs_are_checked() -> None:
     assert parse_fault("noise-burst@3.5:4").end_s == 4.0
     for bad in ("melt@1", "dropout@x", "dropout@5:3"):
-        with pytest.raises(InputError, match="--fault"):
+        with pytest.raises(InputError, match=f"^fault: {re.escape(bad)}: "):
             parse_fault(bad)
+        with pytest.raises(InputError, match=f"^command line: --fault {re.escape(bad)}: "):
+            parse_fault(bad, ("command line", f"--fault {bad}"))
 
 
 @pytest.mark.slow

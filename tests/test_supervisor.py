@@ -17,10 +17,10 @@ from gravcomp.mpc.faults import jumped_reference
 from gravcomp.mpc.interface import Measurement
 from gravcomp.mpc.plant import Plant
 from gravcomp.mpc.rehearsal import CONTROLLERS, make_controller, rehearse_controller
-from gravcomp.mpc.supervisor import Supervisor, margin_matrix, stop_paths
+from gravcomp.mpc.supervisor import Supervisor, stop_paths
 from gravcomp.pipeline.axes import XA, XB, AxisArrays
 from gravcomp.pipeline.campaign import FAULT_NAMES, Campaign, Fault
-from gravcomp.pipeline.collision import margins
+from gravcomp.pipeline.collision import margin_matrix, margins
 from gravcomp.pipeline.feasibility import check_campaign
 
 CASES = tomllib.loads((Path(__file__).parent / "data" / "supervisor_cases.toml").read_text())["case"]
@@ -120,7 +120,7 @@ def test_margin_matrix_is_the_margins(campaign) -> None:
     for _ in range(20):
         u = rng.uniform(-2, 2, 9)
         f31, f53 = rng.uniform(0, 1, 2)
-        expected = margins(u[XA], u[XB], f31, f53)[0]
+        expected = margins(u[XA], u[XB], f31, f53)
         np.testing.assert_allclose(M @ u - [f31, f53, f31, f53], expected, atol=1e-12)
 
 
