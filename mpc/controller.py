@@ -47,7 +47,6 @@ import numpy as np
 from gravcomp.mpc.estimator import Estimator
 from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, rate_limited
 from gravcomp.mpc.model import C_MARGIN, Prediction, build_prediction, reference_disturbance
-from gravcomp.mpc.qp import DenseQP
 from gravcomp.mpc.safety import SafetyLayer, braking_allowance
 from gravcomp.pipeline.axes import N_AXES, N_STATES, XA, XB, ZA, AxisArrays
 from gravcomp.pipeline.campaign import Campaign
@@ -55,6 +54,7 @@ from gravcomp.pipeline.collision import MARGIN_OFFSET_GAIN, MARGIN_PAIR, boundar
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.feasibility import pointwise
 from gravcomp.pipeline.plan import BRAKE_ACCEL_SHARE
+from gravcomp.pipeline.qp import ParametricQP
 from gravcomp.pipeline.reference import Reference
 
 FAST_PATH_TOL = 1e-9
@@ -267,13 +267,13 @@ class MPCController:
         self.K_lam = self.H_inv_neg @ self._g_lam        # z* = K_lam λ + K_D D (+ K_c c)
         self.K_D = self.H_inv_neg @ self._g_D
         self.K_c = self.H_inv_neg @ self._g_c if self.M is not None and self.eliminate else None
-        self.qp = DenseQP(self.H, self.A, self.solver_name, self.A_eq)
+        self.qp = ParametricQP(self.H, self.A, self.A_eq, solver=self.solver_name)
         n_margin = 4 * N if self.hard_margins else 0
         self._n_margin_rows = n_margin
         # the last resort before the fallback: the same QP without its margin rows (the safety
         # layer then keeps the margins)
-        self.qp_limits = DenseQP(self.H, self.A[: self.A.shape[0] - n_margin], self.solver_name, self.A_eq) \
-            if n_margin else None
+        self.qp_limits = ParametricQP(self.H, self.A[: self.A.shape[0] - n_margin], self.A_eq,
+                                      solver=self.solver_name) if n_margin else None
         self._solver_fault: Callable[[float], bool] | None = None
 
     def reset(self, command: np.ndarray) -> None:
@@ -398,19 +398,19 @@ class MPCController:
             z = z_star
         else:
             res = self.qp.solve(f.g, f.b, f.b_eq)
-            if not res.solved and self.hard_margins:
+            if not res.found and self.hard_margins:
                 retry = self.formulate(measurement, funnel=True)
                 if retry.relaxed and not f.relaxed:
                     f = retry
                     rec.relaxed = True
                     res = self.qp.solve(f.g, f.b, f.b_eq)
-                if not res.solved and self.qp_limits is not None:   # built exactly with hard margins
+                if not res.found and self.qp_limits is not None:   # built exactly with hard margins
                     res = self.qp_limits.solve(f.g, f.b[: len(f.b) - self._n_margin_rows], f.b_eq)
-                    if res.solved:
+                    if res.found:
                         rec.relaxed = True
                         rec.margins_dropped = True
             rec.iterations, rec.solve_ms, rec.status = res.iterations, 1e3 * res.solve_time_s, res.status
-            if res.solved:
+            if res.found:
                 rec.path = "qp"
                 z = res.x
                 rows = len(f.b) - (self._n_margin_rows if rec.margins_dropped else 0)

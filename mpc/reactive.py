@@ -37,7 +37,7 @@ class ReactiveController(PIDController):
     def offsets(self, k: int, X_command: np.ndarray) -> np.ndarray:
         j = min(k + self.delay_steps, self.K - 1)
         xb = self.u_prev[XB].copy()
-        d31, d53 = gaps(X_command, self.safety.f31[j], self.safety.f53[j])
+        d31, d53 = map(float, gaps(X_command, self.safety.f31[j], self.safety.f53[j]))
         step = self.du_max[XB[0]]
         # pair 31: min(a1, b1) = d31 + xb1 (xb3 = 0); pair 53: min(a2, b2) = d53 − xb5
         for pair, unit, margin, need in ((0, 0, d31 + xb[0], self.threshold - d31),

@@ -19,14 +19,7 @@ import numpy as np
 from gravcomp.mpc.interface import StepInfo, rate_limited
 from gravcomp.pipeline.axes import XA, XB
 from gravcomp.pipeline.campaign import Rig
-from gravcomp.pipeline.collision import gaps
-
-
-def safety_margins(xa: np.ndarray, xb: np.ndarray, f31: float, f53: float) -> np.ndarray:
-    """(4,) ``[a1, a2, b1, b2]`` of one set of beam x (3,) and winch offsets (3,) [m]."""
-    return np.array([xa[1] - xa[0] - f31, xa[2] - xa[1] - f53,
-                     xa[1] + xb[1] - xa[0] - f31, xa[2] - xa[1] - xb[1] - f53])
-
+from gravcomp.pipeline.collision import gaps, margins
 
 LOOK_AHEAD_S = 1.0
 """How far ahead the safety layer looks at the reference's needs [s] (≥ the winches' stopping
@@ -105,11 +98,11 @@ class SafetyLayer:
         low1, high5 = self.floors(k)
         B = self.travel
         low1, high5 = min(low1, B), max(high5, -B)
-        if safety_margins(xa, xb, f31, f53).min() >= 0.0 and xb[0] >= low1 and xb[2] <= high5:
+        if margins(xa, xb, f31, f53).min() >= 0.0 and xb[0] >= low1 and xb[2] <= high5:
             return command
         rec.corrected = True
         X = xa + xb
-        d31, d53 = gaps(X, f31, f53)
+        d31, d53 = map(float, gaps(X, f31, f53))
         new = xb.copy()
         new[0] = max(new[0], -d31 + max(new[1], 0.0), low1)
         new[2] = min(new[2], d53 + min(new[1], 0.0), high5)
@@ -122,5 +115,5 @@ class SafetyLayer:
         out = command.copy()
         out[XB] = new
         out[XA] = X - new
-        rec.unsafe = bool(safety_margins(out[XA], new, f31, f53).min() < 0.0)
+        rec.unsafe = bool(margins(out[XA], new, f31, f53).min() < 0.0)
         return out

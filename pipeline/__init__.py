@@ -12,6 +12,7 @@ Modules, one concept each:
 - :mod:`gravcomp.pipeline.feasibility` — closed form per sample, balance, the offset-schedule QP;
 - :mod:`gravcomp.pipeline.feasibility_report` — report.md, report.json and figures of ``gravcomp check``;
 - :mod:`gravcomp.pipeline.placement` — the search of the arm's mount pose;
-- :mod:`gravcomp.pipeline.qp` — sparse QPs through Clarabel;
+- :mod:`gravcomp.pipeline.qp` — the QP layer (problem, solution, Clarabel and DAQP backends), for the
+  check, the plan and the controller;
 - :mod:`gravcomp.pipeline.files` — atomic writes and hashes.
 """

@@ -103,8 +103,8 @@ def margins(xa: np.ndarray, xb: np.ndarray, f31: np.ndarray | float, f53: np.nda
     xb = np.asarray(xb, dtype=float)
     a1 = xa[..., 1] - xa[..., 0] - f31
     a2 = xa[..., 2] - xa[..., 1] - f53
-    b1 = a1 + xb[..., 1]
-    b2 = a2 - xb[..., 1]
+    b1 = xa[..., 1] + xb[..., 1] - xa[..., 0] - f31
+    b2 = xa[..., 2] - xa[..., 1] - xb[..., 1] - f53
     return np.stack([a1, a2, b1, b2], axis=-1)
 
 

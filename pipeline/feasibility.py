@@ -49,7 +49,7 @@ from gravcomp.pipeline.campaign import AxisLimits, Campaign, PlanSettings, Rig
 from gravcomp.pipeline.collision import Boundaries, boundaries, gaps, margins
 from gravcomp.pipeline.errors import InputError, SolverError
 from gravcomp.pipeline.plan import Plan, plan_offsets
-from gravcomp.pipeline.qp import QPSolution, solve_qp
+from gravcomp.pipeline.qp import Problem, Solution, solve_problem
 
 if TYPE_CHECKING:
     from gravcomp.pipeline.reference import Reference
@@ -129,8 +129,7 @@ def best_margin_lp(xc: np.ndarray, f31: float, f53: float, travel_m: float) -> t
 
     ``max t  s.t.  t ≤ a1, a2, b1, b2;  |xb_i| ≤ B``. Returns ``(t, xb)``.
     """
-    d31 = xc[1] - xc[0] - f31
-    d53 = xc[2] - xc[1] - f53
+    d31, d53 = map(float, gaps(xc, f31, f53))
     # variables [xb1, xb3, xb5, t]; rows: t − margin ≤ 0, ±xb ≤ B
     A = np.array([[-1.0, 1.0, 0.0, 1.0],    # t ≤ d31 + xb1 − xb3
                   [0.0, -1.0, 1.0, 1.0],    # t ≤ d53 + xb3 − xb5
@@ -138,8 +137,8 @@ def best_margin_lp(xc: np.ndarray, f31: float, f53: float, travel_m: float) -> t
                   [0.0, 0.0, 1.0, 1.0]])    # t ≤ d53 − xb5
     b = np.array([d31, d53, d31, d53])
     box = np.hstack([np.vstack([np.eye(3), -np.eye(3)]), np.zeros((6, 1))])
-    sol = solve_qp(sp.csc_matrix((4, 4)), np.array([0.0, 0.0, 0.0, -1.0]),
-                   sp.csc_matrix(np.vstack([A, box])), np.concatenate([b, np.full(6, travel_m)]))
+    sol = solve_problem(Problem(P=sp.csc_matrix((4, 4)), q=np.array([0.0, 0.0, 0.0, -1.0]),
+                                G=sp.csc_matrix(np.vstack([A, box])), h=np.concatenate([b, np.full(6, travel_m)])))
     return float(sol.x[3]), sol.x[:3]
 
 
@@ -363,10 +362,10 @@ def _generate(fams: list[_Family], free: tuple[int, ...], n: int, rig: Rig, elas
         P = sp.block_diag([P0, sp.csc_matrix((ns, ns))], format="csc") if ns else P0
         q = np.concatenate([np.zeros(P0.shape[0]), np.full(ns, ELASTIC_PENALTY)])
         if A.shape[0] == 0:  # nothing can bind: the smallest offsets are none at all
-            sol = QPSolution(x=np.zeros(P.shape[0]), z=np.zeros(0), status="Solved", iterations=0,
-                             solve_time_s=0.0, objective=0.0)
+            sol = Solution(x=np.zeros(P.shape[0]), z=np.zeros(0), found=True, status="Solved", iterations=0,
+                           solve_time_s=0.0, objective=0.0)
         else:
-            sol = solve_qp(P, q, A, b)
+            sol = solve_problem(Problem(P=P, q=q, G=A, h=b))
         iterations += sol.iterations
         solve_time += sol.solve_time_s
         xb = _extract(sol.x, free, n)

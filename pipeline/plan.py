@@ -60,7 +60,7 @@ import scipy.sparse as sp
 from gravcomp.pipeline.campaign import AxisLimits, PlanSettings, Rig
 from gravcomp.pipeline.collision import MARGIN_OFFSET_GAIN, MARGIN_PAIR, gaps, margins
 from gravcomp.pipeline.errors import SolverError
-from gravcomp.pipeline.qp import QPSolution, solve_qp
+from gravcomp.pipeline.qp import Problem, Solution, solve_problem
 
 INFEASIBLE = ("PrimalInfeasible", "AlmostPrimalInfeasible")
 """Clarabel's statuses for a QP whose rows admit no solution."""
@@ -432,15 +432,17 @@ def _balance_map(lay: _Layout, J: sp.csr_matrix) -> tuple[sp.csr_matrix, sp.csr_
     return s10, s11
 
 
-def _solve(P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, b: np.ndarray) -> QPSolution:
-    """Clarabel without its equilibration (half the iterations on these QPs, whose rows are in
-    metres already), and with it when that fails short of an infeasibility certificate."""
+def _solve(P: sp.spmatrix, q: np.ndarray, G: sp.spmatrix, h: np.ndarray) -> Solution:
+    """``min ½ vᵀ P v + qᵀ v  s.t.  G v ≤ h`` by Clarabel without its equilibration (half the
+    iterations on these QPs, whose rows are in metres already), and with it when that fails short
+    of an infeasibility certificate."""
+    problem = Problem(P=P, q=q, G=G, h=h)
     try:
-        return solve_qp(P, q, A, b, equilibrate=False)
+        return solve_problem(problem, equilibrate=False)
     except SolverError as exc:
         if exc.status in INFEASIBLE:
             raise
-        return solve_qp(P, q, A, b, equilibrate=True)
+        return solve_problem(problem, equilibrate=True)
 
 
 def _solve_lazy(P: sp.spmatrix, q: np.ndarray, families: list[_Rows], nvar: int

@@ -11,13 +11,12 @@ import pytest
 from gravcomp.mpc.controller import MPCController, tracking_gain_is_stable
 from gravcomp.mpc.interface import Measurement, StepInfo
 from gravcomp.mpc.plant import Plant
-from gravcomp.mpc.qp import CLARABEL_TOL, DenseQP
 from gravcomp.mpc.rehearsal import initial_positions, planned_reference, rehearse_controller
-from gravcomp.mpc.safety import safety_margins
 from gravcomp.pipeline.axes import MARGINS, XA, XB, ZA
 from gravcomp.pipeline.campaign import PlantSettings
-from gravcomp.pipeline.collision import boundaries
+from gravcomp.pipeline.collision import boundaries, margins
 from gravcomp.pipeline.feasibility import check_feasibility
+from gravcomp.pipeline.qp import CLARABEL_TOL, ParametricQP
 from gravcomp.pipeline.reference import Reference
 from tests.test_feasibility import _crossing, synthetic
 
@@ -46,7 +45,7 @@ def test_fast_path_equals_clarabel_and_clarabel_is_used_when_a_constraint_binds(
     start = initial_positions(reference, check)
     ctl.reset(start)
     plant = Plant.for_campaign(dataclasses.replace(campaign, plant=PERFECT), start)
-    clarabel = DenseQP(ctl.H, ctl.A, "clarabel")
+    clarabel = ParametricQP(ctl.H, ctl.A, solver="clarabel")
     meas = plant.measure()
     seen = set()
     for _ in range(1500):
@@ -54,7 +53,7 @@ def test_fast_path_equals_clarabel_and_clarabel_is_used_when_a_constraint_binds(
         out = ctl.step(meas)
         command, rec = out.positions_m, out.info
         ref = clarabel.solve(f.g, f.b)
-        assert ref.solved
+        assert ref.found
         plan = ctl.plan_of(f, ref.x)
         np.testing.assert_allclose(command, plan[0], atol=SOLVER_TOL)  # the step took the QP's optimum
         if rec.path == "qp":
@@ -70,7 +69,7 @@ def test_daqp_and_clarabel_agree_on_the_paper_preset(campaign, reference, check)
     ctl = MPCController(camp, reference, preset="paper", solver="daqp")
     start = initial_positions(reference, check)
     ctl.reset(start)
-    clarabel = DenseQP(ctl.H, ctl.A, "clarabel")
+    clarabel = ParametricQP(ctl.H, ctl.A, solver="clarabel")
     plant = Plant.for_campaign(camp, start)
     meas = plant.measure()
     paths = []
@@ -78,7 +77,7 @@ def test_daqp_and_clarabel_agree_on_the_paper_preset(campaign, reference, check)
         f = ctl.formulate(meas)
         daqp = ctl.qp.solve(f.g, f.b)
         ref = clarabel.solve(f.g, f.b)
-        assert daqp.solved and ref.solved
+        assert daqp.found and ref.found
         # the same optimum: equal cost, and for a strongly convex QP two feasible points with
         # costs within δ of the optimum lie within ½‖x − y‖²_H ≤ 2δ of each other
         cost = [0.5 * x @ ctl.H @ x + f.g @ x for x in (daqp.x, ref.x)]
@@ -235,12 +234,12 @@ def test_safety_layer_corrects_a_colliding_command(campaign, reference) -> None:
     ctl.u_prev = command.copy()
     ctl.du_prev = np.zeros(9)
     ctl.du_prev[XB[0]] = 0.5e-3          # winch 1 already moving out at 0.05 m/s
-    assert safety_margins(X, np.zeros(3), 1.0, 0.0).min() < 0
+    assert margins(X, np.zeros(3), 1.0, 0.0).min() < 0
     rec = StepInfo()
     out = ctl.safety.correct(command, k, ctl.u_prev, ctl.du_prev, rec)
     assert rec.corrected and not rec.unsafe
     np.testing.assert_allclose(out[XA] + out[XB], X, atol=1e-15)  # units stay on the reference
-    assert safety_margins(out[XA], out[XB], 1.0, 0.0).min() >= -1e-15
+    assert margins(out[XA], out[XB], 1.0, 0.0).min() >= -1e-15
     # a correction beyond what the winch can reach in one period is applied as far as it can go, and flagged
     deep = command.copy()
     deep[XA[1]] = 0.9
