@@ -52,7 +52,8 @@ def _differences(stored: object, now: object, where: str = "") -> list[str]:
 def default_metrics() -> dict[str, dict]:
     """The default rehearsal's metrics, timings removed."""
     rehearsal = gravcomp.rehearse(gravcomp.load_campaign())
-    return {name: {k: v for k, v in m.items() if k not in TIMING_KEYS} for name, m in rehearsal.metrics.items()}
+    return {name: {k: v for k, v in m.to_dict().items() if k not in TIMING_KEYS}
+            for name, m in rehearsal.metrics.items()}
 
 
 @pytest.mark.slow

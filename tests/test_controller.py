@@ -162,8 +162,8 @@ def test_paper_preset_tracks_within_the_feed_forward_error_on_a_perfect_plant(ca
 def test_default_plant_meets_the_tracking_target(campaign, reference, check) -> None:
     _, res = loop(campaign, reference, check)
     m = res.metrics
-    assert all(v.max <= 1.0 for v in m["tracking_error_mm"].values())
-    assert m["negative_margin_samples"] == 0 and m["solver"]["fallbacks"] == 0
+    assert all(v.max <= 1.0 for v in m.tracking_error_mm.values())
+    assert m.negative_margin_samples == 0 and m.solver.fallbacks == 0
 
 
 def test_paper_preset_trades_tracking_and_says_so(campaign, reference, check) -> None:
