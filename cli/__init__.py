@@ -15,6 +15,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from gravcomp._version import __version__
+from gravcomp.mpc.interface import CONTROLLERS
+from gravcomp.mpc.metrics import TRACKING_TRADE_MM
+from gravcomp.pipeline.campaign import PRESETS
 
 if TYPE_CHECKING:
     from gravcomp.mpc.metrics import Metrics
@@ -79,7 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     mdl = sub.add_parser("model", help="design review of the state-extended model and the MPC")
     _campaign_arg(mdl)
     mdl.add_argument("--json", action="store_true", help="print JSON (default: a readable summary)")
-    mdl.add_argument("--preset", choices=("tracking-priority", "paper"), help="default: the campaign's")
+    mdl.add_argument("--preset", choices=PRESETS, help="default: the campaign's")
     mdl.set_defaults(func=_cmd_model)
 
     reh = sub.add_parser("rehearse", help="closed-loop rehearsal of the whole campaign")
@@ -88,8 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="output directory; the check writes into DIR/check/, each controller into "
                      "DIR/<name>/, the comparison beside them; they replace an earlier run's together "
                      "(other files in DIR are kept) (default: %(default)s)")
-    reh.add_argument("--preset", choices=("tracking-priority", "paper"), help="default: the campaign's")
-    reh.add_argument("--controllers", default="mpc,pid,reactive,spread",
+    reh.add_argument("--preset", choices=PRESETS, help="default: the campaign's")
+    reh.add_argument("--controllers", default=",".join(CONTROLLERS),
                      help="comma-separated, of mpc, pid, reactive, spread (default: %(default)s)")
     reh.add_argument("--animate", action="store_true", help="also write topview.gif (the first controller)")
     reh.add_argument("--fault", action="append", default=[], metavar="NAME[@START_S[:END_S]]",
@@ -260,6 +263,7 @@ def summarise_reference(reference, path: Path) -> str:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
+    from gravcomp.mpc.workflow import check_period
     from gravcomp.pipeline.errors import InputError
     from gravcomp.pipeline.feasibility import check_campaign
     from gravcomp.pipeline.feasibility_report import verdict_line, write_report
@@ -272,9 +276,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
                              "campaign)")
         campaign = _load_campaign(args.campaign_opt)
         reference = load_reference(args.reference, campaign.rig.delay_s)
-        if abs(reference.period_s - campaign.rig.period_s) > 1e-9:
-            raise InputError(args.reference, "column 't_s'", f"a time step of the campaign's period "
-                             f"{campaign.rig.period_s} s, got {reference.period_s} s")
+        check_period(reference, campaign, args.reference)
     else:
         if args.campaign_opt is not None and args.campaign is not None:
             raise InputError("command line", "--campaign", "either a positional campaign or --campaign, not both")
@@ -357,10 +359,12 @@ def _campaign_inputs(campaign) -> list[Path]:
 
 
 def _cmd_rehearse(args: argparse.Namespace) -> int:
-    from gravcomp.mpc.rehearsal import CONTROLLERS
+    from gravcomp.mpc.faults import jumped_reference
     from gravcomp.mpc.workflow import check_fault_windows, output_entries, rehearse
     from gravcomp.pipeline.campaign import parse_fault
     from gravcomp.pipeline.errors import InputError
+    from gravcomp.pipeline.feasibility import check_campaign
+    from gravcomp.pipeline.feasibility_report import verdict_of
     from gravcomp.pipeline.files import StagedFolder, refuse_inputs
     from gravcomp.pipeline.reference import build_reference
 
@@ -378,10 +382,12 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     reference = build_reference(campaign, args.retime)
     check_fault_windows(faults_given, reference, "command line")
     with StagedFolder(args.output, stale=output_entries(names)) as out:   # the lock, then the work
-        rehearsal = rehearse(campaign, names, faults_given, reference=reference, progress=True, preset=args.preset)
-        rehearsal.write_staged(out, animate=args.animate)
+        feasibility = check_campaign(campaign, jumped_reference(reference, (*campaign.faults, *faults_given)))
+        print(f"check: {verdict_of(feasibility, campaign)}")
+        rehearsal = rehearse(campaign, names, faults_given, reference=reference, feasibility=feasibility,
+                             progress=True, preset=args.preset)
+        frames = rehearsal.write_staged(out, animate=args.animate)
         out.commit()
-    print(f"check: {rehearsal.verdict}")
     for name, metrics in rehearsal.metrics.items():
         print(summarise_rehearsal(metrics, args.output / name, name))
         for f in metrics.faults:
@@ -396,7 +402,7 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
                   f"{stop.min_margin_through_braking_mm:.1f} mm")
     print(f"comparison: {args.output / 'comparison.md'}, {args.output / 'report.html'}")
     if args.animate:
-        print(f"animation: {args.output / 'topview.gif'}")
+        print(f"animation: {args.output / 'topview.gif'} ({frames} frames)")
     if not rehearsal.passed:
         why = [f"protective stop in {', '.join(rehearsal.stopped)}"] if rehearsal.stopped else []
         why += [] if rehearsal.feasibility.feasible else ["the campaign is NOT FEASIBLE"]
@@ -411,7 +417,7 @@ def summarise_rehearsal(metrics: Metrics, out_dir: Path, name: str = "mpc") -> s
     ex = max(v.max for k, v in err.items() if k.startswith("xc"))
     ez = max(v.max for k, v in err.items() if k.startswith("zc"))
     eff, bal, s = metrics.margin_efficiency, metrics.balance_mm, metrics.solver
-    traded = " TRACKING ABOVE 1 MM (see report.md);" if metrics.tracking_traded else ""
+    traded = f" TRACKING ABOVE {TRACKING_TRADE_MM:g} MM (see report.md);" if metrics.tracking_traded else ""
     return (f"rehearsal {name} ({metrics.preset}): {metrics.steps} steps in "
             f"{metrics.wall_time_s:.1f} s;{traded} "
             f"max tracking error x {ex:.4f} mm, z {ez:.4f} mm; min margin "

@@ -31,7 +31,9 @@ from gravcomp._version import __version__
 
 if TYPE_CHECKING:
     from gravcomp.mpc.controller import MPCController
+    from gravcomp.mpc.estimator import Estimator
     from gravcomp.mpc.interface import (
+        CONTROLLERS,
         Command,
         Controller,
         ControllerDescription,
@@ -43,7 +45,7 @@ if TYPE_CHECKING:
     from gravcomp.mpc.pid import PIDController
     from gravcomp.mpc.plant import Plant
     from gravcomp.mpc.reactive import ReactiveController
-    from gravcomp.mpc.rehearsal import CONTROLLERS, ControllerRun, RehearsalLog
+    from gravcomp.mpc.rehearsal import ControllerRun, RehearsalLog
     from gravcomp.mpc.spread import SpreadController
     from gravcomp.mpc.workflow import Rehearsal, rehearse
     from gravcomp.pipeline.campaign import Campaign, Fault, parse_fault
@@ -61,8 +63,9 @@ _LAZY: dict[str, str] = {
     "StepInfo": "gravcomp.mpc.interface",
     "PIDController": "gravcomp.mpc.pid",
     "Plant": "gravcomp.mpc.plant",
+    "Estimator": "gravcomp.mpc.estimator",
     "ReactiveController": "gravcomp.mpc.reactive",
-    "CONTROLLERS": "gravcomp.mpc.rehearsal",
+    "CONTROLLERS": "gravcomp.mpc.interface",
     "ControllerRun": "gravcomp.mpc.rehearsal",
     "RehearsalLog": "gravcomp.mpc.rehearsal",
     "SpreadController": "gravcomp.mpc.spread",
@@ -102,6 +105,7 @@ __all__ = [
     "Controller",
     "ControllerDescription",
     "ControllerRun",
+    "Estimator",
     "Fault",
     "Feasibility",
     "GravcompError",
@@ -151,6 +155,10 @@ def build_reference(campaign: Campaign, retime: str | None = None) -> Reference:
 def check(campaign: Campaign, reference: Reference | None = None) -> Feasibility:
     """Can the rig follow the reference (default: built from the campaign) without its mechanisms
     colliding: the best margin per sample, where not and by how much, and the offset plan."""
+    from gravcomp.mpc.workflow import check_period
     from gravcomp.pipeline.feasibility import check_campaign
 
-    return check_campaign(campaign, build_reference(campaign) if reference is None else reference)
+    if reference is None:
+        return check_campaign(campaign, build_reference(campaign))
+    check_period(reference, campaign, "reference")
+    return check_campaign(campaign, reference)

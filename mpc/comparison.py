@@ -67,14 +67,13 @@ def _max_std_rows(rows: list[str], names: list[str], cell: Callable[[str, str], 
 
 
 def verdicts(metrics: dict[str, Metrics]) -> list[str]:
-    """Plain statements of where the MPC wins and where it does not."""
-    if "mpc" not in metrics:
-        return []
-    mpc = metrics["mpc"]
+    """Plain statements: every protective stop, then where the MPC (when it ran) wins and where
+    it does not."""
     lines = [f"PROTECTIVE STOP: {n} stopped at {m.protective_stop.t_s:.2f} s ({m.protective_stop.reason}); "
              f"a run cut short is a failed run and is not ranked." for n, m in metrics.items() if m.protective_stop]
-    if mpc.protective_stop:
+    if "mpc" not in metrics or metrics["mpc"].protective_stop:
         return lines
+    mpc = metrics["mpc"]
     for other in (n for n in metrics if n != "mpc" and not metrics[n].protective_stop):
         m = metrics[other]
         lost = []

@@ -49,7 +49,7 @@ from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, 
 from gravcomp.mpc.model import C_MARGIN, Prediction, build_prediction, reference_disturbance
 from gravcomp.mpc.safety import SafetyLayer, braking_allowance
 from gravcomp.pipeline.axes import N_AXES, N_STATES, XA, XB, ZA, AxisArrays
-from gravcomp.pipeline.campaign import Campaign
+from gravcomp.pipeline.campaign import PRESETS, Campaign
 from gravcomp.pipeline.collision import MARGIN_OFFSET_GAIN, MARGIN_PAIR, boundaries
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.feasibility import pointwise
@@ -128,7 +128,7 @@ class MPCController:
         self.hard_margins = hard_margins
         rig, settings = campaign.rig, campaign.controller
         self.preset = preset or settings.preset
-        if self.preset not in ("tracking-priority", "paper"):
+        if self.preset not in PRESETS:
             raise InputError("controller", "preset", f"tracking-priority or paper, got {self.preset!r}")
         self.solver_name = solver or settings.solver
         self.rig = rig
@@ -144,6 +144,7 @@ class MPCController:
         Q = np.diag(np.asarray(settings.q_diag if q_diag is None else q_diag, dtype=float))
         R = np.diag(np.asarray(settings.r_diag if r_diag is None else r_diag, dtype=float))
         self.stop_lag_s = campaign.supervisor.delay_max_s
+        self.start_offsets_m = None if reference.offsets is None else reference.offsets[0].copy()
         self._prepare_reference(reference, rig, settings)
         self._prepare_qp(Q, R)
         self.safety = SafetyLayer(rig, self.f31, self.f53, self.delay_steps)
@@ -373,6 +374,11 @@ class MPCController:
         cap = self.clearance[k + 1:k + self.N + 1]
         funnel = now[None, :] + self._recovery[:, None]
         return np.minimum(cap, funnel), bool(np.any(funnel < cap))
+
+    def start_offsets(self) -> np.ndarray | None:
+        """(3,) the offsets the rig starts on [m]: the plan's first, when the reference carries a
+        plan (None: the rehearsal's default)."""
+        return self.start_offsets_m
 
     def describe(self) -> ControllerDescription:
         """The preset and QP solver, for the metrics."""

@@ -21,15 +21,16 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
-from gravcomp.mpc.interface import Measurement
+from gravcomp.mpc.interface import Measurement, PlantProtocol
 from gravcomp.mpc.metrics import FaultFigures
-from gravcomp.mpc.plant import Health, Plant
+from gravcomp.mpc.plant import Health
 from gravcomp.pipeline.axes import AXIS_NAMES, N_AXES
 from gravcomp.pipeline.campaign import Fault
+from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.reference import Reference
 
 if TYPE_CHECKING:
@@ -66,21 +67,45 @@ def jumped_reference(reference: Reference, faults: tuple[Fault, ...]) -> Referen
     return dataclasses.replace(reference, position=position)
 
 
+PLANT_FAULTS: tuple[str, ...] = ("noise-burst", "stuck-axis", "slow-axis", "delay-mismatch")
+"""The faults that act inside the plant: they need its health controls (:class:`HealthControls`)."""
+
+
+@runtime_checkable
+class HealthControls(Protocol):
+    """What a plant needs for the plant-side faults (:class:`gravcomp.mpc.plant.Plant` has it)."""
+
+    delay_s: float
+
+    def set_health(self, health: Health) -> None: ...
+
+    def set_delay(self, delay_s: float) -> None: ...
+
+
 class FaultyPlant:
     """A plant with the faults applied: a :class:`gravcomp.mpc.interface.PlantProtocol` around
-    another (:class:`gravcomp.mpc.plant.Plant`, which the plant-side faults need: they act
-    through its :meth:`~gravcomp.mpc.plant.Plant.set_health` and
-    :meth:`~gravcomp.mpc.plant.Plant.set_delay`), and a measurement filter (dropouts blank
-    axes of the controller's measurement, the interlock's, or both).
+    another, and a measurement filter. Dropouts blank axes of the controller's measurement, the
+    interlock's, or both (``valid`` False and the position NaN: what did not arrive is not there);
+    they work on any plant. The plant-side faults (:data:`PLANT_FAULTS`) act through the plant's
+    :class:`HealthControls` only, never through its private state.
 
-    Each period's health is that of the fault windows at the period's start: ``step(command)``
-    sets it from the plant's current time, then steps the plant.
+    Each period's health is that of the fault windows at the period's start (the time of the last
+    measurement): ``step(command)`` sets it, then steps the plant.
+
+    Raises:
+        InputError: a plant-side fault on a plant without health controls.
     """
 
-    def __init__(self, plant: Plant, faults: tuple[Fault, ...]) -> None:
+    def __init__(self, plant: PlantProtocol, faults: tuple[Fault, ...]) -> None:
+        inside = [f for f in faults if f.name in PLANT_FAULTS]
+        if inside and not isinstance(plant, HealthControls):
+            raise InputError("faults", inside[0].name, f"a plant with set_health and set_delay (the simulated "
+                             f"gravcomp.Plant); {type(plant).__name__} has none")
         self.plant = plant
         self.faults = faults
-        self.nominal_delay_s = plant.delay_s
+        self.controls = plant if inside and isinstance(plant, HealthControls) else None
+        self.nominal_delay_s = self.controls.delay_s if self.controls is not None else 0.0
+        self.t_s = 0.0
 
     @property
     def true_positions(self) -> np.ndarray:
@@ -94,6 +119,9 @@ class FaultyPlant:
         self.plant.brake()
 
     def _health(self, t_s: float) -> None:
+        controls = self.controls
+        if controls is None:
+            return
         stuck: np.ndarray | None = None
         noise, speed = 1.0, np.ones(N_AXES)
         delay = self.nominal_delay_s
@@ -108,28 +136,33 @@ class FaultyPlant:
                 speed = np.where(_mask(f.axis_or_default), f.factor_or_default, speed)
             elif f.name == "delay-mismatch":
                 delay = f.delay_s
-        self.plant.set_health(Health(noise_scale=noise, stuck=stuck, speed_scale=speed))
-        if delay != self.plant.delay_s:
-            self.plant.set_delay(delay)
+        controls.set_health(Health(noise_scale=noise, stuck=stuck, speed_scale=speed))
+        if delay != controls.delay_s:
+            controls.set_delay(delay)
 
     def _lost(self, m: Measurement, channels: tuple[str, ...]) -> Measurement:
         lost = np.zeros(N_AXES, dtype=bool)
         for f in self.faults:
             if f.name == "dropout" and f.channel in channels and f.active(m.t_s):
                 lost |= _mask(f.axis_or_default)
-        return dataclasses.replace(m, valid=~lost) if lost.any() else m
+        if not lost.any():
+            return m
+        return dataclasses.replace(m, positions_m=np.where(lost, np.nan, m.positions_m), valid=~lost)
 
     def measure(self) -> Measurement:
         """The measurement as the controller receives it (dropouts mark axes as not reporting)."""
-        return self._lost(self.plant.measure(), ("controller", "both"))
+        m = self.plant.measure()
+        self.t_s = m.t_s
+        return self._lost(m, ("controller", "both"))
 
     def interlock(self) -> Measurement:
         """The interlock's measurement (blanked only by a dropout of its own channel)."""
         return self._lost(self.plant.interlock(), ("interlock", "both"))
 
     def step(self, command: np.ndarray) -> Measurement:
-        self._health(self.plant.t_s)
+        self._health(self.t_s)
         m = self.plant.step(command)
+        self.t_s = m.t_s
         return self._lost(m, ("controller", "both"))
 
 

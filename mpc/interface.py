@@ -14,8 +14,9 @@ The seams (the do-mpc pattern; the loop, :func:`gravcomp.mpc.rehearsal.run`, own
   ``true_positions``, ``brake()`` and ``at_rest``. :class:`gravcomp.mpc.plant.Plant` is the
   simulated rig; faults wrap a plant (:class:`gravcomp.mpc.faults.FaultyPlant`).
 - optional hooks a controller may have: ``describe() -> ControllerDescription`` (what the
-  metrics call its preset and QP solver) and ``set_solver_fault(active)`` (the ``solver-fail``
-  fault: ``active(t_s)`` says whether the optimisation is to report failure).
+  metrics call its preset and QP solver), ``start_offsets()`` (the winch offsets the rig starts
+  on) and ``set_solver_fault(active)`` (the ``solver-fail`` fault: ``active(t_s)`` says whether
+  the optimisation is to report failure; None clears it).
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+
+from gravcomp.pipeline.axes import N_AXES
 
 
 @dataclass(frozen=True)
@@ -73,6 +76,9 @@ class StepInfo:
     estimated: bool = False
 
 
+CONTROLLERS: tuple[str, ...] = ("mpc", "pid", "reactive", "spread")
+"""The controllers gravcomp ships, by name: the state-extended MPC and the baselines."""
+
 CUSTOM_PATH = "custom"
 """The path logged for a controller whose step returns bare positions."""
 
@@ -95,7 +101,7 @@ def as_command(output: Command | np.ndarray) -> Command:
     """A controller's output as a :class:`Command` (bare positions (9,) are accepted)."""
     if isinstance(output, Command):
         return output
-    return Command(np.asarray(output, dtype=float).reshape(9), None)
+    return Command(np.asarray(output, dtype=float).reshape(N_AXES), None)
 
 
 @dataclass(frozen=True)
@@ -123,6 +129,14 @@ class Describes(Protocol):
     """Optional: a controller that names its preset and QP solver for the metrics."""
 
     def describe(self) -> ControllerDescription: ...
+
+
+@runtime_checkable
+class ChoosesStart(Protocol):
+    """Optional: a controller that says on which winch offsets the rig starts."""
+
+    def start_offsets(self) -> np.ndarray | None:
+        """(3,) the offsets at the first sample [m] (None: the rehearsal's default)."""
 
 
 @runtime_checkable

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from gravcomp.pipeline.plan import MarginEfficiency
+if TYPE_CHECKING:
+    from gravcomp.pipeline.plan import MarginEfficiency
 
 TRACKING_TRADE_MM = 1.0
 """A max tracking error above this means tracking was traded for something else [mm]."""
@@ -206,6 +207,8 @@ class Metrics:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Metrics:
         """Read ``metrics.json`` content back (as :meth:`to_dict` wrote it)."""
+        from gravcomp.pipeline.plan import MarginEfficiency
+
         def spreads(d: dict[str, Any]) -> dict[str, Spread]:
             return {k: Spread(**v) for k, v in d.items()}
 

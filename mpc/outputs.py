@@ -17,7 +17,7 @@
   margin over ``min(m*, plan.margin_target_m)``, m* the best achievable (:mod:`gravcomp.pipeline.plan`);
 - ``negative_margin_samples``;
 - ``solver`` → ``{fast_path_share, qp_solves, failures, fallbacks, safety_corrections,
-  unsafe_commands, relaxed_margin_steps}``;
+  unsafe_commands, relaxed_margin_steps, margins_dropped_steps}``;
 - ``step_time_ms`` → ``{p50, p99, max}`` of the controller step;
 - ``feasibility`` → ``{feasible, min_margin_m}`` of the pre-campaign check;
 - ``faults``: per injected fault ``{name, start_s, end_s, axis, what_happened, worst_margin_mm,
@@ -48,6 +48,7 @@ import numpy as np
 from gravcomp.mpc.metrics import TRACKING_TRADE_MM, CheckSummary, Metrics
 from gravcomp.mpc.rehearsal import ControllerRun
 from gravcomp.pipeline.axes import MARGINS, UNITS, XA, XB, ZA
+from gravcomp.pipeline.campaign import PRESETS
 from gravcomp.pipeline.files import finite_or_raise, json_text, write_outputs
 
 if TYPE_CHECKING:
@@ -94,7 +95,7 @@ def report_markdown(result: ControllerRun, feasibility_line: str) -> str:
     if trade:
         worst = max(trade, key=lambda k: m.tracking_error_mm[k].max)
         why = ("This preset gives up tracking for balance where the balanced state needs it; gravity "
-               "compensation needs tracking." if m.preset in ("tracking-priority", "paper") else
+               "compensation needs tracking." if m.preset in PRESETS else
                "This controller tracks each axis on its own; where its winches move out of the way, the "
                "beams must mirror them and reach their limits.")
         lines += [f"**Tracking was traded:** the max error exceeds {TRACKING_TRADE_MM} mm on {', '.join(trade)} "

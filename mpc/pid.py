@@ -29,7 +29,7 @@ import numpy as np
 from gravcomp.mpc.estimator import Estimator
 from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, rate_limited
 from gravcomp.mpc.safety import SafetyLayer
-from gravcomp.pipeline.axes import XA, XA_ZA, XB, ZA, AxisArrays
+from gravcomp.pipeline.axes import N_AXES, XA, XA_ZA, XB, ZA, AxisArrays
 from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.collision import boundaries
 from gravcomp.pipeline.reference import Reference
@@ -94,13 +94,13 @@ class PIDController:
         self.safety = SafetyLayer(rig, bounds.f31, bounds.f53, rig.delay_steps, reference.position[:, :, 0],
                                   clearance_m=campaign.controller.clearance_m,
                                   stop_lag_s=campaign.supervisor.delay_max_s)
-        start = np.zeros(9)
+        start = np.zeros(N_AXES)
         start[XA], start[ZA] = self.u_ff[0, 0::2], self.u_ff[0, 1::2]
         self.reset(start)
 
     def reset(self, command: np.ndarray) -> None:
         self.u_prev = np.asarray(command, dtype=float).copy()
-        self.du_prev = np.zeros(9)
+        self.du_prev = np.zeros(N_AXES)
         self.integral = np.zeros(6)
         self.cv_prev: np.ndarray | None = None
         self.estimator = Estimator(self.safety.delay_steps, self.u_prev)

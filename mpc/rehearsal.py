@@ -6,6 +6,7 @@ from the first sample to the last; the rehearsal only wires them and logs what h
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -13,8 +14,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gravcomp.mpc.interface import (
+    CONTROLLERS,
     CUSTOM_PATH,
     AcceptsSolverFaults,
+    ChoosesStart,
     Controller,
     ControllerDescription,
     Describes,
@@ -145,13 +148,17 @@ class _StepBuffers:
 
 @dataclass(frozen=True)
 class ControllerRun:
-    """One controller's finished rehearsal: its log and metrics, and the counts of its steps."""
+    """One controller's finished rehearsal: its log and metrics, the counts of its steps, and the
+    exception the controller raised, if it did."""
 
     name: str
     preset: str
     log: RehearsalLog
     metrics: Metrics
     counts: dict[str, int] = field(default_factory=dict)
+    error: Exception | None = None
+    """What the controller raised, when its run ended in a protective stop for it (its traceback
+    kept in ``error.__traceback__``)."""
 
 
 def planned_reference(reference: Reference, feasibility: Feasibility) -> Reference:
@@ -175,7 +182,7 @@ def initial_positions(reference: Reference, feasibility: Feasibility | None,
         xb = np.zeros(3)
     else:
         xb = feasibility.schedule.xb[0]
-    out = np.zeros(9)
+    out = np.zeros(N_AXES)
     out[XB] = xb
     out[XA] = reference.position[0, :, 0] - xb
     out[ZA] = reference.position[0, :, 2]
@@ -221,12 +228,11 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
     supervisor = Supervisor(campaign.rig, campaign.supervisor, f31[:K], f53[:K], start_positions,
                             campaign.plant.noise_std_m, campaign.plant.encoder_resolution_m)
     if faults:
-        if not isinstance(plant, Plant):
-            raise TypeError(f"faults need the simulated plant (gravcomp.mpc.plant.Plant), got {type(plant).__name__}")
         plant = FaultyPlant(plant, faults)
-    hook = solver_fault(faults)
-    if hook is not None and isinstance(controller, AcceptsSolverFaults):
-        controller.set_solver_fault(hook)
+    faultable = controller if isinstance(controller, AcceptsSolverFaults) else None
+    hook = solver_fault(faults) if faultable is not None else None
+    if faultable is not None and hook is not None:   # this run's solver-fail windows, cleared after it
+        faultable.set_solver_fault(hook)
     description = controller.describe() if isinstance(controller, Describes) else ControllerDescription(CUSTOM_PATH)
     command, position = np.zeros((K, N_AXES)), np.zeros((K, N_AXES))
     buffers = _StepBuffers(K)
@@ -234,15 +240,19 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
     last = start_positions.copy()
     every = max(1, K // 200)
     decision = None
+    error: Exception | None = None
     clock = time.perf_counter
     start = clock()
     for k in range(K):
         position[k] = plant.true_positions
         interlock = plant.interlock()
+        if measurement.k != k:   # the loop's index, whatever the plant counts
+            measurement = dataclasses.replace(measurement, k=k)
         t0 = clock()
         try:
             out = as_command(controller.step(measurement))
         except Exception as exc:   # a controller that fails is stopped, never trusted again
+            error = exc
             decision = supervisor.failed(k, interlock, f"the controller failed: {type(exc).__name__}: {exc}")
         else:
             buffers.put(k, out.info, 1e3 * (clock() - t0))
@@ -254,11 +264,14 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
             command, position = command[:K], position[:K]
             command[k] = last
             break
-        command[k] = last = proposed
-        measurement = plant.step(proposed)
+        command[k] = proposed   # a copy: the controller may reuse its buffer
+        last = command[k]
+        measurement = plant.step(last)
         if progress is not None and k % every == 0:
             progress(k, K)
     wall = clock() - start
+    if faultable is not None and hook is not None:
+        faultable.set_solver_fault(None)
     controlled = K - (decision is not None)
     f31, f53 = np.asarray(f31[:K], dtype=float), np.asarray(f53[:K], dtype=float)
     t_s, ref_x, ref_z = reference.t_s[:K], reference.position[:K, :, 0], reference.position[:K, :, 2]
@@ -279,6 +292,10 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
     log = RehearsalLog(t_s=t_s, ref_x=ref_x, ref_z=ref_z, command=command, position=position, states=states,
                        margins=m, controlled=controlled, **buffers.columns(controlled, len(t_s)))
     counts = log.counts()
+    if decision is not None and error is None:   # the stop step's flags count; its path was not taken
+        for i, name in enumerate(("safety_corrections", "unsafe", "relaxed", "margins_dropped", "estimated")):
+            counts[name] += int(buffers.flags[i, K - 1])
+        counts["failures"] += int(buffers.path[K - 1] == "fallback")   # a failed solve, though not sent
     best = campaign.rig.slider_travel_m + np.minimum(*gaps(ref_x[:controlled], f31[:controlled], f53[:controlled]))
     efficiency = margin_efficiency(m[:controlled].min(axis=1), best, campaign.plan.margin_target_m)
     worst_error = np.maximum(np.abs(log.error_x).max(axis=1), np.abs(log.error_z).max(axis=1))[:controlled]
@@ -288,7 +305,7 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
     stop = None if decision is None else _stop_record(decision, log, campaign.supervisor.floor_m)
     result = metrics(log, wall, description, counts, efficiency, balance_bound_m,
                      tuple(fault_figures(f, log, worst_error) for f in faults), figures, stop)
-    return ControllerRun(name=name, preset=description.preset, log=log, metrics=result, counts=counts)
+    return ControllerRun(name=name, preset=description.preset, log=log, metrics=result, counts=counts, error=error)
 
 
 def _stop_record(decision: StopDecision, log: RehearsalLog, floor_m: float) -> ProtectiveStop:
@@ -347,10 +364,6 @@ def metrics(log: RehearsalLog, wall_time_s: float, description: ControllerDescri
         faults=faults, supervisor=supervisor, protective_stop=stop)
 
 
-CONTROLLERS: tuple[str, ...] = ("mpc", "pid", "reactive", "spread")
-"""The controllers gravcomp ships: the state-extended MPC and the baselines."""
-
-
 def make_controller(name: str, campaign: Campaign, reference: Reference, feasibility: Feasibility,
                     preset: str | None = None) -> Controller:
     """One of :data:`CONTROLLERS` for the campaign: the MPC tracks the check's plan (its offsets
@@ -381,15 +394,13 @@ def simulated_plant(campaign: Campaign, initial_m: np.ndarray) -> PlantProtocol:
     return Plant.for_campaign(campaign, initial_m)
 
 
-def start_positions(name: str, controller: Controller, reference: Reference, feasibility: Feasibility) -> np.ndarray:
-    """(9,) where the rig starts for a controller, at rest on the first sample: the MPC on the
-    plan's offsets, the spread baseline on its layout, any other with zero offsets where zero
-    keeps every margin ≥ 0 (else the feasibility schedule's)."""
-    from gravcomp.mpc.spread import SpreadController
-
-    layout = controller.layout() if isinstance(controller, SpreadController) else None
-    tracked = planned_reference(reference, feasibility) if name == "mpc" else reference
-    return initial_positions(tracked, feasibility, layout)
+def start_positions(controller: Controller, reference: Reference, feasibility: Feasibility) -> np.ndarray:
+    """(9,) where the rig starts for a controller, at rest on the first sample: on the offsets the
+    controller asks for (its optional ``start_offsets()`` hook: the MPC on its plan's, the spread
+    baseline on its layout), else zero offsets where zero keeps every margin ≥ 0, else the
+    feasibility schedule's."""
+    offsets = controller.start_offsets() if isinstance(controller, ChoosesStart) else None
+    return initial_positions(reference, feasibility, offsets)
 
 
 def rehearse_controller(name: str, controller: Controller, campaign: Campaign, reference: Reference,
@@ -397,10 +408,20 @@ def rehearse_controller(name: str, controller: Controller, campaign: Campaign, r
                         progress: Callable[[int, int], None] | None = None,
                         plant: PlantFactory = simulated_plant) -> ControllerRun:
     """The closed loop of one controller on a fresh plant from ``plant``, started at rest on the
-    first sample where the controller wants it (:func:`start_positions`), under the supervisor."""
-    start = start_positions(name, controller, reference, feasibility)
+    first sample where the controller wants it (:func:`start_positions`), under the supervisor.
+
+    Raises:
+        InputError: the factory's plant lacks a :class:`PlantProtocol` method, or a fault needs
+            the simulated plant's health controls and the plant has none.
+    """
+    start = start_positions(controller, reference, feasibility)
     controller.reset(start)
     bound = feasibility.plan.balance_bound_m if feasibility.plan is not None else None
-    return run(campaign, reference, controller, plant(campaign, start), feasibility.bounds.f31,
+    rig = plant(campaign, start)
+    if not isinstance(rig, PlantProtocol):
+        missing = [m for m in ("true_positions", "at_rest", "measure", "interlock", "step", "brake")
+                   if not hasattr(rig, m)]
+        raise InputError("plant", type(rig).__name__, f"a plant with {', '.join(missing)} (gravcomp.PlantProtocol)")
+    return run(campaign, reference, controller, rig, feasibility.bounds.f31,
                feasibility.bounds.f53, name=name, progress=progress, steps=steps, faults=faults,
                balance_bound_m=bound)

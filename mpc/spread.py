@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from gravcomp.mpc.pid import PIDController
+from gravcomp.pipeline.axes import XB
 
 
 class SpreadController(PIDController):
@@ -21,8 +22,12 @@ class SpreadController(PIDController):
 
     def layout(self) -> np.ndarray:
         """(3,) the offsets held [m]: ``(+B, 0, −B)``."""
-        B = float(self.u_max[1])
+        B = float(self.u_max[XB[0]])
         return np.array([B, 0.0, -B])
+
+    def start_offsets(self) -> np.ndarray:
+        """The rig starts on the layout."""
+        return self.layout()
 
     def offsets(self, k: int, X_command: np.ndarray) -> np.ndarray:
         return self.layout()

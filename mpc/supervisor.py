@@ -58,7 +58,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gravcomp.mpc.interface import Measurement
-from gravcomp.pipeline.axes import MARGINS, AxisArrays
+from gravcomp.pipeline.axes import MARGINS, N_AXES, AxisArrays
 from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL, Rig, SupervisorSettings
 from gravcomp.pipeline.collision import margin_matrix
 
@@ -162,9 +162,9 @@ class Supervisor:
         self.M_abs = np.abs(self.M)
         self.f = np.column_stack([f31, f53])[:, [0, 1, 0, 1]]   # (K, 4) f of each margin
         self.prev = np.asarray(initial_m, dtype=float).copy()
-        self.prev_v = np.zeros(9)
+        self.prev_v = np.zeros(N_AXES)
         self.beta = float(np.exp(-self.T / LAG_WINDOW_S))
-        self.sums = np.zeros((5, 9))
+        self.sums = np.zeros((5, N_AXES))
         self.learnt = 0
         self.lag_shown_s = 0.0
         # the interlock sensors' noise and resolution: position and speed uncertainty [m], [m/s]

@@ -26,7 +26,7 @@ from gravcomp.mpc.rehearsal import (
     rehearse_controller,
     simulated_plant,
 )
-from gravcomp.pipeline.campaign import Campaign, Fault
+from gravcomp.pipeline.campaign import Campaign, Fault, parse_fault
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.feasibility import Feasibility, check_campaign
 from gravcomp.pipeline.files import StagedFolder
@@ -52,6 +52,17 @@ def _reserved() -> tuple[str, ...]:
     from gravcomp.mpc.comparison import FIGURES
 
     return ("check", *COMPARISON_ENTRIES, *FIGURES)
+
+
+PERIOD_TOL_S = 1e-9
+"""A reference's time step and the campaign's period agree within this [s]."""
+
+
+def check_period(reference: Reference, campaign: Campaign, where: str | Path) -> None:
+    """The reference is sampled at the campaign's period, else InputError at ``where``."""
+    if abs(reference.period_s - campaign.rig.period_s) > PERIOD_TOL_S:
+        raise InputError(where, "column 't_s'", f"a time step of the campaign's period {campaign.rig.period_s} s, "
+                         f"got {reference.period_s} s")
 
 
 def check_fault_windows(faults: Sequence[Fault], reference: Reference, where: str | Path) -> None:
@@ -107,10 +118,11 @@ class Rehearsal:
             staged.commit()
         return out
 
-    def write_staged(self, staged: StagedFolder, animate: bool = False) -> None:
+    def write_staged(self, staged: StagedFolder, animate: bool = False) -> int | None:
         """Write every output into an open :class:`gravcomp.pipeline.files.StagedFolder` (its
         caller commits it): ``check/``, ``<name>/`` per controller, the comparison beside them and,
-        with ``animate``, ``topview.gif`` of the first controller."""
+        with ``animate``, ``topview.gif`` of the first controller; return its frame count (None:
+        no animation)."""
         from gravcomp.mpc.comparison import animate as animate_run
         from gravcomp.mpc.comparison import write_comparison
         from gravcomp.mpc.outputs import write_rehearsal
@@ -123,9 +135,10 @@ class Rehearsal:
         for name, run in self.runs.items():
             write_rehearsal(run, staged.path(name), self.verdict)
         write_comparison(self.runs, self.metrics, staged.path(""), self.verdict, {n: staged.path(n) for n in names})
-        if animate:
-            first = self.runs[names[0]]
-            animate_run(first, self.feasibility.bounds.f31, self.feasibility.bounds.f53, staged.path("topview.gif"))
+        if not animate:
+            return None
+        first = self.runs[names[0]]
+        return animate_run(first, self.feasibility.bounds.f31, self.feasibility.bounds.f53, staged.path("topview.gif"))
 
 
 def _controllers(controllers: Sequence[str] | Mapping[str, Controller], campaign: Campaign, reference: Reference,
@@ -152,7 +165,7 @@ def _controllers(controllers: Sequence[str] | Mapping[str, Controller], campaign
 
 
 def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Controller] = CONTROLLERS,
-             faults: Sequence[Fault] = (), reference: Reference | None = None,
+             faults: Sequence[Fault | str] = (), reference: Reference | None = None,
              feasibility: Feasibility | None = None, plant: PlantFactory | None = None,
              progress: bool | Callable[[str], Callable[[int, int], None]] = False,
              preset: str | None = None, retime: str | None = None) -> Rehearsal:
@@ -164,10 +177,12 @@ def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Contr
         controllers: names of shipped controllers (:data:`gravcomp.mpc.rehearsal.CONTROLLERS`), or
             a mapping name → any object with ``reset(positions_m)`` and ``step(measurement) ->
             command`` (each name becomes an output folder).
-        faults: injected in addition to the campaign's ``[[faults]]``.
+        faults: injected in addition to the campaign's ``[[faults]]``: :class:`Fault` or
+            ``NAME[@START_S[:END_S]]`` (:func:`gravcomp.pipeline.campaign.parse_fault`).
         reference: the reference to rehearse (default: built from the campaign, timing
             ``retime`` or the campaign's). ``reference-jump`` faults are applied to it.
-        feasibility: its check (default: :func:`gravcomp.pipeline.feasibility.check_campaign`).
+        feasibility: its check, of the reference with the ``reference-jump`` faults applied
+            (default: :func:`gravcomp.pipeline.feasibility.check_campaign` of that).
         plant: makes each controller its own plant, ``plant(campaign, initial_positions_m)``
             (default: the simulated rig of the campaign's ``[plant]``).
         progress: True draws a progress bar per controller on stderr (when it is a terminal); a
@@ -183,11 +198,13 @@ def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Contr
     from gravcomp.pipeline.feasibility_report import verdict_of
     from gravcomp.pipeline.progress import Progress
 
-    every_fault = (*campaign.faults, *faults)
+    given = tuple(parse_fault(f) if isinstance(f, str) else f for f in faults)
+    every_fault = (*campaign.faults, *given)
     if reference is None:
         reference = build_reference(campaign, retime)
+    check_period(reference, campaign, "reference")
     check_fault_windows(campaign.faults, reference, campaign.path)
-    check_fault_windows(faults, reference, "faults")
+    check_fault_windows(given, reference, "faults")
     reference = jumped_reference(reference, every_fault)
     if feasibility is None:
         feasibility = check_campaign(campaign, reference)

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gravcomp.pipeline.axes import AXIS_KINDS, UNITS
+from gravcomp.pipeline.axes import AXIS_KINDS, N_AXES, UNITS, XA, XB, ZA
 from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.files import AtomicBatch, check_file, finite_or_raise, json_text, sha256_file
@@ -136,13 +136,13 @@ class Reference:
         """(N, 9) input feed-forward ``[xa1, xb1, za1, xa3, …]``: ``xc + τ ẋc − ub``, ``ub = xb + τ ẋb``,
         ``zc + τ żc`` [m] (``ub = 0`` without a plan)."""
         ahead = self.position + self.delay_s * self.velocity
-        out = np.zeros((self.samples, 9))
+        out = np.zeros((self.samples, N_AXES))
         ub = self.planned_offsets.copy()
         if self.offset_rates is not None:
             ub += self.delay_s * self.offset_rates
-        out[:, 0::3] = ahead[:, :, 0] - ub
-        out[:, 1::3] = ub
-        out[:, 2::3] = ahead[:, :, 2]
+        out[:, XA] = ahead[:, :, 0] - ub
+        out[:, XB] = ub
+        out[:, ZA] = ahead[:, :, 2]
         return out
 
     def table(self) -> np.ndarray:
@@ -197,7 +197,7 @@ def build_reference(campaign: Campaign, mode: str | None = None,
     elif mode == "toppra":
         motion = toppra_motion(keyframes, model, campaign.rig, campaign.timing)
     else:
-        raise InputError("build_reference", "mode", f"keyframes or toppra, got {mode!r}")
+        raise InputError("build_reference", "retime", f"keyframes or toppra, got {mode!r}")
     return compute_reference(model, motion, campaign.rig.period_s, campaign.rig.delay_s, progress)
 
 
