@@ -134,6 +134,77 @@ def test_a_controller_that_raises_is_stopped_not_trusted(campaign, reference) ->
     assert run.log.controlled == 50 and run.log.margins.min() >= 0.0
 
 
+class CountsNothing:
+    """A plant of one's own around the simulated one: its measurements all say k = 0 and carry a
+    bias; the loop gives the controller its own index anyway."""
+
+    def __init__(self, campaign: gravcomp.Campaign, start: np.ndarray) -> None:
+        self.inner = gravcomp.Plant.for_campaign(campaign, start)
+
+    def _biased(self, m: gravcomp.Measurement) -> gravcomp.Measurement:
+        return gravcomp.Measurement(k=0, t_s=m.t_s, positions_m=m.positions_m + 1e-6, valid=m.valid)
+
+    @property
+    def true_positions(self) -> np.ndarray:
+        return self.inner.true_positions
+
+    @property
+    def at_rest(self) -> bool:
+        return self.inner.at_rest
+
+    def measure(self) -> gravcomp.Measurement:
+        return self._biased(self.inner.measure())
+
+    def interlock(self) -> gravcomp.Measurement:
+        return self.inner.interlock()
+
+    def step(self, command: np.ndarray) -> gravcomp.Measurement:
+        return self._biased(self.inner.step(command))
+
+    def brake(self) -> None:
+        self.inner.brake()
+
+
+def test_a_plant_of_ones_own_with_measurement_faults(campaign, reference) -> None:
+    head = reference.head(600)
+    mine = Follow(head)
+    rehearsal = gravcomp.rehearse(campaign, {"follow": mine}, faults=["dropout@1:2"], reference=head,
+                                  plant=CountsNothing)
+    run = rehearsal.runs["follow"]
+    assert mine.calls == list(range(run.log.controlled)) and run.log.controlled == 600
+    assert run.metrics.faults[0].name == "dropout" and run.metrics.negative_margin_samples == 0
+    with pytest.raises(gravcomp.InputError, match="faults: stuck-axis: a plant with set_health"):
+        gravcomp.rehearse(campaign, {"follow": Follow(head)}, faults=["stuck-axis@1:2"], reference=head,
+                          plant=CountsNothing)
+    with pytest.raises(gravcomp.InputError, match="plant: object: a plant with true_positions, at_rest"):
+        gravcomp.rehearse(campaign, {"follow": Follow(head)}, reference=head, plant=lambda c, s: object())
+
+
+class Blind(Follow):
+    """Follows the reference but records what it was told about the axes."""
+
+    def step(self, measurement: gravcomp.Measurement) -> np.ndarray:
+        if measurement.valid is not None:
+            self.lost = np.isnan(measurement.positions_m) == ~measurement.valid
+        return super().step(measurement)
+
+
+def test_a_dropout_blanks_what_did_not_arrive(campaign, reference) -> None:
+    head = reference.head(300)
+    blind = Blind(head)
+    gravcomp.rehearse(campaign, {"blind": blind}, faults=["dropout@1:1.5"], reference=head)
+    assert blind.lost.all()
+
+
+def test_a_reused_controller_keeps_no_solver_fault(campaign, reference) -> None:
+    head = reference.head(400)
+    mpc = gravcomp.MPCController(campaign, head)
+    failed = gravcomp.rehearse(campaign, {"mpc": mpc}, faults=["solver-fail@1:2"], reference=head)
+    again = gravcomp.rehearse(campaign, {"mpc": mpc}, reference=head)
+    assert failed.metrics["mpc"].solver.fallbacks >= 100
+    assert again.metrics["mpc"].solver.fallbacks < failed.metrics["mpc"].solver.fallbacks - 90
+
+
 def test_an_object_without_step_is_refused(campaign, reference) -> None:
     with pytest.raises(gravcomp.InputError, match="controllers: nothing: an object with reset"):
         gravcomp.rehearse(campaign, {"nothing": object()}, reference=reference.head(100))
