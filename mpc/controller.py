@@ -183,7 +183,7 @@ class MPCController:
             r_rate = gap_rate[:, list(MARGIN_PAIR)] + xd_P[:, 6:9] @ G.T
             x_P[:, 9], x_P[:, 10] = r_margin[:, 0] - r_margin[:, 1], r_margin[:, 2] - r_margin[:, 3]
             xd_P[:, 9], xd_P[:, 10] = r_rate[:, 0] - r_rate[:, 1], r_rate[:, 2] - r_rate[:, 3]
-        w = reference_disturbance(xd_P, f31_rate, f53_rate)
+        w = reference_disturbance(xd_P, np.column_stack([f31_rate, f53_rate]))
         self.x_P = x_P[idx]
         self.u_P = u_P[idx]
         self.du_P = np.vstack([np.zeros((1, N_AXES)), np.diff(self.u_P, axis=0)])

@@ -40,35 +40,64 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from gravcomp.pipeline.axes import N_AXES, N_STATES
-
-NX_TRACK = 6
-
-S_ROWS = np.array([[1, 0, -2, 0, 1, 0, -1, 2, -1],
-                   [1, 0, -2, 0, 1, 0, -1, 0, -1]], dtype=float)
-B3_ROWS = np.array([[-1, 0, 0, 2, 0, 0, -1, 0, 0],
-                    [-1, 0, 0, 2, 2, 0, -1, 0, 0]], dtype=float)
-
-# margins as functions of the state: margin = C_MARGIN[m] · x (+ xc differences − f)
-# state indices: X1 0, Z1 1, X3 2, Z3 3, X5 4, Z5 5, xb1 6, xb3 7, xb5 8
-C_MARGIN = np.zeros((4, N_STATES))
-C_MARGIN[0, [2, 7, 0, 6]] = [1, -1, -1, 1]   # a1 = (X3 − xb3) − (X1 − xb1) − f31
-C_MARGIN[1, [4, 8, 2, 7]] = [1, -1, -1, 1]   # a2 = (X5 − xb5) − (X3 − xb3) − f53
-C_MARGIN[2, [2, 0, 6]] = [1, -1, 1]          # b1 = X3 − X1 + xb1 − f31
-C_MARGIN[3, [4, 8, 2]] = [1, -1, -1]         # b2 = X5 − xb5 − X3 − f53
+from gravcomp.pipeline.axes import N_AXES, N_STATES, THREE_UNITS, UnitLayout
 
 
-def continuous_matrices(delay_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """``A`` (11, 11) and ``B`` (11, 9) of the continuous model for delay τ [s]."""
+def unit_state_map(layout: UnitLayout = THREE_UNITS) -> np.ndarray:
+    """(3N, 3N) the unit states ``[X{u}, Z{u} unit by unit, xb{u}…]`` from the inputs ``u`` (input
+    order): ``X = xa + xb``, ``Z = za``, and the offsets. Its inverse has entries 0 and ±1."""
+    n, na = layout.n_units, layout.n_axes
+    T = np.zeros((na, na))
+    for j in range(n):
+        T[2 * j, [layout.xa[j], layout.xb[j]]] = 1.0
+        T[2 * j + 1, layout.za[j]] = 1.0
+        T[2 * n + j, layout.xb[j]] = 1.0
+    return T
+
+
+def _inverse_map(layout: UnitLayout) -> np.ndarray:
+    """The inputs from the unit states: ``xa = X − xb``, ``za = Z``, ``xb`` (exact integers)."""
+    return np.rint(np.linalg.inv(unit_state_map(layout)))
+
+
+def balance_state_map(layout: UnitLayout = THREE_UNITS) -> np.ndarray:
+    """(2N − 4, 3N) the balance states as functions of the unit states (the f terms aside):
+    ``−S`` where ``A``'s balance rows are ``S/τ`` (:func:`continuous_matrices`)."""
+    L, _ = layout.balance_maps()
+    return L @ _inverse_map(layout)
+
+
+def margin_state_matrix(layout: UnitLayout = THREE_UNITS) -> np.ndarray:
+    """(3N − 5, 5N − 4) the margins as functions of the state: ``margin = C x − P f`` (P from
+    :meth:`UnitLayout.margin_maps`); the balance states do not enter."""
+    M, _ = layout.margin_maps()
+    C = np.zeros((layout.n_margins, layout.n_states))
+    C[:, : layout.n_axes] = M @ _inverse_map(layout)
+    return C
+
+
+C_MARGIN = margin_state_matrix(THREE_UNITS)
+"""(4, 11) the margins ``[a1, a2, b1, b2]`` of today's rig from the state (plus ``−f``)."""
+
+
+def continuous_matrices(delay_s: float, layout: UnitLayout = THREE_UNITS) -> tuple[np.ndarray, np.ndarray]:
+    """``A`` (5N−4, 5N−4) and ``B`` (5N−4, 3N) of the continuous model for delay τ [s], built from
+    the layout: the unit states follow the delayed inputs (first-order Padé), the balance states
+    are linear in the units' (``L u − Q f``, :meth:`UnitLayout.balance_maps`), so
+
+        A = [[−I/τ, 0], [−L T⁻¹/τ, 0]],   B = [T/τ; L/τ]
+
+    with T the unit states from the inputs (:func:`unit_state_map`). For three units these are
+    the model notes' matrices (S, B1, B2, B3) exactly."""
     if delay_s <= 0:
         raise ValueError("delay_s must be positive")
     inv = 1.0 / delay_s
-    A = np.zeros((N_STATES, N_STATES))
-    A[:9, :9] = -inv * np.eye(9)
-    A[9:, :9] = inv * S_ROWS
-    B1 = inv * np.array([[1.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
-    B2 = inv * np.array([[0.0, 1.0, 0.0]])
-    B = np.vstack([np.kron(np.eye(3), B1), np.kron(np.eye(3), B2), inv * B3_ROWS])
+    na, ns = layout.n_axes, layout.n_states
+    L, _ = layout.balance_maps()
+    A = np.zeros((ns, ns))
+    A[:na, :na] = -inv * np.eye(na)
+    A[na:, :na] = inv * -balance_state_map(layout)
+    B = np.vstack([inv * unit_state_map(layout), inv * L])
     return A, B
 
 
@@ -86,20 +115,22 @@ def discretize(A: np.ndarray, B: np.ndarray, period_s: float) -> tuple[np.ndarra
     return Phi[:n, :n], Phi[:n, n:n + m], Phi[:n, n + m:]
 
 
-def reference_disturbance(x_P_rate: np.ndarray, f31_rate: np.ndarray, f53_rate: np.ndarray) -> np.ndarray:
-    """(N, 11) ``E + F`` along a reference whose input feed-forward leads by τ (module docstring).
+def reference_disturbance(x_P_rate: np.ndarray, f_rate: np.ndarray, layout: UnitLayout = THREE_UNITS) -> np.ndarray:
+    """(K, 5N−4) ``E + F`` along a reference whose input feed-forward leads by τ (module docstring).
+
+    The unit rows vanish; each balance state's is its rate along the reference less its planned
+    reference's rate: ``(L T⁻¹) ẋ_units − Q ḟ − σ̇``.
 
     Args:
-        x_P_rate: (N, 11) ``ẋ_P``: rates of ``[xc1, zc1, xc3, zc3, xc5, zc5, xb1, xb3, xb5, σ10, σ11]``
-            [m/s].
-        f31_rate, f53_rate: (N,) ``ḟ31``, ``ḟ53`` [m/s].
+        x_P_rate: (K, 5N−4) ``ẋ_P``: rates of the unit states and the balance references (for
+            three units ``[xc1, zc1, xc3, zc3, xc5, zc5, xb1, xb3, xb5, σ10, σ11]``) [m/s].
+        f_rate: (K, N−1) the boundaries' rates ``ḟ`` of the pairs, left to right [m/s].
     """
-    r = x_P_rate
-    out = np.zeros((len(r), N_STATES))
-    f_term = -(f31_rate - f53_rate)
-    units = 2.0 * r[:, 2] - r[:, 0] - r[:, 4]
-    out[:, 9] = f_term + units + (r[:, 6] - 2.0 * r[:, 7] + r[:, 8]) - r[:, 9]
-    out[:, 10] = f_term + units + (r[:, 6] + r[:, 8]) - r[:, 10]
+    r = np.asarray(x_P_rate, dtype=float)
+    na = layout.n_axes
+    _, Q = layout.balance_maps()
+    out = np.zeros((len(r), layout.n_states))
+    out[:, na:] = r[:, :na] @ balance_state_map(layout).T - np.asarray(f_rate, dtype=float) @ Q.T - r[:, na:]
     return out
 
 
@@ -112,13 +143,14 @@ def controllability_rank(A: np.ndarray, B: np.ndarray, tol: float | None = None)
     return int(np.linalg.matrix_rank(np.hstack(blocks), tol=tol))
 
 
-def controllability_ranks(delay_s: float) -> dict[str, int]:
-    """Ranks of the extended (11-state) and the original 6-state tracking systems."""
-    A, B = continuous_matrices(delay_s)
-    A6 = -np.eye(NX_TRACK) / delay_s
-    B6 = np.kron(np.eye(3), np.array([[1.0, 1.0, 0.0], [0.0, 0.0, 1.0]])) / delay_s
-    return {"extended": controllability_rank(A, B), "extended_states": N_STATES,
-            "original": controllability_rank(A6, B6), "original_states": NX_TRACK}
+def controllability_ranks(delay_s: float, layout: UnitLayout = THREE_UNITS) -> dict[str, int]:
+    """Ranks of the extended (5N−4-state) and the original 2N-state tracking systems."""
+    A, B = continuous_matrices(delay_s, layout)
+    track = 2 * layout.n_units
+    A_track = -np.eye(track) / delay_s
+    B_track = unit_state_map(layout)[:track] / delay_s
+    return {"extended": controllability_rank(A, B), "extended_states": layout.n_states,
+            "original": controllability_rank(A_track, B_track), "original_states": track}
 
 
 @dataclass(frozen=True)

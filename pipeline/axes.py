@@ -14,6 +14,7 @@ are ``a1, a2`` (beam against beam) and ``b1, b2`` (unit 3 against beams 1 and 5)
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -22,42 +23,209 @@ import numpy as np
 if TYPE_CHECKING:
     from gravcomp.pipeline.campaign import Rig
 
-UNITS: tuple[int, ...] = (1, 3, 5)
-"""The suspension units, left to right in x: unit 1 on the left beam, 3 in the middle, 5 right."""
-
 AXIS_KINDS: tuple[str, ...] = ("xa", "xb", "za")
 """Input order within one unit: beam x, winch offset, slider z."""
 
-AXIS_NAMES: tuple[str, ...] = tuple(f"{a}{u}" for u in UNITS for a in AXIS_KINDS)
+@dataclass(frozen=True)
+class UnitLayout:
+    """N suspension units, left to right in x by id, and what follows from N alone: their axes,
+    the collision margins, the balance states and the model's state vector.
+
+    With 0-based unit positions j = 0 … N−1 (ids ``units[j]``), the pair (j, j+1) has the
+    collision boundary ``f_j`` and, with each unit's global x ``X = xa + xb`` fixed, the gap
+    ``D_j = X_{j+1} − X_j − f_j``. The margins (a collision when one is negative):
+
+        a_j        = xa_{j+1} − xa_j − f_j                  = D_j + xb_j − xb_{j+1}    j = 0 … N−2
+        left_i     = xa_i + xb_i − xa_{i−1} − f_{i−1}       = D_{i−1} + xb_{i−1}       i = 1 … N−2
+        right_i    = xa_{i+1} − xa_i − xb_i − f_i           = D_i − xb_{i+1}           i = 1 … N−2
+
+    (beam against beam; each inner unit against its neighbours' beams: the paper checks the middle
+    unit of three against beams 1 and 5 only, and so do we for any N). They are named ``a1 …
+    a{N−1}`` and, inner unit by inner unit, left then right, ``b1 … b{2(N−2)}``: for N = 3 the
+    paper's ``a1, a2, b1, b2``. The balance states are the differences of neighbouring beam
+    margins ``a_j − a_{j+1}`` (j = 0 … N−3), then each inner unit's ``left_i − right_i`` (its
+    centring); they are the model's last ``2N − 4`` states, numbered after the ``3N`` unit states
+    (``s{3N+1} … s{5N−4}``: ``s10, s11`` for N = 3).
+    """
+
+    units: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        ok = (len(self.units) >= 2 and all(isinstance(u, int) and u > 0 for u in self.units)
+              and list(self.units) == sorted(set(self.units)))
+        if not ok:
+            raise ValueError(f"unit ids: at least two distinct positive integers in increasing order, got {self.units}")
+
+    @property
+    def n_units(self) -> int:
+        return len(self.units)
+
+    @property
+    def n_axes(self) -> int:
+        """Inputs of the model: three axes per unit."""
+        return 3 * self.n_units
+
+    @property
+    def xa(self) -> np.ndarray:
+        """Input indices of the beams, left to right."""
+        return np.arange(0, self.n_axes, 3)
+
+    @property
+    def xb(self) -> np.ndarray:
+        """Input indices of the winch offsets."""
+        return self.xa + 1
+
+    @property
+    def za(self) -> np.ndarray:
+        """Input indices of the sliders."""
+        return self.xa + 2
+
+    @property
+    def axis_names(self) -> tuple[str, ...]:
+        """The axes in input order: ``xa{u}, xb{u}, za{u}`` unit by unit."""
+        return tuple(f"{a}{u}" for u in self.units for a in AXIS_KINDS)
+
+    @property
+    def pair_names(self) -> tuple[str, ...]:
+        """Each neighbouring pair by its ids, right then left: ``31, 53`` for units 1, 3, 5."""
+        return tuple(f"{right}{left}" for left, right in itertools.pairwise(self.units))
+
+    @property
+    def n_margins(self) -> int:
+        """``N − 1`` beam margins and two per inner unit: ``3N − 5``."""
+        return 3 * self.n_units - 5
+
+    @property
+    def margin_names(self) -> tuple[str, ...]:
+        n = self.n_units
+        return (*(f"a{j + 1}" for j in range(n - 1)), *(f"b{j + 1}" for j in range(2 * (n - 2))))
+
+    @property
+    def n_states(self) -> int:
+        """``2N`` unit positions, ``N`` offsets, ``2N − 4`` balance states: ``5N − 4``."""
+        return 5 * self.n_units - 4
+
+    @property
+    def balance_names(self) -> tuple[str, ...]:
+        first = 3 * self.n_units + 1
+        return tuple(f"s{first + j}" for j in range(2 * self.n_units - 4))
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """``X{u}, Z{u}`` unit by unit, ``xb{u}``, then the balance states."""
+        return (*(f"{c}{u}" for u in self.units for c in ("X", "Z")), *(f"xb{u}" for u in self.units),
+                *self.balance_names)
+
+    # ----------------------------------------------------------------- linear maps
+
+    def margin_maps(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(M, P)``, (3N−5, 3N) and (3N−5, N−1): margins ``= M u − P f`` for the inputs u in
+        input order and the boundaries f of the pairs."""
+        n = self.n_units
+        xa, xb = self.xa, self.xb
+        M = np.zeros((self.n_margins, self.n_axes))
+        P = np.zeros((self.n_margins, n - 1))
+        for j in range(n - 1):                       # a_j
+            M[j, xa[j + 1]], M[j, xa[j]], P[j, j] = 1.0, -1.0, 1.0
+        for m, i in enumerate(range(1, n - 1)):      # left_i, right_i
+            left, right = n - 1 + 2 * m, n + 2 * m
+            M[left, [xa[i], xb[i], xa[i - 1]]] = [1.0, 1.0, -1.0]
+            P[left, i - 1] = 1.0
+            M[right, [xa[i + 1], xa[i], xb[i]]] = [1.0, -1.0, -1.0]
+            P[right, i] = 1.0
+        return M, P
+
+    def balance_maps(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(L, Q)``, (2N−4, 3N) and (2N−4, N−1): balance states ``= L u − Q f`` (differences of
+        the margins' rows, as the class docstring defines them)."""
+        M, P = self.margin_maps()
+        n = self.n_units
+        rows = [(j, j + 1) for j in range(n - 2)] + [(n - 1 + 2 * m, n + 2 * m) for m in range(n - 2)]
+        L = np.array([M[a] - M[b] for a, b in rows]).reshape(len(rows), self.n_axes)
+        Q = np.array([P[a] - P[b] for a, b in rows]).reshape(len(rows), n - 1)
+        return L, Q
+
+    def margins(self, xa: np.ndarray, xb: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """(…, 3N−5) the margins [m] from beam x (…, N), offsets (…, N) and boundaries (…, N−1)."""
+        u = np.zeros((*np.shape(xa)[:-1], self.n_axes))
+        u[..., self.xa], u[..., self.xb] = xa, xb
+        M, P = self.margin_maps()
+        return u @ M.T - np.asarray(f, dtype=float) @ P.T
+
+    def gaps(self, xc: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """(…, N−1) ``D_j = X_{j+1} − X_j − f_j`` [m] from the units' global x (…, N) and f (…, N−1)."""
+        xc = np.asarray(xc, dtype=float)
+        return np.diff(xc, axis=-1) - f
+
+    def best_margin(self, xc: np.ndarray, f: np.ndarray, travel_m: float) -> np.ndarray:
+        """(…,) the best worst margin [m] any offsets within ``±travel_m`` give, the units' global x
+        (…, N) and the boundaries (…, N−1) fixed.
+
+        With t the worst margin, the margins are difference constraints in the offsets x (class
+        docstring): ``x_{j+1} − x_j ≤ D_j − t``, ``x_k ≥ lb_k = max(−B, t − D_k)`` (k ≤ N−3, else
+        −B) and ``x_k ≤ ub_k = min(B, D_{k−1} − t)`` (k ≥ 2, else B). The constraint graph's only
+        cycles run from the origin up to some x_i, along the chain to x_k and back, so t is
+        feasible iff ``ub_i − lb_k + Σ_{j=i}^{k−1} (D_j − t) ≥ 0`` for all i ≤ k; each is the
+        least of four linear functions of t (the branches of ub and lb), and the largest t is the
+        least of their roots. For N = 3: ``B + min(D_0, D_1)``, the paper's closed form.
+        """
+        D = self.gaps(xc, f) if np.shape(f)[-1:] == (self.n_units - 1,) and np.shape(xc)[-1:] == (self.n_units,) \
+            else None
+        if D is None:
+            raise ValueError(f"xc (…, {self.n_units}) and f (…, {self.n_units - 1}) expected")
+        n, B = self.n_units, float(travel_m)
+        best = np.full(D.shape[:-1], np.inf)
+        cum = np.concatenate([np.zeros((*D.shape[:-1], 1)), np.cumsum(D, axis=-1)], axis=-1)
+        for i in range(n):
+            for k in range(i, n):
+                s = cum[..., k] - cum[..., i]       # Σ_{j=i}^{k−1} D_j
+                steps = k - i
+                ub = [(B, 0)] + ([(D[..., i - 1], 1)] if i >= 2 else [])
+                lb = [(B, 0)] + ([(D[..., k], 1)] if k <= n - 3 else [])
+                for c_u, n_u in ub:
+                    for c_l, n_l in lb:
+                        slope = steps + n_u + n_l
+                        if slope:
+                            best = np.minimum(best, (c_u + c_l + s) / slope)
+        return best
+
+
+THREE_UNITS = UnitLayout((1, 3, 5))
+"""The paper's rig: unit 1 on the left beam, 3 in the middle, 5 on the right. Every layer but
+the layout itself is written for it today; the names below are its."""
+
+UNITS: tuple[int, ...] = THREE_UNITS.units
+"""The suspension units, left to right in x."""
+
+AXIS_NAMES: tuple[str, ...] = THREE_UNITS.axis_names
 """The axes in input order: ``xa1, xb1, za1, xa3, …``."""
 
 AXES_BY_KIND: tuple[str, ...] = tuple(f"{a}{u}" for a in ("xa", "za", "xb") for u in UNITS)
 """The same axes grouped by kind, beams, sliders, then winches (the check's tables list them so)."""
 
-N_UNITS = len(UNITS)
-N_AXES = len(AXIS_NAMES)
+N_UNITS = THREE_UNITS.n_units
+N_AXES = THREE_UNITS.n_axes
 """Inputs of the model: three axes per unit."""
 
-XA = np.arange(0, N_AXES, 3)
+XA = THREE_UNITS.xa
 """Input indices of the beams, left to right."""
-XB = XA + 1
+XB = THREE_UNITS.xb
 """Input indices of the winch offsets."""
-ZA = XA + 2
+ZA = THREE_UNITS.za
 """Input indices of the sliders."""
 XA_ZA = np.sort(np.concatenate([XA, ZA]))
 """Input indices of the beams and sliders, unit by unit (``xa1, za1, xa3, za3, …``)."""
 
-MARGINS: tuple[str, ...] = ("a1", "a2", "b1", "b2")
+MARGINS: tuple[str, ...] = THREE_UNITS.margin_names
 """The collision margins: beam 1–3 and beam 3–5 (a), unit 3 against beams 1 and 5 (b)."""
 
-BALANCE_STATES: tuple[str, ...] = ("s10", "s11")
-"""The balance states: a1 − a2 and b1 − b2."""
+BALANCE_STATES: tuple[str, ...] = THREE_UNITS.balance_names
+"""The balance states: ``s10 = a1 − a2`` and ``s11 = b1 − b2``."""
 
-N_STATES = 2 * N_UNITS + N_UNITS + len(BALANCE_STATES)
+N_STATES = THREE_UNITS.n_states
 """States of the extended model: global x and z of each unit, the offsets, the balance states."""
 
-STATE_NAMES: tuple[str, ...] = (*(f"{c}{u}" for u in UNITS for c in ("X", "Z")), *(f"xb{u}" for u in UNITS),
-                                *BALANCE_STATES)
+STATE_NAMES: tuple[str, ...] = THREE_UNITS.state_names
 """The extended model's states in order (the paper's states 1–11)."""
 
 

@@ -51,7 +51,7 @@ def test_f_rows_1_to_9_vanish_along_the_reference(reference) -> None:
     v = reference.velocity[:, :, 0]
     np.testing.assert_allclose(F[:, 9], 2 * v[:, 1] - v[:, 0] - v[:, 2], atol=1e-9)
     np.testing.assert_allclose(F[:, 10], F[:, 9], atol=1e-12)
-    w = reference_disturbance(reference.xd_P, np.zeros(reference.samples), np.zeros(reference.samples))
+    w = reference_disturbance(reference.xd_P, np.zeros((reference.samples, 2)))
     np.testing.assert_allclose(w, F, atol=1e-9)
 
 
@@ -128,5 +128,5 @@ def test_with_the_plan_f_rows_1_to_9_still_vanish_and_the_plan_is_a_model_trajec
     assert np.abs(F[:, :9]).max() <= 1e-9
     np.testing.assert_allclose(F[:, 9], f31_rate - f53_rate, atol=1e-9)
     np.testing.assert_allclose(F[:, 10], f31_rate - f53_rate, atol=1e-9)
-    w = reference_disturbance(xd_P, f31_rate, f53_rate)   # E + F
+    w = reference_disturbance(xd_P, np.column_stack([f31_rate, f53_rate]))   # E + F
     assert np.abs(w).max() <= 1e-9 and n == len(w)
