@@ -249,17 +249,15 @@ def summarise_reference(reference, path: Path) -> str:
     """One line: duration, samples, workspace of each interface [mm], peak interface speed."""
     import numpy as np
 
-    from gravcomp.pipeline.axes import UNITS
-
     parts = []
-    for i, unit in enumerate(UNITS):
+    for i, unit in enumerate(reference.units):
         x, z = reference.position[:, i, 0] * 1e3, reference.position[:, i, 2] * 1e3
         parts.append(f"sp{unit} x [{x.min():.0f}, {x.max():.0f}] z [{z.min():.0f}, {z.max():.0f}]")
     speed = np.linalg.norm(reference.velocity[:, :, [0, 2]], axis=2)
     k, j = np.unravel_index(np.argmax(speed), speed.shape)      # the sample and unit of the peak
     return (f"reference ({reference.mode}): {reference.duration_s:.2f} s, {reference.samples} samples; "
             f"workspace mm: {'; '.join(parts)}; peak interface speed {1e3 * speed[k, j]:.0f} mm/s "
-            f"(sp{UNITS[j]} at {reference.t_s[k]:.2f} s) -> {path}")
+            f"(sp{reference.units[j]} at {reference.t_s[k]:.2f} s) -> {path}")
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
@@ -275,12 +273,14 @@ def _cmd_check(args: argparse.Namespace) -> int:
             raise InputError("command line", "--reference", "together with --campaign CAMPAIGN (and no positional "
                              "campaign)")
         campaign = _load_campaign(args.campaign_opt)
+        campaign.require_three_units("gravcomp check")
         reference = load_reference(args.reference, campaign.rig.delay_s)
         check_period(reference, campaign, args.reference)
     else:
         if args.campaign_opt is not None and args.campaign is not None:
             raise InputError("command line", "--campaign", "either a positional campaign or --campaign, not both")
         campaign = _load_campaign(args.campaign if args.campaign is not None else args.campaign_opt)
+        campaign.require_three_units("gravcomp check")
         bar = Progress("reference")
         try:
             reference = build_reference(campaign, args.retime, progress=bar)
@@ -306,6 +306,7 @@ def _cmd_place(args: argparse.Namespace) -> int:
     from gravcomp.pipeline.progress import Progress
 
     campaign = _load_campaign(args.campaign)
+    campaign.require_three_units("gravcomp place")
     if args.write is not None:
         _check_outputs([args.write], _campaign_inputs(campaign))
     bar = Progress("place")
@@ -338,6 +339,7 @@ def _cmd_model(args: argparse.Namespace) -> int:
     from gravcomp.mpc.review import design_review
 
     campaign = _load_campaign(args.campaign)
+    campaign.require_three_units("gravcomp model")
     review = design_review(campaign, args.preset)
     if args.json:
         print(json.dumps(review, indent=1))
@@ -375,6 +377,7 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
                          f"got {args.controllers!r}")
     faults_given = [parse_fault(spec, ("command line", f"--fault {spec}")) for spec in args.fault]
     campaign = _load_campaign(args.campaign)
+    campaign.require_three_units("gravcomp rehearse")
     _output_folder(args.output)
     refuse_inputs([args.output / e for e in output_entries(names)], _campaign_inputs(campaign), ("command line", "-o"))
     for name in [*names, "check"]:

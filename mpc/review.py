@@ -39,6 +39,7 @@ def closed_loop_matrix(ctl: MPCController) -> np.ndarray:
 
 def design_review(campaign: Campaign, preset: str | None = None) -> dict:
     """Matrices, ranks and closed-loop eigenvalues for a campaign (JSON-ready)."""
+    campaign.require_three_units("the MPC's design review")
     ref = build_reference(campaign)
     ctl = MPCController(campaign, ref, preset=preset)
     m = ctl.model

@@ -59,7 +59,12 @@ PERIOD_TOL_S = 1e-9
 
 
 def check_period(reference: Reference, campaign: Campaign, where: str | Path) -> None:
-    """The reference is sampled at the campaign's period, else InputError at ``where``."""
+    """The reference is of the campaign's units and sampled at its period, else InputError at
+    ``where``."""
+    units = tuple(i.unit for i in campaign.interfaces)
+    if reference.units != units:
+        raise InputError(where, "header", f"interfaces of the campaign's units {', '.join(map(str, units))}, got "
+                         f"{', '.join(map(str, reference.units))}")
     if abs(reference.period_s - campaign.rig.period_s) > PERIOD_TOL_S:
         raise InputError(where, "column 't_s'", f"a time step of the campaign's period {campaign.rig.period_s} s, "
                          f"got {reference.period_s} s")
@@ -198,6 +203,7 @@ def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Contr
     from gravcomp.pipeline.feasibility_report import verdict_of
     from gravcomp.pipeline.progress import Progress
 
+    campaign.require_three_units("the rehearsal")
     given = tuple(parse_fault(f) if isinstance(f, str) else f for f in faults)
     every_fault = (*campaign.faults, *given)
     if reference is None:

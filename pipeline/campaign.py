@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from gravcomp.pipeline.axes import AXIS_NAMES, N_AXES, N_STATES, UNITS
+from gravcomp.pipeline.axes import AXIS_NAMES, N_AXES, N_STATES, UNITS, UnitLayout
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.files import check_file, sha256_file
 
@@ -78,7 +78,8 @@ class Interface:
     """One suspension interface on the arm and the unit that carries it.
 
     Attributes:
-        unit: 1, 3 or 5 (the suspension unit, left to right).
+        unit: the suspension unit's id, a positive integer (units are ordered left to right by id;
+            the paper's rig has 1, 3 and 5).
         link: a URDF link name; the interface is at ``offset_m`` in that link's frame.
         offset_m: (3,) offset [m] in the link frame.
     """
@@ -88,7 +89,7 @@ class Interface:
     offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        _require(self.unit in UNITS, "unit", f"one of {UNITS}, got {self.unit}")
+        _require(isinstance(self.unit, int) and self.unit >= 1, "unit", f"a positive integer id, got {self.unit}")
         _require(bool(self.link), "link", "a URDF link name")
         _require(len(self.offset_m) == 3, "offset_m", "three numbers [m]")
 
@@ -441,7 +442,9 @@ class Campaign:
         name: campaign name. urdf_path, keyframes_path: resolved absolute paths.
         joints: URDF joint names mapped to the keyframe columns j1..jn (empty: every actuated
             joint of the URDF, in order).
-        interfaces: the three interfaces, ordered by unit (1, 3, 5).
+        interfaces: one per unit, ordered by unit id (left to right); the paper's rig has units 1,
+            3, 5. Any N ≥ 2 distinct ids give a reference; the check, the plan and the rehearsal
+            take three units today (:meth:`require_three_units`).
     """
 
     path: Path
@@ -450,7 +453,7 @@ class Campaign:
     urdf_path: Path
     keyframes_path: Path
     joints: tuple[str, ...]
-    interfaces: tuple[Interface, Interface, Interface]
+    interfaces: tuple[Interface, ...]
     mount: Mount
     rig: Rig
     timing: Timing
@@ -460,9 +463,23 @@ class Campaign:
     supervisor: SupervisorSettings = field(default_factory=SupervisorSettings)
     faults: tuple[Fault, ...] = ()
 
+    @property
+    def layout(self) -> UnitLayout:
+        """The units of the interfaces (:class:`gravcomp.pipeline.axes.UnitLayout`)."""
+        return UnitLayout(tuple(i.unit for i in self.interfaces))
+
+    def require_three_units(self, what: str) -> None:
+        """``what`` is written for the paper's three units (1, 3, 5) today: InputError otherwise."""
+        units = tuple(i.unit for i in self.interfaces)
+        if units != UNITS:
+            raise InputError(self.path, "interfaces", f"units {', '.join(map(str, UNITS))} for {what} (N-unit "
+                             f"checks and rehearsals are not built yet; `gravcomp reference` takes any N), got "
+                             f"{', '.join(map(str, units))}")
+
     def __post_init__(self) -> None:
         units = tuple(i.unit for i in self.interfaces)
-        _require(units == UNITS, "interfaces", f"one interface for each unit {UNITS}, got {units}")
+        _require(len(units) >= 2 and len(set(units)) == len(units) and list(units) == sorted(units), "interfaces",
+                 f"at least two interfaces of distinct units, ordered by id, got units {units}")
         _require(self.plan.travel_reserve_m < self.rig.slider_travel_m, "plan.travel_reserve_m",
                  f"a reserve below the slider travel {self.rig.slider_travel_m} m")
         _require(self.supervisor.floor_m < self.controller.clearance_m or self.controller.clearance_m == 0,

@@ -590,6 +590,7 @@ def check_campaign(campaign: Campaign, reference: Reference) -> Feasibility:
         InputError: the solver failed on the schedule even without the plan (naming the campaign's
             ``[plan]`` and ``[rig]`` tables, whose limits pose the problem, and the solver's status).
     """
+    campaign.require_three_units("the feasibility check")
     try:
         return check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig,
                                  campaign.plan, campaign.controller.clearance_m)

@@ -44,8 +44,8 @@ class InterfaceStates:
     """Interface positions and velocities in frame A.
 
     Attributes:
-        position: (N, 3, 3) ``[sample, interface (unit 1, 3, 5), (x, y, z)]`` [m].
-        velocity: (N, 3, 3) same layout [m/s].
+        position: (N, U, 3) ``[sample, interface (by unit id), (x, y, z)]`` [m].
+        velocity: (N, U, 3) same layout [m/s].
     """
 
     position: np.ndarray
@@ -197,11 +197,11 @@ def _joint_kind(joint: pin.JointModel) -> str | None:
 
 
 class ArmModel:
-    """The arm of a campaign, with its base in frame A and its three interface frames.
+    """The arm of a campaign, with its base in frame A and its interface frames (one per unit).
 
     Args:
         urdf_path: the URDF file.
-        interfaces: the three interfaces (units 1, 3, 5).
+        interfaces: the interfaces, ordered by unit id (left to right).
         mount: the mount pose; ``mount.y_m`` is built into the model, x, z and yaw are added to
             the keyframes' base coordinates by :meth:`full_coordinates`.
         joints: URDF joint names driven by keyframe columns j1..jn; empty: every revolute or
@@ -322,9 +322,9 @@ class ArmModel:
         """
         model, data = self.model, self.data
         n_samples = q_full.shape[0]
-        position = np.empty((n_samples, 3, 3))
-        velocity = np.empty((n_samples, 3, 3))
         fids = self.frame_ids
+        position = np.empty((n_samples, len(fids), 3))
+        velocity = np.empty((n_samples, len(fids), 3))
         step = max(1, n_samples // 100)
         for k in range(n_samples):
             pin.computeJointJacobians(model, data, q_full[k])
@@ -342,12 +342,12 @@ class ArmModel:
         """Interface velocities and classical accelerations in A for N samples.
 
         Args: (N, 3 + n) positions, velocities and accelerations of the generalized coordinates.
-        Returns: velocity (N, 3, 3) [m/s] and acceleration (N, 3, 3) [m/s²],
-        ``[sample, unit 1/3/5, xyz]``, from Pinocchio's frame velocity and classical acceleration.
+        Returns: velocity (N, U, 3) [m/s] and acceleration (N, U, 3) [m/s²],
+        ``[sample, interface, xyz]``, from Pinocchio's frame velocity and classical acceleration.
         """
         model, data = self.model, self.data
-        velocity = np.empty((len(q_full), 3, 3))
-        acceleration = np.empty((len(q_full), 3, 3))
+        velocity = np.empty((len(q_full), len(self.frame_ids), 3))
+        acceleration = np.empty((len(q_full), len(self.frame_ids), 3))
         for k in range(len(q_full)):
             pin.forwardKinematics(model, data, q_full[k], v_full[k], a_full[k])
             for i, fid in enumerate(self.frame_ids):
@@ -356,7 +356,7 @@ class ArmModel:
         return velocity, acceleration
 
     def interface_jacobians(self, q_full: np.ndarray) -> np.ndarray:
-        """(3, 3, 3 + n) translational Jacobians of the interfaces in A at one configuration."""
+        """(U, 3, 3 + n) translational Jacobians of the interfaces in A at one configuration."""
         pin.computeJointJacobians(self.model, self.data, q_full)
         pin.updateFramePlacements(self.model, self.data)
         return np.stack([pin.getFrameJacobian(self.model, self.data, fid, _LWA)[:3]
@@ -364,7 +364,7 @@ class ArmModel:
 
     def interface_accelerations(self, q_full: np.ndarray, v_full: np.ndarray,
                                 a_full: np.ndarray) -> np.ndarray:
-        """(3, 3) classical accelerations ``J a + J̇ v`` of the interfaces in A [m/s²]."""
+        """(U, 3) classical accelerations ``J a + J̇ v`` of the interfaces in A [m/s²]."""
         pin.forwardKinematics(self.model, self.data, q_full, v_full, a_full)
         return np.stack([pin.getFrameClassicalAcceleration(self.model, self.data, fid, _LWA).linear
                          for fid in self.frame_ids])

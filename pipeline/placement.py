@@ -92,6 +92,7 @@ def search_placement(campaign: Campaign, yaw_steps: int = 360, grid: int = 5, sp
     if not (1 <= yaw_steps <= YAW_STEPS_MAX and 1 <= grid <= GRID_MAX and 0 <= span_m <= SPAN_MAX_M):
         raise InputError(*where, f"counts in [1, {YAW_STEPS_MAX}] and "
                          f"[1, {GRID_MAX}] and a finite span in [0, {SPAN_MAX_M}] m, got {yaw_steps}, {grid}, {span_m}")
+    campaign.require_three_units("the placement search")
     start = time.perf_counter()
     rig = campaign.rig
     zero = dataclasses.replace(campaign, mount=Mount(y_m=campaign.mount.y_m))

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import platform
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
@@ -26,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gravcomp.pipeline.axes import AXIS_KINDS, N_AXES, UNITS, XA, XB, ZA
+from gravcomp.pipeline.axes import AXIS_KINDS, UNITS, UnitLayout
 from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.files import AtomicBatch, check_file, finite_or_raise, json_text, sha256_file
@@ -42,13 +43,19 @@ CSV_FORMAT = "%.12g"
 
 
 
-def reference_columns(n_joints: int) -> list[str]:
-    """The reference CSV header for an arm with ``n_joints`` driven joints."""
+def reference_columns(n_joints: int, units: tuple[int, ...] = UNITS) -> list[str]:
+    """The reference CSV header for an arm with ``n_joints`` driven joints and interfaces of the
+    units ``units`` (ids, left to right): ``sp{id}_{x,y,z}_m``, ``sp{id}_v{x,y,z}_m_s``, then the
+    feed-forward ``up_{xa,xb,za}{id}_m`` by kind."""
     cols = ["t_s", *[f"q{j + 1}_rad" for j in range(n_joints)], "base_x_m", "base_z_m", "base_yaw_rad"]
-    cols += [f"sp{u}_{c}_m" for u in UNITS for c in "xyz"]
-    cols += [f"sp{u}_v{c}_m_s" for u in UNITS for c in "xyz"]
-    cols += [f"up_{a}{u}_m" for a in AXIS_KINDS for u in UNITS]
+    cols += [f"sp{u}_{c}_m" for u in units for c in "xyz"]
+    cols += [f"sp{u}_v{c}_m_s" for u in units for c in "xyz"]
+    cols += [f"up_{a}{u}_m" for a in AXIS_KINDS for u in units]
     return cols
+
+
+UNIT_COLUMN = re.compile(r"sp(\d+)_x_m")
+"""A unit's first column in a reference CSV: its id."""
 
 
 @dataclass(frozen=True)
@@ -59,11 +66,13 @@ class Reference:
         t_s: (N,) sample times [s].
         q: (N, n) joint positions in the keyframes' (= URDF's) convention [rad or m].
         base: (N, 3) base x [m], z [m], yaw [rad] in frame A (mount pose included).
-        position: (N, 3, 3) interface positions ``[sample, unit 1/3/5, xyz]`` in frame A [m].
-        velocity: (N, 3, 3) interface velocities in frame A [m/s].
+        position: (N, U, 3) interface positions ``[sample, unit, xyz]`` in frame A [m], the
+            units ``units`` left to right.
+        velocity: (N, U, 3) interface velocities in frame A [m/s].
         period_s: T [s]. delay_s: τ [s]. mode: timing mode.
-        offsets: (N, 3) planned winch offsets [m] and offset_rates: (N, 3) their rates [m/s]
+        offsets: (N, U) planned winch offsets [m] and offset_rates: (N, U) their rates [m/s]
             (None: zero, no plan).
+        units: the unit ids (default: the paper's 1, 3, 5).
     """
 
     t_s: np.ndarray
@@ -76,6 +85,17 @@ class Reference:
     mode: str
     offsets: np.ndarray | None = None
     offset_rates: np.ndarray | None = None
+    units: tuple[int, ...] = UNITS
+
+    def __post_init__(self) -> None:
+        if np.shape(self.position)[1:] != (len(self.units), 3):
+            raise ValueError(f"reference: position (N, {len(self.units)}, 3) for units {self.units}, got "
+                             f"{np.shape(self.position)}")
+
+    @property
+    def layout(self) -> UnitLayout:
+        """The units' layout (:class:`gravcomp.pipeline.axes.UnitLayout`)."""
+        return UnitLayout(self.units)
 
     def with_offsets(self, offsets: np.ndarray, rates: np.ndarray) -> Reference:
         """This reference with planned winch offsets (N, 3) [m] and their rates (N, 3) [m/s]."""
@@ -103,8 +123,8 @@ class Reference:
 
     @property
     def planned_offsets(self) -> np.ndarray:
-        """(N, 3) the planned winch offsets (zero without a plan) [m]."""
-        return np.zeros((self.samples, 3)) if self.offsets is None else self.offsets
+        """(N, U) the planned winch offsets (zero without a plan) [m]."""
+        return np.zeros((self.samples, len(self.units))) if self.offsets is None else self.offsets
 
     @property
     def samples(self) -> int:
@@ -116,42 +136,46 @@ class Reference:
 
     @property
     def x_P(self) -> np.ndarray:
-        """(N, 11) state reference ``[xc1, zc1, xc3, zc3, xc5, zc5, xb1, xb3, xb5, 0, 0]`` [m]."""
-        out = np.zeros((self.samples, 11))
-        out[:, 0:6] = self.position[:, :, [0, 2]].reshape(self.samples, 6)
-        out[:, 6:9] = self.planned_offsets
+        """(N, 5U−4) state reference: the units' ``xc, zc``, the offsets, balance states 0 (three
+        units: ``[xc1, zc1, xc3, zc3, xc5, zc5, xb1, xb3, xb5, 0, 0]``) [m]."""
+        n = len(self.units)
+        out = np.zeros((self.samples, self.layout.n_states))
+        out[:, 0:2 * n] = self.position[:, :, [0, 2]].reshape(self.samples, 2 * n)
+        out[:, 2 * n:3 * n] = self.planned_offsets
         return out
 
     @property
     def xd_P(self) -> np.ndarray:
-        """(N, 11) time derivative of :attr:`x_P` (states 10–11 left 0, as in x_P) [m/s]."""
-        out = np.zeros((self.samples, 11))
-        out[:, 0:6] = self.velocity[:, :, [0, 2]].reshape(self.samples, 6)
+        """(N, 5U−4) time derivative of :attr:`x_P` (balance states left 0, as in x_P) [m/s]."""
+        n = len(self.units)
+        out = np.zeros((self.samples, self.layout.n_states))
+        out[:, 0:2 * n] = self.velocity[:, :, [0, 2]].reshape(self.samples, 2 * n)
         if self.offset_rates is not None:
-            out[:, 6:9] = self.offset_rates
+            out[:, 2 * n:3 * n] = self.offset_rates
         return out
 
     @property
     def u_P(self) -> np.ndarray:
-        """(N, 9) input feed-forward ``[xa1, xb1, za1, xa3, …]``: ``xc + τ ẋc − ub``, ``ub = xb + τ ẋb``,
+        """(N, 3U) input feed-forward ``[xa1, xb1, za1, xa3, …]``: ``xc + τ ẋc − ub``, ``ub = xb + τ ẋb``,
         ``zc + τ żc`` [m] (``ub = 0`` without a plan)."""
+        lay = self.layout
         ahead = self.position + self.delay_s * self.velocity
-        out = np.zeros((self.samples, N_AXES))
+        out = np.zeros((self.samples, lay.n_axes))
         ub = self.planned_offsets.copy()
         if self.offset_rates is not None:
             ub += self.delay_s * self.offset_rates
-        out[:, XA] = ahead[:, :, 0] - ub
-        out[:, XB] = ub
-        out[:, ZA] = ahead[:, :, 2]
+        out[:, lay.xa] = ahead[:, :, 0] - ub
+        out[:, lay.xb] = ub
+        out[:, lay.za] = ahead[:, :, 2]
         return out
 
     def table(self) -> np.ndarray:
         """(N, columns) the CSV body, in :func:`reference_columns` order."""
-        u = self.u_P
-        inputs = np.column_stack([u[:, 3 * i + AXIS_KINDS.index(a)] for a in AXIS_KINDS for i in range(3)])
+        u, n = self.u_P, len(self.units)
+        inputs = np.column_stack([u[:, 3 * i + AXIS_KINDS.index(a)] for a in AXIS_KINDS for i in range(n)])
         return np.column_stack([self.t_s, self.q, self.base,
-                                self.position.reshape(self.samples, 9),
-                                self.velocity.reshape(self.samples, 9), inputs])
+                                self.position.reshape(self.samples, 3 * n),
+                                self.velocity.reshape(self.samples, 3 * n), inputs])
 
 
 def compute_reference(model: ArmModel, motion: Motion, period_s: float, delay_s: float,
@@ -162,7 +186,8 @@ def compute_reference(model: ArmModel, motion: Motion, period_s: float, delay_s:
     v_full = model.full_coordinates(motion.qd, motion.based)
     states = model.interface_states(q_full, v_full, progress=progress)
     return Reference(t_s=motion.t_s, q=motion.q, base=base_a, position=states.position,
-                     velocity=states.velocity, period_s=period_s, delay_s=delay_s, mode=motion.mode)
+                     velocity=states.velocity, period_s=period_s, delay_s=delay_s, mode=motion.mode,
+                     units=tuple(itf.unit for itf in model.interfaces))
 
 
 def campaign_model(campaign: Campaign) -> ArmModel:
@@ -246,9 +271,9 @@ def write_reference(reference: Reference, path: str | Path, meta: dict) -> Path:
     failure leaves neither new file and no earlier output damaged.
     """
     path = Path(path)
-    header = ",".join(reference_columns(reference.q.shape[1]))
+    header = ",".join(reference_columns(reference.q.shape[1], reference.units))
     sidecar = meta_path(path)
-    finite_or_raise(reference.table(), reference_columns(reference.q.shape[1]), path)
+    finite_or_raise(reference.table(), reference_columns(reference.q.shape[1], reference.units), path)
     with AtomicBatch() as batch:
         csv_fh, meta_fh = batch.open(path), batch.open(sidecar)
         np.savetxt(csv_fh, reference.table(), delimiter=",", header=header, comments="",
@@ -281,7 +306,11 @@ def load_reference(path: str | Path, delay_s: float) -> Reference:
         raise InputError(source, "", "empty file; expected a reference CSV header")
     header = [h.strip() for h in header]
     n = sum(1 for h in header if h.startswith("q") and h.endswith("_rad"))
-    expected = reference_columns(n)
+    units = tuple(sorted(int(m.group(1)) for h in header if (m := UNIT_COLUMN.fullmatch(h))))
+    if len(units) < 2 or len(set(units)) != len(units) or min(units) < 1:
+        raise InputError(source, "header", "columns sp{id}_x_m … of at least two distinct units (ids ≥ 1), got "
+                         f"{', '.join(map(str, units)) or 'none'}")
+    expected = reference_columns(n, units)
     if header != expected:
         missing = [c for c in expected if c not in header]
         if missing:
@@ -314,8 +343,9 @@ def load_reference(path: str | Path, delay_s: float) -> Reference:
     c += n
     base = body[:, c:c + 3]
     c += 3
-    position = body[:, c:c + 9].reshape(-1, 3, 3)
-    c += 9
-    velocity = body[:, c:c + 9].reshape(-1, 3, 3)
+    u = len(units)
+    position = body[:, c:c + 3 * u].reshape(-1, u, 3)
+    c += 3 * u
+    velocity = body[:, c:c + 3 * u].reshape(-1, u, 3)
     return Reference(t_s=t, q=q, base=base, position=position, velocity=velocity,
-                     period_s=round(period, 9), delay_s=delay_s, mode="file")
+                     period_s=round(period, 9), delay_s=delay_s, mode="file", units=units)

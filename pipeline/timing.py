@@ -202,8 +202,8 @@ def _interface_constraints(model: ArmModel, vmax: np.ndarray, amax: np.ndarray):
             q = model.full_coordinates(p[:, :n], model.base_in_frame_a(p[:, n:]))
             qs = model.full_coordinates(ps[:, :n], ps[:, n:])
             qss = model.full_coordinates(pss[:, :n], pss[:, n:])
-            a = np.empty((len(gridpoints), 6))
-            b = np.empty((len(gridpoints), 6))
+            a = np.empty((len(gridpoints), 2 * len(model.interfaces)))
+            b = np.empty((len(gridpoints), 2 * len(model.interfaces)))
             for k in range(len(gridpoints)):
                 a[k] = (model.interface_jacobians(q[k]) @ qs[k])[:, XZ].ravel()
                 b[k] = model.interface_accelerations(q[k], qs[k], qss[k])[:, XZ].ravel()
@@ -260,10 +260,10 @@ TIGHTEN_MARGIN = 1.03
 """A limit that was exceeded by a factor r is divided by ``r · TIGHTEN_MARGIN`` for the next pass."""
 
 
-def _rig_rate_limits(rig: Rig) -> tuple[np.ndarray, np.ndarray]:
-    """(6,) speed and acceleration limits of the interfaces' ``[x1, z1, x3, z3, x5, z5]``."""
-    vmax = np.tile([rig.beam.speed_max_m_s, rig.slider.speed_max_m_s], 3)
-    amax = np.tile([rig.beam.accel_max_m_s2, rig.slider.accel_max_m_s2], 3)
+def _rig_rate_limits(rig: Rig, units: int) -> tuple[np.ndarray, np.ndarray]:
+    """(2U,) speed and acceleration limits of the interfaces' ``[x, z]`` unit by unit."""
+    vmax = np.tile([rig.beam.speed_max_m_s, rig.slider.speed_max_m_s], units)
+    amax = np.tile([rig.beam.accel_max_m_s2, rig.slider.accel_max_m_s2], units)
     return vmax, amax
 
 
@@ -288,7 +288,7 @@ class LimitUsage:
 
     Attributes:
         velocity, acceleration: (n + 3,) joints in column order, then base x, z, yaw.
-        interface_velocity, interface_acceleration: (6,) interfaces ``[x1, z1, x3, z3, x5, z5]``.
+        interface_velocity, interface_acceleration: (2U,) the interfaces' ``[x, z]`` unit by unit.
     """
 
     velocity: np.ndarray
@@ -305,7 +305,7 @@ class LimitUsage:
 def limit_usage(motion: Motion, model: ArmModel, rig: Rig, timing: Timing) -> LimitUsage:
     """How close a motion comes to each toppra limit, from its analytic rates at every sample."""
     vlim, alim = _coordinate_limits(model, timing)
-    vmax, amax = _rig_rate_limits(rig)
+    vmax, amax = _rig_rate_limits(rig, len(model.interfaces))
     vel = np.hstack([motion.qd, motion.based])
     acc = np.hstack([motion.qdd, motion.basedd])
     q = model.full_coordinates(motion.q, model.base_in_frame_a(motion.base))
@@ -315,8 +315,8 @@ def limit_usage(motion: Motion, model: ArmModel, rig: Rig, timing: Timing) -> Li
     return LimitUsage(
         velocity=np.abs(vel).max(axis=0) / vlim,
         acceleration=np.abs(acc).max(axis=0) / alim,
-        interface_velocity=np.abs(itf_v[:, :, XZ]).reshape(len(q), 6).max(axis=0) / vmax,
-        interface_acceleration=np.abs(itf_a[:, :, XZ]).reshape(len(q), 6).max(axis=0) / amax)
+        interface_velocity=np.abs(itf_v[:, :, XZ]).reshape(len(q), len(vmax)).max(axis=0) / vmax,
+        interface_acceleration=np.abs(itf_a[:, :, XZ]).reshape(len(q), len(amax)).max(axis=0) / amax)
 
 
 def _held(value: np.ndarray) -> Callable[[np.ndarray, int], np.ndarray]:
@@ -382,7 +382,7 @@ def toppra_motion(keyframes: Keyframes, model: ArmModel, rig: Rig, timing: Timin
     waypoints = np.hstack([keyframes.q, keyframes.base])
     n = model.n
     pieces = _pieces(ss, waypoints)
-    base_limits = (*_coordinate_limits(model, timing), *_rig_rate_limits(rig))
+    base_limits = (*_coordinate_limits(model, timing), *_rig_rate_limits(rig, len(model.interfaces)))
     factors = [np.ones_like(limit) for limit in base_limits]
     for attempt in range(TOPPRA_PASSES):
         if progress is not None:

@@ -1,0 +1,92 @@
+"""Any number of suspension units reaches the reference: FK of each interface against yourdfpy,
+the CSV named by unit id and read back, and the stages written for three units refuse clearly."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gravcomp.cli import main
+from gravcomp.pipeline.campaign import Interface, load_campaign
+from gravcomp.pipeline.errors import InputError
+from gravcomp.pipeline.reference import build_reference, load_reference, reference_columns
+from tests.test_kinematics import POSITION_TOL_M, yourdfpy_interfaces
+
+FIVE = ((1, "link2"), (2, "link3"), (4, "link5"), (6, "link6"), (9, "flange"))
+"""Five interfaces on the default arm, by unit id and link (ids need not be consecutive)."""
+
+
+def five_unit_campaign(campaign_copy: Path) -> Path:
+    text = campaign_copy.read_text()
+    start = text.index("[[interfaces]]")
+    end = text.index("# Arm base pose")
+    tables = "".join(f'[[interfaces]]\nunit = {u}\nlink = "{link}"\noffset_m = [0.0, 0.0, 0.1]\n\n' for u, link in FIVE)
+    campaign_copy.write_text(text[:start] + tables + text[end:])
+    return campaign_copy
+
+
+def test_five_interfaces_follow_yourdfpy_and_the_csv_round_trips(campaign_copy: Path, tmp_path: Path) -> None:
+    campaign = load_campaign(five_unit_campaign(campaign_copy))
+    assert campaign.layout.units == (1, 2, 4, 6, 9) and campaign.layout.n_states == 21
+    reference = build_reference(campaign).head(400)
+    assert reference.position.shape == (400, 5, 3) and reference.u_P.shape == (400, 15)
+    assert reference.x_P.shape == (400, 21)
+    from gravcomp.pipeline.reference import campaign_model
+
+    model = campaign_model(campaign)
+    for k in (0, 150, 399):
+        expected = yourdfpy_interfaces(campaign.urdf_path, model.column_names(), reference.q[k], reference.base[k],
+                                       campaign.interfaces, mount_y=campaign.mount.y_m)
+        np.testing.assert_allclose(reference.position[k], expected, atol=POSITION_TOL_M)
+    # the feed-forward: each unit's beam + offset leads its interface by τ, its slider likewise
+    lay = reference.layout
+    ahead = reference.position + reference.delay_s * reference.velocity
+    np.testing.assert_allclose(reference.u_P[:, lay.xa] + reference.u_P[:, lay.xb], ahead[:, :, 0], atol=1e-15)
+    np.testing.assert_allclose(reference.u_P[:, lay.za], ahead[:, :, 2], atol=1e-15)
+
+
+def test_the_command_writes_a_five_unit_reference_and_check_refuses(campaign_copy: Path, tmp_path: Path,
+                                                                    capsys) -> None:
+    camp = five_unit_campaign(campaign_copy)
+    out = tmp_path / "ref.csv"
+    assert main(["reference", str(camp), "-o", str(out)]) == 0
+    header = out.read_text().splitlines()[0].split(",")
+    assert header == reference_columns(7, (1, 2, 4, 6, 9))
+    assert "sp9_vz_m_s" in header and "up_xb6_m" in header and "sp3_x_m" not in header
+    back = load_reference(out, 0.01)
+    assert back.units == (1, 2, 4, 6, 9) and back.position.shape[1:] == (5, 3)
+    assert "sp1 x" in capsys.readouterr().out
+    for command in (["check", str(camp), "-o", str(tmp_path / "c")], ["rehearse", str(camp), "-o", str(tmp_path / "r")],
+                    ["model", str(camp)]):
+        assert main(command) == 2
+        err = capsys.readouterr().err
+        assert re.search(r"campaign\.toml: interfaces: units 1, 3, 5 for gravcomp \w+ .* got 1, 2, 4, 6, 9", err), err
+    assert not (tmp_path / "c").exists() and not (tmp_path / "r").exists()
+
+
+def test_a_reference_of_other_units_is_refused_by_the_check(campaign, reference, campaign_copy: Path,
+                                                           tmp_path: Path, capsys) -> None:
+    camp = five_unit_campaign(campaign_copy)
+    out = tmp_path / "ref5.csv"
+    assert main(["reference", str(camp), "-o", str(out)]) == 0
+    assert main(["check", "--reference", str(out), "--campaign", str(campaign.path), "-o", str(tmp_path / "c")]) == 2
+    assert re.search(r"ref5\.csv: header: interfaces of the campaign's units 1, 3, 5, got 1, 2, 4, 6, 9",
+                     capsys.readouterr().err)
+
+
+@pytest.mark.parametrize(("units", "expected"), [((1,), "at least two"), ((1, 1), "distinct"),
+                                                  ((0, 1), "positive integer")])
+def test_interface_ids_are_checked(campaign_copy: Path, units: tuple[int, ...], expected: str) -> None:
+    text = campaign_copy.read_text()
+    start, end = text.index("[[interfaces]]"), text.index("# Arm base pose")
+    links = ("sp1", "sp3", "sp5")
+    tables = "".join(f'[[interfaces]]\nunit = {u}\nlink = "{links[i]}"\n\n' for i, u in enumerate(units))
+    campaign_copy.write_text(text[:start] + tables + text[end:])
+    with pytest.raises(InputError, match=expected):
+        load_campaign(campaign_copy)
+    assert Interface(7, "sp1").unit == 7
+    with pytest.raises(InputError, match="unit: a positive integer id"):
+        Interface(0, "sp1")
