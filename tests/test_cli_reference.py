@@ -160,7 +160,7 @@ BAD_TOML = {
     "delay not whole periods": ('delay_s = 0.01', 'delay_s = 0.015', r"rig\.delay_s: a whole number"),
     "min above max": ('travel_min_m = -6.0', 'travel_min_m = 7.0', r"rig\.beam\.travel_min_m"),
     "interface link": ('link = "sp3"', 'link = "sp4"', "link 'sp4'"),
-    "duplicate unit": ('unit = 3', 'unit = 1', r"interfaces: one interface for each unit"),
+    "duplicate unit": ('unit = 3', 'unit = 1', r"interfaces: at least two interfaces of distinct units"),
 }
 
 
