@@ -189,6 +189,19 @@ class UnitLayout:
                             best = np.minimum(best, (c_u + c_l + s) / slope)
         return best
 
+    def best_offsets(self, xc: np.ndarray, f: np.ndarray, travel_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """The best worst margin (…,) [m] (:meth:`best_margin`) and offsets (…, N) [m] that reach
+        it: the largest solution of the difference constraints at that margin, the shortest paths
+        from the origin of their graph, ``x_0 = ub_0``, ``x_k = min(ub_k, x_{k−1} + D_{k−1} − t)``."""
+        t = self.best_margin(xc, f, travel_m)
+        D = self.gaps(xc, f)
+        n, B = self.n_units, float(travel_m)
+        x = np.empty((*t.shape, n))
+        for k in range(n):
+            ub = np.minimum(B, D[..., k - 1] - t) if k >= 2 else np.full(t.shape, B)
+            x[..., k] = ub if k == 0 else np.minimum(ub, x[..., k - 1] + D[..., k - 1] - t)
+        return t, x
+
 
 THREE_UNITS = UnitLayout((1, 3, 5))
 """The paper's rig: unit 1 on the left beam, 3 in the middle, 5 on the right. Every layer but

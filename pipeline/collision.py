@@ -88,6 +88,15 @@ def boundaries(za: np.ndarray, za_rate: np.ndarray, rig: Rig) -> Boundaries:
                       f31=boundary(z31, k31, rig), f53=boundary(z53, k53, rig))
 
 
+def pair_boundaries(za: np.ndarray, za_rate: np.ndarray, rig: Rig) -> np.ndarray:
+    """(K, N−1) the collision boundary f [m] of each neighbouring pair, left to right, from slider
+    z positions (K, N) [m] and rates (K, N) [m/s] of N units (for three units: f31, f53 of
+    :func:`boundaries`)."""
+    za, za_rate = np.atleast_2d(za), np.atleast_2d(za_rate)
+    dz, dz_rate = np.diff(za, axis=1), np.diff(za_rate, axis=1)
+    return boundary(dz, k_factor(closing_speed(dz, dz_rate), rig), rig)
+
+
 def gaps(xc: np.ndarray, f31: np.ndarray | float, f53: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
     """``d31 = xc3 − xc1 − f31`` and ``d53 = xc5 − xc3 − f53`` [m] from the units' global x (…, 3)
     and f (…): the margins with every winch offset at zero. The one place the gaps are formed

@@ -46,7 +46,7 @@ import scipy.sparse as sp
 
 from gravcomp.pipeline.axes import AXES_BY_KIND, UNITS
 from gravcomp.pipeline.campaign import AxisLimits, Campaign, PlanSettings, Rig
-from gravcomp.pipeline.collision import Boundaries, boundaries, gaps, margins
+from gravcomp.pipeline.collision import Boundaries, boundaries, gaps, margins, pair_boundaries
 from gravcomp.pipeline.errors import InputError, SolverError
 from gravcomp.pipeline.plan import Plan, plan_offsets
 from gravcomp.pipeline.qp import Problem, Solution, solve_problem
@@ -597,3 +597,51 @@ def check_campaign(campaign: Campaign, reference: Reference) -> Feasibility:
     except SolverError as exc:
         raise InputError(campaign.path, "[plan], [rig]", f"limits under which the offset schedule can be "
                          f"solved ({exc})") from None
+
+
+@dataclass(frozen=True)
+class UnitsCheck:
+    """The per-sample check of a reference for any number of units (the offset schedule and the
+    plan over N units are not built yet: this is what the rig allows at best, sample by sample).
+
+    Attributes:
+        units: the unit ids. t_s: (K,) [s]. f_m: (K, N−1) the pairs' collision boundaries [m].
+        best_margin_m: (K,) the best worst margin any offsets within the travel give [m].
+        best_offsets_m: (K, N) offsets that reach it [m].
+        zero_offset_margins_m: (K, 3N−5) the margins with every offset at zero [m], named by
+            :attr:`gravcomp.pipeline.axes.UnitLayout.margin_names`.
+        clearance_m: the margin asked for [m]. feasible: the best margin reaches it everywhere.
+        min_margin_m, min_margin_t_s: the least best margin and when.
+    """
+
+    units: tuple[int, ...]
+    t_s: np.ndarray
+    f_m: np.ndarray
+    best_margin_m: np.ndarray
+    best_offsets_m: np.ndarray
+    zero_offset_margins_m: np.ndarray
+    clearance_m: float
+    feasible: bool
+    min_margin_m: float
+    min_margin_t_s: float
+
+    @property
+    def needs_avoidance(self) -> bool:
+        """Zero offsets collide somewhere."""
+        return bool(self.zero_offset_margins_m.min() < 0)
+
+
+def check_units(reference: Reference, rig: Rig, clearance_m: float = 0.0) -> UnitsCheck:
+    """Per sample, the best worst margin over the winch offsets for the reference's units
+    (:meth:`gravcomp.pipeline.axes.UnitLayout.best_offsets`), the offsets that reach it and the
+    margins with every offset at zero."""
+    lay = reference.layout
+    xc = reference.position[:, :, 0]
+    f = pair_boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], rig)
+    best, offsets = lay.best_offsets(xc, f, rig.slider_travel_m)
+    zero = lay.margins(xc, np.zeros_like(xc), f)
+    k = int(np.argmin(best))
+    return UnitsCheck(units=lay.units, t_s=reference.t_s, f_m=f, best_margin_m=best, best_offsets_m=offsets,
+                      zero_offset_margins_m=zero, clearance_m=clearance_m,
+                      feasible=bool(best.min() >= clearance_m), min_margin_m=float(best[k]),
+                      min_margin_t_s=float(reference.t_s[k]))

@@ -90,3 +90,36 @@ def test_interface_ids_are_checked(campaign_copy: Path, units: tuple[int, ...], 
     assert Interface(7, "sp1").unit == 7
     with pytest.raises(InputError, match="unit: a positive integer id"):
         Interface(0, "sp1")
+
+
+def test_the_unit_check_of_three_units_is_todays(campaign, reference) -> None:
+    from gravcomp.pipeline.collision import boundaries
+    from gravcomp.pipeline.feasibility import check_units, pointwise
+
+    units = check_units(reference, campaign.rig)
+    b = boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], campaign.rig)
+    np.testing.assert_allclose(units.f_m, np.column_stack([b.f31, b.f53]), rtol=0, atol=1e-15)
+    today = pointwise(reference.position[:, :, 0], b, campaign.rig.slider_travel_m)
+    np.testing.assert_allclose(units.best_margin_m, today.best_margin_m, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(units.zero_offset_margins_m, today.zero_offset_margins_m, rtol=0, atol=1e-12)
+    assert units.feasible and units.needs_avoidance   # the Table 2 campaign needs avoidance
+
+
+def test_the_unit_check_of_five_units_reaches_the_lp(campaign_copy: Path) -> None:
+    from gravcomp.pipeline.feasibility import check_units
+    from tests.test_units import LP_TOL_M, brute_force_best
+
+    campaign = load_campaign(five_unit_campaign(campaign_copy))
+    reference = build_reference(campaign)
+    result = check_units(reference, campaign.rig, clearance_m=0.02)
+    lay, B = campaign.layout, campaign.rig.slider_travel_m
+    xc = reference.position[:, :, 0]
+    samples = np.linspace(0, reference.samples - 1, 25).astype(int)
+    for k in [*samples, int(np.argmin(result.best_margin_m))]:
+        assert result.best_margin_m[k] == pytest.approx(brute_force_best(lay, xc[k], result.f_m[k], B), abs=LP_TOL_M)
+    # the offsets returned reach that margin, within the travel
+    x = result.best_offsets_m
+    assert np.abs(x).max() <= B + 1e-12
+    reached = lay.margins(xc - x, x, result.f_m).min(axis=1)
+    np.testing.assert_allclose(reached, result.best_margin_m, atol=1e-9)
+    assert result.min_margin_m == result.best_margin_m.min()
