@@ -18,6 +18,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from gravcomp.cli import main as gravcomp
 from gravcomp.pipeline.campaign import default_campaign_path, load_campaign
 from gravcomp.pipeline.collision import boundaries
@@ -37,7 +39,7 @@ def main() -> None:
     walls, plans = [], []
     for _ in range(args.repeats):
         start = time.perf_counter()
-        plans.append(plan_offsets(ref.t_s, xc, b.f31, b.f53, campaign.rig, campaign.plan,
+        plans.append(plan_offsets(ref.t_s, xc, np.column_stack([b.f31, b.f53]), campaign.rig, campaign.plan,
                                   campaign.controller.clearance_m))
         walls.append(time.perf_counter() - start)
     p = plans[-1]

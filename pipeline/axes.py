@@ -140,10 +140,31 @@ class UnitLayout:
         the margins' rows, as the class docstring defines them)."""
         M, P = self.margin_maps()
         n = self.n_units
-        rows = [(j, j + 1) for j in range(n - 2)] + [(n - 1 + 2 * m, n + 2 * m) for m in range(n - 2)]
+        rows = self.balance_pairs()
         L = np.array([M[a] - M[b] for a, b in rows]).reshape(len(rows), self.n_axes)
         Q = np.array([P[a] - P[b] for a, b in rows]).reshape(len(rows), n - 1)
         return L, Q
+
+    def margin_offset_maps(self) -> tuple[tuple[int, ...], np.ndarray]:
+        """``(pair, G)``: with the units' global x fixed, margin m is ``D[pair[m]] + G[m] · xb``
+        (G (3N−5, N); for three units :data:`gravcomp.pipeline.collision.MARGIN_PAIR` and
+        ``MARGIN_OFFSET_GAIN``)."""
+        n = self.n_units
+        pair = [*range(n - 1)]
+        G = np.zeros((self.n_margins, n))
+        for j in range(n - 1):                       # a_j = D_j + xb_j − xb_{j+1}
+            G[j, j], G[j, j + 1] = 1.0, -1.0
+        for m, i in enumerate(range(1, n - 1)):      # left_i = D_{i−1} + xb_{i−1}, right_i = D_i − xb_{i+1}
+            pair += [i - 1, i]
+            G[n - 1 + 2 * m, i - 1] = 1.0
+            G[n + 2 * m, i + 1] = -1.0
+        return tuple(pair), G
+
+    def balance_pairs(self) -> tuple[tuple[int, int], ...]:
+        """Each balance state as the difference of two margins (their indices): ``a_j − a_{j+1}``,
+        then each inner unit's ``left_i − right_i``."""
+        n = self.n_units
+        return (*((j, j + 1) for j in range(n - 2)), *((n - 1 + 2 * m, n + 2 * m) for m in range(n - 2)))
 
     def margins(self, xa: np.ndarray, xb: np.ndarray, f: np.ndarray) -> np.ndarray:
         """(…, 3N−5) the margins [m] from beam x (…, N), offsets (…, N) and boundaries (…, N−1)."""

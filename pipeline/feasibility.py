@@ -555,8 +555,8 @@ def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarra
     point = pointwise(xc, bounds, rig.slider_travel_m)
     plan_status = "Solved"
     try:
-        planned: Plan | None = plan_offsets(t_s, xc, bounds.f31, bounds.f53, rig, plan or PlanSettings(),
-                                            clearance_m)
+        planned: Plan | None = plan_offsets(t_s, xc, np.column_stack([bounds.f31, bounds.f53]), rig,
+                                            plan or PlanSettings(), clearance_m)
     except SolverError as exc:   # no plan: the elastic schedule locates the windows
         planned, plan_status = None, exc.status
     schedule = _plan_schedule(planned) if planned is not None else offset_schedule(t_s, xc, point, rig)

@@ -57,8 +57,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from gravcomp.pipeline.axes import THREE_UNITS, UNITS, UnitLayout
 from gravcomp.pipeline.campaign import AxisLimits, PlanSettings, Rig
-from gravcomp.pipeline.collision import MARGIN_OFFSET_GAIN, MARGIN_PAIR, gaps, margins
+from gravcomp.pipeline.collision import margins
 from gravcomp.pipeline.errors import SolverError
 from gravcomp.pipeline.qp import Problem, Solution, solve_problem
 
@@ -120,14 +121,16 @@ class Plan:
     """The offset plan over the campaign.
 
     Attributes:
-        t_s: (N,) [s]. xb: (N, 3) planned winch offsets, units 1, 3, 5 [m]. xb_rate: (N, 3) their
-            rates (the spline's derivative at each sample) [m/s]. xa: (N, 3) beam x [m].
-        margins: (N, 4) ``[a1, a2, b1, b2]`` along the plan [m].
+        t_s: (N,) [s]. xb: (N, U) planned winch offsets, by unit left to right [m]. xb_rate:
+            (N, U) their rates (the spline's derivative at each sample) [m/s]. xa: (N, U) beam x [m].
+        margins: (N, 3U−5) the margins along the plan (three units: ``[a1, a2, b1, b2]``) [m].
         best_m: (N,) m*(t), the best achievable worst margin within the reserved travel [m].
         target_m: (N,) the margin target; floor_m: (N,) the hard floor [m].
-        s10, s11: (N,) the balance states along the plan [m].
+        balance: (N, 2U−4) the balance states along the plan (three units: ``s10, s11``) [m].
         shortfall_windows: where the plan holds less than the target.
-        balance_bound_m: the least max(|s10|, |s11|) any schedule can hold (LP) [m].
+        balance_bound_m: the least max(|s10|, |s11|) any schedule can hold (LP, three units; −inf
+            where not computed) [m].
+        units: the unit ids.
         margin_target_m: the ``[plan]`` setting [m].
         knot_step_s: knot spacing [s]. variables, rows, rounds, iterations: of the QP (rows of
             its last round of constraint generation).
@@ -143,8 +146,7 @@ class Plan:
     best_m: np.ndarray
     target_m: np.ndarray
     floor_m: np.ndarray
-    s10: np.ndarray
-    s11: np.ndarray
+    balance: np.ndarray
     shortfall_windows: tuple[PlanWindow, ...]
     balance_bound_m: float
     margin_target_m: float
@@ -156,6 +158,17 @@ class Plan:
     solve_time_s: float
     bound_time_s: float
     wall_time_s: float
+    units: tuple[int, ...] = UNITS
+
+    @property
+    def s10(self) -> np.ndarray:
+        """(N,) ``s10 = a1 − a2`` along the plan [m] (the first balance state)."""
+        return self.balance[:, 0]
+
+    @property
+    def s11(self) -> np.ndarray:
+        """(N,) ``s11 = b1 − b2`` along the plan [m] (three units: the second balance state)."""
+        return self.balance[:, 1]
 
     @property
     def min_margin_m(self) -> float:
@@ -169,17 +182,16 @@ class Plan:
 
     @property
     def balance_max_m(self) -> float:
-        return float(max(np.abs(self.s10).max(), np.abs(self.s11).max()))
+        """The largest |balance state| along the plan [m] (0 without balance states)."""
+        return float(max((np.abs(self.balance[:, j]).max() for j in range(self.balance.shape[1])), default=0.0))
 
     @property
     def balance_std_m(self) -> float:
-        return float(max(self.s10.std(), self.s11.std()))
+        return float(max((self.balance[:, j].std() for j in range(self.balance.shape[1])), default=0.0))
 
     @property
     def travel_used_m(self) -> dict[str, float]:
-        from gravcomp.pipeline.axes import UNITS
-
-        return {f"xb{u}": float(np.abs(self.xb[:, i]).max()) for i, u in enumerate(UNITS)}
+        return {f"xb{u}": float(np.abs(self.xb[:, i]).max()) for i, u in enumerate(self.units)}
 
 
 EFFICIENCY_SHARE = 0.95
@@ -279,25 +291,27 @@ def _select(G: sp.spmatrix, h: np.ndarray, keep: np.ndarray, first: np.ndarray |
 
 
 class _Layout:
-    """Variable layout ``[xb1, xb3, xb5]`` (nk spline control points each), then ``extra`` columns."""
+    """Variable layout ``[xb of each unit, left to right]`` (nk spline control points each), then
+    ``extra`` columns."""
 
-    def __init__(self, nk: int, extra: int = 0) -> None:
+    def __init__(self, nk: int, extra: int = 0, units: int = 3) -> None:
         self.nk = nk
-        self.n = 3 * nk + extra
+        self.units = units
+        self.n = units * nk + extra
 
     def unit(self, i: int, M: sp.spmatrix) -> sp.csr_matrix:
         """``M`` (rows × nk) acting on unit i's control points, as rows over every variable."""
         M = sp.csr_matrix(M)
-        blocks = [M if j == i else sp.csr_matrix(M.shape) for j in range(3)]
-        if self.n > 3 * self.nk:
-            blocks.append(sp.csr_matrix((M.shape[0], self.n - 3 * self.nk)))
+        blocks = [M if j == i else sp.csr_matrix(M.shape) for j in range(self.units)]
+        if self.n > self.units * self.nk:
+            blocks.append(sp.csr_matrix((M.shape[0], self.n - self.units * self.nk)))
         return sp.hstack(blocks, format="csr")
 
     def extra(self, M: sp.spmatrix, offset: int) -> sp.csr_matrix:
         """``M`` acting on the extra columns from ``offset`` on."""
         M = sp.csr_matrix(M)
-        left = sp.csr_matrix((M.shape[0], 3 * self.nk + offset))
-        right = sp.csr_matrix((M.shape[0], self.n - 3 * self.nk - offset - M.shape[1]))
+        left = sp.csr_matrix((M.shape[0], self.units * self.nk + offset))
+        right = sp.csr_matrix((M.shape[0], self.n - self.units * self.nk - offset - M.shape[1]))
         return sp.hstack([left, M, right], format="csr")
 
 
@@ -360,7 +374,7 @@ def _braking_rows(lay: _Layout, grid: _Grid, rig: Rig, full: Rig) -> list[_Rows]
     at = np.unique(np.append(np.arange(0, n, grid.step), n - 1))
     M = sp.csr_matrix(grid.J[at] + H * grid.rate[at])
     room = np.full(len(at), rig.winch.travel_max_m - rig.winch.accel_max_m_s2 * grid.h**2 / 8)
-    return [_Rows(lay.unit(i, sign * M), room) for i in range(3) for sign in (1.0, -1.0)]
+    return [_Rows(lay.unit(i, sign * M), room) for i in range(lay.units) for sign in (1.0, -1.0)]
 
 
 def _limit_rows(lay: _Layout, grid: _Grid, xc: np.ndarray, rig: Rig) -> list[_Rows]:
@@ -381,7 +395,7 @@ def _limit_rows(lay: _Layout, grid: _Grid, xc: np.ndarray, rig: Rig) -> list[_Ro
     beam = rig.beam
     j = np.arange(nk)
     out: list[_Rows] = []
-    for i in range(3):
+    for i in range(xc.shape[1]):
         x = xc[:, i]
         v, a = np.diff(x) / T, np.diff(x, 2) / T**2
         # control point j spans segments j−2 … j: samples (j − 2)·step … (j + 1)·step
@@ -400,10 +414,11 @@ def _limit_rows(lay: _Layout, grid: _Grid, xc: np.ndarray, rig: Rig) -> list[_Ro
     return out
 
 
-def _margin_rows(lay: _Layout, grid: _Grid, d: tuple[np.ndarray, np.ndarray], bound: np.ndarray, B: float,
-                 first: np.ndarray, slack: tuple[sp.spmatrix, sp.spmatrix] | None = None) -> list[_Rows]:
+def _margin_rows(lay: _Layout, grid: _Grid, d: np.ndarray, bound: np.ndarray, B: float, first: np.ndarray,
+                 units: UnitLayout, slack: tuple[sp.spmatrix, ...] | None = None) -> list[_Rows]:
     """``margin ≥ bound`` at every sample, as ``−Σ_u G_mu J xb_u (− J e_pair) ≤ d_pair − bound`` with
-    ``G = MARGIN_OFFSET_GAIN`` (:mod:`gravcomp.pipeline.collision`).
+    ``(pair, G)`` the layout's :meth:`~gravcomp.pipeline.axes.UnitLayout.margin_offset_maps` and
+    ``d`` (N, U−1) the gaps.
 
     Rows that hold whatever the offsets within ±B are left out; the first round of constraint
     generation takes the rows at the knots and where ``first`` (N,) is set."""
@@ -411,13 +426,14 @@ def _margin_rows(lay: _Layout, grid: _Grid, d: tuple[np.ndarray, np.ndarray], bo
     first = first.copy()
     first[:: grid.step] = True
     out = []
-    for pair, gain in zip(MARGIN_PAIR, MARGIN_OFFSET_GAIN, strict=True):
+    pairs, gains = units.margin_offset_maps()
+    for pair, gain in zip(pairs, gains, strict=True):
         G = sp.csr_matrix((J.shape[0], lay.n))
         for u in np.flatnonzero(gain):
             G = G + lay.unit(int(u), -gain[u] * J)
         if slack is not None:
             G = G - slack[pair]
-        h = d[pair] - bound - SAMPLING_ALLOWANCE_M
+        h = d[:, pair] - bound - SAMPLING_ALLOWANCE_M
         lowest = h - B * np.abs(gain).sum()   # the row's slack at its worst offsets
         # and every sample where the row's bound moves fast (a slider pass): the knots miss it
         fast = np.abs(np.gradient(h)) > FAST_ROW_M
@@ -425,11 +441,21 @@ def _margin_rows(lay: _Layout, grid: _Grid, d: tuple[np.ndarray, np.ndarray], bo
     return out
 
 
-def _balance_map(lay: _Layout, J: sp.csr_matrix) -> tuple[sp.csr_matrix, sp.csr_matrix]:
-    """(N, nvar) maps of the offsets to ``s10 − c`` and ``s11 − c`` (c = d31 − d53)."""
-    s10 = lay.unit(0, J) - 2.0 * lay.unit(1, J) + lay.unit(2, J)
-    s11 = lay.unit(0, J) + lay.unit(2, J)
-    return s10, s11
+def _balance_map(lay: _Layout, J: sp.csr_matrix, d: np.ndarray, units: UnitLayout
+                 ) -> list[tuple[sp.csr_matrix, np.ndarray]]:
+    """Each balance state as ``(M, c)``: (N, nvar) the map of the offsets and (N,) the constant,
+    ``state = M v + c`` (three units: ``s10 = c + xb1 − 2 xb3 + xb5``, ``s11 = c + xb1 + xb5``,
+    ``c = d31 − d53``)."""
+    pairs, gains = units.margin_offset_maps()
+    out = []
+    for a, b in units.balance_pairs():
+        gain = gains[a] - gains[b]
+        nz = np.flatnonzero(gain)
+        M = gain[nz[0]] * lay.unit(int(nz[0]), J) if gain[nz[0]] != 1.0 else lay.unit(int(nz[0]), J)
+        for u in nz[1:]:
+            M = M + gain[u] * lay.unit(int(u), J) if gain[u] != 1.0 else M + lay.unit(int(u), J)
+        out.append((M, d[:, pairs[a]] - d[:, pairs[b]]))
+    return out
 
 
 def _solve(P: sp.spmatrix, q: np.ndarray, G: sp.spmatrix, h: np.ndarray) -> Solution:
@@ -485,53 +511,60 @@ def _windows(t_s: np.ndarray, short: np.ndarray) -> tuple[PlanWindow, ...]:
                  for a, b in zip(edges[0::2], edges[1::2], strict=True))
 
 
-def _plan_qp(grid: _Grid, xc: np.ndarray, d: tuple[np.ndarray, np.ndarray], target: np.ndarray,
-             floor: np.ndarray, tight: np.ndarray, rig: Rig, full: Rig, settings: PlanSettings, soft: bool
+def _plan_qp(grid: _Grid, xc: np.ndarray, d: np.ndarray, target: np.ndarray, floor: np.ndarray,
+             tight: np.ndarray, rig: Rig, full: Rig, settings: PlanSettings, soft: bool, units: UnitLayout
              ) -> tuple[np.ndarray, int, int, int, float]:
     """The plan's QP; ``soft``: the margin target may fall short (down to the floor), at a price.
 
     Soft: a shortfall ``e_pair ≥ 0`` on the same spline (``J e`` at the samples), each control point
     at most ``target − floor`` over the samples in its support, so that ``margin + J e ≥ target``
     implies ``margin ≥ floor`` (no floor rows are needed).
-    Returns what :func:`_solve_lazy` does; the offsets are the first ``3 nk`` entries of x.
+    Returns what :func:`_solve_lazy` does; the offsets are the first ``U nk`` entries of x.
     """
     nk, J, n = grid.nk, grid.J, grid.J.shape[0]
     B = rig.slider_travel_m
-    lay = _Layout(nk, extra=2 * nk if soft else 0)
-    c = d[0] - d[1]
+    pairs = units.n_units - 1
+    lay = _Layout(nk, extra=pairs * nk if soft else 0, units=units.n_units)
     families = _limit_rows(lay, grid, xc, rig) + _braking_rows(lay, grid, rig, full)
     q_extra = np.zeros(0)
     if soft:
         cap = np.full(nk, np.inf)
         for k in range(3):   # every control point in each sample's support
             np.minimum.at(cap, grid.anchor + k, target - floor)
-        e = lay.extra(sp.identity(2 * nk), 0)
-        families += _margin_rows(lay, grid, d, target, B, tight, (lay.extra(J, 0), lay.extra(J, nk)))
-        families += [_Rows(e, np.concatenate([cap, cap])), _Rows(-e, np.zeros(2 * nk))]
-        q_extra = np.full(2 * nk, TARGET_PENALTY / nk)
+        e = lay.extra(sp.identity(pairs * nk), 0)
+        slack = tuple(lay.extra(J, p * nk) for p in range(pairs))
+        families += _margin_rows(lay, grid, d, target, B, tight, units, slack)
+        families += [_Rows(e, np.concatenate([cap] * pairs)), _Rows(-e, np.zeros(pairs * nk))]
+        q_extra = np.full(pairs * nk, TARGET_PENALTY / nk)
     else:
-        families += _margin_rows(lay, grid, d, target, B, tight)
-    # cost: w_b mean(s10² + s11²) + w_m mean(knot speed²) (+ penalty · mean(e))
-    M10, M11 = _balance_map(lay, J)
+        families += _margin_rows(lay, grid, d, target, B, tight, units)
+    # cost: w_b mean(Σ balance²) + w_m mean(knot speed²) (+ penalty · mean(e))
+    balance = _balance_map(lay, J, d, units)
     wb = settings.balance_weight / n
-    P = 2.0 * wb * (M10.T @ M10 + M11.T @ M11)
-    q = 2.0 * wb * (M10.T @ c + M11.T @ c)
-    for i in range(3):
+    P = sp.csr_matrix((lay.n, lay.n))
+    q = np.zeros(lay.n)
+    if balance:
+        P = 2.0 * wb * sum((M.T @ M for M, _ in balance[1:]), balance[0][0].T @ balance[0][0])
+        q = 2.0 * wb * sum((M.T @ c for M, c in balance[1:]), balance[0][0].T @ balance[0][1])
+    for i in range(units.n_units):
         Di = lay.unit(i, grid.speed)
         P = P + 2.0 * settings.motion_weight_s2 / (nk - 1) * (Di.T @ Di)
-    q = q + np.concatenate([np.zeros(3 * nk), q_extra])
+    q = q + np.concatenate([np.zeros(units.n_units * nk), q_extra])
     return _solve_lazy(P, q, families, lay.n)
 
 
-def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f31: np.ndarray, f53: np.ndarray, rig: Rig,
-                 settings: PlanSettings, clearance_m: float, bound: bool = True) -> Plan:
-    """The offset plan (see the module docstring).
+def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, settings: PlanSettings,
+                 clearance_m: float, bound: bool = True, units: UnitLayout = THREE_UNITS) -> Plan:
+    """The offset plan (see the module docstring), for any number of units.
 
     Args:
-        t_s: (N,) sample times at the rig period [s]. xc: (N, 3) units' global x [m].
-        f31, f53: (N,) the collision boundaries [m]. rig: the rig (the plan reserves its share).
+        t_s: (N,) sample times at the rig period [s]. xc: (N, U) units' global x [m].
+        f: (N, U−1) the collision boundaries of the pairs, left to right (three units: f31, f53)
+            [m]. rig: the rig (the plan reserves its share).
         settings: the campaign's ``[plan]``. clearance_m: the hard margin floor [m].
-        bound: also solve the balance-bound LP (False: ``balance_bound_m`` is −inf, no bound).
+        bound: also solve the balance-bound LP (three units; False or other units: ``balance_bound_m``
+            is −inf, no bound).
+        units: the units (:class:`gravcomp.pipeline.axes.UnitLayout`).
 
     Raises:
         SolverError: no schedule keeps the hard floor within the reserved limits
@@ -543,36 +576,37 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f31: np.ndarray, f53: np.ndarr
     B = rr.slider_travel_m
     grid = _Grid.of(n, max(1, round(settings.knot_step_s / rig.period_s)), rig.period_s)
     nk, J = grid.nk, grid.J
-    d31, d53 = gaps(xc, f31, f53)
-    best = B + np.minimum(d31, d53)
+    d = units.gaps(xc, f)
+    best = units.best_margin(xc, f, B)
     # the clearance (held FLOOR_TOL_M above), or just below m* where m* itself is below it
     floor = np.minimum(clearance_m + FLOOR_TOL_M, best - FLOOR_TOL_M)
     target = np.maximum(floor, np.minimum(best - settings.backoff_m, settings.margin_target_m))
     tight = target < settings.margin_target_m   # the target is m* − backoff there: those rows bind
-    c = d31 - d53
     try:   # the target held hard: the usual case, and the smaller QP
-        v, rows, rounds, iterations, solve_time = _plan_qp(grid, xc, (d31, d53), target, floor, tight, rr,
-                                                           rig, settings, soft=False)
+        v, rows, rounds, iterations, solve_time = _plan_qp(grid, xc, d, target, floor, tight, rr, rig, settings,
+                                                           soft=False, units=units)
     except SolverError as exc:
         if exc.status not in INFEASIBLE:
             raise
-        v, rows, rounds, iterations, solve_time = _plan_qp(grid, xc, (d31, d53), target, floor, tight, rr,
-                                                           rig, settings, soft=True)
-    xb_k = v[:3 * nk].reshape(3, nk).T
+        v, rows, rounds, iterations, solve_time = _plan_qp(grid, xc, d, target, floor, tight, rr, rig, settings,
+                                                           soft=True, units=units)
+    U = units.n_units
+    xb_k = v[:U * nk].reshape(U, nk).T
     xb = np.asarray(J @ xb_k)
     rate = np.asarray(grid.rate @ xb_k)
     xa = xc - xb
-    m = margins(xa, xb, f31, f53)
+    m = margins(xa, xb, f[:, 0], f[:, 1]) if units == THREE_UNITS else units.margins(xa, xb, f)
+    balance = np.column_stack([m[:, a] - m[:, b] for a, b in units.balance_pairs()]) if U > 2 \
+        else np.zeros((n, 0))
     wall = time.perf_counter() - start
     least, bound_time = -np.inf, 0.0
-    if bound:
-        least, bound_time = balance_bound(c, grid, rr)
+    if bound and units == THREE_UNITS:
+        least, bound_time = balance_bound(d[:, 0] - d[:, 1], grid, rr)
     return Plan(t_s=t_s, xb=xb, xb_rate=rate, xa=xa, margins=m, best_m=best, target_m=target, floor_m=floor,
-                s10=m[:, 0] - m[:, 1], s11=m[:, 2] - m[:, 3],
-                shortfall_windows=_windows(t_s, target - m.min(axis=1)), balance_bound_m=least,
-                margin_target_m=settings.margin_target_m, knot_step_s=grid.h, variables=3 * nk,
+                balance=balance, shortfall_windows=_windows(t_s, target - m.min(axis=1)), balance_bound_m=least,
+                margin_target_m=settings.margin_target_m, knot_step_s=grid.h, variables=U * nk,
                 rows=rows, rounds=rounds, iterations=iterations, solve_time_s=solve_time,
-                bound_time_s=bound_time, wall_time_s=wall)
+                bound_time_s=bound_time, wall_time_s=wall, units=units.units)
 
 
 def balance_bound(c: np.ndarray, grid: _Grid, rig: Rig) -> tuple[float, float]:

@@ -32,7 +32,7 @@ def _plan(campaign, xc, zc, **settings):
     t, _, vel = synthetic(xc, zc)
     b = boundaries(zc, vel[:, :, 2], campaign.rig)
     s = dataclasses.replace(campaign.plan, **settings)
-    return plan_offsets(t, xc, b.f31, b.f53, campaign.rig, s, campaign.controller.clearance_m), b
+    return plan_offsets(t, xc, np.column_stack([b.f31, b.f53]), campaign.rig, s, campaign.controller.clearance_m), b
 
 
 def test_spline_basis_is_a_partition_of_unity_with_exact_derivatives() -> None:

@@ -182,3 +182,36 @@ def test_unit_ids_are_checked() -> None:
     for bad in ((1,), (3, 1, 5), (1, 1, 3), (0, 1), (1, 2.5)):
         with pytest.raises(ValueError, match="unit ids"):
             UnitLayout(bad)  # type: ignore[arg-type]
+
+
+def _four_unit_pass(n: int = 1201) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Four units 1.2 m apart on level sliders (f = G = 1 m); unit 2 drifts 0.6 m toward unit 1
+    and back over 12 s: zero offsets collide (gap 0.6 − 1 m), offsets can avoid it."""
+    t = np.arange(n) * 0.01
+    s = np.sin(np.pi * t / t[-1]) ** 2
+    xc = np.column_stack([np.zeros(n), 1.2 - 0.6 * s, np.full(n, 2.4), np.full(n, 3.6)])
+    return t, xc, np.zeros((n, 4))
+
+
+def test_the_plan_over_four_units_holds_its_floor_and_approaches_the_bound(campaign) -> None:
+    from gravcomp.pipeline.collision import pair_boundaries
+    from gravcomp.pipeline.plan import plan_offsets
+
+    lay = UnitLayout((1, 2, 3, 4))
+    t, xc, zc = _four_unit_pass()
+    f = pair_boundaries(zc, np.zeros_like(zc), campaign.rig)
+    np.testing.assert_allclose(f, campaign.rig.collision_distance_m)
+    assert lay.margins(xc, np.zeros_like(xc), f).min() < -0.3           # zero offsets collide
+    plan = plan_offsets(t, xc, f, campaign.rig, campaign.plan, campaign.controller.clearance_m, units=lay)
+    assert plan.xb.shape == (len(t), 4) and plan.margins.shape == (len(t), 7) and plan.balance.shape == (len(t), 4)
+    np.testing.assert_allclose(plan.margins, lay.margins(plan.xa, plan.xb, f), atol=EXACT_M)
+    # the hard floor holds at every sample, within the reserved travel and the winches' speed
+    assert np.all(plan.margins.min(axis=1) >= plan.floor_m - 1e-7)
+    travel = campaign.rig.slider_travel_m - campaign.plan.travel_reserve_m
+    assert np.abs(plan.xb).max() <= travel + 1e-7
+    assert np.abs(np.diff(plan.xb, axis=0) / 0.01).max() <= campaign.rig.winch.speed_max_m_s + 1e-6
+    # against the bound: the best worst margin per sample within the same travel
+    best = lay.best_margin(xc, f, travel)
+    np.testing.assert_allclose(plan.best_m, best)
+    assert plan.min_margin_m >= min(best.min() - campaign.plan.backoff_m, campaign.plan.margin_target_m) - 1e-6
+    assert not plan.shortfall_windows
