@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 from gravcomp._version import __version__
 from gravcomp.mpc.interface import CONTROLLERS
 from gravcomp.mpc.metrics import TRACKING_TRADE_MM
+from gravcomp.pipeline.axes import THREE_UNITS
 from gravcomp.pipeline.campaign import PRESETS
 
 if TYPE_CHECKING:
@@ -273,14 +274,12 @@ def _cmd_check(args: argparse.Namespace) -> int:
             raise InputError("command line", "--reference", "together with --campaign CAMPAIGN (and no positional "
                              "campaign)")
         campaign = _load_campaign(args.campaign_opt)
-        campaign.require_three_units("gravcomp check")
         reference = load_reference(args.reference, campaign.rig.delay_s)
         check_period(reference, campaign, args.reference)
     else:
         if args.campaign_opt is not None and args.campaign is not None:
             raise InputError("command line", "--campaign", "either a positional campaign or --campaign, not both")
         campaign = _load_campaign(args.campaign if args.campaign is not None else args.campaign_opt)
-        campaign.require_three_units("gravcomp check")
         bar = Progress("reference")
         try:
             reference = build_reference(campaign, args.retime, progress=bar)
@@ -290,12 +289,27 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
     inputs = _campaign_inputs(campaign) + ([args.reference] if args.reference is not None else [])
     _output_folder(args.output)
+    if campaign.layout != THREE_UNITS:   # any number of units: the per-sample check and the plan
+        return _check_units(campaign, reference, args.output, inputs)
     _check_outputs([args.output / n for n in ("report.md", "report.json", *FIGURES)], inputs)
     result = check_campaign(campaign, reference)
     _prepare_output_dir(args.output / "report.json")
     data = write_report(result, campaign, args.output, args.reference)
     print(verdict_line(data))
     print(f"report: {args.output / 'report.md'}")
+    return EXIT_OK if result.feasible else EXIT_FAILED_CHECK
+
+
+def _check_units(campaign, reference, output: Path, inputs: list[Path]) -> int:
+    from gravcomp.pipeline.feasibility import check_units
+    from gravcomp.pipeline.units_report import FIGURES, units_verdict, write_units_report
+
+    _check_outputs([output / n for n in ("report.md", "report.json", *FIGURES)], inputs)
+    result = check_units(reference, campaign.rig, campaign.plan, campaign.controller.clearance_m)
+    _prepare_output_dir(output / "report.json")
+    write_units_report(result, campaign, output)
+    print(units_verdict(result))
+    print(f"report: {output / 'report.md'}")
     return EXIT_OK if result.feasible else EXIT_FAILED_CHECK
 
 

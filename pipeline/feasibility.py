@@ -514,12 +514,12 @@ def axis_positions(xc: np.ndarray, zc: np.ndarray, xb: np.ndarray) -> dict[str, 
     return {name: out[name] for name in AXES_BY_KIND}
 
 
-def _slider_windows(t_s: np.ndarray, zc: np.ndarray, rig: Rig) -> list[Window]:
+def _slider_windows(t_s: np.ndarray, zc: np.ndarray, rig: Rig, units: tuple[int, ...] = UNITS) -> list[Window]:
     """Windows where the reference's own slider motion breaks a slider limit."""
     T = rig.period_s
     lim = rig.slider
     out: list[Window] = []
-    for i, u in enumerate(UNITS):
+    for i, u in enumerate(units):
         z = zc[:, i]
         travel = np.maximum(z - lim.travel_max_m, lim.travel_min_m - z)
         out += windows_of(t_s, travel, f"za{u}_travel")
@@ -601,8 +601,12 @@ def check_campaign(campaign: Campaign, reference: Reference) -> Feasibility:
 
 @dataclass(frozen=True)
 class UnitsCheck:
-    """The per-sample check of a reference for any number of units (the offset schedule and the
-    plan over N units are not built yet: this is what the rig allows at best, sample by sample).
+    """The check of a reference for any number of units: per sample, what the rig allows at best,
+    and the offset plan over the campaign (:func:`gravcomp.pipeline.plan.plan_offsets`).
+
+    It is the N-unit counterpart of :class:`Feasibility` (which is written for three units and
+    also carries the elastic schedule and the balance bound); where no plan exists the windows of
+    the best margin below the clearance say where and by how much.
 
     Attributes:
         units: the unit ids. t_s: (K,) [s]. f_m: (K, N−1) the pairs' collision boundaries [m].
@@ -610,7 +614,11 @@ class UnitsCheck:
         best_offsets_m: (K, N) offsets that reach it [m].
         zero_offset_margins_m: (K, 3N−5) the margins with every offset at zero [m], named by
             :attr:`gravcomp.pipeline.axes.UnitLayout.margin_names`.
-        clearance_m: the margin asked for [m]. feasible: the best margin reaches it everywhere.
+        clearance_m: the margin asked for [m].
+        plan: the offset plan (None: the limits admit none; ``plan_status`` says why).
+        windows: where the best margin is below the clearance, or the reference breaks a slider
+            limit (the plan's own shortfalls on its target are in ``plan.shortfall_windows``).
+            feasible: a plan exists and there is no window.
         min_margin_m, min_margin_t_s: the least best margin and when.
     """
 
@@ -621,6 +629,9 @@ class UnitsCheck:
     best_offsets_m: np.ndarray
     zero_offset_margins_m: np.ndarray
     clearance_m: float
+    plan: Plan | None
+    plan_status: str
+    windows: tuple[Window, ...]
     feasible: bool
     min_margin_m: float
     min_margin_t_s: float
@@ -630,18 +641,36 @@ class UnitsCheck:
         """Zero offsets collide somewhere."""
         return bool(self.zero_offset_margins_m.min() < 0)
 
+    @property
+    def zero_offset_windows(self) -> list[Window]:
+        """Where zero offsets collide, and by how much."""
+        return windows_of(self.t_s, np.maximum(0.0, -self.zero_offset_margins_m.min(axis=1)), "zero offsets")
 
-def check_units(reference: Reference, rig: Rig, clearance_m: float = 0.0) -> UnitsCheck:
+
+def check_units(reference: Reference, rig: Rig, settings: PlanSettings | None = None, clearance_m: float = 0.0,
+                plan: bool = True) -> UnitsCheck:
     """Per sample, the best worst margin over the winch offsets for the reference's units
     (:meth:`gravcomp.pipeline.axes.UnitLayout.best_offsets`), the offsets that reach it and the
-    margins with every offset at zero."""
+    margins with every offset at zero; then (``plan``) the offset plan over the campaign."""
     lay = reference.layout
     xc = reference.position[:, :, 0]
     f = pair_boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], rig)
     best, offsets = lay.best_offsets(xc, f, rig.slider_travel_m)
     zero = lay.margins(xc, np.zeros_like(xc), f)
     k = int(np.argmin(best))
+    planned, status = None, "not asked for"
+    if plan:
+        try:
+            planned, status = plan_offsets(reference.t_s, xc, f, rig, settings or PlanSettings(), clearance_m,
+                                           bound=False, units=lay), "Solved"
+        except SolverError as exc:
+            status = exc.status
+    windows = windows_of(reference.t_s, clearance_m - best, "best margin")
+    windows += _slider_windows(reference.t_s, reference.position[:, :, 2], rig, lay.units)
+    if planned is None and not windows:   # never FEASIBLE without a plan
+        windows.append(Window(float(reference.t_s[0]), float(reference.t_s[-1]), f"plan ({status})", 0.0, 0.0, "m"))
     return UnitsCheck(units=lay.units, t_s=reference.t_s, f_m=f, best_margin_m=best, best_offsets_m=offsets,
-                      zero_offset_margins_m=zero, clearance_m=clearance_m,
-                      feasible=bool(best.min() >= clearance_m), min_margin_m=float(best[k]),
+                      zero_offset_margins_m=zero, clearance_m=clearance_m, plan=planned, plan_status=status,
+                      windows=tuple(sorted(windows, key=lambda w: w.start_s)),
+                      feasible=bool(planned is not None and not windows), min_margin_m=float(best[k]),
                       min_margin_t_s=float(reference.t_s[k]))

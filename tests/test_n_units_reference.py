@@ -59,12 +59,11 @@ def test_the_command_writes_a_five_unit_reference_and_check_refuses(campaign_cop
     back = load_reference(out, 0.01)
     assert back.units == (1, 2, 4, 6, 9) and back.position.shape[1:] == (5, 3)
     assert "sp1 x" in capsys.readouterr().out
-    for command in (["check", str(camp), "-o", str(tmp_path / "c")], ["rehearse", str(camp), "-o", str(tmp_path / "r")],
-                    ["model", str(camp)]):
+    for command in (["rehearse", str(camp), "-o", str(tmp_path / "r")], ["model", str(camp)]):
         assert main(command) == 2
         err = capsys.readouterr().err
         assert re.search(r"campaign\.toml: interfaces: units 1, 3, 5 for gravcomp \w+ .* got 1, 2, 4, 6, 9", err), err
-    assert not (tmp_path / "c").exists() and not (tmp_path / "r").exists()
+    assert not (tmp_path / "r").exists()
 
 
 def test_a_reference_of_other_units_is_refused_by_the_check(campaign, reference, campaign_copy: Path,
@@ -96,13 +95,14 @@ def test_the_unit_check_of_three_units_is_todays(campaign, reference) -> None:
     from gravcomp.pipeline.collision import boundaries
     from gravcomp.pipeline.feasibility import check_units, pointwise
 
-    units = check_units(reference, campaign.rig)
+    units = check_units(reference, campaign.rig, plan=False)
     b = boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], campaign.rig)
     np.testing.assert_allclose(units.f_m, np.column_stack([b.f31, b.f53]), rtol=0, atol=1e-15)
     today = pointwise(reference.position[:, :, 0], b, campaign.rig.slider_travel_m)
     np.testing.assert_allclose(units.best_margin_m, today.best_margin_m, rtol=0, atol=1e-12)
     np.testing.assert_allclose(units.zero_offset_margins_m, today.zero_offset_margins_m, rtol=0, atol=1e-12)
-    assert units.feasible and units.needs_avoidance   # the Table 2 campaign needs avoidance
+    assert units.needs_avoidance and units.min_margin_m == pytest.approx(0.3256, abs=1e-4)   # Table 2: 325.6 mm
+    assert units.plan is None and not units.feasible   # no plan asked for: never FEASIBLE without one
 
 
 def test_the_unit_check_of_five_units_reaches_the_lp(campaign_copy: Path) -> None:
@@ -111,7 +111,7 @@ def test_the_unit_check_of_five_units_reaches_the_lp(campaign_copy: Path) -> Non
 
     campaign = load_campaign(five_unit_campaign(campaign_copy))
     reference = build_reference(campaign)
-    result = check_units(reference, campaign.rig, clearance_m=0.02)
+    result = check_units(reference, campaign.rig, clearance_m=0.02, plan=False)
     lay, B = campaign.layout, campaign.rig.slider_travel_m
     xc = reference.position[:, :, 0]
     samples = np.linspace(0, reference.samples - 1, 25).astype(int)
@@ -123,3 +123,47 @@ def test_the_unit_check_of_five_units_reaches_the_lp(campaign_copy: Path) -> Non
     reached = lay.margins(xc - x, x, result.f_m).min(axis=1)
     np.testing.assert_allclose(reached, result.best_margin_m, atol=1e-9)
     assert result.min_margin_m == result.best_margin_m.min()
+
+
+@pytest.mark.slow
+def test_the_check_of_five_units_says_where_and_by_how_much(campaign_copy: Path, tmp_path: Path, capsys) -> None:
+    import json
+
+    from gravcomp.pipeline.collision import pair_boundaries
+    from tests.test_units import LP_TOL_M, brute_force_best
+
+    camp = five_unit_campaign(campaign_copy)
+    out = tmp_path / "check"
+    assert main(["check", str(camp), "-o", str(out)]) == 1          # five interfaces on this arm: too close
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.startswith("NOT FEASIBLE (5 units: 1, 2, 4, 6, 9): worst achievable margin")
+    data = json.loads((out / "report.json").read_text())
+    assert data["units"] == [1, 2, 4, 6, 9] and not data["feasible"] and data["windows"]
+    assert data["margins"] == ["a1", "a2", "a3", "a4", "b1", "b2", "b3", "b4", "b5", "b6"]
+    assert {p.name for p in out.iterdir()} == {"report.md", "report.json", "margins.png"}
+    # the reported worst is the LP's at that sample
+    campaign = load_campaign(camp)
+    reference = build_reference(campaign)
+    k = round(data["min_margin_t_s"] / campaign.rig.period_s)
+    f = pair_boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], campaign.rig)
+    lp = brute_force_best(campaign.layout, reference.position[k, :, 0], f[k], campaign.rig.slider_travel_m)
+    assert data["min_margin_m"] == pytest.approx(lp, abs=LP_TOL_M)
+    worst = max(w["shortfall_m"] for w in data["windows"])
+    assert worst == pytest.approx(data["clearance_m"] - data["min_margin_m"], abs=1e-9)
+
+
+def test_a_four_unit_reference_that_needs_avoidance_checks_feasible(campaign) -> None:
+    from gravcomp.pipeline.feasibility import check_units
+    from gravcomp.pipeline.reference import Reference
+    from tests.test_units import _four_unit_pass
+
+    t, xc, zc = _four_unit_pass()
+    pos = np.zeros((len(t), 4, 3))
+    pos[:, :, 0], pos[:, :, 2] = xc, zc
+    vel = np.gradient(pos, 0.01, axis=0)
+    ref = Reference(t_s=t, q=np.zeros((len(t), 7)), base=np.zeros((len(t), 3)), position=pos, velocity=vel,
+                    period_s=0.01, delay_s=0.01, mode="synthetic", units=(1, 2, 3, 4))
+    result = check_units(ref, campaign.rig, campaign.plan, campaign.controller.clearance_m)
+    assert result.feasible and result.needs_avoidance and result.zero_offset_windows
+    assert result.plan is not None and result.plan.min_margin_m >= campaign.controller.clearance_m
+    assert result.min_margin_m - result.plan.min_margin_m <= campaign.plan.backoff_m + 1e-6   # near the bound
