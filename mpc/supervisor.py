@@ -19,8 +19,10 @@ position and speed; the last term covers the sampled plant, whose velocity chang
 period and whose position moves by the new velocity: it runs up to ``½ a T t`` ahead of the
 continuous path), ``lo`` the mirror image, both clipped to the axis's travel. An axis that can
 reach a hard stop while still free can come back from it at rest: from the earliest time ``t_h``
-its ``hi`` reaches the upper stop, ``lo`` is also kept below ``upper − ½ a (t − t_h)²`` (until the
-lag ends; ``upper − a (L − t_h)²`` after it), and the mirror image at the lower stop. Every margin is
+its ``hi`` reaches the upper stop, ``lo`` is also kept below ``upper − ½ a (t − t_h)(t − t_h + T)``
+until the lag ends (the sampled plant, from rest at the stop, moves back ``a T² (1 + 2 + … + n)``
+in n periods), ``upper − a (L − t_h)²`` after it (the same free run and its braking, ``a T² n²`` in
+all), each less a further ``½ a T²``, and the mirror image at the lower stop. Every margin is
 linear in the axis positions with coefficients ±1 (:func:`gravcomp.pipeline.collision.margins`), so its
 worst value at t is the sum of each axis's worst side at t, less the largest f over the next sample
 (the arm is halted with the rig); the supervisor takes the least over t, sampled every period
@@ -109,13 +111,14 @@ def stop_paths(y: np.ndarray, v: np.ndarray, lag_s: float, limits: AxisArrays,
 
     def rebound(reach: np.ndarray, limit: np.ndarray, toward: float) -> np.ndarray:
         """How far back from ``limit`` an axis can be at t after hitting its hard stop there (at
-        rest) while still free, at the earliest time ``reach`` gets there: ``½ a (t − t_h)²`` until
-        the lag ends, then at most ``a (L − t_h)²`` through its braking."""
+        rest) while still free, at the earliest time ``reach`` gets there: ``½ a (t − t_h)(t − t_h + T)``
+        until the lag ends (sampled: ``a T² n (n + 1) / 2`` after n periods), then at most
+        ``a (L − t_h)²`` through its braking; both plus ``½ a T²``."""
         hit = toward * (reach - limit) >= 0.0
         first = np.where(hit.any(axis=0), hit.argmax(axis=0), len(t))
         t_h = np.where(first < len(t), t[np.minimum(first, len(t) - 1), 0], np.inf)
         free = np.clip(t - t_h, 0.0, max(lag_s, 0.0))
-        back = np.where(t <= lag_s, 0.5 * a * free**2, a * np.clip(lag_s - t_h, 0.0, None) ** 2)
+        back = np.where(t <= lag_s, 0.5 * a * free * (free + period_s), a * np.clip(lag_s - t_h, 0.0, None) ** 2)
         return np.where(np.isfinite(t_h) & (t_h <= lag_s), back + 0.5 * a * period_s**2, 0.0)
 
     up, down = rebound(hi, limits.upper, 1.0), rebound(lo, limits.lower, -1.0)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from gravcomp.mpc.faults import jumped_reference
@@ -127,6 +127,7 @@ def test_margin_matrix_is_the_margins(campaign) -> None:
 @settings(max_examples=200, deadline=None)
 @given(y=st.floats(-1.0, 1.0), v=st.floats(-1.0, 1.0), lag_steps=st.integers(1, 30),
        seed=st.integers(0, 2**32 - 1))
+@example(y=0.6953125, v=1.0, lag_steps=3, seed=25)   # hits the stop, then comes back 2.57e-4 m in two periods
 def test_every_admissible_stop_stays_inside_the_envelope(campaign, y: float, v: float, lag_steps: int,
                                                          seed: int) -> None:
     """An axis that, after the stop, moves freely for the lag (any acceleration within its limit,
