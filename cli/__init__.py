@@ -262,12 +262,11 @@ def summarise_reference(reference, path: Path) -> str:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from gravcomp.mpc.workflow import check_period
     from gravcomp.pipeline.errors import InputError
     from gravcomp.pipeline.feasibility import check_campaign
     from gravcomp.pipeline.feasibility_report import verdict_line, write_report
     from gravcomp.pipeline.progress import Progress
-    from gravcomp.pipeline.reference import build_reference, load_reference
+    from gravcomp.pipeline.reference import build_reference, check_reference, load_reference
 
     if args.reference is not None:
         if args.campaign_opt is None or args.campaign is not None:
@@ -275,7 +274,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
                              "campaign)")
         campaign = _load_campaign(args.campaign_opt)
         reference = load_reference(args.reference, campaign.rig.delay_s)
-        check_period(reference, campaign, args.reference)
+        check_reference(reference, campaign, args.reference)
     else:
         if args.campaign_opt is not None and args.campaign is not None:
             raise InputError("command line", "--campaign", "either a positional campaign or --campaign, not both")

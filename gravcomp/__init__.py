@@ -155,10 +155,10 @@ def build_reference(campaign: Campaign, retime: str | None = None) -> Reference:
 def check(campaign: Campaign, reference: Reference | None = None) -> Feasibility:
     """Can the rig follow the reference (default: built from the campaign) without its mechanisms
     colliding: the best margin per sample, where not and by how much, and the offset plan."""
-    from gravcomp.mpc.workflow import check_period
     from gravcomp.pipeline.feasibility import check_campaign
+    from gravcomp.pipeline.reference import check_reference
 
     if reference is None:
         return check_campaign(campaign, build_reference(campaign))
-    check_period(reference, campaign, "reference")
+    check_reference(reference, campaign, "reference")
     return check_campaign(campaign, reference)

@@ -99,17 +99,19 @@ class RehearsalLog:
         out = {"fast": 0, "qp": 0, "fallback": 0}
         out.update({str(p): int(c) for p, c in zip(paths, n, strict=True)})
         out["failures"] = out.get("fallback", 0)
-        for name, flags in (("safety_corrections", self.corrected), ("unsafe", self.unsafe),
-                            ("relaxed", self.relaxed), ("margins_dropped", self.margins_dropped),
-                            ("estimated", self.estimated)):
-            out[name] = int(np.count_nonzero(flags[:C]))
+        for flag, count in STEP_FLAGS:
+            out[count] = int(np.count_nonzero(getattr(self, flag)[:C]))
         return out
+
+
+STEP_FLAGS: tuple[tuple[str, str], ...] = (("corrected", "safety_corrections"), ("unsafe", "unsafe"),
+                                           ("relaxed", "relaxed"), ("margins_dropped", "margins_dropped"),
+                                           ("estimated", "estimated"))
+"""Each :class:`StepInfo` flag (a column of the log) and the count it makes."""
 
 
 class _StepBuffers:
     """The per-step columns of the log, preallocated for ``K`` rows (the hot path writes into them)."""
-
-    FLAGS = ("corrected", "unsafe", "relaxed", "margins_dropped", "estimated")
 
     def __init__(self, K: int) -> None:
         self.path = np.empty(K, dtype=object)
@@ -118,7 +120,7 @@ class _StepBuffers:
         self.violation = np.zeros(K)
         self.iterations = np.zeros(K, dtype=int)
         self.solve_ms = np.zeros(K)
-        self.flags = np.zeros((len(self.FLAGS), K), dtype=bool)
+        self.flags = np.zeros((len(STEP_FLAGS), K), dtype=bool)
 
     def put(self, k: int, info: StepInfo | None, step_ms: float) -> None:
         self.step_ms[k] = step_ms
@@ -127,9 +129,8 @@ class _StepBuffers:
             return
         self.path[k], self.status[k] = info.path, info.status
         self.violation[k], self.iterations[k], self.solve_ms[k] = info.violation, info.iterations, info.solve_ms
-        f = self.flags
-        f[0, k], f[1, k], f[2, k], f[3, k], f[4, k] = (info.corrected, info.unsafe, info.relaxed,
-                                                      info.margins_dropped, info.estimated)
+        for i, (flag, _) in enumerate(STEP_FLAGS):
+            self.flags[i, k] = getattr(info, flag)
 
     def columns(self, controlled: int, rows: int) -> dict[str, np.ndarray]:
         """The columns of ``rows`` rows: the ``controlled`` ones, then the braking (``stop``)."""
@@ -141,8 +142,8 @@ class _StepBuffers:
         for name in ("step_ms", "violation", "iterations", "solve_ms"):
             col = getattr(self, name)
             out[name] = np.concatenate([col[:C], np.zeros(extra, dtype=col.dtype)])
-        for i, name in enumerate(self.FLAGS):
-            out[name] = np.concatenate([self.flags[i, :C], np.zeros(extra, dtype=bool)])
+        for i, (flag, _) in enumerate(STEP_FLAGS):
+            out[flag] = np.concatenate([self.flags[i, :C], np.zeros(extra, dtype=bool)])
         return out
 
 
@@ -293,8 +294,8 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
                        margins=m, controlled=controlled, **buffers.columns(controlled, len(t_s)))
     counts = log.counts()
     if decision is not None and error is None:   # the stop step's flags count; its path was not taken
-        for i, name in enumerate(("safety_corrections", "unsafe", "relaxed", "margins_dropped", "estimated")):
-            counts[name] += int(buffers.flags[i, K - 1])
+        for i, (_, count) in enumerate(STEP_FLAGS):
+            counts[count] += int(buffers.flags[i, K - 1])
         counts["failures"] += int(buffers.path[K - 1] == "fallback")   # a failed solve, though not sent
     best = campaign.rig.slider_travel_m + np.minimum(*gaps(ref_x[:controlled], f31[:controlled], f53[:controlled]))
     efficiency = margin_efficiency(m[:controlled].min(axis=1), best, campaign.plan.margin_target_m)

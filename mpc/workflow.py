@@ -30,7 +30,7 @@ from gravcomp.pipeline.campaign import Campaign, Fault, parse_fault
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.feasibility import Feasibility, check_campaign
 from gravcomp.pipeline.files import StagedFolder
-from gravcomp.pipeline.reference import Reference, build_reference
+from gravcomp.pipeline.reference import Reference, build_reference, check_reference
 
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 """A controller's name: it names its output folder."""
@@ -52,22 +52,6 @@ def _reserved() -> tuple[str, ...]:
     from gravcomp.mpc.comparison import FIGURES
 
     return ("check", *COMPARISON_ENTRIES, *FIGURES)
-
-
-PERIOD_TOL_S = 1e-9
-"""A reference's time step and the campaign's period agree within this [s]."""
-
-
-def check_period(reference: Reference, campaign: Campaign, where: str | Path) -> None:
-    """The reference is of the campaign's units and sampled at its period, else InputError at
-    ``where``."""
-    units = tuple(i.unit for i in campaign.interfaces)
-    if reference.units != units:
-        raise InputError(where, "header", f"interfaces of the campaign's units {', '.join(map(str, units))}, got "
-                         f"{', '.join(map(str, reference.units))}")
-    if abs(reference.period_s - campaign.rig.period_s) > PERIOD_TOL_S:
-        raise InputError(where, "column 't_s'", f"a time step of the campaign's period {campaign.rig.period_s} s, "
-                         f"got {reference.period_s} s")
 
 
 def check_fault_windows(faults: Sequence[Fault], reference: Reference, where: str | Path) -> None:
@@ -208,7 +192,7 @@ def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Contr
     every_fault = (*campaign.faults, *given)
     if reference is None:
         reference = build_reference(campaign, retime)
-    check_period(reference, campaign, "reference")
+    check_reference(reference, campaign, "reference")
     check_fault_windows(campaign.faults, reference, campaign.path)
     check_fault_windows(given, reference, "faults")
     reference = jumped_reference(reference, every_fault)

@@ -167,11 +167,15 @@ class UnitLayout:
         return (*((j, j + 1) for j in range(n - 2)), *((n - 1 + 2 * m, n + 2 * m) for m in range(n - 2)))
 
     def margins(self, xa: np.ndarray, xb: np.ndarray, f: np.ndarray) -> np.ndarray:
-        """(…, 3N−5) the margins [m] from beam x (…, N), offsets (…, N) and boundaries (…, N−1)."""
-        u = np.zeros((*np.shape(xa)[:-1], self.n_axes))
-        u[..., self.xa], u[..., self.xb] = xa, xb
-        M, P = self.margin_maps()
-        return u @ M.T - np.asarray(f, dtype=float) @ P.T
+        """(…, 3N−5) the margins [m] from beam x (…, N), offsets (…, N) and boundaries (…, N−1),
+        by their definitions (class docstring): the one place the margins are formed."""
+        xa, xb, f = (np.asarray(a, dtype=float) for a in (xa, xb, f))
+        n = self.n_units
+        out = [xa[..., j + 1] - xa[..., j] - f[..., j] for j in range(n - 1)]
+        for i in range(1, n - 1):
+            out.append(xa[..., i] + xb[..., i] - xa[..., i - 1] - f[..., i - 1])
+            out.append(xa[..., i + 1] - xa[..., i] - xb[..., i] - f[..., i])
+        return np.stack(out, axis=-1)
 
     def gaps(self, xc: np.ndarray, f: np.ndarray) -> np.ndarray:
         """(…, N−1) ``D_j = X_{j+1} − X_j − f_j`` [m] from the units' global x (…, N) and f (…, N−1)."""

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gravcomp.pipeline.axes import THREE_UNITS
 from gravcomp.pipeline.campaign import Rig
 
 MARGIN_PAIR: tuple[int, ...] = (0, 1, 0, 1)
@@ -107,14 +108,9 @@ def gaps(xc: np.ndarray, f31: np.ndarray | float, f53: np.ndarray | float) -> tu
 
 def margins(xa: np.ndarray, xb: np.ndarray, f31: np.ndarray | float, f53: np.ndarray | float) -> np.ndarray:
     """(…, 4) margins ``[a1, a2, b1, b2]`` [m] from beam x (…, 3), winch offsets (…, 3) and f (…)
-    (one sample: (3,), (3,) and scalars give (4,)). The one place the margins are formed."""
-    xa = np.asarray(xa, dtype=float)
-    xb = np.asarray(xb, dtype=float)
-    a1 = xa[..., 1] - xa[..., 0] - f31
-    a2 = xa[..., 2] - xa[..., 1] - f53
-    b1 = xa[..., 1] + xb[..., 1] - xa[..., 0] - f31
-    b2 = xa[..., 2] - xa[..., 1] - xb[..., 1] - f53
-    return np.stack([a1, a2, b1, b2], axis=-1)
+    (one sample: (3,), (3,) and scalars give (4,)): the three units' case of
+    :meth:`gravcomp.pipeline.axes.UnitLayout.margins`."""
+    return THREE_UNITS.margins(xa, xb, np.stack(np.broadcast_arrays(f31, f53), axis=-1))
 
 
 def margin_matrix() -> np.ndarray:

@@ -59,7 +59,6 @@ import scipy.sparse as sp
 
 from gravcomp.pipeline.axes import THREE_UNITS, UNITS, UnitLayout
 from gravcomp.pipeline.campaign import AxisLimits, PlanSettings, Rig
-from gravcomp.pipeline.collision import margins
 from gravcomp.pipeline.errors import SolverError
 from gravcomp.pipeline.qp import Problem, Solution, solve_problem
 
@@ -450,10 +449,10 @@ def _balance_map(lay: _Layout, J: sp.csr_matrix, d: np.ndarray, units: UnitLayou
     out = []
     for a, b in units.balance_pairs():
         gain = gains[a] - gains[b]
-        nz = np.flatnonzero(gain)
-        M = gain[nz[0]] * lay.unit(int(nz[0]), J) if gain[nz[0]] != 1.0 else lay.unit(int(nz[0]), J)
-        for u in nz[1:]:
-            M = M + gain[u] * lay.unit(int(u), J) if gain[u] != 1.0 else M + lay.unit(int(u), J)
+        first, *rest = (int(u) for u in np.flatnonzero(gain))
+        M = gain[first] * lay.unit(first, J)
+        for u in rest:
+            M = M + gain[u] * lay.unit(u, J)
         out.append((M, d[:, pairs[a]] - d[:, pairs[b]]))
     return out
 
@@ -595,7 +594,7 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, setti
     xb = np.asarray(J @ xb_k)
     rate = np.asarray(grid.rate @ xb_k)
     xa = xc - xb
-    m = margins(xa, xb, f[:, 0], f[:, 1]) if units == THREE_UNITS else units.margins(xa, xb, f)
+    m = units.margins(xa, xb, f)
     balance = np.column_stack([m[:, a] - m[:, b] for a, b in units.balance_pairs()]) if U > 2 \
         else np.zeros((n, 0))
     wall = time.perf_counter() - start

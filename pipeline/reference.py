@@ -178,6 +178,22 @@ class Reference:
                                 self.velocity.reshape(self.samples, 3 * n), inputs])
 
 
+PERIOD_TOL_S = 1e-9
+"""A reference's time step and the campaign's period agree within this [s]."""
+
+
+def check_reference(reference: Reference, campaign: Campaign, where: str | Path) -> None:
+    """The reference is of the campaign's units and sampled at its period, else InputError at
+    ``where``."""
+    units = campaign.layout.units
+    if reference.units != units:
+        raise InputError(where, "header", f"interfaces of the campaign's units {', '.join(map(str, units))}, got "
+                         f"{', '.join(map(str, reference.units))}")
+    if abs(reference.period_s - campaign.rig.period_s) > PERIOD_TOL_S:
+        raise InputError(where, "column 't_s'", f"a time step of the campaign's period {campaign.rig.period_s} s, "
+                         f"got {reference.period_s} s")
+
+
 def compute_reference(model: ArmModel, motion: Motion, period_s: float, delay_s: float,
                       progress: Callable[[int, int], None] | None = None) -> Reference:
     """Interface trajectories of a motion, through Pinocchio FK and frame Jacobians."""
