@@ -443,8 +443,9 @@ class Campaign:
         joints: URDF joint names mapped to the keyframe columns j1..jn (empty: every actuated
             joint of the URDF, in order).
         interfaces: one per unit, ordered by unit id (left to right); the paper's rig has units 1,
-            3, 5. Any N ≥ 2 distinct ids give a reference; the check, the plan and the rehearsal
-            take three units today (:meth:`require_three_units`).
+            3, 5. Any N ≥ 2 distinct ids give a reference, a check and a plan
+            (:func:`gravcomp.pipeline.feasibility.check_units`); the rehearsal, the placement and the
+            three-unit check take three units today (:meth:`require_three_units`).
     """
 
     path: Path
@@ -472,9 +473,9 @@ class Campaign:
         """``what`` is written for the paper's three units (1, 3, 5) today: InputError otherwise."""
         units = tuple(i.unit for i in self.interfaces)
         if units != UNITS:
-            raise InputError(self.path, "interfaces", f"units {', '.join(map(str, UNITS))} for {what} (N-unit "
-                             f"checks and rehearsals are not built yet; `gravcomp reference` takes any N), got "
-                             f"{', '.join(map(str, units))}")
+            raise InputError(self.path, "interfaces", f"units {', '.join(map(str, UNITS))} for {what} (the N-unit "
+                             "rehearsal, placement and design review are not built yet; `gravcomp reference` and "
+                             f"`gravcomp check` take any N), got {', '.join(map(str, units))}")
 
     def __post_init__(self) -> None:
         units = tuple(i.unit for i in self.interfaces)
