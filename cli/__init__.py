@@ -117,7 +117,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     import warnings
 
     from gravcomp.pipeline.errors import GravcompError, Interrupted
-    from gravcomp.pipeline.files import interrupt, reset_interrupts, swapped
+    from gravcomp.pipeline.files import interrupt, reset_interrupts, run_interruptible, swapped
 
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -138,7 +138,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            code = int(args.func(args))
+            code = run_interruptible(args.func, args)
         for message in dict.fromkeys(str(w.message).splitlines()[0] for w in caught if str(w.message)):
             print(f"gravcomp: warning: {message}", file=sys.stderr)
         return code

@@ -21,9 +21,9 @@ import signal
 import stat
 import tempfile
 import threading
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
-from typing import IO, TYPE_CHECKING
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -48,6 +48,19 @@ def check_interrupt() -> None:
     before any output is swapped in, so an interrupted run never replaces an earlier output."""
     if _received:
         raise Interrupted(_received[0])
+
+
+def run_interruptible(func: Callable[[Any], object], args: Any) -> int:
+    """``int(func(args))``, with any exception raised after a signal came turned into that
+    signal's :class:`Interrupted`: a C extension can swallow the interrupt raised inside it and
+    raise its own error instead (matplotlib's Agg renderer answers with ``ValueError: Invalid
+    bounding box`` when SIGINT lands mid-draw), which must not reach the user as a traceback."""
+    try:
+        return int(func(args))   # type: ignore[call-overload]
+    except Exception:
+        if _received:
+            raise Interrupted(_received[0]) from None
+        raise
 
 
 def reset_interrupts() -> None:

@@ -18,7 +18,8 @@ from pathlib import Path
 import pytest
 
 from gravcomp.cli import main
-from gravcomp.pipeline.files import StagedFolder
+from gravcomp.pipeline.errors import Interrupted
+from gravcomp.pipeline.files import StagedFolder, interrupt, reset_interrupts, run_interruptible
 from tests.conftest import REPO
 
 SHORT_KEYFRAMES = """duration_s,j1_deg,j2_deg,j3_deg,j4_deg,j5_deg,j6_deg,j7_deg,base_x_mm,base_z_mm,base_yaw_deg
@@ -186,3 +187,34 @@ def test_outputs_onto_inputs_or_devices_are_refused(campaign_copy: Path, tmp_pat
     assert "a directory" in capsys.readouterr().err
     assert main(["place", str(campaign_copy), "--write", str(campaign_copy)]) == 2
     assert "would overwrite" in capsys.readouterr().err
+
+
+def _swallowing_extension(_args: object) -> int:
+    """What matplotlib's Agg renderer does when SIGINT lands inside it: the interrupt raised by the
+    handler is cleared in C and another error is raised in its place."""
+    try:
+        interrupt(signal.SIGINT)
+    except Interrupted:
+        pass
+    raise ValueError("Invalid bounding box")
+
+
+def test_an_error_raised_after_a_signal_is_that_interrupt() -> None:
+    reset_interrupts()
+    try:
+        with pytest.raises(Interrupted) as caught:
+            run_interruptible(_swallowing_extension, None)
+        assert caught.value.signum == signal.SIGINT
+    finally:
+        reset_interrupts()
+
+
+def test_an_error_without_a_signal_stays_itself() -> None:
+    reset_interrupts()
+
+    def broken(_args: object) -> int:
+        raise ValueError("a real bug")
+
+    with pytest.raises(ValueError, match="a real bug"):
+        run_interruptible(broken, None)
+    assert run_interruptible(lambda _args: 3.0, None) == 3
