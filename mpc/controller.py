@@ -46,13 +46,12 @@ import numpy as np
 
 from gravcomp.mpc.estimator import Estimator
 from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, rate_limited
-from gravcomp.mpc.model import C_MARGIN, Prediction, build_prediction, reference_disturbance
+from gravcomp.mpc.model import Prediction, build_prediction, margin_state_matrix, reference_disturbance
 from gravcomp.mpc.safety import SafetyLayer, braking_allowance
-from gravcomp.pipeline.axes import N_AXES, N_STATES, XA, XB, ZA, AxisArrays
+from gravcomp.pipeline.axes import AxisArrays
 from gravcomp.pipeline.campaign import PRESETS, Campaign
-from gravcomp.pipeline.collision import MARGIN_OFFSET_GAIN, MARGIN_PAIR, boundaries
+from gravcomp.pipeline.collision import pair_boundaries
 from gravcomp.pipeline.errors import InputError
-from gravcomp.pipeline.feasibility import pointwise
 from gravcomp.pipeline.plan import BRAKE_ACCEL_SHARE
 from gravcomp.pipeline.qp import ParametricQP
 from gravcomp.pipeline.reference import Reference
@@ -107,7 +106,8 @@ class MPCController:
     Args:
         campaign: settings (rig, controller). reference: the reference to track.
         preset: override of ``campaign.controller.preset``.
-        q_diag, r_diag: overrides of the weights (11,) and (9,).
+        q_diag, r_diag: overrides of the weights (5n−4,) and (3n,) for the reference's n units
+            (11 and 9 for three).
         solver: override of ``campaign.controller.solver``.
         fast_path: take the unconstrained minimiser when it satisfies every constraint.
         eliminate: (tracking-priority) eliminate the tracking equalities, leaving the offsets as
@@ -140,14 +140,22 @@ class MPCController:
             raise InputError(campaign.path, "controller.tracking_gain",
                              f"a gain that is stable through a delay of {self.delay_steps} period(s), "
                              f"got {self.gain}")
-        self.model: Prediction = build_prediction(rig.delay_s, rig.period_s, N)
-        Q = np.diag(np.asarray(settings.q_diag if q_diag is None else q_diag, dtype=float))
-        R = np.diag(np.asarray(settings.r_diag if r_diag is None else r_diag, dtype=float))
+        self.layout = lay = reference.layout
+        self.XA, self.XB, self.ZA = lay.xa, lay.xb, lay.za
+        self.n_axes, self.n_units = lay.n_axes, lay.n_units
+        self.model: Prediction = build_prediction(rig.delay_s, rig.period_s, N, lay)
+        self.C_margin = margin_state_matrix(lay)
+        q = settings.state_weights(lay) if q_diag is None else np.asarray(q_diag, dtype=float)
+        r = settings.input_weights(lay) if r_diag is None else np.asarray(r_diag, dtype=float)
+        if q.shape != (lay.n_states,) or r.shape != (lay.n_axes,):
+            raise InputError(campaign.path, "controller.q_diag, controller.r_diag",
+                             f"{lay.n_states} state and {lay.n_axes} input weights, got {q.size} and {r.size}")
+        Q, R = np.diag(q), np.diag(r)
         self.stop_lag_s = campaign.supervisor.delay_max_s
         self.start_offsets_m = None if reference.offsets is None else reference.offsets[0].copy()
         self._prepare_reference(reference, rig, settings)
         self._prepare_qp(Q, R)
-        self.safety = SafetyLayer(rig, self.f31, self.f53, self.delay_steps)
+        self.safety = SafetyLayer(rig, self.f, self.delay_steps, layout=lay)
         self.reset(self.u_P[0])
 
     # ------------------------------------------------------------------ set-up
@@ -160,40 +168,41 @@ class MPCController:
         ``E + F = 0``); ``paper`` keeps Table 3's zero references for states 7–11."""
         if self.preset == "paper":
             reference = reference.without_offsets()
+        lay = self.layout
+        na, nu = lay.n_axes, lay.n_units
         K = reference.samples
         pad = self.N + self.delay_steps + 1
         idx = np.minimum(np.arange(K + pad), K - 1)
         self.K = K
         x_P, u_P, xd_P = reference.x_P, reference.u_P, reference.xd_P
         xc = reference.position[:, :, 0]
-        bounds = boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], rig)
-        self.f31, self.f53 = bounds.f31[idx], bounds.f53[idx]
-        f31_rate = np.gradient(bounds.f31, self.T)
-        f53_rate = np.gradient(bounds.f53, self.T)
-        point = pointwise(xc, bounds, rig.slider_travel_m)
-        # the margins along x_P (C_MARGIN x_P − f; margin = this + C_MARGIN x̃): the plan's, or the
-        # zero-offset gaps without one
-        G = MARGIN_OFFSET_GAIN
-        gap = np.column_stack([point.d31_m, point.d53_m])[:, list(MARGIN_PAIR)]
-        r_margin = gap + reference.planned_offsets @ G.T
+        f = pair_boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], rig)   # (K, n−1)
+        self.f = f[idx]
+        f_rate = np.gradient(f, self.T, axis=0)
+        # the margins along x_P (C x_P − P f; margin = this + C x̃): the plan's, or the zero-offset
+        # gaps without one; margin m is the gap of its pair plus G[m] · xb
+        pair, G = lay.margin_offset_maps()
+        self._pair = np.asarray(pair, dtype=int)
+        gap = lay.gaps(xc, f)
+        r_margin = gap[:, pair] + reference.planned_offsets @ G.T
         self.planned = reference.offsets is not None
-        if self.planned:   # states 10–11 referenced to the plan's balance s10 = a1 − a2, s11 = b1 − b2
+        if self.planned:   # the balance states referenced to the plan's (s10 = a1 − a2, s11 = b1 − b2 for three)
             v = reference.velocity[:, :, 0]
-            gap_rate = np.column_stack([v[:, 1] - v[:, 0] - f31_rate, v[:, 2] - v[:, 1] - f53_rate])
-            r_rate = gap_rate[:, list(MARGIN_PAIR)] + xd_P[:, 6:9] @ G.T
-            x_P[:, 9], x_P[:, 10] = r_margin[:, 0] - r_margin[:, 1], r_margin[:, 2] - r_margin[:, 3]
-            xd_P[:, 9], xd_P[:, 10] = r_rate[:, 0] - r_rate[:, 1], r_rate[:, 2] - r_rate[:, 3]
-        w = reference_disturbance(xd_P, np.column_stack([f31_rate, f53_rate]))
+            gap_rate = np.diff(v, axis=1) - f_rate
+            r_rate = gap_rate[:, pair] + xd_P[:, 2 * nu:na] @ G.T
+            for b, (i, j) in enumerate(lay.balance_pairs()):
+                x_P[:, na + b] = r_margin[:, i] - r_margin[:, j]
+                xd_P[:, na + b] = r_rate[:, i] - r_rate[:, j]
+        w = reference_disturbance(xd_P, f_rate, lay)
         self.x_P = x_P[idx]
         self.u_P = u_P[idx]
-        self.du_P = np.vstack([np.zeros((1, N_AXES)), np.diff(self.u_P, axis=0)])
-        self.d = (w @ self.model.Gamma.T)[idx]                     # (K+pad, 11) d_k = Γ (E + F)_k
+        self.du_P = np.vstack([np.zeros((1, na)), np.diff(self.u_P, axis=0)])
+        self.d = (w @ self.model.Gamma.T)[idx]                     # (K+pad, 5n−4) d_k = Γ (E + F)_k
         self.r_margin = r_margin[idx]
         clearance_m = settings.clearance_m
-        best = point.best_margin_m[idx]
+        best = lay.best_margin(xc, f, rig.slider_travel_m)[idx]
         # the clearance plus what a protective stop would take from each margin (mpc.supervisor)
-        allow = np.column_stack(braking_allowance(reference.position[:, :, 0], rig,
-                                                  self.stop_lag_s))[:, list(MARGIN_PAIR)][idx]
+        allow = braking_allowance(xc, rig, self.stop_lag_s)[:, pair][idx]
         target = np.minimum(clearance_m + allow, (best - MARGIN_TARGET_BACKOFF_M)[:, None])
         self.relaxed = target.min(axis=1) < clearance_m
         self.clearance = target
@@ -201,26 +210,28 @@ class MPCController:
             self.clearance = np.maximum(self.clearance, self.r_margin - settings.plan_backoff_m)
         steps = np.arange(1, self.N + 1) * self.T
         self._recovery = 0.25 * rig.winch.accel_max_m_s2 * steps**2
-        lim = AxisArrays.of(rig)
+        lim = AxisArrays.of(rig, lay)
         self.u_min, self.u_max = lim.lower, lim.upper
         self.du_max = lim.speed * self.T
         self.ddu_max = lim.accel * self.T**2
         self.brake_gain = lim.speed / (BRAKE_ACCEL_SHARE * lim.accel * self.T)   # v_max / (a_b T) [-]
         # second differences of u_P over the horizon (the i = 0 row uses the last command's step)
-        self.ddu_P = np.vstack([np.zeros((1, N_AXES)), np.diff(self.du_P, axis=0)])
+        self.ddu_P = np.vstack([np.zeros((1, na)), np.diff(self.du_P, axis=0)])
 
     def _prepare_qp(self, Q: np.ndarray, R: np.ndarray) -> None:
         """H, A, the gains of g and of b: everything that does not change per step."""
         m, N = self.model, self.N
+        na, nu = self.n_axes, self.n_units
+        XA, XB, ZA = self.XA, self.XB, self.ZA
         Qb = np.kron(np.eye(N), Q)
         Rb = np.kron(np.eye(N), R)
         H = 2.0 * (m.W.T @ Qb @ m.W + Rb)
         G_lam = 2.0 * m.W.T @ Qb @ m.V           # g = G_lam λ + G_D D
         G_D = 2.0 * m.W.T @ Qb @ m.Z
-        L = np.kron(np.tril(np.ones((N, N))), np.eye(N_AXES))
-        eye = np.eye(N_AXES * N)
-        Dif = np.kron(np.eye(N) - np.eye(N, k=-1), np.eye(N_AXES))   # Δũ_{k+i} − Δũ_{k+i−1}
-        CM = np.kron(np.eye(N), C_MARGIN)
+        L = np.kron(np.tril(np.ones((N, N))), np.eye(na))
+        eye = np.eye(na * N)
+        Dif = np.kron(np.eye(N) - np.eye(N, k=-1), np.eye(na))   # Δũ_{k+i} − Δũ_{k+i−1}
+        CM = np.kron(np.eye(N), self.C_margin)
         # braking: u + (v_max / a_b) · Δu/T within travel, a_b = BRAKE_ACCEL_SHARE · a. The set is
         # invariant under braking at a_b (Δ' = Δ − a_b T² keeps u' + gΔ' ≤ u + gΔ whenever
         # Δ ≤ v_max T), so an axis heading for a stop can always brake in time and the next QP
@@ -231,12 +242,12 @@ class MPCController:
         A_full = np.vstack(blocks)
         self._CM_V, self._CM_Z = CM @ m.V, CM @ m.Z
         if self.preset == "tracking-priority":
-            M = np.zeros((N_AXES * N, 3 * N))
+            M = np.zeros((na * N, nu * N))
             for j in range(N):
-                for i in range(3):
-                    M[N_AXES * j + XB[i], 3 * j + i] = 1.0
-                    M[N_AXES * j + XA[i], 3 * j + i] = -1.0
-            self._c_cols = np.array([XA[0], XA[1], XA[2], ZA[0], ZA[1], ZA[2]])  # step-0 entries of c
+                for i in range(nu):
+                    M[na * j + XB[i], nu * j + i] = 1.0
+                    M[na * j + XA[i], nu * j + i] = -1.0
+            self._c_cols = np.concatenate([XA, ZA])  # step-0 entries of c
             self.M: np.ndarray | None = M
             Hb = M.T @ H @ M
             self._g_lam, self._g_D = M.T @ G_lam, M.T @ G_D
@@ -255,11 +266,11 @@ class MPCController:
         self.A_eq = None
         if self.M is not None and not self.eliminate:
             # the full nine-input QP with the tracking equalities: Δũ_xa + Δũ_xb = c_x, Δũ_za = c_z
-            A_eq = np.zeros((6 * N, N_AXES * N))
+            A_eq = np.zeros((2 * nu * N, na * N))
             for j in range(N):
-                for i in range(3):
-                    A_eq[6 * j + i, [N_AXES * j + XA[i], N_AXES * j + XB[i]]] = 1.0
-                    A_eq[6 * j + 3 + i, N_AXES * j + ZA[i]] = 1.0
+                for i in range(nu):
+                    A_eq[2 * nu * j + i, [na * j + XA[i], na * j + XB[i]]] = 1.0
+                    A_eq[2 * nu * j + nu + i, na * j + ZA[i]] = 1.0
             self.A_eq = A_eq
             self.H, self.A, self._keep = H, A_full, np.ones(A_full.shape[0], dtype=bool)
             self._g_lam, self._g_D = G_lam, G_D
@@ -269,7 +280,7 @@ class MPCController:
         self.K_D = self.H_inv_neg @ self._g_D
         self.K_c = self.H_inv_neg @ self._g_c if self.M is not None and self.eliminate else None
         self.qp = ParametricQP(self.H, self.A, self.A_eq, solver=self.solver_name)
-        n_margin = 4 * N if self.hard_margins else 0
+        n_margin = self.layout.n_margins * N if self.hard_margins else 0
         self._n_margin_rows = n_margin
         # the last resort before the fallback: the same QP without its margin rows (the safety
         # layer then keeps the margins)
@@ -278,30 +289,33 @@ class MPCController:
         self._solver_fault: Callable[[float], bool] | None = None
 
     def reset(self, command: np.ndarray) -> None:
-        """Start from a known previous command (9,) (the rig's initial positions)."""
+        """Start from a known previous command (3n,) (the rig's initial positions)."""
         self.u_prev = np.asarray(command, dtype=float).copy()
-        self.du_prev = np.zeros(N_AXES)
-        self.fb = np.zeros(6)
+        self.du_prev = np.zeros(self.n_axes)
+        self.fb = np.zeros(2 * self.n_units)
         self.plan = np.tile(self.u_prev, (self.N, 1))
         self.estimator = Estimator(self.delay_steps, self.u_prev)
 
     # ------------------------------------------------------------------ one step
 
     def state(self, positions: np.ndarray, k: int) -> np.ndarray:
-        """(11,) extended state from measured axis positions (9,) at sample k."""
+        """(5n−4,) extended state from measured axis positions (3n,) at sample k: the units' global
+        x and z, the offsets, and the balance states (differences of margins, f at k)."""
         p = positions
-        x = np.empty(N_STATES)
-        x[0:6:2] = p[XA] + p[XB]
-        x[1:6:2] = p[ZA]
-        x[6:9] = p[XB]
-        xa = p[XA]
-        x[9] = (2 * xa[1] - xa[0] - xa[2]) - (self.f31[k] - self.f53[k])
-        x[10] = x[9] + 2 * p[XB[1]]
+        lay, nu, na = self.layout, self.n_units, self.n_axes
+        XA, XB, ZA = self.XA, self.XB, self.ZA
+        x = np.empty(lay.n_states)
+        x[0:2 * nu:2] = p[XA] + p[XB]
+        x[1:2 * nu:2] = p[ZA]
+        x[2 * nu:na] = p[XB]
+        m = lay.margins(p[XA], p[XB], self.f[k])
+        for b, (i, j) in enumerate(lay.balance_pairs()):
+            x[na + b] = m[i] - m[j]
         return x
 
     def _rhs(self, k: int, u_tilde_prev: np.ndarray, lam: np.ndarray, D: np.ndarray,
              target: np.ndarray) -> np.ndarray:
-        """b of ``A_full ΔU ≤ b`` at sample k; ``target`` (N, 4) the margins' lower bounds."""
+        """b of ``A_full ΔU ≤ b`` at sample k; ``target`` (N, 3n−5) the margins' lower bounds."""
         N = self.N
         uP = self.u_P[k:k + N]
         upper = (self.u_max - uP - u_tilde_prev).ravel()
@@ -339,10 +353,11 @@ class MPCController:
             # bumpless: the feedback starts from where the last command actually was relative to
             # the feed-forward (after a fallback or a safety correction too), and moves at most
             # TRACKING_STEP_LIMIT_M per period
-            last = np.empty(6)
-            last[0::2] = u_t_prev[XA] + u_t_prev[XB]
-            last[1::2] = u_t_prev[ZA]
-            fb = last + np.clip(self.gain * (self.x_P[k, :6] - x[:6]), -TRACKING_STEP_LIMIT_M,
+            nt = 2 * self.n_units
+            last = np.empty(nt)
+            last[0::2] = u_t_prev[self.XA] + u_t_prev[self.XB]
+            last[1::2] = u_t_prev[self.ZA]
+            fb = last + np.clip(self.gain * (self.x_P[k, :nt] - x[:nt]), -TRACKING_STEP_LIMIT_M,
                                 TRACKING_STEP_LIMIT_M)
             c_vals = np.concatenate([fb[0::2] - last[0::2], fb[1::2] - last[1::2]])
         if funnel:
@@ -352,7 +367,7 @@ class MPCController:
         b = self._rhs(k, u_t_prev, lam, D, target)
         if self.A_eq is not None:
             b_eq = np.zeros(self.A_eq.shape[0])
-            b_eq[:6] = c_vals
+            b_eq[:len(c_vals)] = c_vals
             c_vals = None  # the solver returns the full ΔU
         elif c_vals is not None:
             b = (b - self._A_c @ c_vals)[self._keep]
@@ -364,19 +379,19 @@ class MPCController:
                            relaxed=funnel or bool(self.relaxed[min(k + 1, len(self.relaxed) - 1)]))
 
     def margin_target(self, x: np.ndarray, k: int) -> tuple[np.ndarray, bool]:
-        """(N, 4) lower bounds of the margins over the horizon, and whether any is below the
+        """(N, 3n−5) lower bounds of the margins over the horizon, and whether any is below the
         clearance because the rig starts below it (a funnel back up to the clearance).
 
         ``min(clearance_{k+j}, m_now + ¼ a_winch (jT)²)``: from the margins measured now, the
         bound rises no faster than half the winches' acceleration can open them.
         """
-        now = C_MARGIN @ x - np.array([self.f31[k], self.f53[k], self.f31[k], self.f53[k]])
+        now = self.C_margin @ x - self.f[k][self._pair]
         cap = self.clearance[k + 1:k + self.N + 1]
         funnel = now[None, :] + self._recovery[:, None]
         return np.minimum(cap, funnel), bool(np.any(funnel < cap))
 
     def start_offsets(self) -> np.ndarray | None:
-        """(3,) the offsets the rig starts on [m]: the plan's first, when the reference carries a
+        """(n,) the offsets the rig starts on [m]: the plan's first, when the reference carries a
         plan (None: the rehearsal's default)."""
         return self.start_offsets_m
 
@@ -390,7 +405,7 @@ class MPCController:
         self._solver_fault = active
 
     def step(self, measurement: Measurement) -> Command:
-        """One control period: the command (9,) ``[xa1, xb1, za1, …]`` [m] for the rig and how
+        """One control period: the command (3n,) ``[xa1, xb1, za1, …]`` [m] for the rig and how
         the step went."""
         f = self.formulate(measurement)
         k = f.k
@@ -439,8 +454,9 @@ class MPCController:
         return Command(command, rec)
 
     def _feed_forward(self, k: int, last: np.ndarray) -> np.ndarray:
-        """(9,) a command beyond the plan: the units on their feed-forward (plus the tracking
+        """(3n,) a command beyond the plan: the units on their feed-forward (plus the tracking
         feedback), the winch offsets held where the plan left them."""
+        XA, XB, ZA = self.XA, self.XB, self.ZA
         k = min(k, len(self.u_P) - 1)
         out = self.u_P[k].copy()
         xb = last[XB]
@@ -451,11 +467,11 @@ class MPCController:
         return out
 
     def plan_of(self, f: Formulation, z: np.ndarray) -> np.ndarray:
-        """(N, 9) absolute commands over the horizon from the QP's variables z."""
+        """(N, 3n) absolute commands over the horizon from the QP's variables z."""
         dU = self.M @ z if self.M is not None and self.A_eq is None else z.copy()
         if f.c_vals is not None:
             dU[self._c_cols] += f.c_vals
-        u_tilde = f.u_t_prev + np.cumsum(dU.reshape(self.N, N_AXES), axis=0)
+        u_tilde = f.u_t_prev + np.cumsum(dU.reshape(self.N, self.n_axes), axis=0)
         return u_tilde + self.u_P[f.k:f.k + self.N]
 
     def _unconstrained(self, lam: np.ndarray, D: np.ndarray, c_vals: np.ndarray | None) -> np.ndarray:

@@ -11,7 +11,6 @@ from __future__ import annotations
 import numpy as np
 
 from gravcomp.mpc.interface import Measurement
-from gravcomp.pipeline.axes import N_AXES
 
 
 class Estimator:
@@ -28,7 +27,7 @@ class Estimator:
 
     def reset(self, positions_m: np.ndarray) -> None:
         """Forget the history: the rig at rest at ``positions_m`` (9,) [m]."""
-        self._sent = np.tile(np.asarray(positions_m, dtype=float).reshape(N_AXES), (max(self.delay_steps, 1), 1))
+        self._sent = np.tile(np.asarray(positions_m, dtype=float).reshape(-1), (max(self.delay_steps, 1), 1))
         self._oldest = 0
 
     def sent(self, command: np.ndarray) -> None:

@@ -28,7 +28,7 @@ import numpy as np
 from gravcomp.mpc.interface import Measurement, PlantProtocol
 from gravcomp.mpc.metrics import FaultFigures
 from gravcomp.mpc.plant import Health
-from gravcomp.pipeline.axes import AXIS_NAMES, N_AXES
+from gravcomp.pipeline.axes import THREE_UNITS, UnitLayout
 from gravcomp.pipeline.campaign import Fault
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.reference import Reference
@@ -46,12 +46,15 @@ RECOVERY_HOLD_S = 1.0
 """… for this long [s]."""
 
 
-def _mask(axis: str) -> np.ndarray:
-    m = np.zeros(N_AXES, dtype=bool)
+def _mask(axis: str, layout: UnitLayout) -> np.ndarray:
+    """(3n,) the axes a fault's ``axis`` names: one by name, or ``all``."""
+    m = np.zeros(layout.n_axes, dtype=bool)
     if axis == "all":
         m[:] = True
+    elif axis in layout.axis_names:
+        m[layout.axis_names.index(axis)] = True
     else:
-        m[AXIS_NAMES.index(axis)] = True
+        raise InputError("faults", axis, f"all or one of {', '.join(layout.axis_names)}")
     return m
 
 
@@ -96,7 +99,11 @@ class FaultyPlant:
         InputError: a plant-side fault on a plant without health controls.
     """
 
-    def __init__(self, plant: PlantProtocol, faults: tuple[Fault, ...]) -> None:
+    def __init__(self, plant: PlantProtocol, faults: tuple[Fault, ...], layout: UnitLayout = THREE_UNITS) -> None:
+        self.layout = layout
+        for f in faults:
+            if f.axis:
+                _mask(f.axis_or_default, layout)   # an axis these units do not have is refused here
         inside = [f for f in faults if f.name in PLANT_FAULTS]
         if inside and not isinstance(plant, HealthControls):
             raise InputError("faults", inside[0].name, f"a plant with set_health and set_delay (the simulated "
@@ -123,7 +130,7 @@ class FaultyPlant:
         if controls is None:
             return
         stuck: np.ndarray | None = None
-        noise, speed = 1.0, np.ones(N_AXES)
+        noise, speed = 1.0, np.ones(self.layout.n_axes)
         delay = self.nominal_delay_s
         for f in self.faults:
             if not f.active(t_s):
@@ -131,9 +138,10 @@ class FaultyPlant:
             if f.name == "noise-burst":
                 noise = f.factor_or_default
             elif f.name == "stuck-axis":
-                stuck = _mask(f.axis_or_default) if stuck is None else stuck | _mask(f.axis_or_default)
+                mask = _mask(f.axis_or_default, self.layout)
+                stuck = mask if stuck is None else stuck | mask
             elif f.name == "slow-axis":
-                speed = np.where(_mask(f.axis_or_default), f.factor_or_default, speed)
+                speed = np.where(_mask(f.axis_or_default, self.layout), f.factor_or_default, speed)
             elif f.name == "delay-mismatch":
                 delay = f.delay_s
         controls.set_health(Health(noise_scale=noise, stuck=stuck, speed_scale=speed))
@@ -141,10 +149,10 @@ class FaultyPlant:
             controls.set_delay(delay)
 
     def _lost(self, m: Measurement, channels: tuple[str, ...]) -> Measurement:
-        lost = np.zeros(N_AXES, dtype=bool)
+        lost = np.zeros(self.layout.n_axes, dtype=bool)
         for f in self.faults:
             if f.name == "dropout" and f.channel in channels and f.active(m.t_s):
-                lost |= _mask(f.axis_or_default)
+                lost |= _mask(f.axis_or_default, self.layout)
         if not lost.any():
             return m
         return dataclasses.replace(m, positions_m=np.where(lost, np.nan, m.positions_m), valid=~lost)

@@ -27,7 +27,6 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from gravcomp.pipeline.axes import N_AXES
 
 
 @dataclass(frozen=True)
@@ -98,10 +97,10 @@ class Command:
 
 
 def as_command(output: Command | np.ndarray) -> Command:
-    """A controller's output as a :class:`Command` (bare positions (9,) are accepted)."""
+    """A controller's output as a :class:`Command` (bare positions (3n,) are accepted)."""
     if isinstance(output, Command):
         return output
-    return Command(np.asarray(output, dtype=float).reshape(N_AXES), None)
+    return Command(np.asarray(output, dtype=float).reshape(-1), None)
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from gravcomp.pipeline.axes import N_AXES, N_STATES, THREE_UNITS, UnitLayout
+from gravcomp.pipeline.axes import THREE_UNITS, UnitLayout
 
 
 def unit_state_map(layout: UnitLayout = THREE_UNITS) -> np.ndarray:
@@ -159,7 +159,7 @@ class Prediction:
 
     Attributes:
         A, B: continuous matrices. Ad, Bd, Gamma: discrete (ZOH), ``Γ = ∫₀ᵀ e^{Aσ} dσ``.
-        At, Bt: ``Ã`` (20, 20), ``B̃`` (20, 9).
+        At, Bt: ``Ã`` (20, 20), ``B̃`` (20, 9) for three units (n units: 8n − 4 and 3n).
         V: (11N, 20), W: (11N, 9N), Z: (11N, 11N) with ``Ŷ = V λ + W ΔU + Z D``, D = (d_k … d_{k+N−1}).
         Z_held: (11N, 20) the paper's ``Z_j = C̃ Σ_{i<j} Ã^i`` for a disturbance held at ``d̃_k``.
         N: horizon. period_s, delay_s.
@@ -182,30 +182,33 @@ class Prediction:
 
 
 
-def build_prediction(delay_s: float, period_s: float, horizon: int) -> Prediction:
-    """Build every model matrix once for a campaign (τ, T, N)."""
-    A, B = continuous_matrices(delay_s)
+def build_prediction(delay_s: float, period_s: float, horizon: int,
+                     layout: UnitLayout = THREE_UNITS) -> Prediction:
+    """Build every model matrix once for a campaign (τ, T, N) and its units (any number: the
+    state is 5n−4 long and the input 3n for n units)."""
+    A, B = continuous_matrices(delay_s, layout)
     Ad, Bd, Gamma = discretize(A, B, period_s)
-    nl = N_STATES + N_AXES
+    ns, na = layout.n_states, layout.n_axes
+    nl = ns + na
     At = np.zeros((nl, nl))
-    At[:N_STATES, :N_STATES] = Ad
-    At[:N_STATES, N_STATES:] = Bd
-    At[N_STATES:, N_STATES:] = np.eye(N_AXES)
-    Bt = np.vstack([Bd, np.eye(N_AXES)])
+    At[:ns, :ns] = Ad
+    At[:ns, ns:] = Bd
+    At[ns:, ns:] = np.eye(na)
+    Bt = np.vstack([Bd, np.eye(na)])
     powers = [np.eye(nl)]
     for _ in range(horizon):
         powers.append(At @ powers[-1])
     N = horizon
-    V = np.zeros((N_STATES * N, nl))
-    W = np.zeros((N_STATES * N, N_AXES * N))
-    Z = np.zeros((N_STATES * N, N_STATES * N))
-    Z_held = np.zeros((N_STATES * N, nl))
+    V = np.zeros((ns * N, nl))
+    W = np.zeros((ns * N, na * N))
+    Z = np.zeros((ns * N, ns * N))
+    Z_held = np.zeros((ns * N, nl))
     for j in range(1, N + 1):
-        rows = slice(N_STATES * (j - 1), N_STATES * j)
-        V[rows] = powers[j][:N_STATES]
+        rows = slice(ns * (j - 1), ns * j)
+        V[rows] = powers[j][:ns]
         for i in range(j):
-            W[rows, N_AXES * i:N_AXES * (i + 1)] = (powers[j - 1 - i] @ Bt)[:N_STATES]
-            Z[rows, N_STATES * i:N_STATES * (i + 1)] = powers[j - 1 - i][:N_STATES, :N_STATES]
-            Z_held[rows] += powers[i][:N_STATES]
+            W[rows, na * i:na * (i + 1)] = (powers[j - 1 - i] @ Bt)[:ns]
+            Z[rows, ns * i:ns * (i + 1)] = powers[j - 1 - i][:ns, :ns]
+            Z_held[rows] += powers[i][:ns]
     return Prediction(A=A, B=B, Ad=Ad, Bd=Bd, Gamma=Gamma, At=At, Bt=Bt, V=V, W=W, Z=Z, Z_held=Z_held, N=N,
                       period_s=period_s, delay_s=delay_s)

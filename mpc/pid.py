@@ -1,6 +1,6 @@
 """The paper's comparison controller (§4.3.1): per-axis PID tracking through the same plant.
 
-Each of the nine axes follows its own reference: the beams the interfaces' x with the winch
+Each of the 3N axes (nine for three units) follows its own reference: the beams the interfaces' x with the winch
 offsets held at zero, the sliders the interfaces' z, the winches zero. Per axis
 
     u_k = u_ff,k + Kp e_k + I_k − Kd (y_k − y_{k−1}) / T,     I_{k+1} = I_k + Ki T e_k
@@ -29,9 +29,9 @@ import numpy as np
 from gravcomp.mpc.estimator import Estimator
 from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, rate_limited
 from gravcomp.mpc.safety import SafetyLayer
-from gravcomp.pipeline.axes import N_AXES, XA, XA_ZA, XB, ZA, AxisArrays
+from gravcomp.pipeline.axes import AxisArrays
 from gravcomp.pipeline.campaign import Campaign
-from gravcomp.pipeline.collision import boundaries
+from gravcomp.pipeline.collision import pair_boundaries
 from gravcomp.pipeline.reference import Reference
 
 WINDUP_TOL_M = 1e-9
@@ -81,27 +81,30 @@ class PIDController:
         self.T = rig.period_s
         self.gains = gains or tune(rig.delay_s, campaign.plant.servo_lag_s)
         self.K = reference.samples
-        self.r = np.zeros((self.K, 6))                 # [X1, Z1, X3, Z3, X5, Z5]
+        self.unit_layout = lay = reference.layout
+        self.XA, self.XB, self.ZA = lay.xa, lay.xb, lay.za
+        n = lay.n_units
+        self.r = np.zeros((self.K, 2 * n))             # [X1, Z1, X3, Z3, X5, Z5] for three units
         self.r[:, 0::2] = reference.position[:, :, 0]
         self.r[:, 1::2] = reference.position[:, :, 2]
         # the units' own feed-forward xc + τ ẋc (a plan's offsets are not the baselines')
         u_P = reference.without_offsets().u_P
-        self.u_ff = u_P[:, XA_ZA] if feed_forward else self.r.copy()
-        lim = AxisArrays.of(rig)
+        self.u_ff = u_P[:, np.sort(np.concatenate([lay.xa, lay.za]))] if feed_forward else self.r.copy()
+        lim = AxisArrays.of(rig, lay)
         self.u_min, self.u_max = lim.lower, lim.upper
         self.du_max, self.ddu_max = lim.speed * self.T, lim.accel * self.T**2
-        bounds = boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], rig)
-        self.safety = SafetyLayer(rig, bounds.f31, bounds.f53, rig.delay_steps, reference.position[:, :, 0],
+        f = pair_boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], rig)
+        self.safety = SafetyLayer(rig, f, rig.delay_steps, reference.position[:, :, 0],
                                   clearance_m=campaign.controller.clearance_m,
-                                  stop_lag_s=campaign.supervisor.delay_max_s)
-        start = np.zeros(N_AXES)
-        start[XA], start[ZA] = self.u_ff[0, 0::2], self.u_ff[0, 1::2]
+                                  stop_lag_s=campaign.supervisor.delay_max_s, layout=lay)
+        start = np.zeros(lay.n_axes)
+        start[self.XA], start[self.ZA] = self.u_ff[0, 0::2], self.u_ff[0, 1::2]
         self.reset(start)
 
     def reset(self, command: np.ndarray) -> None:
         self.u_prev = np.asarray(command, dtype=float).copy()
-        self.du_prev = np.zeros(N_AXES)
-        self.integral = np.zeros(6)
+        self.du_prev = np.zeros(self.unit_layout.n_axes)
+        self.integral = np.zeros(2 * self.unit_layout.n_units)
         self.cv_prev: np.ndarray | None = None
         self.estimator = Estimator(self.safety.delay_steps, self.u_prev)
 
@@ -109,9 +112,9 @@ class PIDController:
         return np.clip(rate_limited(u, self.u_prev, self.du_prev, self.du_max, self.ddu_max), self.u_min, self.u_max)
 
     def _offset_step(self, xb: np.ndarray, X: np.ndarray) -> np.ndarray:
-        """Move the offsets toward ``xb`` (3,) only as fast as both the winch and its beam allow,
+        """Move the offsets toward ``xb`` (N,) only as fast as both the winch and its beam allow,
         the beam carrying ``X − xb`` (speed per period, acceleration per period²)."""
-        a, b = XA, XB
+        a, b = self.XA, self.XB
         prev, dprev = self.u_prev[b], self.du_prev[b]
         dX = X - (self.u_prev[a] + prev)
         dxa_prev = self.du_prev[a]
@@ -122,10 +125,10 @@ class PIDController:
         return prev + np.clip(xb - prev, lo, np.maximum(lo, hi))
 
     def offsets(self, k: int, X_command: np.ndarray) -> np.ndarray:
-        """(3,) winch offset commands [m]: zero; where the safety layer has moved them, they return
+        """(N,) winch offset commands [m]: zero; where the safety layer has moved them, they return
         to zero at :data:`BACK_OFF_SPEED_SHARE` of the winch speed."""
-        xb = self.u_prev[XB]
-        rate = BACK_OFF_SPEED_SHARE * self.du_max[XB[0]]
+        xb = self.u_prev[self.XB]
+        rate = BACK_OFF_SPEED_SHARE * self.du_max[self.XB[0]]
         return xb - np.clip(xb, -rate, rate)
 
     def describe(self) -> ControllerDescription:
@@ -133,24 +136,25 @@ class PIDController:
         return ControllerDescription(self.preset)
 
     def step(self, measurement: Measurement) -> Command:
-        """One control period: the command (9,) [m] and how the step went."""
+        """One control period: the command (3N,) [m] and how the step went."""
+        XA, XB, ZA = self.XA, self.XB, self.ZA
         k = min(measurement.k, self.K - 1)
         rec = StepInfo(path=self.preset, status=self.preset)
         y, rec.estimated = self.estimator.positions(measurement)
-        cv = np.empty(6)
+        cv = np.empty(len(self.integral))
         cv[0::2] = y[XA] + y[XB]
         cv[1::2] = y[ZA]
         e = self.r[k] - cv
-        dcv = np.zeros(6) if self.cv_prev is None else (cv - self.cv_prev) / self.T
+        dcv = np.zeros(len(cv)) if self.cv_prev is None else (cv - self.cv_prev) / self.T
         self.cv_prev = cv
         g = self.gains
         out6 = self.u_ff[k] + g.kp * e + self.integral - g.kd * dcv
         xb = self.offsets(k, out6[0::2])
         # the safety layer's look-ahead floors, applied here so that the offsets never fight it
         low1, high5 = self.safety.floors(k)
-        xb[0], xb[2] = max(xb[0], min(low1, self.u_max[XB[0]])), min(xb[2], max(high5, self.u_min[XB[2]]))
+        xb[0], xb[-1] = max(xb[0], min(low1, self.u_max[XB[0]])), min(xb[-1], max(high5, self.u_min[XB[-1]]))
         xb = self._offset_step(xb, out6[0::2])
-        command = np.empty(9)
+        command = np.empty(len(self.u_prev))
         command[XB] = xb
         command[XA] = out6[0::2] - xb
         command[ZA] = out6[1::2]
@@ -158,7 +162,7 @@ class PIDController:
         command = self._limit(command)
         # anti-windup by back-calculation: where what was sent differs from the PID's own command,
         # the integral takes up the difference instead of integrating the error further
-        sent = np.empty(6)
+        sent = np.empty(len(cv))
         sent[0::2] = command[XA] + command[XB]
         sent[1::2] = command[ZA]
         gap = sent - out6

@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gravcomp.mpc.interface import Measurement
-from gravcomp.pipeline.axes import N_AXES, AxisArrays
+from gravcomp.pipeline.axes import THREE_UNITS, AxisArrays, UnitLayout
 from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL, Campaign, PlantSettings, Rig
 
 
@@ -50,13 +50,14 @@ class Health:
     """The plant's state of health for one period (what faults change).
 
     Attributes:
-        noise_scale: multiplies ``noise_std_m`` [-]. stuck: (9,) the axes that ignore their
-            commands (None: none). speed_scale: (9,) fraction of each axis's speed limit [-].
+        noise_scale: multiplies ``noise_std_m`` [-]. stuck: (3n,) the axes that ignore their
+            commands (None: none). speed_scale: (3n,) fraction of each axis's speed limit [-]
+            (None: every axis at its full limit).
     """
 
     noise_scale: float = 1.0
     stuck: np.ndarray | None = None
-    speed_scale: np.ndarray = field(default_factory=lambda: np.ones(N_AXES))
+    speed_scale: np.ndarray | None = None
 
 
 NOMINAL = Health()
@@ -69,16 +70,18 @@ class Plant:
     Args:
         rig: the rig (period, limits). settings: the imperfections. delay_s: the axes' delay [s]
             (≥ 0; below one period it acts as one period).
-        initial_m: (9,) initial axis positions [m] (at rest).
+        initial_m: (3n,) initial axis positions [m] (at rest). layout: the n units.
     """
 
-    def __init__(self, rig: Rig, settings: PlantSettings, delay_s: float, initial_m: np.ndarray) -> None:
+    def __init__(self, rig: Rig, settings: PlantSettings, delay_s: float, initial_m: np.ndarray,
+                 layout: UnitLayout = THREE_UNITS) -> None:
         self.T = rig.period_s
         self.settings = settings
-        self.limits = AxisArrays.of(rig)
-        self.position = np.asarray(initial_m, dtype=float).copy()
-        self.velocity = np.zeros(N_AXES)
-        self.gain = np.broadcast_to(np.asarray(settings.gain, dtype=float), (9,)).copy()
+        self.n_axes = na = layout.n_axes
+        self.limits = AxisArrays.of(rig, layout)
+        self.position = np.asarray(initial_m, dtype=float).reshape(na).copy()
+        self.velocity = np.zeros(na)
+        self.gain = np.broadcast_to(np.asarray(settings.gain, dtype=float), (na,)).copy()
         self.unit_gain = bool(np.all(self.gain == 1.0))
         self.sent = [self.position.copy()]          # the commands in flight, newest last
         self.setpoint = self.position.copy()         # the interpolated setpoint s_j
@@ -96,11 +99,11 @@ class Plant:
         """The state of health from this period on (faults)."""
         self.noise_scale = health.noise_scale
         self.stuck = health.stuck
-        self.speed_scale = health.speed_scale
+        self.speed_scale = np.ones(self.n_axes) if health.speed_scale is None else health.speed_scale
 
     @property
     def true_positions(self) -> np.ndarray:
-        """(9,) the axes' true positions now [m]."""
+        """(3n,) the axes' true positions now [m]."""
         return self.position
 
     def set_delay(self, delay_s: float) -> None:
@@ -115,13 +118,13 @@ class Plant:
 
     @classmethod
     def for_campaign(cls, campaign: Campaign, initial_m: np.ndarray) -> Plant:
-        return cls(campaign.rig, campaign.plant, campaign.plant_delay_s, initial_m)
+        return cls(campaign.rig, campaign.plant, campaign.plant_delay_s, initial_m, campaign.layout)
 
     def _sensed(self, rng: np.random.Generator) -> np.ndarray:
         s = self.settings
         y = self.position
         if s.noise_std_m > 0:
-            y = y + rng.normal(0.0, s.noise_std_m * self.noise_scale, N_AXES)
+            y = y + rng.normal(0.0, s.noise_std_m * self.noise_scale, self.n_axes)
         if s.encoder_resolution_m > 0:
             y = np.round(y / s.encoder_resolution_m) * s.encoder_resolution_m
         return y
@@ -150,7 +153,7 @@ class Plant:
         return self.brake_from is not None and self.k >= self.brake_from and not np.any(self.velocity)
 
     def step(self, command: np.ndarray) -> Measurement:
-        """Apply a command (9,) [m] (ignored once a stop was issued), advance one period, return
+        """Apply a command (3n,) [m] (ignored once a stop was issued), advance one period, return
         the next measurement."""
         T = self.T
         lim = self.limits

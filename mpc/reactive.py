@@ -7,6 +7,11 @@ for a2/b2) moves out, as fast as the winch can, to restore the threshold; once t
 is above the threshold plus ``reactive_hysteresis_m`` the offset backs off toward zero at half
 speed. Winch 3 stays at zero, the beams absorb the offsets (``xa = X − xb``) and an offset can
 run into its travel limit. The safety layer stays active.
+
+For N units, pair j (0-based, units j and j+1) is answered by its unit farther from the middle of
+the rig: the left one (j) when ``j < (N − 1) / 2``, else the right one (j + 1) — for three units
+winches 1 and 5 — which moves its offset so that the least margin taken against that pair (with
+the other offsets where they are) is the threshold; the units no pair answers to stay at zero.
 """
 
 from __future__ import annotations
@@ -14,9 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from gravcomp.mpc.pid import BACK_OFF_SPEED_SHARE, PIDController, PIDGains
-from gravcomp.pipeline.axes import XB
 from gravcomp.pipeline.campaign import Campaign
-from gravcomp.pipeline.collision import gaps
 from gravcomp.pipeline.reference import Reference
 
 
@@ -32,16 +35,29 @@ class ReactiveController(PIDController):
         self.hysteresis = settings.reactive_hysteresis_m
         self.delay_steps = campaign.rig.delay_steps
         self.travel = campaign.rig.slider_travel_m
-        self.active = [False, False]   # pairs 31 and 53
+        lay = self.unit_layout
+        n = lay.n_units
+        self.pair_of, self.gain_of = lay.margin_offset_maps()       # margin m = D[pair] + G[m] · xb
+        self.mover = [j if j < (n - 1) / 2 else j + 1 for j in range(n - 1)]
+        self.active = [False] * (n - 1)   # for three units, the pairs 31 and 53
 
     def offsets(self, k: int, X_command: np.ndarray) -> np.ndarray:
         j = min(k + self.delay_steps, self.K - 1)
-        xb = self.u_prev[XB].copy()
-        d31, d53 = map(float, gaps(X_command, self.safety.f31[j], self.safety.f53[j]))
-        step = self.du_max[XB[0]]
-        # pair 31: min(a1, b1) = d31 + xb1 (xb3 = 0); pair 53: min(a2, b2) = d53 − xb5
-        for pair, unit, margin, need in ((0, 0, d31 + xb[0], self.threshold - d31),
-                                         (1, 2, d53 - xb[2], d53 - self.threshold)):
+        xb = self.u_prev[self.XB].copy()
+        D = self.unit_layout.gaps(X_command, self.safety.f[j])
+        step = self.du_max[self.XB[0]]
+        movers = set(self.mover)
+        xb[[u for u in range(len(xb)) if u not in movers]] = 0.0
+        for pair, unit in enumerate(self.mover):
+            # the pair's least margin, and the offset of its mover that brings it to the threshold
+            # (for three units, pair 31: min(a1, b1) = d31 + xb1 (xb3 = 0); pair 53: d53 − xb5)
+            rows = [m for m, p in enumerate(self.pair_of) if p == pair and self.gain_of[m, unit] != 0.0]
+            values = [D[pair] + float(self.gain_of[m] @ xb) for m in rows]
+            margin = min(values)
+            sign = self.gain_of[rows[0], unit]
+            others = xb.copy()
+            others[unit] = 0.0
+            need = (self.threshold - min(D[pair] + float(self.gain_of[m] @ others) for m in rows)) / sign
             if margin < self.threshold:
                 self.active[pair] = True
             elif margin > self.threshold + self.hysteresis:
@@ -53,5 +69,5 @@ class ReactiveController(PIDController):
             else:
                 target, rate = xb[unit], step
             xb[unit] += np.clip(target - xb[unit], -rate, rate)
-        xb[1] = 0.0
+        xb[[u for u in range(len(xb)) if u not in movers]] = 0.0
         return np.clip(xb, -self.travel, self.travel)

@@ -36,11 +36,10 @@ from gravcomp.mpc.metrics import (
 )
 from gravcomp.mpc.plant import Plant
 from gravcomp.mpc.supervisor import StopDecision, Supervisor
-from gravcomp.pipeline.axes import AXIS_NAMES, MARGINS, N_AXES, UNITS, XA, XB, ZA, global_x
+from gravcomp.pipeline.axes import THREE_UNITS, UnitLayout, global_x
 from gravcomp.pipeline.campaign import Campaign, Fault
-from gravcomp.pipeline.collision import gaps, margins
 from gravcomp.pipeline.errors import InputError
-from gravcomp.pipeline.feasibility import Feasibility
+from gravcomp.pipeline.feasibility import Check
 from gravcomp.pipeline.plan import MarginEfficiency, margin_efficiency
 from gravcomp.pipeline.reference import Reference
 
@@ -50,16 +49,20 @@ class RehearsalLog:
     """Everything a rehearsal records, one row per step; the loop fills it.
 
     Attributes:
-        t_s: (K,) [s]. ref_x, ref_z: (K, 3) the reference of the units [m].
-        command: (K, 9) commands sent [m]. position: (K, 9) true axis positions at t (before
-            noise) [m]. states: (K, 5) ``s7 … s11`` from the true positions [m].
-        margins: (K, 4) ``[a1, a2, b1, b2]`` from the true positions, f of the reference [m].
+        t_s: (K,) [s]. ref_x, ref_z: (K, n) the reference of the n units [m].
+        command: (K, 3n) commands sent [m]. position: (K, 3n) true axis positions at t (before
+            noise) [m]. states: (K, 3n−4) the offsets and balance states from the true positions,
+            named by :attr:`~gravcomp.pipeline.axes.UnitLayout.offset_state_names` (``s7 … s11``
+            for three units) [m].
+        margins: (K, 3n−5) from the true positions, f of the reference, named by
+            :attr:`~gravcomp.pipeline.axes.UnitLayout.margin_names` (``[a1, a2, b1, b2]``) [m].
         path, status: (K,) str per step, from the controller's :class:`StepInfo` (``stop`` /
             ``braking`` after a protective stop). step_ms: (K,) controller step time the loop
             measured [ms]. violation [m], iterations, solve_ms [ms]: (K,) the QP's, per step.
         corrected, unsafe, relaxed, margins_dropped, estimated: (K,) bool, per step (see
             :class:`StepInfo`).
         controlled: the rows under the controller; after them the rig was braking to rest.
+        layout: the units (their names and indices).
     """
 
     t_s: np.ndarray
@@ -81,16 +84,17 @@ class RehearsalLog:
     margins_dropped: np.ndarray
     estimated: np.ndarray
     controlled: int
+    layout: UnitLayout = THREE_UNITS
 
     @property
     def error_x(self) -> np.ndarray:
-        """(K, 3) global x of the units minus the reference [m]."""
+        """(K, n) global x of the units minus the reference [m]."""
         return global_x(self.position) - self.ref_x
 
     @property
     def error_z(self) -> np.ndarray:
-        """(K, 3) slider z minus the reference [m]."""
-        return self.position[:, ZA] - self.ref_z
+        """(K, n) slider z minus the reference [m]."""
+        return self.position[:, self.layout.za] - self.ref_z
 
     def counts(self) -> dict[str, int]:
         """How often each path was taken over the controlled rows, and the events counted."""
@@ -162,41 +166,42 @@ class ControllerRun:
     kept in ``error.__traceback__``)."""
 
 
-def planned_reference(reference: Reference, feasibility: Feasibility) -> Reference:
+def planned_reference(reference: Reference, feasibility: Check) -> Reference:
     """The reference the MPC tracks: with the check's plan of the offsets when there is one."""
     plan = feasibility.plan
     return reference if plan is None else reference.with_offsets(plan.xb, plan.xb_rate)
 
 
-def initial_positions(reference: Reference, feasibility: Feasibility | None,
+def initial_positions(reference: Reference, feasibility: Check | None,
                       offsets: np.ndarray | None = None) -> np.ndarray:
-    """(9,) the rig at rest on the reference's first sample.
+    """(3n,) the rig at rest on the reference's first sample.
 
-    Offsets: ``offsets`` (3,) when given; else the reference's planned ones when it carries a plan;
-    else zero where zero keeps every margin ≥ 0 at the first sample; else the feasibility
-    schedule's."""
+    Offsets: ``offsets`` (n,) when given; else the reference's planned ones when it carries a plan;
+    else zero where zero keeps every margin ≥ 0 at the first sample; else the check's
+    (:attr:`~gravcomp.pipeline.feasibility.Feasibility.first_offsets_m`)."""
+    lay = reference.layout
     if offsets is not None:
         xb = np.asarray(offsets, dtype=float)
     elif reference.offsets is not None:
         xb = reference.offsets[0]
-    elif feasibility is None or feasibility.point.zero_offset_margins_m[0].min() >= 0:
-        xb = np.zeros(3)
+    elif feasibility is None or feasibility.zero_offset_margins_m[0].min() >= 0:
+        xb = np.zeros(lay.n_units)
     else:
-        xb = feasibility.schedule.xb[0]
-    out = np.zeros(N_AXES)
-    out[XB] = xb
-    out[XA] = reference.position[0, :, 0] - xb
-    out[ZA] = reference.position[0, :, 2]
+        xb = feasibility.first_offsets_m
+    out = np.zeros(lay.n_axes)
+    out[lay.xb] = xb
+    out[lay.xa] = reference.position[0, :, 0] - xb
+    out[lay.za] = reference.position[0, :, 2]
     return out
 
 
-def state_log(position: np.ndarray, f31: np.ndarray, f53: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(K, 5) states 7–11 and (K, 4) margins from axis positions (K, 9) and f."""
-    xa, xb = position[:, XA], position[:, XB]
-    m = margins(xa, xb, f31, f53)
-    s10 = m[:, 0] - m[:, 1]
-    s11 = m[:, 2] - m[:, 3]
-    return np.column_stack([xb, s10, s11]), m
+def state_log(position: np.ndarray, f: np.ndarray, layout: UnitLayout = THREE_UNITS) -> tuple[np.ndarray, np.ndarray]:
+    """(K, 3n−4) the offsets and balance states (``s7 … s11`` for three units) and (K, 3n−5)
+    margins from axis positions (K, 3n) and f (K, n−1)."""
+    xb = position[:, layout.xb]
+    m = layout.margins(position[:, layout.xa], xb, f)
+    balance = [m[:, i] - m[:, j] for i, j in layout.balance_pairs()]
+    return np.column_stack([xb, *balance]), m
 
 
 BRAKE_MAX_S = 30.0
@@ -204,13 +209,14 @@ BRAKE_MAX_S = 30.0
 
 
 def run(campaign: Campaign, reference: Reference, controller: Controller, plant: PlantProtocol,
-        f31: np.ndarray, f53: np.ndarray, name: str = "mpc",
+        f: np.ndarray, name: str = "mpc",
         progress: Callable[[int, int], None] | None = None, steps: int | None = None,
         faults: tuple[Fault, ...] = (), balance_bound_m: float | None = None) -> ControllerRun:
     """Run the closed loop over the reference (or its first ``steps`` samples): any controller
     with ``reset`` and ``step(measurement) -> command`` (:class:`Controller`) on any plant
     (:class:`PlantProtocol`), under the supervisor (:mod:`gravcomp.mpc.supervisor`). The loop owns
-    the log: it times every step and counts the paths the steps report.
+    the log: it times every step and counts the paths the steps report. ``f``: (K, n−1) the
+    reference's boundaries of the pairs [m] (``[f31, f53]`` for three units).
 
     ``faults`` are injected (:class:`gravcomp.mpc.faults.FaultyPlant` around the plant; the
     ``solver-fail`` windows through the controller's ``set_solver_fault`` hook, when it has one).
@@ -225,17 +231,19 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
 
     K = reference.samples if steps is None else min(steps, reference.samples)
     T = campaign.rig.period_s
+    lay = reference.layout
+    f = np.asarray(f, dtype=float).reshape(-1, lay.n_units - 1)
     start_positions = np.array(plant.true_positions, dtype=float)
-    supervisor = Supervisor(campaign.rig, campaign.supervisor, f31[:K], f53[:K], start_positions,
-                            campaign.plant.noise_std_m, campaign.plant.encoder_resolution_m)
+    supervisor = Supervisor(campaign.rig, campaign.supervisor, f[:K], start_positions,
+                            campaign.plant.noise_std_m, campaign.plant.encoder_resolution_m, lay)
     if faults:
-        plant = FaultyPlant(plant, faults)
+        plant = FaultyPlant(plant, faults, lay)
     faultable = controller if isinstance(controller, AcceptsSolverFaults) else None
     hook = solver_fault(faults) if faultable is not None else None
     if faultable is not None and hook is not None:   # this run's solver-fail windows, cleared after it
         faultable.set_solver_fault(hook)
     description = controller.describe() if isinstance(controller, Describes) else ControllerDescription(CUSTOM_PATH)
-    command, position = np.zeros((K, N_AXES)), np.zeros((K, N_AXES))
+    command, position = np.zeros((K, lay.n_axes)), np.zeros((K, lay.n_axes))
     buffers = _StepBuffers(K)
     measurement = plant.measure()
     last = start_positions.copy()
@@ -274,7 +282,7 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
     if faultable is not None and hook is not None:
         faultable.set_solver_fault(None)
     controlled = K - (decision is not None)
-    f31, f53 = np.asarray(f31[:K], dtype=float), np.asarray(f53[:K], dtype=float)
+    f = f[:K]
     t_s, ref_x, ref_z = reference.t_s[:K], reference.position[:K, :, 0], reference.position[:K, :, 2]
     if decision is not None:   # brake to rest, the arm halted: reference and f frozen at the stop
         braking = []
@@ -288,16 +296,16 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
         command = np.vstack([command, np.tile(last, (n, 1))])
         t_s = np.concatenate([t_s, t_s[-1] + T * np.arange(1, n + 1)])
         ref_x, ref_z = (np.vstack([r, np.tile(r[-1], (n, 1))]) for r in (ref_x, ref_z))
-        f31, f53 = (np.concatenate([f, np.full(n, f[-1])]) for f in (f31, f53))
-    states, m = state_log(position, f31, f53)
+        f = np.vstack([f, np.tile(f[-1], (n, 1))])
+    states, m = state_log(position, f, lay)
     log = RehearsalLog(t_s=t_s, ref_x=ref_x, ref_z=ref_z, command=command, position=position, states=states,
-                       margins=m, controlled=controlled, **buffers.columns(controlled, len(t_s)))
+                       margins=m, controlled=controlled, layout=lay, **buffers.columns(controlled, len(t_s)))
     counts = log.counts()
     if decision is not None and error is None:   # the stop step's flags count; its path was not taken
         for i, (_, count) in enumerate(STEP_FLAGS):
             counts[count] += int(buffers.flags[i, K - 1])
         counts["failures"] += int(buffers.path[K - 1] == "fallback")   # a failed solve, though not sent
-    best = campaign.rig.slider_travel_m + np.minimum(*gaps(ref_x[:controlled], f31[:controlled], f53[:controlled]))
+    best = lay.best_margin(ref_x[:controlled], f[:controlled], campaign.rig.slider_travel_m)
     efficiency = margin_efficiency(m[:controlled].min(axis=1), best, campaign.plan.margin_target_m)
     worst_error = np.maximum(np.abs(log.error_x).max(axis=1), np.abs(log.error_z).max(axis=1))[:controlled]
     figures = SupervisorFigures(floor_mm=1e3 * campaign.supervisor.floor_m,
@@ -317,8 +325,10 @@ def _stop_record(decision: StopDecision, log: RehearsalLog, floor_m: float) -> P
     safe = None if len(ok) == 0 else int(ok[-1])
     through = log.margins[k:]
 
+    lay = log.layout
+
     def state(row: int) -> dict[str, float]:
-        return dict(zip(AXIS_NAMES, map(float, log.position[row]), strict=True))
+        return dict(zip(lay.axis_names, map(float, log.position[row]), strict=True))
 
     return ProtectiveStop(
         t_s=decision.t_s, reason=decision.reason, margin=decision.margin or None,
@@ -326,7 +336,7 @@ def _stop_record(decision: StopDecision, log: RehearsalLog, floor_m: float) -> P
         lag_s=decision.lag_s, min_margin_through_braking_mm=1e3 * float(through.min()),
         at_rest_t_s=float(log.t_s[-1]), rest_state_m=state(-1),
         last_safe_t_s=None if safe is None else float(log.t_s[safe]),
-        last_safe_margins_mm=None if safe is None else dict(zip(MARGINS, map(float, 1e3 * log.margins[safe]),
+        last_safe_margins_mm=None if safe is None else dict(zip(lay.margin_names, map(float, 1e3 * log.margins[safe]),
                                                                 strict=True)),
         last_safe_state_m=None if safe is None else state(safe))
 
@@ -343,17 +353,18 @@ def metrics(log: RehearsalLog, wall_time_s: float, description: ControllerDescri
             supervisor: SupervisorFigures, stop: ProtectiveStop | None) -> Metrics:
     """The run's :class:`Metrics` from its log and the loop's counts."""
     K = log.controlled
+    lay = log.layout
     err = {}
-    for i, u in enumerate(UNITS):
+    for i, u in enumerate(lay.units):
         err[f"xc{u}"] = _spread(log.error_x[:K, i])
-    for i, u in enumerate(UNITS):
+    for i, u in enumerate(lay.units):
         err[f"zc{u}"] = _spread(log.error_z[:K, i])
-    states = {f"s{7 + j}": _spread(log.states[:K, j]) for j in range(5)}
+    states = {name: _spread(log.states[:K, j]) for j, name in enumerate(lay.offset_state_names)}
     steps = np.asarray(log.step_ms[:K])
     return Metrics(
         steps=K, braking_steps=len(log.t_s) - K, wall_time_s=wall_time_s, preset=description.preset,
         qp_solver=description.qp_solver, tracking_error_mm=err, states_mm=states,
-        min_margin_mm={name: float(log.margins[:, j].min() * 1e3) for j, name in enumerate(MARGINS)},
+        min_margin_mm={name: float(log.margins[:, j].min() * 1e3) for j, name in enumerate(lay.margin_names)},
         negative_margin_samples=int(np.count_nonzero(log.margins.min(axis=1) < 0)),
         solver=SolverUse(fast_path_share=counts["fast"] / K if K else 0.0, qp_solves=counts["qp"],
                          failures=counts["failures"], fallbacks=counts["fallback"],
@@ -365,7 +376,7 @@ def metrics(log: RehearsalLog, wall_time_s: float, description: ControllerDescri
         faults=faults, supervisor=supervisor, protective_stop=stop)
 
 
-def make_controller(name: str, campaign: Campaign, reference: Reference, feasibility: Feasibility,
+def make_controller(name: str, campaign: Campaign, reference: Reference, feasibility: Check,
                     preset: str | None = None) -> Controller:
     """One of :data:`CONTROLLERS` for the campaign: the MPC tracks the check's plan (its offsets
     and balance, :func:`planned_reference`); the baselines keep their own offsets."""
@@ -387,7 +398,7 @@ def make_controller(name: str, campaign: Campaign, reference: Reference, feasibi
 
 PlantFactory = Callable[[Campaign, np.ndarray], PlantProtocol]
 """Makes each controller its own plant: ``plant(campaign, initial_positions_m)``, the rig at rest at
-``initial_positions_m`` (9,) [m]."""
+``initial_positions_m`` (3n,) [m]."""
 
 
 def simulated_plant(campaign: Campaign, initial_m: np.ndarray) -> PlantProtocol:
@@ -395,8 +406,8 @@ def simulated_plant(campaign: Campaign, initial_m: np.ndarray) -> PlantProtocol:
     return Plant.for_campaign(campaign, initial_m)
 
 
-def start_positions(controller: Controller, reference: Reference, feasibility: Feasibility) -> np.ndarray:
-    """(9,) where the rig starts for a controller, at rest on the first sample: on the offsets the
+def start_positions(controller: Controller, reference: Reference, feasibility: Check) -> np.ndarray:
+    """(3n,) where the rig starts for a controller, at rest on the first sample: on the offsets the
     controller asks for (its optional ``start_offsets()`` hook: the MPC on its plan's, the spread
     baseline on its layout), else zero offsets where zero keeps every margin ≥ 0, else the
     feasibility schedule's."""
@@ -405,7 +416,7 @@ def start_positions(controller: Controller, reference: Reference, feasibility: F
 
 
 def rehearse_controller(name: str, controller: Controller, campaign: Campaign, reference: Reference,
-                        feasibility: Feasibility, faults: tuple[Fault, ...] = (), steps: int | None = None,
+                        feasibility: Check, faults: tuple[Fault, ...] = (), steps: int | None = None,
                         progress: Callable[[int, int], None] | None = None,
                         plant: PlantFactory = simulated_plant) -> ControllerRun:
     """The closed loop of one controller on a fresh plant from ``plant``, started at rest on the
@@ -423,6 +434,5 @@ def rehearse_controller(name: str, controller: Controller, campaign: Campaign, r
         missing = [m for m in ("true_positions", "at_rest", "measure", "interlock", "step", "brake")
                    if not hasattr(rig, m)]
         raise InputError("plant", type(rig).__name__, f"a plant with {', '.join(missing)} (gravcomp.PlantProtocol)")
-    return run(campaign, reference, controller, rig, feasibility.bounds.f31,
-               feasibility.bounds.f53, name=name, progress=progress, steps=steps, faults=faults,
-               balance_bound_m=bound)
+    return run(campaign, reference, controller, rig, feasibility.f_m, name=name, progress=progress, steps=steps,
+               faults=faults, balance_bound_m=bound)

@@ -3,13 +3,19 @@ make a margin negative when it takes effect.
 
 A command is checked at the sample it takes effect (k + delay), against f of the reference there,
 and — because a winch needs time to get out of the way — against the reference's own needs over
-the next :data:`LOOK_AHEAD_S` too: winch 1 is kept at least where it can still reach, at 80 % of
-its acceleration, every offset the pair 31 will need (``xb1 ≥ −d31`` with ``d31 = xc3 − xc1 − f31``),
-winch 5 likewise for the pair 53. If a margin would be negative or a winch is behind its floor,
-the offsets are moved — unit 1's out to the left, unit 5's out to the right, unit 3 centred if
-that is not enough — with each unit's global x unchanged (tracking is not touched) and no faster
-than the winches can move from where they are heading (speed and acceleration per period). A
-command that even so cannot be made safe is flagged.
+the next :data:`LOOK_AHEAD_S` too: the first (leftmost) winch is kept at least where it can still
+reach, at 80 % of its acceleration, every offset its pair will need (``xb_1 ≥ −D_1`` with the gap
+``D_1 = X_2 − X_1 − f_1``; for three units ``xb1 ≥ −d31``), the last winch likewise for the last
+pair. If a margin would be negative or an outer winch is behind its floor, the offsets are moved
+— the first unit's out to the left (``xb_1 ≥ −D_1 + max(xb_2, 0)``, which keeps ``a_1`` and the
+second unit's left margin), the last unit's out to the right — with each unit's global x unchanged
+(tracking is not touched) and no faster than the winches can move from where they are heading
+(speed and acceleration per period). If that is not enough (an outer winch would leave its
+travel, or, for four or more units, a margin between inner units is still negative), the inner
+units are centred (offset 0) and the outer ones take what their travel allows; for four or more
+units, if even that leaves a negative margin, the offsets become the per-sample best
+(:meth:`gravcomp.pipeline.axes.UnitLayout.best_offsets`). A command that even so cannot be made
+safe is flagged.
 """
 
 from __future__ import annotations
@@ -17,9 +23,8 @@ from __future__ import annotations
 import numpy as np
 
 from gravcomp.mpc.interface import StepInfo, rate_limited
-from gravcomp.pipeline.axes import XA, XB
+from gravcomp.pipeline.axes import THREE_UNITS, UnitLayout
 from gravcomp.pipeline.campaign import Rig
-from gravcomp.pipeline.collision import gaps, margins
 
 LOOK_AHEAD_S = 1.0
 """How far ahead the safety layer looks at the reference's needs [s] (≥ the winches' stopping
@@ -29,51 +34,54 @@ REACH_ACCEL_SHARE = 0.8
 """Share of a winch's acceleration the look-ahead counts on to reach a later need [-]."""
 
 
-def braking_allowance(xc: np.ndarray, rig: Rig, lag_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """(K,), (K,) about how much a protective stop at each sample closes the gaps of the pairs 31
-    and 53 [m], so that a controller holding its clearance plus this is not stopped
+def braking_allowance(xc: np.ndarray, rig: Rig, lag_s: float) -> np.ndarray:
+    """(K, N−1) about how much a protective stop at each sample closes the gap of each neighbouring
+    pair [m] (for three units the columns are the pairs 31 and 53), from the units' reference x
+    (K, N), so that a controller holding its clearance plus this is not stopped
     (:mod:`gravcomp.mpc.supervisor`, whose bound is the guarantee; this is an estimate of it): each unit's
     beam brakes at its limit from the reference's speed ``v``, travelling ``v |v| / (2 a)``; the
     pair closes by the left unit's travel less the right one's, and, per beam, by what the
     supervisor's bound adds for the lag ``lag_s`` [s] (``2 |v| L + a L²``) and the sampled plant
-    (``½ a T (L + |v| / a + T)``), and by the middle winch's ``a_w L² + ½ a_w T (2L + T)``."""
+    (``½ a T (L + |v| / a + T)``), and by a winch's ``a_w L² + ½ a_w T (2L + T)``."""
     v = np.gradient(xc, rig.period_s, axis=0) if len(xc) > 1 else np.zeros_like(xc)
     a, T = rig.beam.accel_max_m_s2, rig.period_s
     travel = v * np.abs(v) / (2 * a)
     # per beam: free for the lag (at v, or accelerating to v ± a L, which brakes v L further), the
-    # sampled plant's ½ a T per second of motion; the middle unit's winch, at rest, may move too
+    # sampled plant's ½ a T per second of motion; a winch at rest between them may move too
     speed = np.abs(v)
     latency = 2 * speed * lag_s + a * lag_s**2 + 0.5 * a * T * (lag_s + speed / a + T)
     aw = rig.winch.accel_max_m_s2
     winch = aw * lag_s**2 + 0.5 * aw * T * (2 * lag_s + T)
-    close31 = travel[:, 0] - travel[:, 1] + latency[:, 0] + latency[:, 1] + winch
-    close53 = travel[:, 1] - travel[:, 2] + latency[:, 1] + latency[:, 2] + winch
-    return np.maximum(close31, 0.0), np.maximum(close53, 0.0)
+    close = travel[:, :-1] - travel[:, 1:] + latency[:, :-1] + latency[:, 1:] + winch
+    return np.maximum(close, 0.0)
 
 
 class SafetyLayer:
-    """Args: rig; f31, f53: (K,) boundaries of the reference [m]; delay_steps: τ / T;
-    xc: (K, 3) the units' reference x [m] (for the look-ahead; None: check k + delay only);
+    """Args: rig; f: (K, N−1) boundaries of the reference's pairs [m]; delay_steps: τ / T;
+    xc: (K, N) the units' reference x [m] (for the look-ahead; None: check k + delay only);
     clearance_m: what the look-ahead floors keep the margins above [m], plus the braking allowance
-    of a stop with the supervisor's lag ``stop_lag_s`` [s]."""
+    of a stop with the supervisor's lag ``stop_lag_s`` [s]; layout: the units (N from it)."""
 
-    def __init__(self, rig: Rig, f31: np.ndarray, f53: np.ndarray, delay_steps: int,
-                 xc: np.ndarray | None = None, clearance_m: float = 0.0, stop_lag_s: float = 0.0) -> None:
+    def __init__(self, rig: Rig, f: np.ndarray, delay_steps: int, xc: np.ndarray | None = None,
+                 clearance_m: float = 0.0, stop_lag_s: float = 0.0, layout: UnitLayout = THREE_UNITS) -> None:
+        self.layout = layout
         self.travel = rig.slider_travel_m
-        self.f31, self.f53 = f31, f53
+        self.f = np.asarray(f, dtype=float)
         self.delay_steps = delay_steps
         self.du_max = rig.winch.speed_max_m_s * rig.period_s
         self.ddu_max = rig.winch.accel_max_m_s2 * rig.period_s**2
-        self.need1: np.ndarray | None = None
-        self.need5: np.ndarray | None = None
+        self.need_first: np.ndarray | None = None
+        self.need_last: np.ndarray | None = None
         if xc is not None:
             K = len(xc)
-            f31, f53 = np.asarray(f31)[:K], np.asarray(f53)[:K]
-            # xb1 ≥ need1 keeps a1, b1 ≥ clearance (xb3 = 0); xb5 ≤ need5 keeps a2, b2 ≥ clearance,
-            # both plus what a protective stop there would take from them (braking_allowance)
-            allow31, allow53 = braking_allowance(xc, rig, stop_lag_s)
-            self.need1 = -(xc[:, 1] - xc[:, 0] - f31) + clearance_m + allow31
-            self.need5 = xc[:, 2] - xc[:, 1] - f53 - clearance_m - allow53
+            f = self.f[:K]
+            # xb_first ≥ need_first keeps a_1 and the second unit's left margin ≥ clearance (its
+            # offset 0); xb_last ≤ need_last the last pair's, both plus what a protective stop
+            # there would take from them (braking_allowance)
+            allow = braking_allowance(xc, rig, stop_lag_s)
+            gap = layout.gaps(xc, f)
+            self.need_first = -gap[:, 0] + clearance_m + allow[:, 0]
+            self.need_last = gap[:, -1] - clearance_m - allow[:, -1]
             L = int(np.ceil(LOOK_AHEAD_S / rig.period_s))
             t = np.arange(L + 1) * rig.period_s
             a = REACH_ACCEL_SHARE * rig.winch.accel_max_m_s2
@@ -81,39 +89,47 @@ class SafetyLayer:
             self.reach = np.where(t <= v / a, 0.5 * a * t**2, v * t - v * v / (2 * a))
 
     def floors(self, k: int) -> tuple[float, float]:
-        """The least xb1 and the largest xb5 [m] from which the next second's needs stay reachable."""
-        if self.need1 is None or self.need5 is None:      # no look-ahead (both are set together)
+        """The least first offset and the largest last offset [m] from which the next second's
+        needs stay reachable."""
+        if self.need_first is None or self.need_last is None:      # no look-ahead (both are set together)
             return -np.inf, np.inf
-        j0 = min(k + self.delay_steps, len(self.need1) - 1)
-        j1 = min(j0 + len(self.reach), len(self.need1))
+        j0 = min(k + self.delay_steps, len(self.need_first) - 1)
+        j1 = min(j0 + len(self.reach), len(self.need_first))
         reach = self.reach[: j1 - j0]
-        return float(np.max(self.need1[j0:j1] - reach)), float(np.min(self.need5[j0:j1] + reach))
+        return float(np.max(self.need_first[j0:j1] - reach)), float(np.min(self.need_last[j0:j1] + reach))
 
     def correct(self, command: np.ndarray, k: int, u_prev: np.ndarray, du_prev: np.ndarray,
                 rec: StepInfo) -> np.ndarray:
-        """The command (9,), corrected if needed; ``rec.corrected`` / ``rec.unsafe`` say what happened."""
-        j = min(k + self.delay_steps, len(self.f31) - 1)
-        f31, f53 = self.f31[j], self.f53[j]
+        """The command (3N,), corrected if needed; ``rec.corrected`` / ``rec.unsafe`` say what happened."""
+        lay = self.layout
+        XA, XB = lay.xa, lay.xb
+        j = min(k + self.delay_steps, len(self.f) - 1)
+        f = self.f[j]
         xa, xb = command[XA], command[XB]
         low1, high5 = self.floors(k)
         B = self.travel
         low1, high5 = min(low1, B), max(high5, -B)
-        if margins(xa, xb, f31, f53).min() >= 0.0 and xb[0] >= low1 and xb[2] <= high5:
+        if lay.margins(xa, xb, f).min() >= 0.0 and xb[0] >= low1 and xb[-1] <= high5:
             return command
         rec.corrected = True
         X = xa + xb
-        d31, d53 = map(float, gaps(X, f31, f53))
+        D = lay.gaps(X, f)
+        d31, d53 = float(D[0]), float(D[-1])
+        many = lay.n_units > 3
         new = xb.copy()
         new[0] = max(new[0], -d31 + max(new[1], 0.0), low1)
-        new[2] = min(new[2], d53 + min(new[1], 0.0), high5)
-        if new[0] > B or new[2] < -B:  # centre unit 3 and use the full travel of 1 and 5
-            new[1] = 0.0
+        new[-1] = min(new[-1], d53 + min(new[-2], 0.0), high5)
+        if new[0] > B or new[-1] < -B or (many and lay.margins(X - new, new, f).min() < 0.0):
+            # centre the inner units and use the full travel of the outer ones
+            new[1:-1] = 0.0
             new[0] = min(max(xb[0], -d31), B)
-            new[2] = max(min(xb[2], d53), -B)
+            new[-1] = max(min(xb[-1], d53), -B)
+            if many and lay.margins(X - new, new, f).min() < 0.0:
+                new = lay.best_offsets(X, f, B)[1]
         prev, dprev = u_prev[XB], du_prev[XB]
         new = rate_limited(new, prev, dprev, self.du_max, self.ddu_max)
         out = command.copy()
         out[XB] = new
         out[XA] = X - new
-        rec.unsafe = bool(margins(out[XA], new, f31, f53).min() < 0.0)
+        rec.unsafe = bool(lay.margins(out[XA], new, f).min() < 0.0)
         return out

@@ -60,9 +60,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from gravcomp.mpc.interface import Measurement
-from gravcomp.pipeline.axes import MARGINS, N_AXES, AxisArrays
+from gravcomp.pipeline.axes import THREE_UNITS, AxisArrays, UnitLayout
 from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL, Rig, SupervisorSettings
-from gravcomp.pipeline.collision import margin_matrix
 
 LAG_WINDOW_S = 0.2
 """Time constant of the residual and speed sums the lag is learnt from [s]."""
@@ -147,33 +146,35 @@ class StopDecision:
 class Supervisor:
     """The interlock (module docstring).
 
-    Args: rig; settings: ``[supervisor]``; f31, f53: (K,) the reference's boundaries [m];
-    initial_m: (9,) the axes at rest at the start [m]; sensor_noise_m, sensor_resolution_m: the
-    interlock sensors' noise standard deviation and resolution [m] (their spec: each margin's
-    bound is lowered by :data:`NOISE_SIGMAS` of them, in position and in the speed differenced
-    from them).
+    Args: rig; settings: ``[supervisor]``; f: (K, N−1) the reference's boundaries of the pairs
+    [m] (f31, f53 for three units); initial_m: (3N,) the axes at rest at the start [m];
+    sensor_noise_m, sensor_resolution_m: the interlock sensors' noise standard deviation and
+    resolution [m] (their spec: each margin's bound is lowered by :data:`NOISE_SIGMAS` of them, in
+    position and in the speed differenced from them); layout: the units (their margins).
     """
 
-    def __init__(self, rig: Rig, settings: SupervisorSettings, f31: np.ndarray, f53: np.ndarray,
-                 initial_m: np.ndarray, sensor_noise_m: float = 0.0, sensor_resolution_m: float = 0.0) -> None:
+    def __init__(self, rig: Rig, settings: SupervisorSettings, f: np.ndarray, initial_m: np.ndarray,
+                 sensor_noise_m: float = 0.0, sensor_resolution_m: float = 0.0,
+                 layout: UnitLayout = THREE_UNITS) -> None:
         self.settings = settings
         self.T = rig.period_s
-        self.limits = AxisArrays.of(rig)
-        self.M = margin_matrix()
-        self.M_pos = np.maximum(self.M, 0.0).T      # (9, 4)
+        self.layout = layout
+        self.limits = AxisArrays.of(rig, layout)
+        self.M = layout.margin_maps()[0]           # (3N−5, 3N): margins = M y − f of each margin's pair
+        self.M_pos = np.maximum(self.M, 0.0).T      # (3N, 3N−5)
         self.M_neg = np.minimum(self.M, 0.0).T
         self.M_abs = np.abs(self.M)
-        self.f = np.column_stack([f31, f53])[:, [0, 1, 0, 1]]   # (K, 4) f of each margin
+        self.f = np.asarray(f, dtype=float).reshape(-1, layout.n_units - 1)[:, layout.pair_of_margins()]
         self.prev = np.asarray(initial_m, dtype=float).copy()
-        self.prev_v = np.zeros(N_AXES)
+        self.prev_v = np.zeros(layout.n_axes)
         self.beta = float(np.exp(-self.T / LAG_WINDOW_S))
-        self.sums = np.zeros((5, N_AXES))
+        self.sums = np.zeros((5, layout.n_axes))
         self.learnt = 0
         self.lag_shown_s = 0.0
         # the interlock sensors' noise and resolution: position and speed uncertainty [m], [m/s]
         sensed = sensor_noise_m + sensor_resolution_m
         self.dv = NOISE_SIGMAS * math.sqrt(2.0) * sensed / self.T
-        self.noise_margin = self.M_abs.sum(axis=1) * NOISE_SIGMAS * sensed   # (4,) [m], per margin
+        self.noise_margin = self.M_abs.sum(axis=1) * NOISE_SIGMAS * sensed   # (3N−5,) [m], per margin
         self.lag_max_used_s = 0.0
 
     @property
@@ -212,7 +213,7 @@ class Supervisor:
             self.lag_shown_s = max(self.lag_shown_s, lag)
 
     def worst_margins(self, y: np.ndarray, v: np.ndarray, k: int, lag_s: float) -> np.ndarray:
-        """(4,) each margin's worst value [m] at any time of a stop whose brake starts ``lag_s``
+        """(3N−5,) each margin's worst value [m] at any time of a stop whose brake starts ``lag_s``
         [s] after the measurement ``y`` at sample ``k``."""
         j = min(k + 1, len(self.f) - 1)
         f = np.maximum(self.f[min(k, len(self.f) - 1)], self.f[j]) + self.noise_margin
@@ -234,8 +235,8 @@ class Supervisor:
 
     def check(self, k: int, measurement: Measurement, last_command: np.ndarray,
               command: np.ndarray, controller_unsafe: bool = False) -> StopDecision | None:
-        """Whether to stop at sample ``k``, before ``command`` (9,) is sent; ``measurement`` is the
-        interlock's, ``last_command`` (9,) the command sent at k − 1."""
+        """Whether to stop at sample ``k``, before ``command`` (3N,) is sent; ``measurement`` is the
+        interlock's, ``last_command`` (3N,) the command sent at k − 1."""
         t = measurement.t_s
         y = np.asarray(measurement.positions_m, dtype=float)
         lag = self.lag_s
@@ -259,7 +260,8 @@ class Supervisor:
         worst = self.worst_margins(y, v, k, self.T * math.ceil(lag / self.T - WHOLE_PERIODS_TOL))
         i = int(np.argmin(np.where(np.isfinite(worst), worst, -np.inf)))
         if not worst[i] >= self.settings.floor_m:
-            return StopDecision(k, t, f"{MARGINS[i]} could fall to {1e3 * worst[i]:.1f} mm within the braking "
+            name = self.layout.margin_names[i]
+            return StopDecision(k, t, f"{name} could fall to {1e3 * worst[i]:.1f} mm within the braking "
                                 f"distance (floor {1e3 * self.settings.floor_m:g} mm, lag {1e3 * lag:.0f} ms)",
-                                MARGINS[i], float(worst[i]), lag)
+                                name, float(worst[i]), lag)
         return None

@@ -116,6 +116,17 @@ class UnitLayout:
         return (*(f"{c}{u}" for u in self.units for c in ("X", "Z")), *(f"xb{u}" for u in self.units),
                 *self.balance_names)
 
+    @property
+    def offset_state_names(self) -> tuple[str, ...]:
+        """The states after the units' positions, offsets then balance, as the logs and metrics
+        number them: ``s{2N+1} … s{5N−4}`` (``s7 … s11`` for N = 3)."""
+        first = 2 * self.n_units + 1
+        return tuple(f"s{first + j}" for j in range(3 * self.n_units - 4))
+
+    def pair_of_margins(self) -> np.ndarray:
+        """(3N−5,) the pair (its boundary's column of f) each margin is taken against."""
+        return np.asarray(self.margin_offset_maps()[0], dtype=int)
+
     # ----------------------------------------------------------------- linear maps
 
     def margin_maps(self) -> tuple[np.ndarray, np.ndarray]:
@@ -269,7 +280,7 @@ STATE_NAMES: tuple[str, ...] = THREE_UNITS.state_names
 
 @dataclass(frozen=True)
 class AxisArrays:
-    """Per-axis limits in input order, each (9,): travel [m], speed [m/s], acceleration [m/s²]."""
+    """Per-axis limits in input order, each (3N,): travel [m], speed [m/s], acceleration [m/s²]."""
 
     lower: np.ndarray
     upper: np.ndarray
@@ -277,10 +288,10 @@ class AxisArrays:
     accel: np.ndarray
 
     @classmethod
-    def of(cls, rig: Rig) -> AxisArrays:
-        """The rig's limits of each axis kind, spread over the units."""
-        arr = {k: np.zeros(N_AXES) for k in ("lower", "upper", "speed", "accel")}
-        for axes, lim in ((XA, rig.beam), (XB, rig.winch), (ZA, rig.slider)):
+    def of(cls, rig: Rig, layout: UnitLayout = THREE_UNITS) -> AxisArrays:
+        """The rig's limits of each axis kind, spread over the layout's units (3N each)."""
+        arr = {k: np.zeros(layout.n_axes) for k in ("lower", "upper", "speed", "accel")}
+        for axes, lim in ((layout.xa, rig.beam), (layout.xb, rig.winch), (layout.za, rig.slider)):
             arr["lower"][axes] = lim.travel_min_m
             arr["upper"][axes] = lim.travel_max_m
             arr["speed"][axes] = lim.speed_max_m_s
@@ -289,5 +300,6 @@ class AxisArrays:
 
 
 def global_x(positions: np.ndarray) -> np.ndarray:
-    """(…, 3) each unit's global x ``xa + xb`` [m] from axis positions (…, 9) [m]."""
-    return positions[..., XA] + positions[..., XB]
+    """(…, N) each unit's global x ``xa + xb`` [m] from axis positions (…, 3N) [m] (unit by unit,
+    :data:`AXIS_KINDS` within each)."""
+    return positions[..., 0::3] + positions[..., 1::3]

@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from gravcomp.pipeline.axes import AXIS_NAMES, N_AXES, N_STATES, UNITS, UnitLayout
+import numpy as np
+
+from gravcomp.pipeline.axes import AXIS_NAMES, UNITS, UnitLayout
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.files import check_file, sha256_file
 
@@ -204,8 +207,15 @@ class ControllerSettings:
 
     Attributes:
         horizon_steps: prediction horizon N [periods].
-        q_diag: (11,) state weights; states 1–6 tracking, 7–9 winch offsets, 10–11 balance.
-        r_diag: (9,) input-increment weights, inputs ``[xa1, xb1, za1, xa3, xb3, za3, xa5, xb5, za5]``.
+        q_position, q_offset, q_balance: the state weights by kind, for any number of units n: the
+            units' positions (states 1–2n), the winch offsets (2n+1–3n) and the balance states
+            (3n+1–5n−4) [-] (for three units states 1–6, 7–9 and 10–11: Table 3's 0.1, 0.01, 0.1).
+        r_beam, r_offset, r_slider: the input-increment weights by kind (each unit's ``xa``, ``xb``,
+            ``za``) [-] (Table 3's 10, 1, 10).
+        q_diag: (5n−4,) state weights one by one, instead of the kinds (None: the kinds); states
+            in the model's order (:attr:`gravcomp.pipeline.axes.UnitLayout.state_names`).
+        r_diag: (3n,) input-increment weights one by one (None: the kinds), inputs in input order
+            ``[xa1, xb1, za1, xa3, xb3, za3, xa5, xb5, za5]`` for three units.
         preset: ``tracking-priority`` (units' global x, z follow the reference by construction; the
             QP moves the offsets alone) or ``paper`` (Table 3's Q and R on all nine inputs).
         clearance_m: every margin is kept ≥ this in the QP, where the reference allows it [m].
@@ -220,8 +230,14 @@ class ControllerSettings:
     """
 
     horizon_steps: int = 10
-    q_diag: tuple[float, ...] = (0.1,) * 6 + (0.01,) * 3 + (0.1,) * 2
-    r_diag: tuple[float, ...] = (10.0, 1.0, 10.0) * 3
+    q_position: float = 0.1
+    q_offset: float = 0.01
+    q_balance: float = 0.1
+    r_beam: float = 10.0
+    r_offset: float = 1.0
+    r_slider: float = 10.0
+    q_diag: tuple[float, ...] | None = None
+    r_diag: tuple[float, ...] | None = None
     preset: str = "tracking-priority"
     clearance_m: float = 0.02
     solver: str = "daqp"
@@ -239,10 +255,30 @@ class ControllerSettings:
         _require(self.reactive_threshold_m > 0, "reactive_threshold_m", "a positive threshold [m]")
         _require(self.reactive_hysteresis_m >= 0, "reactive_hysteresis_m", "a hysteresis ≥ 0 [m]")
         _require(self.plan_backoff_m >= 0, "plan_backoff_m", "a back-off ≥ 0 [m]")
-        _require(len(self.q_diag) == N_STATES and all(0 <= w <= WEIGHT_MAX for w in self.q_diag),
-                 "q_diag", f"{N_STATES} weights in [0, {WEIGHT_MAX:g}]")
-        _require(len(self.r_diag) == N_AXES and all(WEIGHT_MIN <= w <= WEIGHT_MAX for w in self.r_diag),
-                 "r_diag", f"{N_AXES} weights in [{WEIGHT_MIN:g}, {WEIGHT_MAX:g}]")
+        for key in ("q_position", "q_offset", "q_balance"):
+            _require(0 <= getattr(self, key) <= WEIGHT_MAX, key, f"a weight in [0, {WEIGHT_MAX:g}]")
+        for key in ("r_beam", "r_offset", "r_slider"):
+            _require(WEIGHT_MIN <= getattr(self, key) <= WEIGHT_MAX, key,
+                     f"a weight in [{WEIGHT_MIN:g}, {WEIGHT_MAX:g}]")
+        if self.q_diag is not None:
+            _require(all(0 <= w <= WEIGHT_MAX for w in self.q_diag), "q_diag",
+                     f"{len(self.q_diag)} weights in [0, {WEIGHT_MAX:g}]")
+        if self.r_diag is not None:
+            _require(all(WEIGHT_MIN <= w <= WEIGHT_MAX for w in self.r_diag), "r_diag",
+                     f"{len(self.r_diag)} weights in [{WEIGHT_MIN:g}, {WEIGHT_MAX:g}]")
+
+    def state_weights(self, layout: UnitLayout) -> np.ndarray:
+        """(5n−4,) the diagonal of Q for the layout's n units: ``q_diag``, else the kinds."""
+        if self.q_diag is not None:
+            return np.asarray(self.q_diag, dtype=float)
+        n = layout.n_units
+        return np.array([self.q_position] * (2 * n) + [self.q_offset] * n + [self.q_balance] * (2 * n - 4))
+
+    def input_weights(self, layout: UnitLayout) -> np.ndarray:
+        """(3n,) the diagonal of R for the layout's n units: ``r_diag``, else the kinds."""
+        if self.r_diag is not None:
+            return np.asarray(self.r_diag, dtype=float)
+        return np.array([self.r_beam, self.r_offset, self.r_slider] * layout.n_units)
 
 
 @dataclass(frozen=True)
@@ -281,14 +317,14 @@ class PlanSettings:
 
 @dataclass(frozen=True)
 class PlantSettings:
-    """The simulated rig of a rehearsal: nine axes, each with these imperfections.
+    """The simulated rig of a rehearsal: 3n axes (nine for three units), each with these imperfections.
 
     Attributes:
         delay_s: transport delay of every axis [s], any value in [0, :data:`DELAY_MAX_S`]
             (default τ; below one period it acts as one period, :mod:`gravcomp.mpc.plant`).
         servo_lag_s: first-order servo time constant [s]; 0 = none.
-        gain: (9,) per-axis gain on commanded increments [-] (a number: every axis), in input order
-            ``xa1, xb1, za1, xa3, …``; 1 = none.
+        gain: (3n,) per-axis gain on commanded increments [-] in input order ``xa1, xb1, za1, xa3,
+            …``, or (1,) one for every axis (a number in the file); 1 = none.
         saturate: whether each axis saturates at its speed and acceleration limits.
         encoder_resolution_m: quantisation of the measured positions [m]; 0 = none.
         noise_std_m: standard deviation of the Gaussian measurement noise [m]; 0 = none.
@@ -297,7 +333,7 @@ class PlantSettings:
 
     delay_s: float | None = None
     servo_lag_s: float = 0.002
-    gain: tuple[float, ...] = (1.0,) * 9
+    gain: tuple[float, ...] = (1.0,)
     saturate: bool = True
     encoder_resolution_m: float = 1e-6
     noise_std_m: float = 2e-6
@@ -308,8 +344,8 @@ class PlantSettings:
                  f"a delay in [0, {DELAY_MAX_S}] s")
         _require(0 <= self.servo_lag_s <= SERVO_LAG_MAX_S, "servo_lag_s",
                  f"a time constant in [0, {SERVO_LAG_MAX_S}] s")
-        _require(len(self.gain) == 9 and all(GAIN_RANGE[0] <= g <= GAIN_RANGE[1] for g in self.gain), "gain",
-                 f"a gain in [{GAIN_RANGE[0]}, {GAIN_RANGE[1]}] or nine of them")
+        _require(len(self.gain) >= 1 and all(GAIN_RANGE[0] <= g <= GAIN_RANGE[1] for g in self.gain), "gain",
+                 f"a gain in [{GAIN_RANGE[0]}, {GAIN_RANGE[1]}] or one per axis")
         _require(self.encoder_resolution_m == 0 or RESOLUTION_RANGE_M[0] <= self.encoder_resolution_m
                  <= RESOLUTION_RANGE_M[1], "encoder_resolution_m",
                  f"0 or a resolution in [{RESOLUTION_RANGE_M[0]:g}, {RESOLUTION_RANGE_M[1]:g}] m")
@@ -393,7 +429,9 @@ class Fault:
         _require(self.name in FAULT_NAMES, "name", f"one of {', '.join(FAULT_NAMES)}, got {self.name!r}")
         _require(0 <= self.start_s < self.end_s, "start_s", f"a window with 0 ≤ start < end, got "
                  f"{self.start_s}..{self.end_s}")
-        _require(self.axis in ("", "all", *AXIS_NAMES), "axis", f"all or one of {', '.join(AXIS_NAMES)}")
+        _require(self.axis in ("", "all") or re.fullmatch(r"(xa|xb|za)[1-9][0-9]*", self.axis) is not None, "axis",
+                 f"all or an axis xa{{unit}}, xb{{unit}} or za{{unit}} ({', '.join(AXIS_NAMES)} for units 1, 3, 5), "
+                 f"got {self.axis!r}")
         _require(0 <= self.factor <= FACTOR_MAX, "factor", f"a factor in [0, {FACTOR_MAX:g}]")
         _require(self.name != "slow-axis" or self.factor <= 1, "factor",
                  "a share of the speed limit in [0, 1] (0: the default 0.2)")
@@ -481,6 +519,15 @@ class Campaign:
         units = tuple(i.unit for i in self.interfaces)
         _require(len(units) >= 2 and len(set(units)) == len(units) and list(units) == sorted(units), "interfaces",
                  f"at least two interfaces of distinct units, ordered by id, got units {units}")
+        lay = UnitLayout(units)
+        for i, fault in enumerate(self.faults):
+            _require(fault.axis in ("", "all", *lay.axis_names), f"faults[{i}].axis",
+                     f"all or one of {', '.join(lay.axis_names)}, got {fault.axis!r}")
+        _require(len(self.plant.gain) in (1, lay.n_axes), "plant.gain", f"a gain or {lay.n_axes} of them (one per axis)")
+        for key, size in (("q_diag", lay.n_states), ("r_diag", lay.n_axes)):
+            given = getattr(self.controller, key)
+            _require(given is None or len(given) == size, f"controller.{key}",
+                     f"{size} weights for units {', '.join(map(str, units))}")
         _require(self.plan.travel_reserve_m < self.rig.slider_travel_m, "plan.travel_reserve_m",
                  f"a reserve below the slider travel {self.rig.slider_travel_m} m")
         _require(self.supervisor.floor_m < self.controller.clearance_m or self.controller.clearance_m == 0,
@@ -692,12 +739,24 @@ def load_campaign(path: str | Path) -> Campaign:
     rig = _build(source, "rig", Rig, **rig_kwargs)
 
     timing = _read(root.table("timing", {}), Timing)
-    controller = _read(root.table("controller", {}), ControllerSettings)
+    ctl_table = root.table("controller", {})
+    try:
+        layout: UnitLayout | None = UnitLayout(tuple(i.unit for i in interfaces))
+    except ValueError:   # the campaign refuses its units below, naming the key
+        layout = None
+    sized: dict[str, tuple[float, ...] | None] = {}
+    for key, size in (("q_diag", "n_states"), ("r_diag", "n_axes")):
+        if layout is None:
+            ctl_table.raw(key, None)
+            sized[key] = None
+        else:   # one weight per state or input of these units
+            sized[key] = ctl_table.numbers(key, getattr(layout, size)) if ctl_table.has(key) else None
+    controller = _read(ctl_table, ControllerSettings, **sized)
     plant_table = root.table("plant", {})
     gain = plant_table.raw("gain", 1.0)
     one_gain = isinstance(gain, int | float) and not isinstance(gain, bool)
     plant = _read(plant_table, PlantSettings,
-                  gain=(float(gain),) * 9 if one_gain else plant_table.numbers("gain", 9))
+                  gain=(float(gain),) if one_gain else plant_table.numbers("gain", layout.n_axes if layout else 9))
     supervisor = _read(root.table("supervisor", {}), SupervisorSettings)
     plan = _read(root.table("plan", {}), PlanSettings)
 

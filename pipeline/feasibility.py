@@ -503,6 +503,21 @@ class Feasibility:
     def schedule_min_margin_m(self) -> float:
         return float(self.schedule.margins.min())
 
+    @property
+    def f_m(self) -> np.ndarray:
+        """(K, 2) the boundaries ``[f31, f53]`` [m], as :attr:`UnitsCheck.f_m` has them."""
+        return np.column_stack([self.bounds.f31, self.bounds.f53])
+
+    @property
+    def zero_offset_margins_m(self) -> np.ndarray:
+        """(K, 4) the margins with every offset at zero [m]."""
+        return self.point.zero_offset_margins_m
+
+    @property
+    def first_offsets_m(self) -> np.ndarray:
+        """(3,) the offsets the schedule starts on [m] (where zero offsets would collide at once)."""
+        return self.schedule.xb[0]
+
 
 def axis_positions(xc: np.ndarray, zc: np.ndarray, xb: np.ndarray) -> dict[str, np.ndarray]:
     """(N,) position of every axis: beams ``xc − xb``, sliders ``zc``, winches ``xb`` [m]."""
@@ -637,6 +652,11 @@ class UnitsCheck:
     min_margin_t_s: float
 
     @property
+    def first_offsets_m(self) -> np.ndarray:
+        """(N,) the offsets the plan starts on, else the first sample's best ones [m]."""
+        return self.plan.xb[0] if self.plan is not None else self.best_offsets_m[0]
+
+    @property
     def needs_avoidance(self) -> bool:
         """Zero offsets collide somewhere."""
         return bool(self.zero_offset_margins_m.min() < 0)
@@ -674,3 +694,9 @@ def check_units(reference: Reference, rig: Rig, settings: PlanSettings | None = 
                       windows=tuple(sorted(windows, key=lambda w: w.start_s)),
                       feasible=bool(planned is not None and not windows), min_margin_m=float(best[k]),
                       min_margin_t_s=float(reference.t_s[k]))
+
+
+Check = Feasibility | UnitsCheck
+"""What a rehearsal needs of a check: the boundaries ``f_m``, the ``plan``, the margins with zero
+offsets and the offsets to start on where those collide. :class:`Feasibility` for the paper's three
+units (with the elastic schedule and the balance bound), :class:`UnitsCheck` for any number."""

@@ -257,8 +257,8 @@ def test_random_mismatch_and_faults_never_collide(campaign, short, delay: float,
 
 def test_a_measurement_that_is_lost_by_the_interlock_stops_at_once(campaign) -> None:
     rig = campaign.rig
-    f = np.zeros(10)
-    sup = Supervisor(rig, campaign.supervisor, f, f, np.array([0, 0, 0, 2, 0, 0, 4, 0, 0], dtype=float))
+    f = np.zeros((10, 2))
+    sup = Supervisor(rig, campaign.supervisor, f, np.array([0, 0, 0, 2, 0, 0, 4, 0, 0], dtype=float))
     lost = Measurement(k=0, t_s=0.0, positions_m=np.array([0, 0, 0, 2, 0, 0, 4, 0, 0], dtype=float),
                        valid=np.array([True] * 8 + [False]))
     decision = sup.check(0, lost, np.zeros(9), np.zeros(9))
