@@ -375,11 +375,9 @@ def _campaign_inputs(campaign) -> list[Path]:
 
 def _cmd_rehearse(args: argparse.Namespace) -> int:
     from gravcomp.mpc.faults import jumped_reference
-    from gravcomp.mpc.workflow import check_fault_windows, output_entries, rehearse
+    from gravcomp.mpc.workflow import check_any, check_fault_windows, output_entries, rehearse, verdict_of_check
     from gravcomp.pipeline.campaign import parse_fault
     from gravcomp.pipeline.errors import InputError
-    from gravcomp.pipeline.feasibility import check_campaign
-    from gravcomp.pipeline.feasibility_report import verdict_of
     from gravcomp.pipeline.files import StagedFolder, refuse_inputs
     from gravcomp.pipeline.reference import build_reference
 
@@ -390,7 +388,6 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
                          f"got {args.controllers!r}")
     faults_given = [parse_fault(spec, ("command line", f"--fault {spec}")) for spec in args.fault]
     campaign = _load_campaign(args.campaign)
-    campaign.require_three_units("gravcomp rehearse")
     _output_folder(args.output)
     refuse_inputs([args.output / e for e in output_entries(names)], _campaign_inputs(campaign), ("command line", "-o"))
     for name in [*names, "check"]:
@@ -398,8 +395,8 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     reference = build_reference(campaign, args.retime)
     check_fault_windows(faults_given, reference, "command line")
     with StagedFolder(args.output, stale=output_entries(names)) as out:   # the lock, then the work
-        feasibility = check_campaign(campaign, jumped_reference(reference, (*campaign.faults, *faults_given)))
-        print(f"check: {verdict_of(feasibility, campaign)}")
+        feasibility = check_any(campaign, jumped_reference(reference, (*campaign.faults, *faults_given)))
+        print(f"check: {verdict_of_check(feasibility, campaign)}")
         rehearsal = rehearse(campaign, names, faults_given, reference=reference, feasibility=feasibility,
                              progress=True, preset=args.preset)
         frames = rehearsal.write_staged(out, animate=args.animate)

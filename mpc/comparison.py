@@ -27,7 +27,6 @@ import numpy as np
 
 from gravcomp.mpc.metrics import Metrics, Spread
 from gravcomp.mpc.rehearsal import ControllerRun
-from gravcomp.pipeline.axes import MARGINS, UNITS, XA, XB, ZA
 from gravcomp.pipeline.files import AtomicBatch, json_text, write_outputs
 
 if TYPE_CHECKING:
@@ -112,9 +111,11 @@ def comparison_sections(metrics: dict[str, Metrics]) -> list[Section]:
     first = next(iter(metrics.values()))
     header, rows = _max_std_rows(list(first.tracking_error_mm), names, lambda n, r: metrics[n].tracking_error_mm[r], 4)
     out = [Section("Tracking error [mm] (paper Table 4 layout)", header, rows)]
-    header, rows = _max_std_rows([f"s{j}" for j in range(7, 12)], names, lambda n, r: metrics[n].states_mm[r], 1)
-    out.append(Section("States 7–11 [mm]", header, rows))
-    margins: list[tuple[str, ...]] = [(mg, *(f"{metrics[n].min_margin_mm[mg]:.1f}" for n in names)) for mg in MARGINS]
+    states = list(first.states_mm)
+    header, rows = _max_std_rows(states, names, lambda n, r: metrics[n].states_mm[r], 1)
+    out.append(Section(f"States {states[0][1:]}–{states[-1][1:]} [mm]", header, rows))
+    margins: list[tuple[str, ...]] = [(mg, *(f"{metrics[n].min_margin_mm[mg]:.1f}" for n in names))
+                                      for mg in first.min_margin_mm]
     margins += [
         ("negative samples", *(str(metrics[n].negative_margin_samples) for n in names)),
         ("safety corrections", *(str(metrics[n].solver.safety_corrections) for n in names)),
@@ -162,13 +163,16 @@ def _figures(results: dict[str, ControllerRun]) -> dict[str, Figure]:
     import matplotlib.pyplot as plt
 
     figs: dict[str, Figure] = {}
+    lay = next(iter(results.values())).log.layout
+    units, n = lay.units, lay.n_units
+    names = lay.offset_state_names
 
     def grid(name: str, title: str, ylabel: str, series) -> None:
-        fig, axes = plt.subplots(3, 1, figsize=(11, 7), sharex=True)
+        fig, axes = plt.subplots(n, 1, figsize=(11, 7 * max(1.0, n / 3)), sharex=True)
         for i, ax in enumerate(axes):
             for ctl, res in results.items():
                 ax.plot(res.log.t_s, series(res, i), lw=0.7, label=ctl)
-            ax.set(ylabel=ylabel.format(u=UNITS[i]))
+            ax.set(ylabel=ylabel.format(u=units[i]))
             ax.legend(fontsize=7, loc="upper right")
         axes[0].set_title(title)
         axes[-1].set_xlabel("t [s]")
@@ -179,22 +183,25 @@ def _figures(results: dict[str, ControllerRun]) -> dict[str, Figure]:
          lambda r, i: 1e3 * r.log.error_x[:, i])
     grid("fig16_error_z_compared.png", "Tracking error in z (Figs. 16)", "zc{u} error [mm]",
          lambda r, i: 1e3 * r.log.error_z[:, i])
-    grid("fig19_states_7_9_compared.png", "Winch offsets, states 7–9 (Fig. 19)", "xb{u} [mm]",
-         lambda r, i: 1e3 * r.log.states[:, i])
-    fig, axes = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True)
-    for j, ax in enumerate(axes):
+    grid("fig19_states_7_9_compared.png", f"Winch offsets, states {names[0][1:]}–{names[n - 1][1:]} (Fig. 19)",
+         "xb{u} [mm]", lambda r, i: 1e3 * r.log.states[:, i])
+    pairs = lay.balance_pairs()
+    fig, axes = plt.subplots(len(pairs), 1, figsize=(11, 2.75 * len(pairs)), sharex=True, squeeze=False)
+    for j, ax in enumerate(axes[:, 0]):
         for ctl, res in results.items():
-            ax.plot(res.log.t_s, 1e3 * res.log.states[:, 3 + j], lw=0.7, label=ctl)
-        ax.set(ylabel=("s10 = a1 − a2", "s11 = b1 − b2")[j] + " [mm]")
+            ax.plot(res.log.t_s, 1e3 * res.log.states[:, n + j], lw=0.7, label=ctl)
+        i, k = pairs[j]
+        ax.set(ylabel=f"{names[n + j]} = {lay.margin_names[i]} − {lay.margin_names[k]} [mm]")
         ax.legend(fontsize=7, loc="upper right")
-    axes[0].set_title("Balance states 10–11 (Fig. 20)")
+    axes = axes[:, 0]
+    axes[0].set_title(f"Balance states {names[n][1:]}–{names[-1][1:]} (Fig. 20)")
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
     figs["fig20_states_10_11_compared.png"] = fig
     fig, axes = plt.subplots(3, 1, figsize=(11, 7), sharex=True)
-    for ax, axes_idx, label in zip(axes, (XA, XB, ZA), ("xa", "xb", "za"), strict=True):
+    for ax, axes_idx, label in zip(axes, (lay.xa, lay.xb, lay.za), ("xa", "xb", "za"), strict=True):
         for ctl, res in results.items():
-            for a, u in zip(axes_idx, UNITS, strict=True):
+            for a, u in zip(axes_idx, units, strict=True):
                 ax.plot(res.log.t_s, 1e3 * res.log.command[:, a], lw=0.6, label=f"{ctl} {label}{u}")
         ax.set(ylabel=f"{label} [mm]")
         ax.legend(fontsize=6, ncol=3, loc="upper right")
@@ -233,9 +240,10 @@ def report_html(metrics: dict[str, Metrics], verdict: str, images: dict[str, byt
             f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n")
 
 
-def animate(result: ControllerRun, f31: np.ndarray, f53: np.ndarray, out: Path, frames: int = GIF_FRAMES) -> int:
-    """A GIF of the top view (beams, sliders, units, interfaces, the boundaries f31 and f53) over
-    the campaign, ``frames`` frames time-compressed; returns the frame count."""
+def animate(result: ControllerRun, f: np.ndarray, out: Path, frames: int = GIF_FRAMES) -> int:
+    """A GIF of the top view (beams, sliders, units, interfaces, the boundaries ``f`` (K, n−1) of
+    the pairs, f31 and f53 for three units) over the campaign, ``frames`` frames time-compressed;
+    returns the frame count."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -244,7 +252,9 @@ def animate(result: ControllerRun, f31: np.ndarray, f53: np.ndarray, out: Path, 
 
     log = result.log
     idx = np.linspace(0, len(log.t_s) - 1, frames).round().astype(int)
-    xa, xb, za = log.position[:, XA], log.position[:, XB], log.position[:, ZA]
+    lay = log.layout
+    xa, xb, za = log.position[:, lay.xa], log.position[:, lay.xb], log.position[:, lay.za]
+    f = np.asarray(f, dtype=float)
     x_all = np.concatenate([xa.ravel(), log.ref_x.ravel()])
     z_all = np.concatenate([za.ravel(), log.ref_z.ravel()])
     fig, ax = plt.subplots(figsize=(6, 6))
@@ -257,14 +267,16 @@ def animate(result: ControllerRun, f31: np.ndarray, f53: np.ndarray, out: Path, 
                 ax.clear()
                 ax.set(xlim=(x_all.min() - pad, x_all.max() + pad), ylim=(z_all.min() - pad, z_all.max() + pad),
                        xlabel="x [m]", ylabel="z [m]", title=f"{result.name}  t = {log.t_s[k]:6.1f} s", aspect="equal")
-                for i, u in enumerate(UNITS):
+                for i, u in enumerate(lay.units):
                     ax.axvline(xa[k, i], color="0.5", lw=2)                            # beam
                     ax.plot([xa[k, i] - 0.7, xa[k, i] + 0.7], [za[k, i]] * 2, color="C1", lw=3)   # slider
                     ax.plot(xa[k, i] + xb[k, i], za[k, i], "o", color="C0", ms=7)      # unit
                     ax.plot(log.ref_x[k, i], log.ref_z[k, i], "x", color="k", ms=7)    # interface
                     ax.annotate(str(u), (xa[k, i] + xb[k, i], za[k, i]), xytext=(4, 4), textcoords="offset points")
-                for i, f in ((0, f31[k]), (1, f53[k])):   # the boundary ahead of beam i: beam i+1 must stay out
-                    ax.fill_betweenx([za[k, i] - 0.05, za[k, i] + 0.05], xa[k, i], xa[k, i] + f, color="red", alpha=0.3)
+                row = f[min(k, len(f) - 1)]
+                for i, fi in enumerate(row):   # the boundary ahead of beam i: beam i+1 must stay out
+                    ax.fill_betweenx([za[k, i] - 0.05, za[k, i] + 0.05], xa[k, i], xa[k, i] + fi, color="red",
+                                     alpha=0.3)
                 writer.grab_frame()
     plt.close(fig)
     return len(idx)

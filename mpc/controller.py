@@ -367,7 +367,7 @@ class MPCController:
         b = self._rhs(k, u_t_prev, lam, D, target)
         if self.A_eq is not None:
             b_eq = np.zeros(self.A_eq.shape[0])
-            b_eq[:len(c_vals)] = c_vals
+            b_eq[: 2 * self.n_units] = c_vals   # step 0's tracking equalities
             c_vals = None  # the solver returns the full ΔU
         elif c_vals is not None:
             b = (b - self._A_c @ c_vals)[self._keep]

@@ -28,7 +28,6 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 
-
 @dataclass(frozen=True)
 class Measurement:
     """What the rig reports at one sample.

@@ -47,44 +47,50 @@ import numpy as np
 
 from gravcomp.mpc.metrics import TRACKING_TRADE_MM, CheckSummary, Metrics
 from gravcomp.mpc.rehearsal import ControllerRun
-from gravcomp.pipeline.axes import MARGINS, UNITS, XA, XB, ZA
+from gravcomp.pipeline.axes import AXIS_KINDS, THREE_UNITS, UnitLayout
 from gravcomp.pipeline.campaign import PRESETS
 from gravcomp.pipeline.files import finite_or_raise, json_text, write_outputs
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from gravcomp.pipeline.feasibility import Feasibility
+    from gravcomp.pipeline.feasibility import Check
 
 FIGURES = ("fig10_x.png", "fig11_z.png", "fig12_xz.png", "fig13_error_x.png", "fig14_error_z.png",
            "fig17_states_7_9.png", "fig18_states_10_11.png", "fig21_inputs_xa.png", "fig22_inputs_xb.png",
            "fig23_inputs_za.png")
 
 
-def log_columns() -> list[str]:
-    cols = ["t_s", *[f"ref_x{u}_m" for u in UNITS], *[f"ref_z{u}_m" for u in UNITS]]
-    cols += [f"cmd_{a}{u}_m" for a in ("xa", "xb", "za") for u in UNITS]
-    cols += [f"pos_{a}{u}_m" for a in ("xa", "xb", "za") for u in UNITS]
-    cols += [f"s{j}_m" for j in range(7, 12)] + [f"{m}_m" for m in MARGINS] + ["path", "status", "step_ms"]
-    return cols
+def log_columns(layout: UnitLayout = THREE_UNITS) -> list[str]:
+    """The columns of ``log.csv`` for the layout's units: the reference, commands and positions by
+    kind then unit (``cmd_xa1_m, cmd_xa3_m, …``), the offset and balance states
+    (:attr:`~gravcomp.pipeline.axes.UnitLayout.offset_state_names`), the margins
+    (:attr:`~gravcomp.pipeline.axes.UnitLayout.margin_names`), then the step's path, status, time."""
+    units = layout.units
+    cols = ["t_s", *[f"ref_x{u}_m" for u in units], *[f"ref_z{u}_m" for u in units]]
+    cols += [f"cmd_{a}{u}_m" for a in AXIS_KINDS for u in units]
+    cols += [f"pos_{a}{u}_m" for a in AXIS_KINDS for u in units]
+    cols += [f"{s}_m" for s in layout.offset_state_names] + [f"{m}_m" for m in layout.margin_names]
+    return [*cols, "path", "status", "step_ms"]
 
 
-def _by_axis(values: np.ndarray) -> np.ndarray:
-    """(K, 9) in input order → (K, 9) as ``xa1, xa3, xa5, xb1, xb3, xb5, za1, za3, za5``."""
-    return values[:, np.concatenate([XA, XB, ZA])]
+def _by_axis(values: np.ndarray, layout: UnitLayout) -> np.ndarray:
+    """(K, 3n) in input order → (K, 3n) by kind then unit (``xa1, xa3, xa5, xb1, …, za5``)."""
+    return values[:, np.concatenate([layout.xa, layout.xb, layout.za])]
 
 
 def log_csv(result: ControllerRun) -> str:
     log = result.log
-    numeric = np.column_stack([log.t_s, log.ref_x, log.ref_z, _by_axis(log.command), _by_axis(log.position),
-                               log.states, log.margins])
-    finite_or_raise(numeric, log_columns(), "log.csv")
+    lay = log.layout
+    numeric = np.column_stack([log.t_s, log.ref_x, log.ref_z, _by_axis(log.command, lay),
+                               _by_axis(log.position, lay), log.states, log.margins])
+    finite_or_raise(numeric, log_columns(lay), "log.csv")
     buf = io.StringIO()
     np.savetxt(buf, numeric, delimiter=",", fmt="%.10g")
     lines = buf.getvalue().splitlines()
     rows = [f"{line},{p},{s},{ms:.4f}" for line, p, s, ms in zip(lines, log.path, log.status, log.step_ms,
                                                                    strict=True)]
-    return ",".join(log_columns()) + "\n" + "\n".join(rows) + "\n"
+    return ",".join(log_columns(lay)) + "\n" + "\n".join(rows) + "\n"
 
 
 def report_markdown(result: ControllerRun, feasibility_line: str) -> str:
@@ -106,7 +112,8 @@ def report_markdown(result: ControllerRun, feasibility_line: str) -> str:
               "## Tracking error (paper Table 4 layout)", "", "| trajectory | max [mm] | std [mm] |", "|---|---|---|"]
     for k, v in m.tracking_error_mm.items():
         lines.append(f"| {k} | {v.max:.4f} | {v.std:.4f} |")
-    lines += ["", "## States 7–11", "", "| state | max [mm] | std [mm] |", "|---|---|---|"]
+    states = result.log.layout.offset_state_names
+    lines += ["", f"## States {states[0][1:]}–{states[-1][1:]}", "", "| state | max [mm] | std [mm] |", "|---|---|---|"]
     for k, v in m.states_mm.items():
         lines.append(f"| {k} | {v.max:.2f} | {v.std:.2f} |")
     lines += ["", "## Safety", "", "| margin | min [mm] |", "|---|---|"]
@@ -146,9 +153,13 @@ def _figures(result: ControllerRun) -> dict[str, Figure]:
     import matplotlib.pyplot as plt
 
     log = result.log
+    lay = log.layout
+    UNITS = lay.units
     t = log.t_s
-    X = log.position[:, XA] + log.position[:, XB]
-    Z = log.position[:, ZA]
+    X = log.position[:, lay.xa] + log.position[:, lay.xb]
+    Z = log.position[:, lay.za]
+    names = lay.offset_state_names
+    n = lay.n_units
     figs: dict[str, Figure] = {}
 
     def series(name: str, title: str, ylabel: str, curves: list[tuple[np.ndarray, str, dict]]) -> None:
@@ -178,19 +189,20 @@ def _figures(result: ControllerRun) -> dict[str, Figure]:
            [(1e3 * log.error_x[:, i], f"xc{u}", {"lw": 0.7}) for i, u in enumerate(UNITS)])
     series("fig14_error_z.png", "Tracking error in z (Fig. 14)", "error [mm]",
            [(1e3 * log.error_z[:, i], f"zc{u}", {"lw": 0.7}) for i, u in enumerate(UNITS)])
-    series("fig17_states_7_9.png", "Winch offsets, states 7–9 (Fig. 17)", "offset [mm]",
-           [(1e3 * log.states[:, j], f"s{7 + j} (xb{u})", {"lw": 0.8}) for j, u in enumerate(UNITS)])
-    series("fig18_states_10_11.png", "Balance states 10–11 (Fig. 18)", "[mm]",
-           [(1e3 * log.states[:, 3], "s10 = a1 − a2", {"lw": 0.8}),
-            (1e3 * log.states[:, 4], "s11 = b1 − b2", {"lw": 0.8})])
-    for name, axes, label in (("fig21_inputs_xa.png", XA, "xa"), ("fig22_inputs_xb.png", XB, "xb"),
-                              ("fig23_inputs_za.png", ZA, "za")):
+    series("fig17_states_7_9.png", f"Winch offsets, states {names[0][1:]}–{names[n - 1][1:]} (Fig. 17)",
+           "offset [mm]", [(1e3 * log.states[:, j], f"{names[j]} (xb{u})", {"lw": 0.8}) for j, u in enumerate(UNITS)])
+    margin_names = lay.margin_names
+    series("fig18_states_10_11.png", f"Balance states {names[n][1:]}–{names[-1][1:]} (Fig. 18)", "[mm]",
+           [(1e3 * log.states[:, n + b], f"{names[n + b]} = {margin_names[i]} − {margin_names[j]}", {"lw": 0.8})
+            for b, (i, j) in enumerate(lay.balance_pairs())])
+    for name, axes, label in (("fig21_inputs_xa.png", lay.xa, "xa"), ("fig22_inputs_xb.png", lay.xb, "xb"),
+                              ("fig23_inputs_za.png", lay.za, "za")):
         series(name, f"Inputs {label} (Figs. 21–23)", f"{label} command [mm]",
                [(1e3 * log.command[:, a], f"{label}{u}", {"lw": 0.8}) for a, u in zip(axes, UNITS, strict=True)])
     return figs
 
 
-def completed_metrics(metrics: Metrics, feasibility: Feasibility) -> Metrics:
+def completed_metrics(metrics: Metrics, feasibility: Check) -> Metrics:
     """A run's metrics with the check's verdict on the campaign: the ``metrics.json`` content."""
     return dataclasses.replace(metrics, feasibility=CheckSummary(feasible=feasibility.feasible,
                                                                  min_margin_m=feasibility.min_margin_m))

@@ -36,7 +36,7 @@ Faults change the plant's state of health through :meth:`Plant.set_health` and
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -176,10 +176,17 @@ def initial_positions(reference: Reference, feasibility: Check | None,
                       offsets: np.ndarray | None = None) -> np.ndarray:
     """(3n,) the rig at rest on the reference's first sample.
 
-    Offsets: ``offsets`` (n,) when given; else the reference's planned ones when it carries a plan;
-    else zero where zero keeps every margin ≥ 0 at the first sample; else the check's
+    Offsets: ``offsets`` (n,) when given and they keep every margin ≥ 0 at the first sample (a
+    rehearsal never starts in a collision: offsets that collide there are not taken); else the
+    reference's planned ones when it carries a plan; else zero where zero keeps every margin ≥ 0
+    at the first sample; else the check's
     (:attr:`~gravcomp.pipeline.feasibility.Feasibility.first_offsets_m`)."""
     lay = reference.layout
+    if offsets is not None and feasibility is not None:
+        xc0 = reference.position[0, :, 0]
+        asked = np.asarray(offsets, dtype=float)
+        if lay.margins(xc0 - asked, asked, feasibility.f_m[0]).min() < 0:
+            offsets = None
     if offsets is not None:
         xb = np.asarray(offsets, dtype=float)
     elif reference.offsets is not None:
@@ -428,7 +435,9 @@ def rehearse_controller(name: str, controller: Controller, campaign: Campaign, r
     """
     start = start_positions(controller, reference, feasibility)
     controller.reset(start)
-    bound = feasibility.plan.balance_bound_m if feasibility.plan is not None else None
+    plan = feasibility.plan
+    # the balance bound, where the check computed one (three units; −inf otherwise)
+    bound = plan.balance_bound_m if plan is not None and np.isfinite(plan.balance_bound_m) else None
     rig = plant(campaign, start)
     if not isinstance(rig, PlantProtocol):
         missing = [m for m in ("true_positions", "at_rest", "measure", "interlock", "step", "brake")

@@ -28,7 +28,7 @@ from gravcomp.mpc.rehearsal import (
 )
 from gravcomp.pipeline.campaign import Campaign, Fault, parse_fault
 from gravcomp.pipeline.errors import InputError
-from gravcomp.pipeline.feasibility import Feasibility, check_campaign
+from gravcomp.pipeline.feasibility import Check, Feasibility, check_campaign, check_units
 from gravcomp.pipeline.files import StagedFolder
 from gravcomp.pipeline.reference import Reference, build_reference, check_reference
 
@@ -78,7 +78,7 @@ class Rehearsal:
 
     campaign: Campaign
     reference: Reference
-    feasibility: Feasibility
+    feasibility: Check
     faults: tuple[Fault, ...]
     verdict: str
     runs: dict[str, ControllerRun]
@@ -116,22 +116,45 @@ class Rehearsal:
         from gravcomp.mpc.comparison import write_comparison
         from gravcomp.mpc.outputs import write_rehearsal
         from gravcomp.pipeline.feasibility_report import write_report
+        from gravcomp.pipeline.units_report import write_units_report
 
         names = list(self.runs)
         for name in [*names, "check"]:
             staged.path(name).mkdir()
-        write_report(self.feasibility, self.campaign, staged.path("check"))
+        if isinstance(self.feasibility, Feasibility):
+            write_report(self.feasibility, self.campaign, staged.path("check"))
+        else:
+            write_units_report(self.feasibility, self.campaign, staged.path("check"))
         for name, run in self.runs.items():
             write_rehearsal(run, staged.path(name), self.verdict)
         write_comparison(self.runs, self.metrics, staged.path(""), self.verdict, {n: staged.path(n) for n in names})
         if not animate:
             return None
         first = self.runs[names[0]]
-        return animate_run(first, self.feasibility.bounds.f31, self.feasibility.bounds.f53, staged.path("topview.gif"))
+        return animate_run(first, self.feasibility.f_m, staged.path("topview.gif"))
+
+
+def check_any(campaign: Campaign, reference: Reference) -> Check:
+    """The check of a campaign's reference: :func:`gravcomp.pipeline.feasibility.check_campaign`
+    for the paper's three units (1, 3, 5), :func:`gravcomp.pipeline.feasibility.check_units` (the
+    per-sample best and the plan) for any other units."""
+    from gravcomp.pipeline.axes import THREE_UNITS
+
+    if campaign.layout == THREE_UNITS:
+        return check_campaign(campaign, reference)
+    return check_units(reference, campaign.rig, campaign.plan, campaign.controller.clearance_m)
+
+
+def verdict_of_check(check: Check, campaign: Campaign) -> str:
+    """The check's verdict (the first line of its report)."""
+    from gravcomp.pipeline.feasibility_report import verdict_of
+    from gravcomp.pipeline.units_report import units_verdict
+
+    return verdict_of(check, campaign) if isinstance(check, Feasibility) else units_verdict(check)
 
 
 def _controllers(controllers: Sequence[str] | Mapping[str, Controller], campaign: Campaign, reference: Reference,
-                 feasibility: Feasibility, preset: str | None) -> dict[str, Controller]:
+                 feasibility: Check, preset: str | None) -> dict[str, Controller]:
     if isinstance(controllers, str):
         raise InputError("controllers", "", "a sequence of names or a mapping name → controller, got a string")
     if isinstance(controllers, Mapping):
@@ -155,7 +178,7 @@ def _controllers(controllers: Sequence[str] | Mapping[str, Controller], campaign
 
 def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Controller] = CONTROLLERS,
              faults: Sequence[Fault | str] = (), reference: Reference | None = None,
-             feasibility: Feasibility | None = None, plant: PlantFactory | None = None,
+             feasibility: Check | None = None, plant: PlantFactory | None = None,
              progress: bool | Callable[[str], Callable[[int, int], None]] = False,
              preset: str | None = None, retime: str | None = None) -> Rehearsal:
     """Rehearse a campaign: the check, then every controller closed-loop on its own plant under
@@ -171,7 +194,7 @@ def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Contr
         reference: the reference to rehearse (default: built from the campaign, timing
             ``retime`` or the campaign's). ``reference-jump`` faults are applied to it.
         feasibility: its check, of the reference with the ``reference-jump`` faults applied
-            (default: :func:`gravcomp.pipeline.feasibility.check_campaign` of that).
+            (default: :func:`check_any` of that).
         plant: makes each controller its own plant, ``plant(campaign, initial_positions_m)``
             (default: the simulated rig of the campaign's ``[plant]``).
         progress: True draws a progress bar per controller on stderr (when it is a terminal); a
@@ -184,10 +207,8 @@ def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Contr
     """
     from gravcomp.mpc.faults import jumped_reference
     from gravcomp.mpc.outputs import completed_metrics
-    from gravcomp.pipeline.feasibility_report import verdict_of
     from gravcomp.pipeline.progress import Progress
 
-    campaign.require_three_units("the rehearsal")
     given = tuple(parse_fault(f) if isinstance(f, str) else f for f in faults)
     every_fault = (*campaign.faults, *given)
     if reference is None:
@@ -197,9 +218,9 @@ def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Contr
     check_fault_windows(given, reference, "faults")
     reference = jumped_reference(reference, every_fault)
     if feasibility is None:
-        feasibility = check_campaign(campaign, reference)
+        feasibility = check_any(campaign, reference)
     chosen = _controllers(controllers, campaign, reference, feasibility, preset)
-    verdict = verdict_of(feasibility, campaign)
+    verdict = verdict_of_check(feasibility, campaign)
     bars: Callable[[str], Callable[[int, int], None]] | None
     bars = Progress if progress is True else (progress or None)
     runs: dict[str, ControllerRun] = {}

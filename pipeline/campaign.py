@@ -512,8 +512,8 @@ class Campaign:
         units = tuple(i.unit for i in self.interfaces)
         if units != UNITS:
             raise InputError(self.path, "interfaces", f"units {', '.join(map(str, UNITS))} for {what} (the N-unit "
-                             "rehearsal, placement and design review are not built yet; `gravcomp reference` and "
-                             f"`gravcomp check` take any N), got {', '.join(map(str, units))}")
+                             "placement and design review are not built yet; `gravcomp reference`, `check` and "
+                             f"`rehearse` take any N), got {', '.join(map(str, units))}")
 
     def __post_init__(self) -> None:
         units = tuple(i.unit for i in self.interfaces)
@@ -523,7 +523,8 @@ class Campaign:
         for i, fault in enumerate(self.faults):
             _require(fault.axis in ("", "all", *lay.axis_names), f"faults[{i}].axis",
                      f"all or one of {', '.join(lay.axis_names)}, got {fault.axis!r}")
-        _require(len(self.plant.gain) in (1, lay.n_axes), "plant.gain", f"a gain or {lay.n_axes} of them (one per axis)")
+        _require(len(self.plant.gain) in (1, lay.n_axes), "plant.gain",
+                 f"a gain or {lay.n_axes} of them (one per axis)")
         for key, size in (("q_diag", lay.n_states), ("r_diag", lay.n_axes)):
             given = getattr(self.controller, key)
             _require(given is None or len(given) == size, f"controller.{key}",

@@ -158,6 +158,6 @@ def test_html_report_is_self_contained_with_every_figure(three) -> None:
 def test_gif_has_the_expected_frame_count(three, tmp_path: Path) -> None:
     _, results, chk = three
     gif = tmp_path / "top.gif"
-    assert animate(results["mpc"], chk.bounds.f31, chk.bounds.f53, gif, frames=12) == 12
+    assert animate(results["mpc"], chk.f_m, gif, frames=12) == 12
     with Image.open(gif) as im:
         assert im.n_frames == 12

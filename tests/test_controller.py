@@ -227,7 +227,7 @@ def test_safety_layer_corrects_a_colliding_command(campaign, reference) -> None:
     ctl = MPCController(campaign, reference)
     k = 2000
     j = k + ctl.delay_steps
-    ctl.f31[j], ctl.f53[j] = 1.0, 0.0   # unit 3 level with unit 1 …
+    ctl.f[j] = [1.0, 0.0]                # f31, f53: unit 3 level with unit 1 …
     X = np.array([0.0, 0.9995, 2.0])     # … and 0.5 mm short of G to its right
     command = np.zeros(9)
     command[XA], command[ZA] = X, [0.0, 0.0, 3.0]

@@ -192,10 +192,8 @@ def test_outputs_onto_inputs_or_devices_are_refused(campaign_copy: Path, tmp_pat
 def _swallowing_extension(_args: object) -> int:
     """What matplotlib's Agg renderer does when SIGINT lands inside it: the interrupt raised by the
     handler is cleared in C and another error is raised in its place."""
-    try:
+    with contextlib.suppress(Interrupted):
         interrupt(signal.SIGINT)
-    except Interrupted:
-        pass
     raise ValueError("Invalid bounding box")
 
 

@@ -24,7 +24,9 @@ def five_unit_campaign(campaign_copy: Path) -> Path:
     start = text.index("[[interfaces]]")
     end = text.index("# Arm base pose")
     tables = "".join(f'[[interfaces]]\nunit = {u}\nlink = "{link}"\noffset_m = [0.0, 0.0, 0.1]\n\n' for u, link in FIVE)
-    campaign_copy.write_text(text[:start] + tables + text[end:])
+    rest = "".join(line + "\n" for line in text[end:].splitlines()
+                   if not line.startswith(("q_diag", "r_diag")))   # Table 3's eleven and nine weights: three units'
+    campaign_copy.write_text(text[:start] + tables + rest)
     return campaign_copy
 
 
@@ -59,11 +61,9 @@ def test_the_command_writes_a_five_unit_reference_and_check_refuses(campaign_cop
     back = load_reference(out, 0.01)
     assert back.units == (1, 2, 4, 6, 9) and back.position.shape[1:] == (5, 3)
     assert "sp1 x" in capsys.readouterr().out
-    for command in (["rehearse", str(camp), "-o", str(tmp_path / "r")], ["model", str(camp)]):
-        assert main(command) == 2
-        err = capsys.readouterr().err
-        assert re.search(r"campaign\.toml: interfaces: units 1, 3, 5 for gravcomp \w+ .* got 1, 2, 4, 6, 9", err), err
-    assert not (tmp_path / "r").exists()
+    assert main(["model", str(camp)]) == 2     # the design review is still the three units' (the rehearsal is not)
+    err = capsys.readouterr().err
+    assert re.search(r"campaign\.toml: interfaces: units 1, 3, 5 for gravcomp model .* got 1, 2, 4, 6, 9", err), err
 
 
 def test_a_reference_of_other_units_is_refused_by_the_check(campaign, reference, campaign_copy: Path,

@@ -1,0 +1,208 @@
+"""The rehearsal for any number of units: the MPC, the baselines, the safety layer and the
+supervisor built from the layout, closed-loop on the simulated rig, checked on the plant's true
+positions, against the per-sample bound and against LPs written independently."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linprog
+
+import gravcomp
+from gravcomp.cli import main
+from gravcomp.mpc.controller import MPCController
+from gravcomp.mpc.interface import StepInfo
+from gravcomp.mpc.safety import SafetyLayer
+from gravcomp.mpc.supervisor import Supervisor
+from gravcomp.pipeline.axes import THREE_UNITS, UnitLayout
+from gravcomp.pipeline.campaign import load_campaign
+from gravcomp.pipeline.errors import InputError
+from gravcomp.pipeline.feasibility import check_units
+from gravcomp.pipeline.reference import Reference
+from tests.conftest import REPO
+from tests.test_units import _four_unit_pass
+
+FOUR_POINT = REPO / "examples" / "four_point" / "campaign.toml"
+
+PLAN_TOL_M = 1e-6
+"""The MPC holds the plan's margins less ``plan_backoff_m`` within this [m] (the QP's tolerance)."""
+
+
+@pytest.fixture(scope="module")
+def four() -> gravcomp.Campaign:
+    return load_campaign(FOUR_POINT)
+
+
+@pytest.fixture(scope="module")
+def passing(four) -> Reference:
+    """Four units on level sliders; unit 2 drifts toward unit 1 and back (zero offsets collide)."""
+    t, xc, zc = _four_unit_pass()
+    pos = np.zeros((len(t), 4, 3))
+    pos[:, :, 0], pos[:, :, 2] = xc, zc
+    return Reference(t_s=t, q=np.zeros((len(t), 7)), base=np.zeros((len(t), 3)), position=pos,
+                     velocity=np.gradient(pos, 0.01, axis=0), period_s=0.01, delay_s=0.01, mode="synthetic",
+                     units=(1, 2, 3, 4))
+
+
+@pytest.fixture(scope="module")
+def check(four, passing):
+    return check_units(passing, four.rig, four.plan, four.controller.clearance_m)
+
+
+def test_the_plan_is_a_trajectory_of_the_four_unit_model(four, passing, check) -> None:
+    """Model identity: along the plan's offsets and its own balance, ``E + F = 0``, so the MPC's
+    reference disturbance vanishes (as for three units, model notes)."""
+    ctl = MPCController(four, passing.with_offsets(check.plan.xb, check.plan.xb_rate))
+    assert ctl.d.shape[1] == 16 and ctl.A.shape[1] == 4 * ctl.N       # 5n − 4 states; the offsets only
+    assert np.abs(ctl.d).max() < 1e-9
+    # the state from positions on the plan: its balance states are the plan's
+    k = 600
+    lay = passing.layout
+    p = np.zeros(12)
+    p[lay.xb] = check.plan.xb[k]
+    p[lay.xa] = passing.position[k, :, 0] - check.plan.xb[k]
+    np.testing.assert_allclose(ctl.state(p, k), ctl.x_P[k], atol=1e-12)
+
+
+def test_the_mpc_rehearses_four_units_without_a_collision_near_the_bound(four, passing, check) -> None:
+    result = gravcomp.rehearse(four, ["mpc"], reference=passing, feasibility=check)
+    run = result.runs["mpc"]
+    log = run.log
+    assert run.metrics.protective_stop is None and log.controlled == len(passing.t_s)
+    # the true positions' margins, from their definitions
+    true = log.layout.margins(log.position[:, log.layout.xa], log.position[:, log.layout.xb], check.f_m)
+    np.testing.assert_allclose(true, log.margins, atol=1e-12)
+    assert true.min() > 0 and run.metrics.negative_margin_samples == 0
+    # the plan's margins, less the back-off, are held; the per-sample bound is never beaten
+    held = true.min(axis=1)
+    assert held.min() >= check.plan.min_margin_m - four.controller.plan_backoff_m - PLAN_TOL_M
+    assert np.all(held <= check.best_margin_m + 1e-9)
+    assert max(v.max for v in run.metrics.tracking_error_mm.values()) < 0.1
+    assert set(run.metrics.min_margin_mm) == {"a1", "a2", "a3", "b1", "b2", "b3", "b4"}
+    assert set(run.metrics.states_mm) == {f"s{j}" for j in range(9, 17)}
+
+
+def test_the_baselines_run_four_units_and_never_collide(four, passing, check) -> None:
+    result = gravcomp.rehearse(four, ["pid", "reactive", "spread"], reference=passing, feasibility=check)
+    for name, run in result.runs.items():      # ridden out or stopped in time, on the true positions
+        assert run.log.margins.min() >= 0.0 and run.metrics.negative_margin_samples == 0, name
+
+
+def _constant_layout_lp(lay: UnitLayout, xc: np.ndarray, f: np.ndarray, travel_m: float) -> float:
+    """``max t`` over constant offsets with every margin ≥ t at every sample: an LP over [xb, t]
+    with the margins written from their definitions (xa = xc − xb), every sample's rows stacked."""
+    n = lay.n_units
+    rows, rhs = [], []
+    for k in range(len(xc)):
+        d = np.diff(xc[k]) - f[k]
+        for j in range(n - 1):                  # t ≤ d_j + xb_j − xb_{j+1}
+            r = np.zeros(n + 1)
+            r[j], r[j + 1], r[n] = -1.0, 1.0, 1.0
+            rows.append(r)
+            rhs.append(d[j])
+        for i in range(1, n - 1):               # t ≤ d_{i−1} + xb_{i−1};  t ≤ d_i − xb_{i+1}
+            r = np.zeros(n + 1)
+            r[i - 1], r[n] = -1.0, 1.0
+            rows.append(r)
+            rhs.append(d[i - 1])
+            r = np.zeros(n + 1)
+            r[i + 1], r[n] = 1.0, 1.0
+            rows.append(r)
+            rhs.append(d[i])
+    res = linprog(c=np.r_[np.zeros(n), -1.0], A_ub=np.array(rows), b_ub=np.array(rhs),
+                  bounds=[(-travel_m, travel_m)] * n + [(None, None)], method="highs")
+    assert res.status == 0
+    return float(res.x[n])
+
+
+def test_the_spread_layout_of_four_units_is_the_best_constant_one(four, passing) -> None:
+    from gravcomp.mpc.spread import SpreadController
+
+    ctl = SpreadController(four, passing)
+    held = ctl.layout()
+    lay = passing.layout
+    xc = passing.position[:, :, 0]
+    f = ctl.safety.f[: len(xc)]
+    worst = lay.margins(xc - held, np.broadcast_to(held, xc.shape), f).min()
+    every = slice(None, None, 20)
+    assert worst == pytest.approx(_constant_layout_lp(lay, xc[every], f[every], four.rig.slider_travel_m), abs=1e-6)
+
+
+def test_the_supervisor_matrix_is_the_margins_for_five_units(four) -> None:
+    lay = UnitLayout((1, 2, 4, 6, 9))
+    rng = np.random.default_rng(3)
+    f = rng.uniform(0.2, 1.0, (4, 4))
+    sup = Supervisor(four.rig, four.supervisor, f, np.zeros(15), layout=lay)
+    for k in range(4):
+        y = rng.normal(0.0, 2.0, 15)
+        np.testing.assert_allclose(sup.M @ y - sup.f[k], lay.margins(y[lay.xa], y[lay.xb], f[k]), atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(3, 6), seed=st.integers(0, 2**31))
+def test_the_safety_layer_keeps_global_x_and_says_when_it_cannot(four, n: int, seed: int) -> None:
+    lay = UnitLayout(tuple(range(1, n + 1)))
+    rng = np.random.default_rng(seed)
+    f = np.full((5, n - 1), four.rig.collision_distance_m)
+    layer = SafetyLayer(four.rig, f, four.rig.delay_steps, layout=lay)
+    X = np.cumsum(rng.uniform(0.3, 2.5, n))
+    command = np.zeros(lay.n_axes)
+    command[lay.xb] = rng.uniform(-1, 1, n) * four.rig.slider_travel_m
+    command[lay.xa] = X - command[lay.xb]
+    rec = StepInfo()
+    out = layer.correct(command, 0, command.copy(), np.zeros(lay.n_axes), rec)
+    np.testing.assert_allclose(out[lay.xa] + out[lay.xb], X, atol=1e-12)      # tracking untouched
+    margins = lay.margins(out[lay.xa], out[lay.xb], f[0])
+    assert rec.unsafe == bool(margins.min() < 0.0)
+    if not rec.corrected:
+        np.testing.assert_array_equal(out, command)
+        assert margins.min() >= 0.0
+
+
+def test_weights_by_kind_and_one_by_one(four) -> None:
+    three = gravcomp.load_campaign()
+    q = three.controller.state_weights(THREE_UNITS)
+    np.testing.assert_array_equal(q, (0.1,) * 6 + (0.01,) * 3 + (0.1,) * 2)
+    np.testing.assert_array_equal(three.controller.input_weights(THREE_UNITS), (10.0, 1.0, 10.0) * 3)
+    lay = four.layout
+    assert four.controller.state_weights(lay).shape == (16,) and four.controller.input_weights(lay).shape == (12,)
+    with pytest.raises(InputError, match=r"controller\.q_diag: 16 weights for units 1, 2, 3, 4"):
+        dataclasses.replace(four, controller=dataclasses.replace(four.controller, q_diag=(0.1,) * 11))
+
+
+def test_the_wrong_number_of_weights_in_a_file_names_the_key(tmp_path: Path, capsys) -> None:
+    text = FOUR_POINT.read_text().replace("q_position = 0.1", "q_diag = [0.1, 0.1]")
+    camp = tmp_path / "campaign.toml"
+    camp.write_text(text.replace('"../../urdf/', f'"{REPO}/urdf/').replace('"../table2/', f'"{REPO}/examples/table2/'))
+    assert main(["rehearse", str(camp), "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "controller.q_diag" in err[0] and "16 finite numbers" in err[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_fault_on_an_axis_the_units_lack_is_refused(four, passing, check) -> None:
+    with pytest.raises(InputError, match=r"xb5"):
+        gravcomp.rehearse(four, ["mpc"], faults=[dataclasses.replace(gravcomp.parse_fault("stuck-axis@1:2"),
+                                                                     axis="xb5")], reference=passing, feasibility=check)
+
+
+@pytest.mark.slow
+def test_the_four_point_rehearsal_end_to_end(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    code = main(["rehearse", str(FOUR_POINT), "-o", str(out), "--controllers", "mpc"])
+    printed = capsys.readouterr().out
+    assert code == 0, printed
+    header = (out / "mpc" / "log.csv").read_text().splitlines()[0].split(",")
+    assert "pos_xa4_m" in header and "b4_m" in header and "s16_m" in header and "s17_m" not in header
+    import json
+
+    metrics = json.loads((out / "mpc" / "metrics.json").read_text())
+    check = json.loads((out / "check" / "report.json").read_text())
+    assert metrics["negative_margin_samples"] == 0 and metrics["protective_stop"] is None
+    assert min(metrics["min_margin_mm"].values()) >= 1e3 * (check["plan"]["min_margin_m"] - 0.005) - 1e-3
+    assert min(metrics["min_margin_mm"].values()) <= 1e3 * check["min_margin_m"] + 1e-6
