@@ -352,17 +352,19 @@ def _cmd_model(args: argparse.Namespace) -> int:
     from gravcomp.mpc.review import design_review
 
     campaign = _load_campaign(args.campaign)
-    campaign.require_three_units("gravcomp model")
     review = design_review(campaign, args.preset)
     if args.json:
         print(json.dumps(review, indent=1))
     else:
         ranks = review["controllability_rank"]
         eig = review["closed_loop_eigenvalues_abs_max"]
-        print(f"state-extended model: {review['nx']} states, {review['nu']} inputs, N = {review['horizon']}, "
-              f"T = {review['period_s']} s, tau = {review['delay_s']} s, preset {review['preset']}")
+        outputs = review["output_states"]
+        print(f"state-extended model of units {', '.join(map(str, review['units']))}: {review['nx']} states, "
+              f"{review['nu']} inputs, N = {review['horizon']}, T = {review['period_s']} s, "
+              f"tau = {review['delay_s']} s, preset {review['preset']}")
         print(f"controllability rank: extended {ranks['extended']} of {ranks['extended_states']}, original "
-              f"{ranks['original']} of {ranks['original_states']} (states 10-11 are outputs of states 1-9 and f)")
+              f"{ranks['original']} of {ranks['original_states']} (states {review['nu'] + 1}-{review['nx']}, "
+              f"{', '.join(outputs)}, are outputs of states 1-{review['nu']} and f)")
         print(f"QP: {review['qp_variables']} variables, {review['qp_rows']} inequality rows; "
               f"unconstrained closed loop: largest |eigenvalue| {eig:.6f}")
         print("use --json for A, B, Ad, Bd, the disturbance gain, H and every eigenvalue")

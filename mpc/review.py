@@ -6,7 +6,6 @@ import numpy as np
 
 from gravcomp.mpc.controller import MPCController
 from gravcomp.mpc.model import controllability_ranks
-from gravcomp.pipeline.axes import N_AXES, N_STATES, XA, XB, ZA
 from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.reference import build_reference
 
@@ -16,8 +15,12 @@ def _m(a: np.ndarray) -> list:
 
 
 def closed_loop_matrix(ctl: MPCController) -> np.ndarray:
-    """(20, 20) ``λ_{k+1} = (Ã + B̃ G) λ_k`` of the unconstrained controller, disturbance and the
-    tracking integrator held at zero; G maps λ to the first input increment."""
+    """(8n−4, 8n−4) ``λ_{k+1} = (Ã + B̃ G) λ_k`` of the unconstrained controller for n units
+    ((20, 20) for three), disturbance and the tracking integrator held at zero; G maps λ to the
+    first input increment."""
+    lay = ctl.layout
+    N_STATES, N_AXES = lay.n_states, lay.n_axes
+    XA, XB, ZA = lay.xa, lay.xb, lay.za
     n = N_STATES + N_AXES
     G = np.zeros((N_AXES, n))
     zero_D = np.zeros(N_STATES * ctl.N)
@@ -38,21 +41,28 @@ def closed_loop_matrix(ctl: MPCController) -> np.ndarray:
 
 
 def design_review(campaign: Campaign, preset: str | None = None) -> dict:
-    """Matrices, ranks and closed-loop eigenvalues for a campaign (JSON-ready)."""
-    campaign.require_three_units("the MPC's design review")
+    """Matrices, ranks and closed-loop eigenvalues for a campaign of any number of units
+    (JSON-ready)."""
     ref = build_reference(campaign)
     ctl = MPCController(campaign, ref, preset=preset)
     m = ctl.model
+    lay = ctl.layout
+    ranks = controllability_ranks(m.delay_s, lay)
+    first = lay.n_axes + 1
+    paper = " (the paper prints 11)" if lay.n_units == 3 else ""
     eig = np.linalg.eigvals(closed_loop_matrix(ctl))
     eig = eig[np.argsort(-np.abs(eig))]
     return {
-        "preset": ctl.preset, "nx": N_STATES, "nu": N_AXES, "horizon": ctl.N, "period_s": m.period_s,
+        "units": list(lay.units), "states": list(lay.state_names), "output_states": list(lay.balance_names),
+        "preset": ctl.preset, "nx": lay.n_states, "nu": lay.n_axes, "horizon": ctl.N, "period_s": m.period_s,
         "delay_s": m.delay_s,
         "A": _m(m.A), "B": _m(m.B), "Ad": _m(m.Ad), "Bd": _m(m.Bd), "disturbance_gain": _m(m.Gamma),
         "H": _m(ctl.H), "qp_variables": int(ctl.H.shape[0]), "qp_rows": int(ctl.A.shape[0]),
-        "controllability_rank": controllability_ranks(m.delay_s),
+        "controllability_rank": ranks,
         "closed_loop_eigenvalues": [{"re": float(e.real), "im": float(e.imag), "abs": float(abs(e))} for e in eig],
         "closed_loop_eigenvalues_abs_max": float(np.abs(eig).max()),
-        "notes": ("states 10-11 are fixed combinations of states 1-9 plus the f terms, so the extended system has "
-                  "rank 9, not the paper's 11; their modes stay at 1 in the closed loop (they are outputs)"),
+        "notes": (f"states {first}-{lay.n_states} ({', '.join(lay.balance_names)}, the balance states) are fixed "
+                  f"combinations of states 1-{lay.n_axes} plus the f terms, so the extended system has rank "
+                  f"{ranks['extended']}, not {lay.n_states}{paper}; their modes stay at 1 in the closed loop (they "
+                  "are outputs)"),
     }

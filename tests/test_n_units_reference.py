@@ -61,9 +61,10 @@ def test_the_command_writes_a_five_unit_reference_and_check_refuses(campaign_cop
     back = load_reference(out, 0.01)
     assert back.units == (1, 2, 4, 6, 9) and back.position.shape[1:] == (5, 3)
     assert "sp1 x" in capsys.readouterr().out
-    assert main(["model", str(camp)]) == 2     # the design review is still the three units' (the rehearsal is not)
-    err = capsys.readouterr().err
-    assert re.search(r"campaign\.toml: interfaces: units 1, 3, 5 for gravcomp model .* got 1, 2, 4, 6, 9", err), err
+    assert main(["model", str(camp)]) == 0     # the design review of five units: 5n − 4 states, rank 3n
+    printed = capsys.readouterr().out
+    assert "units 1, 2, 4, 6, 9: 21 states, 15 inputs" in printed
+    assert "extended 15 of 21, original 10 of 10 (states 16-21, s16, s17, s18, s19, s20, s21, are outputs" in printed
 
 
 def test_a_reference_of_other_units_is_refused_by_the_check(campaign, reference, campaign_copy: Path,
