@@ -438,7 +438,7 @@ def summarise_rehearsal(metrics: Metrics, out_dir: Path, name: str = "mpc") -> s
             f"max tracking error x {ex:.4f} mm, z {ez:.4f} mm; min margin "
             f"{metrics.worst_margin_mm:.1f} mm, {metrics.negative_margin_samples} negative samples, "
             f"margin efficiency min {eff.min:.3f} (>= 0.95 in {100 * eff.share_95:.1f} %); balance max "
-            f"s10 {bal['s10'].max:.0f} mm, s11 {bal['s11'].max:.0f} mm; "
+            + ", ".join(f"{name} {v.max:.0f} mm" for name, v in bal.items()) + "; "
             f"fast path {100 * s.fast_path_share:.0f} %, {s.fallbacks} fallbacks, "
             f"{s.safety_corrections} safety corrections; step p50 {metrics.step_time_ms.p50:.3f} ms "
             f"-> {out_dir}")

@@ -80,7 +80,7 @@ def verdicts(metrics: dict[str, Metrics]) -> list[str]:
             lost.append("worst margin")
         if mpc.margin_efficiency.share_95 < m.margin_efficiency.share_95:
             lost.append("margin efficiency (share of samples ≥ 95 % of the best)")
-        for st in ("s10", "s11"):
+        for st in mpc.balance_mm:
             for k in ("max", "std"):
                 if getattr(mpc.balance_mm[st], k) >= getattr(m.balance_mm[st], k):
                     lost.append(f"balance {st} {k}")
@@ -91,10 +91,11 @@ def verdicts(metrics: dict[str, Metrics]) -> list[str]:
             lines.append(f"The MPC does not beat {other} on max tracking error in {', '.join(worse)}.")
         else:
             lines.append(f"The MPC beats {other} on max tracking error in every trajectory.")
-        s_mpc = max(mpc.states_mm[s].std for s in ("s10", "s11"))
-        s_oth = max(m.states_mm[s].std for s in ("s10", "s11"))
+        s_mpc = max(v.std for v in mpc.balance_mm.values())
+        s_oth = max(v.std for v in m.balance_mm.values())
         rel = "closer to" if s_mpc < s_oth else "not closer to"
-        lines.append(f"States 10–11 (balance): std up to {s_mpc:.1f} mm for the MPC against {s_oth:.1f} mm for "
+        names = list(mpc.balance_mm)
+        lines.append(f"States {names[0][1:]}–{names[-1][1:]} (balance): std up to {s_mpc:.1f} mm for the MPC against {s_oth:.1f} mm for "
                      f"{other} — the MPC keeps them {rel} zero.")
         if m.negative_margin_samples or mpc.negative_margin_samples:
             lines.append(f"Negative-margin samples: MPC {mpc.negative_margin_samples}, {other} "

@@ -129,7 +129,8 @@ class Metrics:
         wall_time_s: the closed loop's wall time. preset, qp_solver: the controller's.
         tracking_error_mm: ``xc{u}``, ``zc{u}`` → the units' true global x and z minus the
             reference (the paper's Table 4 layout).
-        states_mm: ``s7 … s11`` → the winch offsets and the balance states.
+        states_mm: ``s7 … s11`` (n units: ``s{2n+1} … s{5n−4}``) → the winch offsets and the balance
+            states.
         min_margin_mm: ``a1, a2, b1, b2`` → least margin along the true positions, braking
             included. negative_margin_samples: rows with any margin < 0.
         solver, step_time_ms, margin_efficiency: see their types.
@@ -163,8 +164,11 @@ class Metrics:
 
     @property
     def balance_mm(self) -> dict[str, Spread]:
-        """The balance states ``s10``, ``s11`` (the same as in :attr:`states_mm`)."""
-        return {s: self.states_mm[s] for s in ("s10", "s11")}
+        """The balance states (``s10``, ``s11`` for three units; the same as in :attr:`states_mm`):
+        of the 3n − 4 states there, after the n winch offsets."""
+        names = list(self.states_mm)
+        n = (len(names) + 4) // 3
+        return {s: self.states_mm[s] for s in names[n:]}
 
     @property
     def traded(self) -> list[str]:

@@ -206,3 +206,31 @@ def test_the_four_point_rehearsal_end_to_end(tmp_path: Path, capsys) -> None:
     assert metrics["negative_margin_samples"] == 0 and metrics["protective_stop"] is None
     assert min(metrics["min_margin_mm"].values()) >= 1e3 * (check["plan"]["min_margin_m"] - 0.005) - 1e-3
     assert min(metrics["min_margin_mm"].values()) <= 1e3 * check["min_margin_m"] + 1e-6
+
+
+FIVE_POINT = REPO / "examples" / "five_point" / "campaign.toml"
+
+
+@pytest.mark.slow
+def test_the_five_point_example_checks_and_rehearses_to_the_default_standard(tmp_path: Path, capsys) -> None:
+    """FEASIBLE with ≥ 100 mm while needing avoidance; every controller through the whole campaign
+    with no negative margin and no protective stop; the MPC within the plan's back-off of the
+    per-sample bound and tracking ≤ 0.01 mm with the default plant."""
+    import json
+
+    out = tmp_path / "out"
+    assert main(["rehearse", str(FIVE_POINT), "-o", str(out)]) == 0, capsys.readouterr().out
+    check = json.loads((out / "check" / "report.json").read_text())
+    assert check["feasible"] and check["needs_avoidance"] and check["units"] == [1, 2, 3, 4, 5]
+    assert check["min_margin_m"] >= 0.1 and check["plan"]["min_margin_m"] >= 0.1
+    campaign = load_campaign(FIVE_POINT)
+    for name in ("mpc", "pid", "reactive", "spread"):
+        metrics = json.loads((out / name / "metrics.json").read_text())
+        assert metrics["negative_margin_samples"] == 0 and metrics["protective_stop"] is None, name
+        assert min(metrics["min_margin_mm"].values()) <= 1e3 * check["min_margin_m"] + 1e-6, name   # the bound
+    mpc = json.loads((out / "mpc" / "metrics.json").read_text())
+    assert max(v["max"] for v in mpc["tracking_error_mm"].values()) <= 0.01
+    held = min(mpc["min_margin_mm"].values())
+    assert held >= 1e3 * (check["plan"]["min_margin_m"] - campaign.controller.plan_backoff_m) - 1e-3
+    header = (out / "mpc" / "log.csv").read_text().splitlines()[0].split(",")
+    assert header[-3:] == ["path", "status", "step_ms"] and "b6_m" in header and "s21_m" in header

@@ -215,3 +215,19 @@ def test_the_plan_over_four_units_holds_its_floor_and_approaches_the_bound(campa
     np.testing.assert_allclose(plan.best_m, best)
     assert plan.min_margin_m >= min(best.min() - campaign.plan.backoff_m, campaign.plan.margin_target_m) - 1e-6
     assert not plan.shortfall_windows
+
+
+@settings(max_examples=100, deadline=None)
+@given(d=st.lists(st.floats(-2.0, 3.0), min_size=4, max_size=4))
+def test_five_units_bound_the_margin_by_the_middle_gaps_whatever_the_travel(d: list[float]) -> None:
+    """For five units the middle one has inner neighbours on both sides: its right neighbour's
+    left margin and its left neighbour's right margin give ``t ≤ (D_1 + D_2) / 2`` without any
+    travel edge (a cycle of the constraint graph), so with an unbounded travel that is the best."""
+    lay = UnitLayout((1, 2, 3, 4, 5))
+    D = np.array(d)
+    xc = np.concatenate([[0.0], np.cumsum(D)])
+    f = np.zeros(4)
+    for travel in (0.5, 2.0):
+        assert lay.best_margin(xc, f, travel) <= (D[1] + D[2]) / 2 + EXACT_M
+    assert lay.best_margin(xc, f, 1e4) == pytest.approx((D[1] + D[2]) / 2, abs=1e-9)
+    assert brute_force_best(lay, xc, f, 1e4) == pytest.approx((D[1] + D[2]) / 2, abs=LP_TOL_M)
