@@ -37,6 +37,10 @@ from gravcomp.pipeline.reference import Reference
 WINDUP_TOL_M = 1e-9
 """A sent command further than this from the PID's own stops the integral from winding up [m]."""
 
+ARRIVAL_ACCEL_SHARE = 0.5
+"""Four or more units: the offsets approach their target on a braking curve at this share of the
+winch's acceleration [-] (plus the target's own motion)."""
+
 BACK_OFF_SPEED_SHARE = 0.5
 """Offsets the safety layer moved return to zero at this share of the winch speed [-]."""
 
@@ -75,6 +79,10 @@ class PIDController:
     preset = "pid"
     """The name its steps are logged under (the path), and its preset in the metrics."""
 
+    keeps_layout = False
+    """Four or more units: its offsets stay where it wants them wherever they meet the safety
+    layer's look-ahead (a layout held on purpose), instead of moving into the look-ahead's room."""
+
     def __init__(self, campaign: Campaign, reference: Reference, gains: PIDGains | None = None,
                  feed_forward: bool = True) -> None:
         rig = campaign.rig
@@ -106,6 +114,8 @@ class PIDController:
         self.du_prev = np.zeros(self.unit_layout.n_axes)
         self.integral = np.zeros(2 * self.unit_layout.n_units)
         self.cv_prev: np.ndarray | None = None
+        self._last_target: np.ndarray | None = None
+        self._k = 0
         self.estimator = Estimator(self.safety.delay_steps, self.u_prev)
 
     def _limit(self, u: np.ndarray) -> np.ndarray:
@@ -118,9 +128,19 @@ class PIDController:
         prev, dprev = self.u_prev[b], self.du_prev[b]
         dX = X - (self.u_prev[a] + prev)
         dxa_prev = self.du_prev[a]
-        lo = np.maximum.reduce([-self.du_max[b], dX - self.du_max[a], dprev - self.ddu_max[b],
+        speed = self.du_max[b]
+        if self.safety.envelope is not None:
+            # four or more units: approach the target on a braking curve at ARRIVAL_ACCEL_SHARE of
+            # the winch's acceleration, plus the target's own motion per period, so that the winches
+            # arrive slowly where the target stands and keep up where it moves
+            centre = np.mean(self.safety.bounds(self._k), axis=0)      # where the envelope itself goes
+            moved = np.zeros_like(xb) if self._last_target is None else np.abs(centre - self._last_target)
+            self._last_target = centre
+            curve = np.sqrt(2 * ARRIVAL_ACCEL_SHARE * self.ddu_max[b] * np.abs(xb - prev))
+            speed = np.minimum(speed, curve + moved)
+        lo = np.maximum.reduce([-speed, dX - self.du_max[a], dprev - self.ddu_max[b],
                                 dX - dxa_prev - self.ddu_max[a]])
-        hi = np.minimum.reduce([self.du_max[b], dX + self.du_max[a], dprev + self.ddu_max[b],
+        hi = np.minimum.reduce([speed, dX + self.du_max[a], dprev + self.ddu_max[b],
                                 dX - dxa_prev + self.ddu_max[a]])
         return prev + np.clip(xb - prev, lo, np.maximum(lo, hi))
 
@@ -151,8 +171,8 @@ class PIDController:
         out6 = self.u_ff[k] + g.kp * e + self.integral - g.kd * dcv
         xb = self.offsets(k, out6[0::2])
         # the safety layer's look-ahead floors, applied here so that the offsets never fight it
-        low1, high5 = self.safety.floors(k)
-        xb[0], xb[-1] = max(xb[0], min(low1, self.u_max[XB[0]])), min(xb[-1], max(high5, self.u_min[XB[-1]]))
+        xb = self.safety.target(k, xb, keep=self.keeps_layout)
+        self._k = k
         xb = self._offset_step(xb, out6[0::2])
         command = np.empty(len(self.u_prev))
         command[XB] = xb

@@ -56,6 +56,80 @@ def braking_allowance(xc: np.ndarray, rig: Rig, lag_s: float) -> np.ndarray:
     return np.maximum(close, 0.0)
 
 
+BEST_BACKOFF_M = 1e-3
+"""Where the reference allows less than the clearance, the look-ahead of four or more units asks
+for the per-sample best margin less this [m] (as the MPC's margin rows do)."""
+
+
+class OffsetEnvelope:
+    """Four or more units: the offsets from which the next second's needs stay reachable.
+
+    At every sample the offsets x that keep each margin of pair j ≥ ``c_j`` are difference
+    constraints (:meth:`gravcomp.pipeline.axes.UnitLayout.best_margin`): ``x_{j+1} − x_j ≤ D_j − c_j``
+    (beam against beam), ``x_k ≥ c_k − D_k`` for k ≤ N−3 (unit k+1 against beam k) and
+    ``x_k ≤ D_{k−1} − c_{k−1}`` for k ≥ 2 (unit k−1 against beam k), within ``±B``; their
+    solutions are closed under componentwise max and min, so they have a least and a largest one,
+    the backward and forward recursions along the chain. ``c_j`` is the clearance plus the braking
+    allowance of pair j, capped at the per-sample best less :data:`BEST_BACKOFF_M`. Over the look-ahead
+    each later sample's constraints are relaxed by what the winches can travel by then (``r``: the
+    bounds by r, the differences by 2r) and the tightest of each kept: a relaxation of "within
+    reach of every later need", exact for the sample the command takes effect at.
+
+    Args: xc (K, N), f (K, N−1) [m] of the reference; allow (K, N−1) the braking allowance [m];
+    clearance_m [m]; travel_m: B [m]; reach: (L+1,) what a winch travels in 0 … L periods [m].
+    """
+
+    def __init__(self, layout: UnitLayout, xc: np.ndarray, f: np.ndarray, allow: np.ndarray, clearance_m: float,
+                 travel_m: float, reach: np.ndarray) -> None:
+        n, B = layout.n_units, float(travel_m)
+        D = layout.gaps(xc, f)
+        best = layout.best_margin(xc, f, B)
+        c = np.minimum(clearance_m + allow, (best - BEST_BACKOFF_M)[:, None])
+        w = D - c                                             # (K, n−1)
+        lb = np.full((len(xc), n), -B)
+        ub = np.full((len(xc), n), B)
+        lb[:, : n - 2] = np.maximum(-B, c[:, : n - 2] - D[:, : n - 2])
+        ub[:, 2:] = np.minimum(B, D[:, 1:] - c[:, 1:])
+        K = len(xc)
+        self.w, self.lb, self.ub = w.copy(), lb.copy(), ub.copy()
+        for step, r in enumerate(reach[1:], start=1):
+            later = np.minimum(np.arange(K) + step, K - 1)
+            np.minimum(self.w, w[later] + 2 * r, out=self.w)
+            np.maximum(self.lb, lb[later] - r, out=self.lb)
+            np.minimum(self.ub, ub[later] + r, out=self.ub)
+
+    def least(self, j: int, above: np.ndarray | None = None) -> np.ndarray:
+        """(N,) the least offsets of sample j's (relaxed) constraints, each at least ``above``."""
+        lb = self.lb[j] if above is None else np.maximum(self.lb[j], above)
+        w = self.w[j]
+        x = lb.copy()
+        for m in range(len(x) - 2, -1, -1):                  # x_m ≥ x_{m+1} − w_m
+            x[m] = max(x[m], x[m + 1] - w[m])
+        return x
+
+    def largest(self, j: int) -> np.ndarray:
+        """(N,) the largest offsets of sample j's (relaxed) constraints."""
+        x = self.ub[j].copy()
+        w = self.w[j]
+        for m in range(1, len(x)):                          # x_m ≤ x_{m−1} + w_{m−1}
+            x[m] = min(x[m], x[m - 1] + w[m - 1])
+        return x
+
+    def target(self, j: int, wanted: np.ndarray, keep: bool = False) -> np.ndarray:
+        """(N,) offsets near ``wanted`` that meet sample j's (relaxed) constraints (``keep``:
+        ``wanted`` itself when it does); with room, halfway between the least solution at or above
+        ``min(wanted, largest)`` (the nearest, but with some constraint tight) and the middle of the
+        least and the largest solution (both are solutions, and the set is convex, so every point
+        between them is one)."""
+        wanted = np.asarray(wanted, dtype=float)
+        if keep and np.all(wanted >= self.lb[j]) and np.all(wanted <= self.ub[j]) \
+                and np.all(np.diff(wanted) <= self.w[j]):
+            return wanted.copy()
+        high = self.largest(j)
+        near = self.least(j, np.minimum(wanted, high))
+        return 0.5 * (near + 0.5 * (self.least(j) + high))
+
+
 class SafetyLayer:
     """Args: rig; f: (K, N−1) boundaries of the reference's pairs [m]; delay_steps: τ / T;
     xc: (K, N) the units' reference x [m] (for the look-ahead; None: check k + delay only);
@@ -87,6 +161,39 @@ class SafetyLayer:
             a = REACH_ACCEL_SHARE * rig.winch.accel_max_m_s2
             v = rig.winch.speed_max_m_s
             self.reach = np.where(t <= v / a, 0.5 * a * t**2, v * t - v * v / (2 * a))
+            if layout.n_units > 3:   # inner units with inner neighbours: every offset has its floors
+                self.envelope = OffsetEnvelope(layout, xc, f, allow, clearance_m, self.travel, self.reach)
+
+    envelope: OffsetEnvelope | None = None
+    """The look-ahead of four or more units (None: three units, or no look-ahead)."""
+
+    def effective(self, k: int) -> int:
+        """The sample a command at k takes effect at (k + delay, within the reference)."""
+        return min(k + self.delay_steps, len(self.f) - 1)
+
+    def bounds(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(N,), (N,) the least and largest offset of each unit [m] from which the next second's
+        needs stay reachable: for three units the first and last winch's :meth:`floors` (the
+        middle one free), for four or more the :class:`OffsetEnvelope`'s."""
+        n = self.layout.n_units
+        if self.envelope is not None:
+            j = min(self.effective(k), len(self.envelope.w) - 1)
+            return self.envelope.least(j), self.envelope.largest(j)
+        low, high = np.full(n, -np.inf), np.full(n, np.inf)
+        low[0], high[-1] = self.floors(k)
+        return low, high
+
+    def target(self, k: int, wanted: np.ndarray, keep: bool = False) -> np.ndarray:
+        """(N,) the offsets to head for [m]: ``wanted`` within the look-ahead's bounds (three units:
+        the first and last winch held at their floors; four or more: :meth:`OffsetEnvelope.target`,
+        ``keep``: ``wanted`` itself where it meets the look-ahead, for a layout held on purpose)."""
+        if self.envelope is not None:
+            return self.envelope.target(min(self.effective(k), len(self.envelope.w) - 1), wanted, keep)
+        B = self.travel
+        low1, high5 = self.floors(k)
+        out = np.asarray(wanted, dtype=float).copy()
+        out[0], out[-1] = max(out[0], min(low1, B)), min(out[-1], max(high5, -B))
+        return out
 
     def floors(self, k: int) -> tuple[float, float]:
         """The least first offset and the largest last offset [m] from which the next second's
@@ -106,13 +213,20 @@ class SafetyLayer:
         j = min(k + self.delay_steps, len(self.f) - 1)
         f = self.f[j]
         xa, xb = command[XA], command[XB]
-        low1, high5 = self.floors(k)
         B = self.travel
+        X = xa + xb
+        if self.envelope is not None:
+            low, high = self.bounds(k)
+            if lay.margins(xa, xb, f).min() >= 0.0 and np.all(xb >= np.minimum(low, B)) \
+                    and np.all(xb <= np.maximum(high, -B)):
+                return command
+            rec.corrected = True
+            return self._move(command, X, self.target(k, xb), u_prev, du_prev, f, rec)
+        low1, high5 = self.floors(k)
         low1, high5 = min(low1, B), max(high5, -B)
         if lay.margins(xa, xb, f).min() >= 0.0 and xb[0] >= low1 and xb[-1] <= high5:
             return command
         rec.corrected = True
-        X = xa + xb
         D = lay.gaps(X, f)
         d31, d53 = float(D[0]), float(D[-1])
         many = lay.n_units > 3
@@ -126,6 +240,14 @@ class SafetyLayer:
             new[-1] = max(min(xb[-1], d53), -B)
             if many and lay.margins(X - new, new, f).min() < 0.0:
                 new = lay.best_offsets(X, f, B)[1]
+        return self._move(command, X, new, u_prev, du_prev, f, rec)
+
+    def _move(self, command: np.ndarray, X: np.ndarray, new: np.ndarray, u_prev: np.ndarray, du_prev: np.ndarray,
+              f: np.ndarray, rec: StepInfo) -> np.ndarray:
+        """The command with the offsets moved toward ``new`` as fast as the winches can, each unit's
+        global x ``X`` kept; ``rec.unsafe`` when a margin is still negative."""
+        lay = self.layout
+        XA, XB = lay.xa, lay.xb
         prev, dprev = u_prev[XB], du_prev[XB]
         new = rate_limited(new, prev, dprev, self.du_max, self.ddu_max)
         out = command.copy()

@@ -11,7 +11,8 @@ baseline then holds the best constant: every margin is one pair's gap plus offse
 (:meth:`gravcomp.pipeline.axes.UnitLayout.margin_offset_maps`), so a worst margin ≥ t at every
 sample is the same difference constraints with each gap at its least over the campaign, solved
 by :meth:`~gravcomp.pipeline.axes.UnitLayout.best_offsets` (outer winches outward, the inner ones
-where the tightest moments need them).
+where the tightest moments need them). Where even the best constant layout does not keep the
+clearance over the campaign, the offsets move within the safety layer's look-ahead as the PID's do.
 """
 
 from __future__ import annotations
@@ -32,6 +33,12 @@ class SpreadController(PIDController):
         self._held: np.ndarray | None = None
         self.xc = reference.position[:, :, 0]
         super().__init__(campaign, reference, gains)
+        held = self.layout()
+        worst = self.unit_layout.margins(self.xc - held, np.broadcast_to(held, self.xc.shape),
+                                         self.safety.f[: len(self.xc)]).min()
+        # four or more units: hold the layout where the look-ahead allows when it keeps the clearance
+        # over the whole campaign; else (no constant layout does) move as the PID does
+        self.keeps_layout = bool(worst >= campaign.controller.clearance_m)
 
     def layout(self) -> np.ndarray:
         """(n,) the offsets held [m]: ``(+B, 0, −B)`` for three units; for four or more, the
