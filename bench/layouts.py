@@ -1,15 +1,16 @@
 """Search interface sites and rig widths for an N-point layout of an arm.
 
-Prints, best first, the layouts whose best worst margin per sample (over the whole Table 2 motion,
-offsets within the travel) is largest while zero offsets collide somewhere (so the plan must
-avoid), for ``--units`` interfaces chosen among the candidate sites (numbered in the order given,
-or with ``--order x`` left to right at the start: unit 1 is the leftmost) and each rig width and travel. Every candidate site's path
-is computed once (one Pinocchio FK pass); each combination then costs only its per-sample closed
-form (:meth:`gravcomp.pipeline.axes.UnitLayout.best_margin`). This is how the examples were found:
+Prints, best first, the layouts whose best worst margin per sample (over the whole motion, Table 2
+or ``--keyframes``, offsets within the travel) is largest while zero offsets collide somewhere (so
+the plan must avoid), for ``--units`` interfaces chosen among the candidate sites (numbered in the
+order given, or with ``--order x`` left to right at the start: unit 1 is the leftmost) and each
+rig width and travel. Every candidate site's path is computed once (one Pinocchio FK pass); each combination then costs only its per-sample closed
+form (:meth:`gravcomp.pipeline.axes.UnitLayout.best_margin`). This is how the examples were
+found (the five-point command in ``examples/five_point/README.md``):
 
     python bench/layouts.py --units 4                                    # examples/four_point
-    python bench/layouts.py --units 5 --urdf urdf/space_arm_7dof_long.urdf \\
-        --sites link2:0,link3:0,link3:0.65,link3:1.3,link3:1.95,link4:0,link4:0.65,link4:1.3,link4:1.95,link5:0,link6:0,flange:0
+    python bench/layouts.py --units 5 --order x --keyframes examples/five_point/keyframes.csv \\
+        --urdf urdf/space_arm_7dof_long.urdf --sites link2:0,link3:0,link3:0.65,...
 """
 
 from __future__ import annotations

@@ -5,7 +5,8 @@ No arm layout of the default arm fits five or more interfaces, so the references
 unit j follows the Table 2 interface path ``j mod 3`` (units 1, 3, 5 of the default campaign),
 copy ``j div 3`` shifted in x by ``--group-spacing-m`` (6 m: each copy's pairs need avoidance as
 Table 2's do, neighbouring copies never come within reach of each other). The beams' travel is
-widened to cover the copies; every other rig and controller setting is the default campaign's (Table 3's weights, by kind).
+widened to cover the copies; every other rig and controller setting is the default campaign's
+(Table 3's weights, by kind).
 Each case plans the offsets (:func:`gravcomp.pipeline.feasibility.check_units`) and rehearses the
 MPC alone on the default simulated rig; the step times are the loop's own per-step wall times
 (medians and 99th percentiles over the run; the machine is shared and noisy).
@@ -41,7 +42,7 @@ def synthetic(n_units: int, seconds: float, spacing_m: float):
 
     base = load_campaign(default_campaign_path())
     ref3 = build_reference(base)
-    K = min(ref3.samples, int(round(seconds / base.rig.period_s)) + 1)
+    K = min(ref3.samples, round(seconds / base.rig.period_s) + 1)
     pos = np.zeros((K, n_units, 3))
     vel = np.zeros((K, n_units, 3))
     for j in range(n_units):

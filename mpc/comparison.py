@@ -95,8 +95,8 @@ def verdicts(metrics: dict[str, Metrics]) -> list[str]:
         s_oth = max(v.std for v in m.balance_mm.values())
         rel = "closer to" if s_mpc < s_oth else "not closer to"
         names = list(mpc.balance_mm)
-        lines.append(f"States {names[0][1:]}–{names[-1][1:]} (balance): std up to {s_mpc:.1f} mm for the MPC against {s_oth:.1f} mm for "
-                     f"{other} — the MPC keeps them {rel} zero.")
+        lines.append(f"States {names[0][1:]}–{names[-1][1:]} (balance): std up to {s_mpc:.1f} mm for the MPC "
+                     f"against {s_oth:.1f} mm for {other} — the MPC keeps them {rel} zero.")
         if m.negative_margin_samples or mpc.negative_margin_samples:
             lines.append(f"Negative-margin samples: MPC {mpc.negative_margin_samples}, {other} "
                          f"{m.negative_margin_samples}.")
