@@ -6,7 +6,8 @@ the plan must avoid), for ``--units`` interfaces chosen among the candidate site
 order given, or with ``--order x`` left to right at the start: unit 1 is the leftmost) and each
 rig width and travel. Every candidate site's path is computed once (one Pinocchio FK pass); each
 combination then costs only its per-sample closed form
-(:meth:`gravcomp.pipeline.axes.UnitLayout.best_margin`). This is how the examples were found (the five-point command in ``examples/five_point/README.md``):
+(:meth:`gravcomp.pipeline.axes.UnitLayout.best_margin`). This is how the examples were found
+(the five-point command in full in ``examples/five_point/README.md``):
 
     python bench/layouts.py --units 4                                    # examples/four_point
     python bench/layouts.py --units 5 --order x --keyframes examples/five_point/keyframes.csv \\
