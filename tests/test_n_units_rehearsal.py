@@ -87,10 +87,13 @@ def test_the_mpc_rehearses_four_units_without_a_collision_near_the_bound(four, p
     assert set(run.metrics.states_mm) == {f"s{j}" for j in range(9, 17)}
 
 
-def test_the_baselines_run_four_units_and_never_collide(four, passing, check) -> None:
+def test_the_baselines_run_four_units_through_without_a_collision_or_a_stop(four, passing, check) -> None:
     result = gravcomp.rehearse(four, ["pid", "reactive", "spread"], reference=passing, feasibility=check)
-    for name, run in result.runs.items():      # ridden out or stopped in time, on the true positions
+    for name, run in result.runs.items():      # through the whole pass, on the true positions
         assert run.log.margins.min() >= 0.0 and run.metrics.negative_margin_samples == 0, name
+        assert run.metrics.protective_stop is None and run.log.controlled == len(passing.t_s), name
+        assert max(v.max for v in run.metrics.tracking_error_mm.values()) <= 0.01, name
+        assert min(run.metrics.min_margin_mm.values()) <= 1e3 * check.best_margin_m.min() + 1e-6, name   # the bound
 
 
 def _constant_layout_lp(lay: UnitLayout, xc: np.ndarray, f: np.ndarray, travel_m: float) -> float:
@@ -234,3 +237,50 @@ def test_the_five_point_example_checks_and_rehearses_to_the_default_standard(tmp
     assert held >= 1e3 * (check["plan"]["min_margin_m"] - campaign.controller.plan_backoff_m) - 1e-3
     header = (out / "mpc" / "log.csv").read_text().splitlines()[0].split(",")
     assert header[-3:] == ["path", "status", "step_ms"] and "b6_m" in header and "s21_m" in header
+
+
+def _margin_rows(n: int, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``margins = A xb + b`` with the units' global x fixed, from the definitions (gaps d)."""
+    rows, const = [], []
+    for j in range(n - 1):                       # a_j = d_j + x_j − x_{j+1}
+        r = np.zeros(n)
+        r[j], r[j + 1] = 1.0, -1.0
+        rows.append(r)
+        const.append(d[j])
+    for i in range(1, n - 1):                    # left_i = d_{i−1} + x_{i−1};  right_i = d_i − x_{i+1}
+        r = np.zeros(n)
+        r[i - 1] = 1.0
+        rows.append(r)
+        const.append(d[i - 1])
+        r = np.zeros(n)
+        r[i + 1] = -1.0
+        rows.append(r)
+        const.append(d[i])
+    return np.array(rows), np.array(const)
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(4, 6), seed=st.integers(0, 2**31))
+def test_the_envelope_is_the_least_and_largest_solution_an_lp_finds(n: int, seed: int) -> None:
+    from gravcomp.mpc.safety import BEST_BACKOFF_M, OffsetEnvelope
+
+    rng = np.random.default_rng(seed)
+    lay = UnitLayout(tuple(range(1, n + 1)))
+    B = float(rng.uniform(0.5, 1.5))
+    d = rng.uniform(-0.5, 1.5, n - 1)
+    xc = np.concatenate([[0.0], np.cumsum(d)])[None, :]
+    f = np.zeros((1, n - 1))
+    clearance = float(rng.uniform(0.0, 0.3))
+    env = OffsetEnvelope(lay, xc, f, np.zeros((1, n - 1)), clearance, B, np.zeros(1))
+    c = min(clearance, float(lay.best_margin(xc, f, B)[0]) - BEST_BACKOFF_M)
+    A, b = _margin_rows(n, d)
+    for k in range(n):                            # each offset's least and largest value, by LP
+        for sign, got in ((1.0, env.least(0)), (-1.0, env.largest(0))):
+            cost = np.zeros(n)
+            cost[k] = sign
+            res = linprog(cost, A_ub=-A, b_ub=b - c, bounds=[(-B, B)] * n, method="highs")
+            assert res.status == 0
+            assert got[k] == pytest.approx(res.x[k], abs=1e-7)
+    for _ in range(5):                            # the target meets every constraint, whatever is wanted
+        x = env.target(0, rng.uniform(-2 * B, 2 * B, n))
+        assert np.all(A @ x + b >= c - 1e-9) and np.all(np.abs(x) <= B + 1e-12)
