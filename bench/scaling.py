@@ -2,9 +2,13 @@
 closed-loop rehearsal for N units and horizons, with the growth exponents.
 
 No arm layout of the default arm fits five or more interfaces, so the references are synthetic:
-unit j follows the Table 2 interface path ``j mod 3`` (units 1, 3, 5 of the default campaign),
-copy ``j div 3`` shifted in x by ``--group-spacing-m`` (6 m: each copy's pairs need avoidance as
-Table 2's do, neighbouring copies never come within reach of each other). The beams' travel is
+unit j follows the Table 2 interface path ``j mod 2`` (units 1 and 3 of the default campaign, which
+cross each other in x), copy ``j div 2`` shifted in x by ``--group-spacing-m`` (6 m: each copy's
+pair needs avoidance as Table 2's does, neighbouring copies never come within reach of each
+other). Copies of two, not three: for five or more units every middle unit k bounds the worst
+margin by the mean of its two gaps, whatever the travel (``examples/five_point/README.md``), and
+a whole copy of Table 2's three in the middle (N ≥ 7) has both of them negative where its units
+cross (−241.8 mm in the first 60 s). The beams' travel is
 widened to cover the copies; every other rig and controller setting is the default campaign's
 (Table 3's weights, by kind).
 Each case plans the offsets (:func:`gravcomp.pipeline.feasibility.check_units`) and rehearses the
@@ -31,6 +35,9 @@ import numpy as np
 TARGET_P99_MS = 1.0
 """The issue's target: a step p99 of at most this for N = 6 at horizon 10 [ms]."""
 
+GROUP = 2
+"""Units per shifted copy of the Table 2 paths (the first two interfaces')."""
+
 BEAM_REACH_M = 1.0
 """The widened beam travel reaches this beyond the outermost interface [m]."""
 
@@ -46,11 +53,11 @@ def synthetic(n_units: int, seconds: float, spacing_m: float):
     pos = np.zeros((K, n_units, 3))
     vel = np.zeros((K, n_units, 3))
     for j in range(n_units):
-        pos[:, j] = ref3.position[:K, j % 3]
-        pos[:, j, 0] += spacing_m * (j // 3)
-        vel[:, j] = ref3.velocity[:K, j % 3]
+        pos[:, j] = ref3.position[:K, j % GROUP]
+        pos[:, j, 0] += spacing_m * (j // GROUP)
+        vel[:, j] = ref3.velocity[:K, j % GROUP]
     units = tuple(range(1, n_units + 1))
-    interfaces = tuple(Interface(u, f"copy{(u - 1) // 3}_{base.interfaces[(u - 1) % 3].link}") for u in units)
+    interfaces = tuple(Interface(u, f"copy{(u - 1) // GROUP}_{base.interfaces[(u - 1) % GROUP].link}") for u in units)
     beam = dataclasses.replace(base.rig.beam, travel_min_m=float(pos[:, :, 0].min() - BEAM_REACH_M),
                                travel_max_m=float(pos[:, :, 0].max() + BEAM_REACH_M))
     by_kind = dataclasses.replace(base.controller, q_diag=None, r_diag=None)   # Table 3's weights, by kind

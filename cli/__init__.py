@@ -319,7 +319,6 @@ def _cmd_place(args: argparse.Namespace) -> int:
     from gravcomp.pipeline.progress import Progress
 
     campaign = _load_campaign(args.campaign)
-    campaign.require_three_units("gravcomp place")
     if args.write is not None:
         _check_outputs([args.write], _campaign_inputs(campaign))
     bar = Progress("place")

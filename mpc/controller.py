@@ -1,7 +1,10 @@
 """The state-extended MPC: ``command = controller.step(measurement)``.
 
 Built once per campaign from the model (:mod:`gravcomp.mpc.model`), the reference and the rig limits;
-each step only forms the state, the linear term ``g`` and the right-hand sides ``b``.
+each step only forms the state, the linear term ``g`` and the right-hand sides ``b``. Everything
+is built from the reference's units (:class:`gravcomp.pipeline.axes.UnitLayout`): n units give
+5n − 4 states, 3n inputs and 3n − 5 margins (for three units the paper's 11, 9 and ``a1, a2, b1,
+b2``); the shapes below are the three units'.
 
 Per step k (``λ = [x̃_k; ũ_{k−1}]``, ``D`` = the reference disturbance over the horizon):
 

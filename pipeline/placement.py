@@ -2,9 +2,12 @@
 
 The interfaces' positions in frame A are ``[mount_x + bx, mount_y, mount_z + bz] + RotY(mount_yaw) w``
 with ``w = RotY(base_yaw) p_B(q)`` independent of the mount, so one Pinocchio sweep serves every
-candidate: each is a rotation and a shift of the same arrays. Shifting x or z moves all three
-interfaces together and changes no margin, so margins and balance are computed once per yaw and
-the x–z grid only decides the travel left to the beams and sliders.
+candidate: each is a rotation and a shift of the same arrays. Shifting x or z moves every
+interface together and changes no margin, so margins and balance are computed once per yaw and
+the x–z grid only decides the travel left to the beams and sliders. Any number of units: the
+worst achievable margin is :meth:`gravcomp.pipeline.axes.UnitLayout.best_margin` per sample; the
+balance deficit is the three units' (``max(0, |d53 − d31| − 2B)``, how far the balanced state is
+out of reach) and 0 for other layouts, where it does not rank.
 
 Candidates are ranked by the worst achievable margin (at :data:`MARGIN_RESOLUTION_M`), then the
 largest balance deficit (smaller first), then the travel left (larger first).
@@ -24,9 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from gravcomp.pipeline.campaign import Campaign, Mount
-from gravcomp.pipeline.collision import boundaries
+from gravcomp.pipeline.collision import pair_boundaries
 from gravcomp.pipeline.errors import InputError
-from gravcomp.pipeline.feasibility import pointwise
 from gravcomp.pipeline.files import atomic_write_text
 from gravcomp.pipeline.reference import campaign_keyframes, campaign_model, compute_reference
 from gravcomp.pipeline.timing import quintic_motion, toppra_motion
@@ -92,7 +94,6 @@ def search_placement(campaign: Campaign, yaw_steps: int = 360, grid: int = 5, sp
     if not (1 <= yaw_steps <= YAW_STEPS_MAX and 1 <= grid <= GRID_MAX and 0 <= span_m <= SPAN_MAX_M):
         raise InputError(*where, f"counts in [1, {YAW_STEPS_MAX}] and "
                          f"[1, {GRID_MAX}] and a finite span in [0, {SPAN_MAX_M}] m, got {yaw_steps}, {grid}, {span_m}")
-    campaign.require_three_units("the placement search")
     start = time.perf_counter()
     rig = campaign.rig
     zero = dataclasses.replace(campaign, mount=Mount(y_m=campaign.mount.y_m))
@@ -110,6 +111,7 @@ def search_placement(campaign: Campaign, yaw_steps: int = 360, grid: int = 5, sp
     wvx = ref.velocity[:, :, 0] - base_rate[:, [0]]
     wvz = ref.velocity[:, :, 2] - base_rate[:, [1]]
     B = rig.slider_travel_m
+    layout = campaign.layout
     shifts = np.linspace(-span_m, span_m, grid) if grid > 1 else np.zeros(1)
     candidates = []
     for k in range(yaw_steps):
@@ -118,8 +120,13 @@ def search_placement(campaign: Campaign, yaw_steps: int = 360, grid: int = 5, sp
         xc = base[:, [0]] + c * wx + s * wz
         zc = base[:, [1]] - s * wx + c * wz
         vz = base_rate[:, [1]] - s * wvx + c * wvz
-        point = pointwise(xc, boundaries(zc, vz, rig), B)
-        worst, deficit = float(point.best_margin_m.min()), float(point.balance_deficit_m.max())
+        f = pair_boundaries(zc, vz, rig)
+        worst = float(layout.best_margin(xc, f, B).min())
+        if layout.n_units == 3:
+            d = layout.gaps(xc, f)
+            deficit = float(np.maximum(0.0, np.abs(d[:, 1] - d[:, 0]) - 2.0 * B).max())
+        else:
+            deficit = 0.0
         x_lo, x_hi, z_lo, z_hi = xc.min() - B, xc.max() + B, zc.min(), zc.max()
         for dx in shifts:
             for dz in shifts:

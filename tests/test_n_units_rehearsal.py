@@ -284,3 +284,21 @@ def test_the_envelope_is_the_least_and_largest_solution_an_lp_finds(n: int, seed
     for _ in range(5):                            # the target meets every constraint, whatever is wanted
         x = env.target(0, rng.uniform(-2 * B, 2 * B, n))
         assert np.all(A @ x + b >= c - 1e-9) and np.all(np.abs(x) <= B + 1e-12)
+
+
+def test_the_placement_of_five_units_agrees_with_the_full_check(tmp_path: Path, capsys) -> None:
+    """``place`` on five units: the candidate at the campaign's own mount has the worst achievable
+    margin the check computes from the full kinematics; the placed campaign loads and checks."""
+    from gravcomp.pipeline.placement import search_placement
+    from gravcomp.pipeline.reference import build_reference
+
+    campaign = load_campaign(FIVE_POINT)
+    search = search_placement(campaign, yaw_steps=36, grid=1, span_m=0.0)
+    at_mount = [c for c in search.candidates if abs(c.yaw_rad - campaign.mount.yaw_rad) < 1e-9]
+    assert len(at_mount) == 1                           # 20° is on the 10° grid
+    full = check_units(build_reference(campaign), campaign.rig, plan=False)
+    assert at_mount[0].min_margin_m == pytest.approx(full.min_margin_m, abs=1e-9)
+    assert search.best.min_margin_m >= at_mount[0].min_margin_m
+    out = tmp_path / "placed.toml"
+    assert main(["place", str(FIVE_POINT), "--yaw-steps", "12", "--grid", "1", "--write", str(out)]) == 0
+    assert load_campaign(out).layout.units == (1, 2, 3, 4, 5)
