@@ -9,7 +9,8 @@
   the model's τ;
 - ``slow-axis`` — an axis's speed limit drops to ``factor`` (0.2) of itself;
 - ``solver-fail`` — the optimisation reports failure for the window (the controller falls back);
-- ``reference-jump`` — unit 3's reference steps by ``jump_m`` (0.3 m) in x for the window, an
+- ``reference-jump`` — unit 3's reference (the second unit's from the left, for any number of
+  units) steps by ``jump_m`` (0.3 m) in x for the window, an
   infeasible segment.
 
 :func:`fault_figures` says, for each fault, what happened, the worst margin, whether any margin
@@ -59,7 +60,8 @@ def _mask(axis: str, layout: UnitLayout) -> np.ndarray:
 
 
 def jumped_reference(reference: Reference, faults: tuple[Fault, ...]) -> Reference:
-    """The reference with every ``reference-jump`` applied (unit 3's x steps by ``jump_m``)."""
+    """The reference with every ``reference-jump`` applied (the second unit's x, unit 3's of the
+    paper's rig, steps by ``jump_m``)."""
     jumps = [f for f in faults if f.name == "reference-jump"]
     if not jumps:
         return reference
@@ -220,7 +222,7 @@ def fault_figures(fault: Fault, log: RehearsalLog, error: np.ndarray) -> FaultFi
         "delay-mismatch": f"the plant's delay was {fault.delay_s:g} s against the model's",
         "slow-axis": f"{fault.axis_or_default}'s speed limit fell to {fault.factor_or_default:g} of itself",
         "solver-fail": f"the optimisation failed; {events['fallbacks']} steps fell back",
-        "reference-jump": f"unit 3's reference stepped by {fault.jump_m:g} m",
+        "reference-jump": f"unit {log.layout.units[1]}'s reference stepped by {fault.jump_m:g} m",
     }[fault.name]
     return FaultFigures(name=fault.name, start_s=fault.start_s, end_s=fault.end_s, axis=fault.axis_or_default,
                         what_happened=what, worst_margin_mm=1e3 * worst, negative_margin=bool(worst < 0),

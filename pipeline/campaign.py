@@ -411,7 +411,7 @@ class Fault:
         factor: noise-burst: noise multiplier [-]; slow-axis: the remaining share of the speed limit
             [-] (≤ 1); 0: the fault's default.
         delay_s: delay-mismatch: the plant's delay during the window [s], used as given.
-        jump_m: reference-jump: how far unit 3's reference steps in x [m].
+        jump_m: reference-jump: how far the second unit's reference (unit 3's) steps in x [m].
         channel: dropout: whose sensors stop reporting, ``controller`` (default), ``interlock``
             (the supervisor's) or ``both``.
     """

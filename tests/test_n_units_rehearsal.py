@@ -188,6 +188,17 @@ def test_the_wrong_number_of_weights_in_a_file_names_the_key(tmp_path: Path, cap
     assert not (tmp_path / "out").exists()
 
 
+def test_faults_on_four_units_by_axis_name_never_collide(four, passing, check) -> None:
+    stuck = dataclasses.replace(gravcomp.parse_fault("stuck-axis@3:5"), axis="xb2")
+    result = gravcomp.rehearse(four, ["mpc", "pid"], faults=[stuck, "dropout@6:6.2", "reference-jump@8:8.5"],
+                               reference=passing, feasibility=check)
+    for name, run in result.runs.items():
+        assert run.log.margins.min() >= 0.0, name                 # ridden out or stopped in time
+        figures = {f.name: f for f in run.metrics.faults}
+        assert figures["stuck-axis"].axis == "xb2" and "xb2 stopped following" in figures["stuck-axis"].what_happened
+        assert "unit 2's reference stepped" in figures["reference-jump"].what_happened
+
+
 def test_a_fault_on_an_axis_the_units_lack_is_refused(four, passing, check) -> None:
     with pytest.raises(InputError, match=r"xb5"):
         gravcomp.rehearse(four, ["mpc"], faults=[dataclasses.replace(gravcomp.parse_fault("stuck-axis@1:2"),
