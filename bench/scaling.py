@@ -102,12 +102,17 @@ def figure(rows: list[dict], path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+
     fig, ax = plt.subplots(figsize=(7, 5))
-    for h in sorted({r["horizon"] for r in rows}):
+    for i, h in enumerate(sorted({r["horizon"] for r in rows})):
         sel = [r for r in rows if r["horizon"] == h]
         n = [r["units"] for r in sel]
-        ax.loglog(n, [r["p50_ms"] for r in sel], "o-", label=f"p50, horizon {h}")
-        ax.loglog(n, [r["p99_ms"] for r in sel], "s--", label=f"p99, horizon {h}")
+        ax.loglog(n, [r["p50_ms"] for r in sel], "o-", color=f"C{i}", label=f"p50, horizon {h}")
+        ax.loglog(n, [r["p99_ms"] for r in sel], "s--", color=f"C{i}", label=f"p99, horizon {h}")
+    ax.set_xticks(sorted({r["units"] for r in rows}))
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.axhline(TARGET_P99_MS, color="k", lw=0.8, ls=":", label="target p99 (N = 6, horizon 10)")
     ax.set(xlabel="units N", ylabel="MPC step [ms]", title="MPC step time against units and horizon")
     ax.legend(fontsize=8)

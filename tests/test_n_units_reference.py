@@ -168,17 +168,3 @@ def test_a_four_unit_reference_that_needs_avoidance_checks_feasible(campaign) ->
     assert result.feasible and result.needs_avoidance and result.zero_offset_windows
     assert result.plan is not None and result.plan.min_margin_m >= campaign.controller.clearance_m
     assert result.min_margin_m - result.plan.min_margin_m <= campaign.plan.backoff_m + 1e-6   # near the bound
-
-
-@pytest.mark.slow
-def test_the_four_point_example_checks_feasible(tmp_path: Path, capsys) -> None:
-    import json
-
-    from tests.conftest import REPO
-
-    out = tmp_path / "check"
-    assert main(["check", str(REPO / "examples" / "four_point" / "campaign.toml"), "-o", str(out)]) == 0
-    data = json.loads((out / "report.json").read_text())
-    assert data["feasible"] and data["needs_avoidance"] and data["units"] == [1, 2, 3, 4]
-    assert data["min_margin_m"] >= 0.1 and data["plan"]["min_margin_m"] >= 0.1   # the 100 mm
-    assert data["plan"]["min_margin_m"] <= data["min_margin_m"] + 1e-9           # never above the bound

@@ -206,7 +206,9 @@ def test_a_fault_on_an_axis_the_units_lack_is_refused(four, passing, check) -> N
 
 
 @pytest.mark.slow
-def test_the_four_point_rehearsal_end_to_end(tmp_path: Path, capsys) -> None:
+def test_the_four_point_example_checks_and_rehearses_end_to_end(tmp_path: Path, capsys) -> None:
+    """FEASIBLE with ≥ 100 mm while needing avoidance; the MPC through the whole campaign (the
+    baselines' four-unit runs are the synthetic pass's, above, and five_point's)."""
     out = tmp_path / "out"
     code = main(["rehearse", str(FOUR_POINT), "-o", str(out), "--controllers", "mpc"])
     printed = capsys.readouterr().out
@@ -217,6 +219,9 @@ def test_the_four_point_rehearsal_end_to_end(tmp_path: Path, capsys) -> None:
 
     metrics = json.loads((out / "mpc" / "metrics.json").read_text())
     check = json.loads((out / "check" / "report.json").read_text())
+    assert check["feasible"] and check["needs_avoidance"] and check["units"] == [1, 2, 3, 4]
+    assert check["min_margin_m"] >= 0.1 and check["plan"]["min_margin_m"] >= 0.1   # the issue's 100 mm
+    assert check["plan"]["min_margin_m"] <= check["min_margin_m"] + 1e-9           # never above the bound
     assert metrics["negative_margin_samples"] == 0 and metrics["protective_stop"] is None
     assert min(metrics["min_margin_mm"].values()) >= 1e3 * (check["plan"]["min_margin_m"] - 0.005) - 1e-3
     assert min(metrics["min_margin_mm"].values()) <= 1e3 * check["min_margin_m"] + 1e-6
