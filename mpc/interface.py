@@ -1,8 +1,9 @@
 """What passes between a controller, the loop and the rig: measurements, commands, the step's
-account, and the nine axes with their limits.
+account, and the 3n axes of n units with their limits.
 
-Axis order (the inputs of the model): ``[xa1, xb1, za1, xa3, xb3, za3, xa5, xb5, za5]`` — beam x,
-winch offset, slider z for units 1, 3, 5.
+Axis order (the inputs of the model): unit by unit, beam x, winch offset, slider z; for the
+paper's units 1, 3, 5 ``[xa1, xb1, za1, xa3, xb3, za3, xa5, xb5, za5]``
+(:attr:`gravcomp.pipeline.axes.UnitLayout.axis_names`).
 
 The seams (the do-mpc pattern; the loop, :func:`gravcomp.mpc.rehearsal.run`, owns the data):
 

@@ -1,6 +1,6 @@
-"""A realistic model of the rig's nine axes: ``measurement = plant.step(command)``.
+"""A realistic model of the rig's axes (nine for three units, 3n for n): ``measurement = plant.step(command)``.
 
-Each axis (beams ``xa``, winches ``xb``, sliders ``za`` of units 1, 3, 5) has
+Each axis (beams ``xa``, winches ``xb``, sliders ``za`` of every unit) has
 
 - a transport delay ``D`` [s], any value: the command issued at sample k is the drive's setpoint
   for time ``kT + D``, and the drive interpolates linearly between setpoints, so with
