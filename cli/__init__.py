@@ -101,6 +101,23 @@ def build_parser() -> argparse.ArgumentParser:
                      "slow-axis, solver-fail, reference-jump; also [[faults]] in the campaign")
     _retime_arg(reh)
     reh.set_defaults(func=_cmd_rehearse)
+
+    swp = sub.add_parser("sweep", help="Monte-Carlo rehearsals over the rig's imperfections")
+    _campaign_arg(swp)
+    swp.add_argument("--runs", type=int, default=20, help="number of runs (default: %(default)s)")
+    swp.add_argument("--seed", type=int, default=1, help="seed of the design and the plants (default: %(default)s)")
+    swp.add_argument("--vary", action="append", default=[], metavar="NAME=LO:HI",
+                     help="a plant parameter and its range, SI units (repeatable; default: every one of delay_s, "
+                     "servo_lag_s, gain, noise_std_m, encoder_resolution_m over the nominal box)")
+    swp.add_argument("--window", default=None, metavar="START_S:END_S", help="rehearse this part of the campaign")
+    swp.add_argument("--controllers", default="mpc", help="comma-separated (default: %(default)s)")
+    swp.add_argument("--design", choices=("lhs", "sobol"), default="lhs", help="space-filling design (default: lhs)")
+    swp.add_argument("--jobs", type=int, default=None, help="workers (default: the cores)")
+    swp.add_argument("--engine", default="local", help="local, dask (a local cluster) or dask://HOST:PORT")
+    swp.add_argument("-o", "--output", type=Path, default=Path("gravcomp-out/sweep"),
+                     help="DIR: runs.csv streams there, a rerun with the same arguments resumes; report.md, "
+                     "sweep.json and worst_margin.png at the end (default: %(default)s)")
+    swp.set_defaults(func=_cmd_sweep)
     return parser
 
 
@@ -441,3 +458,42 @@ def summarise_rehearsal(metrics: Metrics, out_dir: Path, name: str = "mpc") -> s
             f"fast path {100 * s.fast_path_share:.0f} %, {s.fallbacks} fallbacks, "
             f"{s.safety_corrections} safety corrections; step p50 {metrics.step_time_ms.p50:.3f} ms "
             f"-> {out_dir}")
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    import os
+
+    from gravcomp.mpc.rehearsal import CONTROLLERS
+    from gravcomp.mpc.sweep import SweepSpec, default_vary, make_engine, parse_vary, run_sweep, write_report
+    from gravcomp.pipeline.errors import InputError
+    from gravcomp.pipeline.progress import Progress
+
+    names = tuple(n.strip() for n in args.controllers.split(",") if n.strip())
+    if not names or any(n not in CONTROLLERS for n in names) or len(set(names)) != len(names):
+        raise InputError("command line", "--controllers", f"distinct names from {', '.join(CONTROLLERS)}, "
+                         f"got {args.controllers!r}")
+    window = None
+    if args.window is not None:
+        start, _, end = args.window.partition(":")
+        try:
+            window = (float(start), float(end))
+        except ValueError:
+            raise InputError("command line", "--window", f"START_S:END_S, got {args.window!r}") from None
+    campaign = _load_campaign(args.campaign)
+    vary = tuple(parse_vary(v) for v in args.vary) or default_vary()
+    spec = SweepSpec(runs=args.runs, seed=args.seed, vary=vary, window_s=window, controllers=names,
+                     design=args.design, campaign_sha256=campaign.sha256)
+    _output_folder(args.output)
+    _check_outputs([args.output / n for n in ("runs.csv", "sweep-spec.json", "report.md", "sweep.json",
+                                              "worst_margin.png")], _campaign_inputs(campaign))
+    engine = make_engine(args.engine, args.jobs or os.cpu_count() or 1)
+    bar = Progress("sweep")
+    try:
+        result = run_sweep(campaign, spec, args.output, engine, progress=bar)
+    finally:
+        bar.close()
+    write_report(result, args.output)
+    print(f"sweep: {spec.runs} runs ({result.skipped} done earlier, {result.ran_now} now) of "
+          f"{', '.join(names)}; {result.negative} with a negative true margin, {len(result.stopped)} ended by a "
+          f"protective stop -> {args.output / 'runs.csv'}, {args.output / 'report.md'}")
+    return EXIT_FAILED_CHECK if result.negative else EXIT_OK

@@ -1,0 +1,134 @@
+"""``gravcomp sweep``: the design, both engines giving the same rows (a real process pool and a real
+Dask LocalCluster), resuming after the sweep was killed mid-run, and bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gravcomp.cli import main
+from gravcomp.mpc.sweep import PARAMETERS, SweepSpec, default_vary, design, run_campaign
+from gravcomp.pipeline.campaign import default_campaign_path, load_campaign
+from gravcomp.pipeline.errors import InputError
+from tests.conftest import REPO
+
+SMALL = ["--runs", "3", "--window", "0:3", "--jobs", "2"]
+"""A small sweep: three runs of the first 3 s."""
+
+RESULT_COLUMNS = ("run", "controller", "seed", "complete", "worst_margin_mm", "negative_samples", "tracking_max_mm",
+                  "tracking_p95_mm", "protective_stop_t_s", "qp_solves", "fallbacks", "safety_corrections")
+"""What must be equal whichever engine ran a sweep (the wall time aside)."""
+
+
+def _rows(folder: Path) -> list[dict[str, str]]:
+    with open(folder / "runs.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return sorted(rows, key=lambda r: int(r["run"]))
+
+
+def _results(rows: list[dict[str, str]]) -> list[tuple[str, ...]]:
+    names = [p for p in PARAMETERS]
+    return [tuple(r[c] for c in (*RESULT_COLUMNS, *names)) for r in rows]
+
+
+def test_the_design_fills_the_box_and_repeats_with_its_seed() -> None:
+    spec = SweepSpec(runs=64, seed=3, vary=default_vary(), window_s=None, controllers=("mpc",))
+    d = design(spec)
+    assert d.shape == (64, len(PARAMETERS))
+    for j, (_, lo, hi) in enumerate(spec.vary):
+        assert np.all((d[:, j] >= lo) & (d[:, j] <= hi))
+        # a Latin hypercube: one sample in each of the 64 strata of every parameter
+        strata = np.floor((d[:, j] - lo) / (hi - lo) * 64).clip(0, 63)
+        assert len(set(strata.astype(int))) == 64
+    np.testing.assert_array_equal(d, design(spec))
+    sobol = SweepSpec(runs=10, seed=3, vary=default_vary(), window_s=None, controllers=("mpc",), design="sobol")
+    assert design(sobol).shape == (10, len(PARAMETERS))
+
+
+def test_a_run_gets_its_parameters_and_each_axis_its_own_gain() -> None:
+    campaign = load_campaign(default_campaign_path())
+    names = ("delay_s", "gain", "noise_std_m")
+    run = run_campaign(campaign, names, np.array([0.015, 1.04, 3e-6]), seed=7)
+    assert run.plant.delay_s == 0.015 and run.plant.noise_std_m == 3e-6 and run.plant.seed == 7
+    gains = np.array(run.plant.gain)
+    assert gains.shape == (9,) and np.all(np.abs(gains - 1.0) <= 0.04 + 1e-12) and len(set(gains)) == 9
+    assert run.plant.servo_lag_s == campaign.plant.servo_lag_s          # not varied: the campaign's
+
+
+@pytest.mark.slow
+def test_both_engines_give_the_same_rows_and_a_killed_sweep_resumes(tmp_path: Path, capsys) -> None:
+    local, dask = tmp_path / "local", tmp_path / "dask"
+    assert main(["sweep", *SMALL, "-o", str(local)]) == 0
+    assert "3 runs (0 done earlier, 3 now)" in capsys.readouterr().out
+    assert main(["sweep", *SMALL, "--engine", "dask", "-o", str(dask)]) == 0
+    capsys.readouterr()
+    rows = _rows(local)
+    assert [int(r["run"]) for r in rows] == [0, 1, 2] and all(r["complete"] == "True" for r in rows)
+    assert all(int(r["negative_samples"]) == 0 for r in rows)
+    assert _results(rows) == _results(_rows(dask))
+    data = json.loads((local / "sweep.json").read_text())
+    assert data["negative_margin_rows"] == 0 and data["controllers"]["mpc"]["complete"] == 3
+    assert (local / "worst_margin.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the same arguments again: nothing to run
+    assert main(["sweep", *SMALL, "-o", str(local)]) == 0
+    assert "3 done earlier, 0 now" in capsys.readouterr().out
+
+    # killed after its first row: the rerun runs only what is missing, and the rows are the same
+    killed = tmp_path / "killed"
+    args = ["sweep", "--runs", "4", "--window", "0:10", "--jobs", "1", "-o", str(killed)]
+    proc = subprocess.Popen([sys.executable, "-m", "gravcomp", *args], cwd=REPO, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        runs = killed / "runs.csv"
+        if runs.exists() and len(runs.read_text().splitlines()) >= 2:
+            break
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)          # the sweep and its workers, as a kill -9 of the session would
+    proc.wait(timeout=60)
+    before = len(_rows(killed))
+    assert 1 <= before < 4, "the sweep was not killed between its first and its last run: nothing was tested"
+    assert main(args) == 0
+    assert f"{before} done earlier, {4 - before} now" in capsys.readouterr().out
+    whole = tmp_path / "whole"
+    assert main(["sweep", "--runs", "4", "--window", "0:10", "--jobs", "2", "-o", str(whole)]) == 0
+    assert _results(_rows(killed)) == _results(_rows(whole))
+
+
+@pytest.mark.parametrize(("argv", "expected"), [
+    (["--vary", "arm_speed_error=0:0.02"], "the arm as measured"),
+    (["--vary", "delay_s=0.02:0.01"], r"--vary delay_s: a range 0 ≤ LO ≤ HI"),
+    (["--vary", "bogus=0:1"], "one of delay_s, servo_lag_s"),
+    (["--vary", "delay_s=a:b"], "NAME=LO:HI with numbers"),
+    (["--window", "5:1"], "0 ≤ start < end"),
+    (["--runs", "0"], "number of runs"),
+    (["--engine", "spark"], "local, dask or dask://HOST:PORT"),
+    (["--controllers", "mpc,foo"], "distinct names from"),
+])
+def test_bad_sweep_input_is_one_line_and_writes_nothing(tmp_path: Path, capsys, argv: list[str],
+                                                        expected: str) -> None:
+    out = tmp_path / "out"
+    assert main(["sweep", *argv, "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("gravcomp: error:") and expected in err[0], err
+    assert not out.exists()
+
+
+def test_another_sweep_into_the_same_folder_is_refused(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    spec = SweepSpec(runs=2, seed=1, vary=default_vary(), window_s=(0.0, 1.0), controllers=("mpc",))
+    (out / "sweep-spec.json").write_text(json.dumps(spec.to_dict()))
+    assert main(["sweep", "--runs", "3", "--window", "0:1", "-o", str(out)]) == 2
+    assert "another sweep was run into this folder" in capsys.readouterr().err
+    with pytest.raises(InputError):
+        SweepSpec(runs=2, seed=1, vary=(), window_s=None, controllers=("mpc",))
