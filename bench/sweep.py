@@ -1,0 +1,67 @@
+"""How fast sweeps run: wall time of ``--runs`` full-campaign MPC rehearsals on 1 and 2 workers,
+on the local engine and on a local Dask cluster, the speed-up, and the projection to 200 runs.
+
+    python bench/sweep.py                     # 8 runs per case, the whole default campaign
+    python bench/sweep.py --runs 200 --engines local --jobs 2
+
+Each case is a fresh sweep into a temporary folder (nothing resumed), nominal box, seed 1; the wall
+time includes the engine's start (worker processes, the cluster) and the one reference and check
+of the sweep. The machine has two cores and is shared: quote the figures with that.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+TARGET_RUNS = 200
+"""The issue's target: this many full-campaign MPC runs …"""
+TARGET_S = 600.0
+"""… in at most this [s] with two workers."""
+
+
+def timed(engine: str, jobs: int, runs: int, window: tuple[float, float] | None) -> float:
+    from gravcomp.mpc.sweep import SweepSpec, default_vary, make_engine, run_sweep
+    from gravcomp.pipeline.campaign import default_campaign_path, load_campaign
+
+    campaign = load_campaign(default_campaign_path())
+    spec = SweepSpec(runs=runs, seed=1, vary=default_vary(), window_s=window, controllers=("mpc",),
+                     campaign_sha256=campaign.sha256)
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        result = run_sweep(campaign, spec, Path(tmp), make_engine(engine, jobs))
+        wall = time.perf_counter() - start
+    if result.negative:
+        print(f"  ({engine}, {jobs}): {result.negative} runs with a negative margin")
+    return wall
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=8)
+    parser.add_argument("--engines", default="local,dask")
+    parser.add_argument("--jobs", default="1,2")
+    parser.add_argument("--window", default=None, metavar="START_S:END_S")
+    args = parser.parse_args()
+    window = None if args.window is None else tuple(float(v) for v in args.window.split(":"))
+    print(f"{'engine':>7} {'jobs':>4} {'runs':>5} {'wall s':>8} {'s/run':>7} {'200 runs s':>10}")
+    walls: dict[tuple[str, int], float] = {}
+    for engine in args.engines.split(","):
+        for jobs in (int(j) for j in args.jobs.split(",")):
+            wall = timed(engine, jobs, args.runs, window)  # type: ignore[arg-type]
+            walls[engine, jobs] = wall
+            print(f"{engine:>7} {jobs:>4} {args.runs:>5} {wall:>8.1f} {wall / args.runs:>7.2f} "
+                  f"{TARGET_RUNS * wall / args.runs:>10.0f}", flush=True)
+    for engine in args.engines.split(","):
+        if (engine, 1) in walls and (engine, 2) in walls:
+            print(f"{engine}: speed-up of 2 workers over 1: {walls[engine, 1] / walls[engine, 2]:.2f}x (target 1.7x)")
+        if (engine, 2) in walls:
+            projected = TARGET_RUNS * walls[engine, 2] / args.runs
+            print(f"{engine}: {TARGET_RUNS} runs with 2 workers projected at {projected:.0f} s against "
+                  f"{TARGET_S:.0f} s: {'met' if projected <= TARGET_S else 'NOT met'}")
+
+
+if __name__ == "__main__":
+    main()
