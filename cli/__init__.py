@@ -116,7 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("--engine", default="local", help="local, dask (a local cluster) or dask://HOST:PORT")
     swp.add_argument("-o", "--output", type=Path, default=Path("gravcomp-out/sweep"),
                      help="DIR: runs.csv streams there, a rerun with the same arguments resumes; report.md, "
-                     "sweep.json and worst_margin.png at the end (default: %(default)s)")
+                     "report.html, sweep.json and worst_margin.png at the end (default: %(default)s)")
     swp.set_defaults(func=_cmd_sweep)
     return parser
 
@@ -484,7 +484,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     spec = SweepSpec(runs=args.runs, seed=args.seed, vary=vary, window_s=window, controllers=names,
                      design=args.design, campaign_sha256=campaign.sha256)
     _output_folder(args.output)
-    _check_outputs([args.output / n for n in ("runs.csv", "sweep-spec.json", "report.md", "sweep.json",
+    _check_outputs([args.output / n for n in ("runs.csv", "sweep-spec.json", "report.md", "report.html", "sweep.json",
                                               "worst_margin.png")], _campaign_inputs(campaign))
     engine = make_engine(args.engine, args.jobs or os.cpu_count() or 1)
     bar = Progress("sweep")

@@ -5,8 +5,8 @@ A sweep samples the simulated plant's parameters over a box by a scrambled space
 (the reference and the check with its plan are computed once per sweep), and streams one row per
 run and controller to ``runs.csv`` as runs finish. A rerun with the same arguments into the same
 folder skips the rows already there (a killed sweep loses at most the runs in flight; each row is
-written whole, flushed and synced). The report (``report.md``, ``sweep.json``, a figure of the
-worst margin against each varied parameter) is written at the end, all together.
+written whole, flushed and synced). The report (``report.md``, ``report.html``, ``sweep.json``, a
+figure of the worst margin against each varied parameter) is written at the end, all together.
 
 Parameters (``--vary NAME=LO:HI``; every value in SI units), with the nominal box of a realistic rig
 as the default range (:data:`PARAMETERS`):
@@ -35,6 +35,7 @@ import io
 import json
 import math
 import os
+import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -377,8 +378,10 @@ class SweepResult:
 
 
 def run_sweep(campaign: Campaign, spec: SweepSpec, out_dir: Path, engine: Engine,
-              progress: Callable[[int, int], None] | None = None) -> SweepResult:
-    """Run the sweep's missing runs into ``out_dir`` (module docstring) and return every row."""
+              progress: Callable[[int, int, str], None] | None = None) -> SweepResult:
+    """Run the sweep's missing runs into ``out_dir`` (module docstring) and return every row;
+    ``progress(done, total, note)`` after each run, the note counting the runs stopped and those
+    with a negative margin so far, and the time left at the pace so far."""
     from gravcomp.mpc.workflow import check_any
     from gravcomp.pipeline.files import atomic_write_text
     from gravcomp.pipeline.reference import build_reference
@@ -406,6 +409,7 @@ def run_sweep(campaign: Campaign, spec: SweepSpec, out_dir: Path, engine: Engine
     shared = Shared(campaign, reference, check, names, spec.controllers)
     rows: list[dict[str, str]] = list(done)
     finished = 0
+    started = time.monotonic()
     with open(runs_path, "a", encoding="utf-8") as handle:
         try:
             for task_rows in engine.map(tasks, shared) if tasks else iter(()):
@@ -414,7 +418,11 @@ def run_sweep(campaign: Campaign, spec: SweepSpec, out_dir: Path, engine: Engine
                     rows.append({k: (f"{v:.10g}" if isinstance(v, float) else str(v)) for k, v in row.items()})
                 finished += 1
                 if progress is not None:
-                    progress(len(complete_runs) + finished, spec.runs)
+                    stopped = sum(r["complete"] != "True" for r in rows)
+                    negative = sum(int(r["negative_samples"]) > 0 for r in rows)
+                    left_s = (time.monotonic() - started) / finished * (len(tasks) - finished)
+                    progress(len(complete_runs) + finished, spec.runs,
+                             f"{stopped} stopped, {negative} negative, {left_s / 60:.1f} min left")
         finally:
             engine.close()
     rows.sort(key=lambda r: (int(r["run"]), spec.controllers.index(r["controller"])))
@@ -484,8 +492,46 @@ def report_markdown(data: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def report_html(data: dict[str, Any], figure_png: bytes) -> str:
+    """One self-contained page: the design, the counts, the per-controller table, every stop and
+    its cause, and the figure embedded."""
+    import base64
+    import html
+
+    esc = html.escape
+    spec = data["spec"]
+    body = [f"<h1>gravcomp sweep: {data['runs']} runs</h1>",
+            f"<p>Rows with a negative true margin: <b>{data['negative_margin_rows']}</b>; rows ended by a protective "
+            f"stop: <b>{data['stopped_rows']}</b>. Design {esc(spec['design'])}, seed {spec['seed']}.</p>",
+            "<table><tr><th>parameter</th><th>low</th><th>high</th></tr>"
+            + "".join(f"<tr><td>{esc(n)}</td><td>{lo:g}</td><td>{hi:g}</td></tr>" for n, lo, hi in spec["vary"])
+            + "</table>",
+            "<table><tr><th>controller</th><th>runs</th><th>complete</th><th>worst margin min / p5 / median [mm]</th>"
+            "<th>tracking max / median [mm]</th></tr>"]
+    stops = []
+    for name, c in data["controllers"].items():
+        if c["worst_margin_mm"] is None:
+            continue
+        w, t = c["worst_margin_mm"], c["tracking_max_mm"]
+        body.append(f"<tr><td>{esc(name)}</td><td>{c['runs']}</td><td>{c['complete']}</td><td>{w['min']:.1f} / "
+                    f"{w['p5']:.1f} / {w['median']:.1f}</td><td>{t['max']:.4f} / {t['median']:.4f}</td></tr>")
+        stops += [f"<li>{esc(name)} run {st['run']}: stopped at {st['t_s']:.2f} s: {esc(st['reason'])}</li>"
+                  for st in c["stops"]]
+    body.append("</table>")
+    if stops:
+        body.append("<h2>Protective stops</h2><ul>" + "".join(stops) + "</ul>")
+    b64 = base64.b64encode(figure_png).decode("ascii")
+    body.append(f'<figure><img alt="worst margin of each run" src="data:image/png;base64,{b64}"><figcaption>Each '
+                "run's worst true margin against each varied parameter; red x: the run ended in a protective "
+                "stop.</figcaption></figure>")
+    style = ("body{font-family:sans-serif;max-width:1200px;margin:auto}table{border-collapse:collapse;margin:1em 0}"
+             "td,th{border:1px solid #999;padding:2px 6px;text-align:right}img{max-width:100%}")
+    return (f"<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>gravcomp sweep</title><style>{style}"
+            f"</style></head><body>{''.join(body)}</body></html>\n")
+
+
 def write_report(result: SweepResult, out_dir: Path) -> dict[str, Any]:
-    """``report.md``, ``sweep.json`` and ``worst_margin.png``, all together or none."""
+    """``report.md``, ``report.html``, ``sweep.json`` and ``worst_margin.png``, all together or none."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -510,8 +556,10 @@ def write_report(result: SweepResult, out_dir: Path) -> dict[str, Any]:
     axes[0][0].legend(fontsize=7)
     fig.suptitle("Worst margin of each run (red x: ended by a protective stop)")
     fig.tight_layout()
-    write_outputs(out_dir, {"report.md": report_markdown(data), "sweep.json": json_text(data, out_dir / "sweep.json")},
-                  {"worst_margin.png": fig})
+    png = io.BytesIO()
+    fig.savefig(png, format="png", dpi=100)
+    write_outputs(out_dir, {"report.md": report_markdown(data), "sweep.json": json_text(data, out_dir / "sweep.json"),
+                            "report.html": report_html(data, png.getvalue())}, {"worst_margin.png": fig})
     return data
 
 

@@ -24,9 +24,11 @@ class Progress:
         self.start = time.monotonic()
         self.last = 0.0
         self.drawn = False
+        self.width = 0
         self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
 
-    def __call__(self, done: int, total: int) -> None:
+    def __call__(self, done: int, total: int, note: str = "") -> None:
+        """Draw ``done`` of ``total``, and ``note`` after the share (what the work counts so far)."""
         if not self.enabled or total <= 0:
             return
         now = time.monotonic()
@@ -35,7 +37,9 @@ class Progress:
         self.last = now
         frac = min(1.0, done / total)
         bar = "#" * int(frac * WIDTH) + "." * (WIDTH - int(frac * WIDTH))
-        self.stream.write(f"\r{self.label} [{bar}] {100 * frac:3.0f}%")
+        text = f"\r{self.label} [{bar}] {100 * frac:3.0f}%" + (f" {note}" if note else "")
+        self.width = max(self.width, len(text))
+        self.stream.write(text.ljust(self.width))
         self.stream.flush()
         self.drawn = True
 
@@ -48,6 +52,6 @@ class Progress:
     def close(self) -> None:
         """Clear the bar line, if one was drawn."""
         if self.drawn:
-            self.stream.write("\r" + " " * (len(self.label) + WIDTH + 8) + "\r")
+            self.stream.write("\r" + " " * max(len(self.label) + WIDTH + 8, self.width) + "\r")
             self.stream.flush()
             self.drawn = False

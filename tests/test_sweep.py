@@ -78,6 +78,8 @@ def test_both_engines_give_the_same_rows_and_a_killed_sweep_resumes(tmp_path: Pa
     data = json.loads((local / "sweep.json").read_text())
     assert data["negative_margin_rows"] == 0 and data["controllers"]["mpc"]["complete"] == 3
     assert (local / "worst_margin.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    page = (local / "report.html").read_text()
+    assert page.startswith("<!DOCTYPE html>") and "data:image/png;base64," in page and "delay_s" in page
     # the same arguments again: nothing to run
     assert main(["sweep", *SMALL, "-o", str(local)]) == 0
     assert "3 done earlier, 0 now" in capsys.readouterr().out
@@ -132,3 +134,21 @@ def test_another_sweep_into_the_same_folder_is_refused(tmp_path: Path, capsys) -
     assert "another sweep was run into this folder" in capsys.readouterr().err
     with pytest.raises(InputError):
         SweepSpec(runs=2, seed=1, vary=(), window_s=None, controllers=("mpc",))
+
+
+def test_the_progress_bar_shows_what_the_sweep_counts_so_far() -> None:
+    import io
+
+    from gravcomp.pipeline.progress import SHOW_AFTER_S, Progress
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    stream = Terminal()
+    bar = Progress("sweep", stream)
+    bar.start -= 2 * SHOW_AFTER_S                    # past the delay before a bar shows
+    bar(3, 10, "1 stopped, 0 negative, 0.5 min left")
+    assert "sweep [#########" in stream.getvalue() and " 30% 1 stopped, 0 negative, 0.5 min left" in stream.getvalue()
+    bar.close()
+    assert stream.getvalue().endswith("\r") and not bar.drawn
