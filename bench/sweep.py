@@ -33,8 +33,8 @@ def timed(engine: str, jobs: int, runs: int, window: tuple[float, float] | None)
         start = time.perf_counter()
         result = run_sweep(campaign, spec, Path(tmp), make_engine(engine, jobs))
         wall = time.perf_counter() - start
-    if result.negative:
-        print(f"  ({engine}, {jobs}): {result.negative} runs with a negative margin")
+    if result.negative_runs:
+        print(f"  ({engine}, {jobs}): {result.negative_runs} runs with a negative margin")
     return wall
 
 

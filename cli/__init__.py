@@ -454,7 +454,7 @@ def summarise_rehearsal(metrics: Metrics, out_dir: Path, name: str = "mpc") -> s
             f"max tracking error x {ex:.4f} mm, z {ez:.4f} mm; min margin "
             f"{metrics.worst_margin_mm:.1f} mm, {metrics.negative_margin_samples} negative samples, "
             f"margin efficiency min {eff.min:.3f} (>= 0.95 in {100 * eff.share_95:.1f} %); balance max "
-            + ", ".join(f"{name} {v.max:.0f} mm" for name, v in bal.items()) + "; "
+            + (", ".join(f"{name} {v.max:.0f} mm" for name, v in bal.items()) or "none (two units)") + "; "
             f"fast path {100 * s.fast_path_share:.0f} %, {s.fallbacks} fallbacks, "
             f"{s.safety_corrections} safety corrections; step p50 {metrics.step_time_ms.p50:.3f} ms "
             f"-> {out_dir}")
@@ -464,7 +464,15 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     import os
 
     from gravcomp.mpc.rehearsal import CONTROLLERS
-    from gravcomp.mpc.sweep import SweepSpec, default_vary, make_engine, parse_vary, run_sweep, write_report
+    from gravcomp.mpc.sweep import (
+        SweepSpec,
+        default_vary,
+        inputs_sha256,
+        make_engine,
+        parse_vary,
+        run_sweep,
+        write_report,
+    )
     from gravcomp.pipeline.errors import InputError
     from gravcomp.pipeline.progress import Progress
 
@@ -482,11 +490,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     campaign = _load_campaign(args.campaign)
     vary = tuple(parse_vary(v) for v in args.vary) or default_vary()
     spec = SweepSpec(runs=args.runs, seed=args.seed, vary=vary, window_s=window, controllers=names,
-                     design=args.design, campaign_sha256=campaign.sha256)
+                     design=args.design, campaign_sha256=inputs_sha256(campaign))
     _output_folder(args.output)
     _check_outputs([args.output / n for n in ("runs.csv", "sweep-spec.json", "report.md", "report.html", "sweep.json",
                                               "worst_margin.png")], _campaign_inputs(campaign))
-    engine = make_engine(args.engine, args.jobs or os.cpu_count() or 1)
+    engine = make_engine(args.engine, os.cpu_count() or 1 if args.jobs is None else args.jobs)
     bar = Progress("sweep")
     try:
         result = run_sweep(campaign, spec, args.output, engine, progress=bar)
@@ -494,6 +502,6 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         bar.close()
     write_report(result, args.output)
     print(f"sweep: {spec.runs} runs ({result.skipped} done earlier, {result.ran_now} now) of "
-          f"{', '.join(names)}; {result.negative} with a negative true margin, {len(result.stopped)} ended by a "
-          f"protective stop -> {args.output / 'runs.csv'}, {args.output / 'report.md'}")
-    return EXIT_FAILED_CHECK if result.negative else EXIT_OK
+          f"{', '.join(names)}; {result.negative_runs} runs with a negative true margin, {result.stopped_runs} "
+          f"ended by a protective stop -> {args.output / 'runs.csv'}, {args.output / 'report.md'}")
+    return EXIT_FAILED_CHECK if result.negative_runs else EXIT_OK

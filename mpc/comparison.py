@@ -91,12 +91,13 @@ def verdicts(metrics: dict[str, Metrics]) -> list[str]:
             lines.append(f"The MPC does not beat {other} on max tracking error in {', '.join(worse)}.")
         else:
             lines.append(f"The MPC beats {other} on max tracking error in every trajectory.")
-        s_mpc = max(v.std for v in mpc.balance_mm.values())
-        s_oth = max(v.std for v in m.balance_mm.values())
-        rel = "closer to" if s_mpc < s_oth else "not closer to"
-        names = list(mpc.balance_mm)
-        lines.append(f"States {names[0][1:]}–{names[-1][1:]} (balance): std up to {s_mpc:.1f} mm for the MPC "
-                     f"against {s_oth:.1f} mm for {other} — the MPC keeps them {rel} zero.")
+        if mpc.balance_mm:   # two units have no balance states
+            s_mpc = max(v.std for v in mpc.balance_mm.values())
+            s_oth = max(v.std for v in m.balance_mm.values())
+            rel = "closer to" if s_mpc < s_oth else "not closer to"
+            names = list(mpc.balance_mm)
+            lines.append(f"States {names[0][1:]}–{names[-1][1:]} (balance): std up to {s_mpc:.1f} mm for the MPC "
+                         f"against {s_oth:.1f} mm for {other} — the MPC keeps them {rel} zero.")
         if m.negative_margin_samples or mpc.negative_margin_samples:
             lines.append(f"Negative-margin samples: MPC {mpc.negative_margin_samples}, {other} "
                          f"{m.negative_margin_samples}.")
@@ -187,15 +188,17 @@ def _figures(results: dict[str, ControllerRun]) -> dict[str, Figure]:
     grid("fig19_states_7_9_compared.png", f"Winch offsets, states {names[0][1:]}–{names[n - 1][1:]} (Fig. 19)",
          "xb{u} [mm]", lambda r, i: 1e3 * r.log.states[:, i])
     pairs = lay.balance_pairs()
-    fig, axes = plt.subplots(len(pairs), 1, figsize=(11, 2.75 * len(pairs)), sharex=True, squeeze=False)
-    for j, ax in enumerate(axes[:, 0]):
+    fig, axes = plt.subplots(max(len(pairs), 1), 1, figsize=(11, 2.75 * max(len(pairs), 1)), sharex=True,
+                             squeeze=False)
+    for j, ax in enumerate(axes[: len(pairs), 0]):
         for ctl, res in results.items():
             ax.plot(res.log.t_s, 1e3 * res.log.states[:, n + j], lw=0.7, label=ctl)
         i, k = pairs[j]
         ax.set(ylabel=f"{names[n + j]} = {lay.margin_names[i]} − {lay.margin_names[k]} [mm]")
         ax.legend(fontsize=7, loc="upper right")
     axes = axes[:, 0]
-    axes[0].set_title(f"Balance states {names[n][1:]}–{names[-1][1:]} (Fig. 20)")
+    axes[0].set_title(f"Balance states {names[n][1:]}–{names[-1][1:]} (Fig. 20)" if pairs else
+                      "No balance states (two units) (Fig. 20)")
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
     figs["fig20_states_10_11_compared.png"] = fig

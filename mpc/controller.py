@@ -50,7 +50,7 @@ import numpy as np
 from gravcomp.mpc.estimator import Estimator
 from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, rate_limited
 from gravcomp.mpc.model import Prediction, build_prediction, margin_state_matrix, reference_disturbance
-from gravcomp.mpc.safety import SafetyLayer, braking_allowance
+from gravcomp.mpc.safety import BEST_BACKOFF_M, SafetyLayer, braking_allowance
 from gravcomp.pipeline.axes import AxisArrays
 from gravcomp.pipeline.campaign import PRESETS, Campaign
 from gravcomp.pipeline.collision import pair_boundaries
@@ -62,9 +62,6 @@ from gravcomp.pipeline.reference import Reference
 FAST_PATH_TOL = 1e-9
 """A constraint row counts as satisfied by the unconstrained minimiser within this [m]."""
 
-MARGIN_TARGET_BACKOFF_M = 1e-3
-"""Where the reference allows less than the clearance, margins are held ≥ the best achievable
-minus this [m]."""
 
 TRACKING_STEP_LIMIT_M = 2e-4
 """The tracking feedback changes by at most this per period [m] (20 mm/s): µm errors are corrected
@@ -206,7 +203,7 @@ class MPCController:
         best = lay.best_margin(xc, f, rig.slider_travel_m)[idx]
         # the clearance plus what a protective stop would take from each margin (mpc.supervisor)
         allow = braking_allowance(xc, rig, self.stop_lag_s)[:, pair][idx]
-        target = np.minimum(clearance_m + allow, (best - MARGIN_TARGET_BACKOFF_M)[:, None])
+        target = np.minimum(clearance_m + allow, (best - BEST_BACKOFF_M)[:, None])
         self.relaxed = target.min(axis=1) < clearance_m
         self.clearance = target
         if self.planned:   # the plan's margins less plan_backoff_m, where it holds more than the clearance

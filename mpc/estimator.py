@@ -17,7 +17,7 @@ class Estimator:
     """Command history and dropout handling for one controller.
 
     Args:
-        delay_steps: the rig's delay D [periods]. positions_m: (9,) the rig at rest [m] (the
+        delay_steps: the rig's delay D [periods]. positions_m: (3n,) the rig at rest [m] (the
             commands "sent" before the first).
     """
 
@@ -26,22 +26,22 @@ class Estimator:
         self.reset(positions_m)
 
     def reset(self, positions_m: np.ndarray) -> None:
-        """Forget the history: the rig at rest at ``positions_m`` (9,) [m]."""
+        """Forget the history: the rig at rest at ``positions_m`` (3n,) [m]."""
         self._sent = np.tile(np.asarray(positions_m, dtype=float).reshape(-1), (max(self.delay_steps, 1), 1))
         self._oldest = 0
 
     def sent(self, command: np.ndarray) -> None:
-        """Record the command (9,) [m] sent this period."""
+        """Record the command (3n,) [m] sent this period."""
         self._sent[self._oldest] = command
         self._oldest = (self._oldest + 1) % len(self._sent)
 
     @property
     def estimate(self) -> np.ndarray:
-        """(9,) where the axes are now by the nominal response [m]: the command sent D periods ago."""
+        """(3n,) where the axes are now by the nominal response [m]: the command sent D periods ago."""
         return self._sent[self._oldest]
 
     def positions(self, measurement: Measurement) -> tuple[np.ndarray, bool]:
-        """(9,) the positions [m], the axes that did not report replaced by :attr:`estimate`; and
+        """(3n,) the positions [m], the axes that did not report replaced by :attr:`estimate`; and
         whether any was (the controller then runs on its estimate and says so)."""
         positions = np.asarray(measurement.positions_m, dtype=float)
         valid = measurement.valid

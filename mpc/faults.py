@@ -72,6 +72,9 @@ def jumped_reference(reference: Reference, faults: tuple[Fault, ...]) -> Referen
     return dataclasses.replace(reference, position=position)
 
 
+AXIS_FAULTS: tuple[str, ...] = ("dropout", "stuck-axis", "slow-axis")
+"""The faults that act on one axis (or ``all``): their axis, given or default, must be the units'."""
+
 PLANT_FAULTS: tuple[str, ...] = ("noise-burst", "stuck-axis", "slow-axis", "delay-mismatch")
 """The faults that act inside the plant: they need its health controls (:class:`HealthControls`)."""
 
@@ -104,7 +107,7 @@ class FaultyPlant:
     def __init__(self, plant: PlantProtocol, faults: tuple[Fault, ...], layout: UnitLayout = THREE_UNITS) -> None:
         self.layout = layout
         for f in faults:
-            if f.axis:
+            if f.axis or f.name in AXIS_FAULTS:
                 _mask(f.axis_or_default, layout)   # an axis these units do not have is refused here
         inside = [f for f in faults if f.name in PLANT_FAULTS]
         if inside and not isinstance(plant, HealthControls):

@@ -9,7 +9,7 @@ The seams (the do-mpc pattern; the loop, :func:`gravcomp.mpc.rehearsal.run`, own
 
 - a :class:`Controller` has ``reset(positions_m)`` and ``step(measurement) -> command``, nothing
   else; the command is a :class:`Command` (positions and the step's :class:`StepInfo`) or bare
-  positions (9,) [m]. The loop times every step, logs it and counts its paths.
+  positions (3n,) [m]. The loop times every step, logs it and counts its paths.
 - a :class:`PlantProtocol` is what the loop and the supervisor drive: ``step(command) ->
   measurement``, ``measure()``, ``interlock()`` (the supervisor's own channel),
   ``true_positions``, ``brake()`` and ``at_rest``. :class:`gravcomp.mpc.plant.Plant` is the
@@ -37,9 +37,9 @@ class Measurement:
         k: the sample index of the loop (0 at the first reference sample); a controller reads its
             reference at ``k``, never from ``t_s``.
         t_s: sample time [s].
-        positions_m: (9,) measured axis positions ``[xa1, xb1, za1, xa3, xb3, za3, xa5, xb5, za5]``
-            [m], beams and sliders in frame A, winches along their sliders.
-        valid: (9,) which axes reported this sample (None: all).
+        positions_m: (3n,) measured axis positions in input order (``[xa1, xb1, za1, xa3, …, za5]``
+            for three units) [m], beams and sliders in frame A, winches along their sliders.
+        valid: (3n,) which axes reported this sample (None: all).
     """
 
     k: int
@@ -87,7 +87,7 @@ class Command:
     """A controller's output for one period.
 
     Attributes:
-        positions_m: (9,) axis setpoints ``[xa1, xb1, za1, …]`` [m], in the order of
+        positions_m: (3n,) axis setpoints ``[xa1, xb1, za1, …]`` [m], in the order of
             :class:`Measurement`.
         info: how the step went (None: a controller that says nothing, logged as ``custom``).
     """
@@ -117,7 +117,7 @@ class Controller(Protocol):
     """All a controller must have to be rehearsed."""
 
     def reset(self, positions_m: np.ndarray) -> None:
-        """Start again with the rig at rest at ``positions_m`` (9,) [m] (also the last command)."""
+        """Start again with the rig at rest at ``positions_m`` (3n,) [m] (also the last command)."""
 
     def step(self, measurement: Measurement) -> Command | np.ndarray:
         """The command for the period starting at ``measurement.k``."""
@@ -135,7 +135,7 @@ class ChoosesStart(Protocol):
     """Optional: a controller that says on which winch offsets the rig starts."""
 
     def start_offsets(self) -> np.ndarray | None:
-        """(3,) the offsets at the first sample [m] (None: the rehearsal's default)."""
+        """(n,) the offsets at the first sample [m] (None: the rehearsal's default)."""
 
 
 @runtime_checkable
@@ -151,7 +151,7 @@ class PlantProtocol(Protocol):
 
     @property
     def true_positions(self) -> np.ndarray:
-        """(9,) the axes' true positions now [m] (margins are judged on these)."""
+        """(3n,) the axes' true positions now [m] (margins are judged on these)."""
 
     @property
     def at_rest(self) -> bool:
@@ -164,7 +164,7 @@ class PlantProtocol(Protocol):
         """The supervisor's own measurement of the current sample."""
 
     def step(self, command: np.ndarray) -> Measurement:
-        """Apply ``command`` (9,) [m] for one period; the controller's next measurement."""
+        """Apply ``command`` (3n,) [m] for one period; the controller's next measurement."""
 
     def brake(self) -> None:
         """A protective stop: every axis brakes to rest, commands are ignored from now on."""

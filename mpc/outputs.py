@@ -167,7 +167,8 @@ def _figures(result: ControllerRun) -> dict[str, Figure]:
         for y, label, style in curves:
             ax.plot(t, y, label=label, **style)
         ax.set(xlabel="t [s]", ylabel=ylabel, title=title)
-        ax.legend(fontsize=8, ncol=3)
+        if curves:
+            ax.legend(fontsize=8, ncol=3)
         fig.tight_layout()
         figs[name] = fig
 
@@ -192,7 +193,8 @@ def _figures(result: ControllerRun) -> dict[str, Figure]:
     series("fig17_states_7_9.png", f"Winch offsets, states {names[0][1:]}–{names[n - 1][1:]} (Fig. 17)",
            "offset [mm]", [(1e3 * log.states[:, j], f"{names[j]} (xb{u})", {"lw": 0.8}) for j, u in enumerate(UNITS)])
     margin_names = lay.margin_names
-    series("fig18_states_10_11.png", f"Balance states {names[n][1:]}–{names[-1][1:]} (Fig. 18)", "[mm]",
+    balance = f"Balance states {names[n][1:]}–{names[-1][1:]}" if len(names) > n else "No balance states (two units)"
+    series("fig18_states_10_11.png", f"{balance} (Fig. 18)", "[mm]",
            [(1e3 * log.states[:, n + b], f"{names[n + b]} = {margin_names[i]} − {margin_names[j]}", {"lw": 0.8})
             for b, (i, j) in enumerate(lay.balance_pairs())])
     for name, axes, label in (("fig21_inputs_xa.png", lay.xa, "xa"), ("fig22_inputs_xb.png", lay.xb, "xb"),

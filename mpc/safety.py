@@ -57,8 +57,8 @@ def braking_allowance(xc: np.ndarray, rig: Rig, lag_s: float) -> np.ndarray:
 
 
 BEST_BACKOFF_M = 1e-3
-"""Where the reference allows less than the clearance, the look-ahead of four or more units asks
-for the per-sample best margin less this [m] (as the MPC's margin rows do)."""
+"""Where the reference allows less than the clearance, the margins are asked for the per-sample
+best less this [m] (the MPC's margin rows and the look-ahead of four or more units)."""
 
 
 class OffsetEnvelope:
@@ -107,6 +107,10 @@ class OffsetEnvelope:
             x[m] = max(x[m], x[m + 1] - w[m])
         return x
 
+    def meets(self, j: int, x: np.ndarray) -> bool:
+        """Whether offsets x (N,) meet sample j's (relaxed) constraints: bounds and differences."""
+        return bool(np.all(x >= self.lb[j]) and np.all(x <= self.ub[j]) and np.all(np.diff(x) <= self.w[j]))
+
     def largest(self, j: int) -> np.ndarray:
         """(N,) the largest offsets of sample j's (relaxed) constraints."""
         x = self.ub[j].copy()
@@ -122,8 +126,7 @@ class OffsetEnvelope:
         least and the largest solution (both are solutions, and the set is convex, so every point
         between them is one)."""
         wanted = np.asarray(wanted, dtype=float)
-        if keep and np.all(wanted >= self.lb[j]) and np.all(wanted <= self.ub[j]) \
-                and np.all(np.diff(wanted) <= self.w[j]):
+        if keep and self.meets(j, wanted):
             return wanted.copy()
         high = self.largest(j)
         near = self.least(j, np.minimum(wanted, high))
@@ -171,13 +174,19 @@ class SafetyLayer:
         """The sample a command at k takes effect at (k + delay, within the reference)."""
         return min(k + self.delay_steps, len(self.f) - 1)
 
+    def _envelope_sample(self, k: int) -> int:
+        """The envelope's row for a command at k (the envelope covers the look-ahead's samples)."""
+        if self.envelope is None:    # pragma: no cover - callers check
+            raise ValueError("no envelope: three units, or no look-ahead")
+        return min(self.effective(k), len(self.envelope.w) - 1)
+
     def bounds(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """(N,), (N,) the least and largest offset of each unit [m] from which the next second's
         needs stay reachable: for three units the first and last winch's :meth:`floors` (the
         middle one free), for four or more the :class:`OffsetEnvelope`'s."""
         n = self.layout.n_units
         if self.envelope is not None:
-            j = min(self.effective(k), len(self.envelope.w) - 1)
+            j = self._envelope_sample(k)
             return self.envelope.least(j), self.envelope.largest(j)
         low, high = np.full(n, -np.inf), np.full(n, np.inf)
         low[0], high[-1] = self.floors(k)
@@ -188,7 +197,7 @@ class SafetyLayer:
         the first and last winch held at their floors; four or more: :meth:`OffsetEnvelope.target`,
         ``keep``: ``wanted`` itself where it meets the look-ahead, for a layout held on purpose)."""
         if self.envelope is not None:
-            return self.envelope.target(min(self.effective(k), len(self.envelope.w) - 1), wanted, keep)
+            return self.envelope.target(self._envelope_sample(k), wanted, keep)
         B = self.travel
         low1, high5 = self.floors(k)
         out = np.asarray(wanted, dtype=float).copy()
@@ -210,15 +219,13 @@ class SafetyLayer:
         """The command (3N,), corrected if needed; ``rec.corrected`` / ``rec.unsafe`` say what happened."""
         lay = self.layout
         XA, XB = lay.xa, lay.xb
-        j = min(k + self.delay_steps, len(self.f) - 1)
+        j = self.effective(k)
         f = self.f[j]
         xa, xb = command[XA], command[XB]
         B = self.travel
         X = xa + xb
         if self.envelope is not None:
-            low, high = self.bounds(k)
-            if lay.margins(xa, xb, f).min() >= 0.0 and np.all(xb >= np.minimum(low, B)) \
-                    and np.all(xb <= np.maximum(high, -B)):
+            if lay.margins(xa, xb, f).min() >= 0.0 and self.envelope.meets(self._envelope_sample(k), xb):
                 return command
             rec.corrected = True
             return self._move(command, X, self.target(k, xb), u_prev, du_prev, f, rec)

@@ -131,7 +131,8 @@ class StopDecision:
     """Why the supervisor stopped the rig.
 
     Attributes: k: sample of the stop; t_s [s]; reason: one line; margin: the margin concerned
-    (``a1`` … ``b2``, or empty); predicted_m: its worst value over a stop one period later [m]
+    (a name of :attr:`~gravcomp.pipeline.axes.UnitLayout.margin_names`, ``a1`` … ``b2`` for three
+    units, or empty); predicted_m: its worst value over a stop one period later [m]
     (nan when the stop was for another reason); lag_s: the lag the braking distance used [s].
     """
 

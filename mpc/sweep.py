@@ -36,7 +36,6 @@ import json
 import math
 import os
 import time
-from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -88,7 +87,8 @@ class SweepSpec:
         runs: number of runs. seed: the design's and the plants' seed. vary: ``(name, low, high)``
             per varied parameter (SI units). window_s: ``(start, end)`` of the campaign rehearsed
             [s] (None: all of it). controllers: shipped controller names. design: ``lhs`` or
-            ``sobol``. campaign_sha256: the campaign file's hash (a rerun must match it).
+            ``sobol``. campaign_sha256: one hash of the campaign file, its URDF and keyframes
+            (:func:`inputs_sha256`; a rerun must match it).
     """
 
     runs: int
@@ -102,6 +102,8 @@ class SweepSpec:
     def __post_init__(self) -> None:
         if not 1 <= self.runs <= 100_000:
             raise InputError("sweep", "--runs", f"a number of runs in [1, 100000], got {self.runs}")
+        if not 0 <= self.seed < 2**32:
+            raise InputError("sweep", "--seed", f"a seed in [0, 2^32), got {self.seed}")
         if self.design not in DESIGNS:
             raise InputError("sweep", "--design", f"one of {', '.join(DESIGNS)}, got {self.design!r}")
         names = [v[0] for v in self.vary]
@@ -138,6 +140,30 @@ def parse_vary(text: str) -> tuple[str, float, float]:
         return name.strip(), float(lo), float(hi)
     except ValueError:
         raise InputError("command line", f"--vary {text}", "NAME=LO:HI with numbers LO and HI") from None
+
+
+def inputs_sha256(campaign: Campaign) -> str:
+    """One hash of what the sweep's reference is made of: the campaign file, its URDF and keyframes."""
+    import hashlib
+
+    from gravcomp.pipeline.files import sha256_file
+
+    parts = [campaign.sha256, sha256_file(campaign.urdf_path), sha256_file(campaign.keyframes_path)]
+    return hashlib.sha256("".join(parts).encode()).hexdigest()
+
+
+def check_ranges(campaign: Campaign, spec: SweepSpec) -> None:
+    """Every varied range within what the plant accepts: both ends applied to the campaign, the
+    plant's own validation naming the key (InputError at ``--vary NAME``), before any run."""
+    names = tuple(v[0] for v in spec.vary)
+    for end in (1, 2):
+        for i, name in enumerate(names):
+            values = np.array([v[end] if j == i else 0.5 * (v[1] + v[2]) for j, v in enumerate(spec.vary)])
+            try:
+                run_campaign(campaign, names, values, spec.seed)
+            except InputError as exc:
+                raise InputError("command line", f"--vary {name}", f"a range the plant accepts ({exc.where}: "
+                                 f"{exc.expected})") from None
 
 
 def design(spec: SweepSpec) -> np.ndarray:
@@ -284,7 +310,11 @@ class DaskEngine:
             self.client = Client(self._cluster)
         else:
             self._cluster = None
-            self.client = Client(address)
+            try:
+                self.client = Client(address, timeout=CONNECT_TIMEOUT_S)
+            except (OSError, TimeoutError) as exc:
+                raise InputError("command line", "--engine", f"a Dask scheduler that answers at {address} "
+                                 f"({type(exc).__name__}: {exc})") from None
 
     def map(self, tasks: list[SweepTask], shared: Shared) -> Iterator[list[dict[str, Any]]]:
         from distributed import as_completed as dask_completed
@@ -298,6 +328,10 @@ class DaskEngine:
         self.client.close()
         if self._cluster is not None:
             self._cluster.close()
+
+
+CONNECT_TIMEOUT_S = 10.0
+"""How long a sweep waits for a Dask scheduler given by address [s]."""
 
 
 def make_engine(engine: str, jobs: int) -> Engine:
@@ -368,65 +402,105 @@ class SweepResult:
     skipped: int
 
     @property
-    def negative(self) -> int:
-        """Rows with a negative true margin."""
+    def negative_rows(self) -> int:
+        """Rows (a run's controller) with a negative true margin."""
         return sum(int(r["negative_samples"]) > 0 for r in self.rows)
 
     @property
-    def stopped(self) -> list[dict[str, str]]:
+    def stopped_rows(self) -> list[dict[str, str]]:
+        """Rows (a run's controller) ended by a protective stop."""
         return [r for r in self.rows if r["complete"] != "True"]
+
+    @property
+    def negative_runs(self) -> int:
+        """Runs in which some controller had a negative true margin."""
+        return len({r["run"] for r in self.rows if int(r["negative_samples"]) > 0})
+
+    @property
+    def stopped_runs(self) -> int:
+        """Runs in which some controller was stopped."""
+        return len({r["run"] for r in self.stopped_rows})
 
 
 def run_sweep(campaign: Campaign, spec: SweepSpec, out_dir: Path, engine: Engine,
               progress: Callable[[int, int, str], None] | None = None) -> SweepResult:
     """Run the sweep's missing runs into ``out_dir`` (module docstring) and return every row;
     ``progress(done, total, note)`` after each run, the note counting the runs stopped and those
-    with a negative margin so far, and the time left at the pace so far."""
-    from gravcomp.mpc.workflow import check_any
+    with a negative margin so far, and the time left at the pace so far. Everything that can
+    refuse the sweep (the ranges against the plant, the window, the campaign's faults, another
+    sweep's arguments or lock) is checked before anything is written."""
+    from gravcomp.mpc.faults import jumped_reference
+    from gravcomp.mpc.workflow import check_any, check_fault_windows
     from gravcomp.pipeline.files import atomic_write_text
     from gravcomp.pipeline.reference import build_reference
 
-    out_dir.mkdir(parents=True, exist_ok=True)
-    done = finished_rows(out_dir, spec)
-    per_run = Counter(r["run"] for r in done)      # a run counts when every controller's row is there
-    complete_runs = {int(run) for run, n in per_run.items() if n == len(spec.controllers)}
+    done = finished_rows(out_dir, spec) if out_dir.is_dir() else []
+    controllers_of: dict[str, set[str]] = {}
+    for r in done:                                 # a run counts when every controller's row is there
+        controllers_of.setdefault(r["run"], set()).add(r["controller"])
+    complete_runs = {int(run) for run, names in controllers_of.items() if names == set(spec.controllers)}
     done = [r for r in done if int(r["run"]) in complete_runs]
-    atomic_write_text(out_dir / SPEC_FILE, json.dumps(spec.to_dict(), indent=1) + "\n")
-    header = columns(spec)
-    runs_path = out_dir / RUNS_FILE
-    # the table anew: the whole rows of an earlier run (a row a kill cut short is dropped)
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=header, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(done)
-    atomic_write_text(runs_path, buf.getvalue())
+    check_ranges(campaign, spec)
     reference = build_reference(campaign)
     if spec.window_s is not None:
         reference = window(reference, *spec.window_s)
+    check_fault_windows(campaign.faults, reference, campaign.path)
+    reference = jumped_reference(reference, campaign.faults)   # as the rehearsal does, then its check
     check = check_any(campaign, reference)
-    names = tuple(v[0] for v in spec.vary)
-    tasks = [t for t in tasks_of(spec) if t.run not in complete_runs]
-    shared = Shared(campaign, reference, check, names, spec.controllers)
-    rows: list[dict[str, str]] = list(done)
-    finished = 0
-    started = time.monotonic()
-    with open(runs_path, "a", encoding="utf-8") as handle:
-        try:
-            for task_rows in engine.map(tasks, shared) if tasks else iter(()):
-                for row in task_rows:
-                    _append(handle, header, row)
-                    rows.append({k: (f"{v:.10g}" if isinstance(v, float) else str(v)) for k, v in row.items()})
-                finished += 1
-                if progress is not None:
-                    stopped = sum(r["complete"] != "True" for r in rows)
-                    negative = sum(int(r["negative_samples"]) > 0 for r in rows)
-                    left_s = (time.monotonic() - started) / finished * (len(tasks) - finished)
-                    progress(len(complete_runs) + finished, spec.runs,
-                             f"{stopped} stopped, {negative} negative, {left_s / 60:.1f} min left")
-        finally:
-            engine.close()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lock = _lock(out_dir)
+    try:
+        atomic_write_text(out_dir / SPEC_FILE, json.dumps(spec.to_dict(), indent=1) + "\n")
+        header = columns(spec)
+        runs_path = out_dir / RUNS_FILE
+        # the table anew: the whole rows of an earlier run (a row a kill cut short is dropped)
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=header, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(done)
+        atomic_write_text(runs_path, buf.getvalue())
+        names = tuple(v[0] for v in spec.vary)
+        tasks = [t for t in tasks_of(spec) if t.run not in complete_runs]
+        shared = Shared(campaign, reference, check, names, spec.controllers)
+        rows: list[dict[str, str]] = list(done)
+        finished = 0
+        started = time.monotonic()
+        with open(runs_path, "a", encoding="utf-8") as handle:
+            try:
+                for task_rows in engine.map(tasks, shared) if tasks else iter(()):
+                    for row in task_rows:
+                        _append(handle, header, row)
+                        rows.append({k: (f"{v:.10g}" if isinstance(v, float) else str(v)) for k, v in row.items()})
+                    finished += 1
+                    if progress is not None:
+                        stopped = len({r["run"] for r in rows if r["complete"] != "True"})
+                        negative = len({r["run"] for r in rows if int(r["negative_samples"]) > 0})
+                        left_s = (time.monotonic() - started) / finished * (len(tasks) - finished)
+                        progress(len(complete_runs) + finished, spec.runs,
+                                 f"{stopped} runs stopped, {negative} negative, {left_s / 60:.1f} min left")
+            finally:
+                engine.close()
+    finally:
+        lock.close()
     rows.sort(key=lambda r: (int(r["run"]), spec.controllers.index(r["controller"])))
     return SweepResult(spec, rows, finished, len(complete_runs))
+
+
+LOCK_FILE = ".gravcomp-sweep.lock"
+"""Held by a running sweep in its folder: a second sweep into the folder is refused."""
+
+
+def _lock(out_dir: Path) -> io.TextIOWrapper:
+    """The folder's lock, held until closed; InputError when another sweep holds it."""
+    import fcntl
+
+    handle = open(out_dir / LOCK_FILE, "a")   # noqa: SIM115 - the open file is the lock, held until the sweep ends
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        raise InputError(out_dir, LOCK_FILE, "a folder no other sweep is running into") from None
+    return handle
 
 
 def window(reference: Any, start_s: float, end_s: float) -> Any:
@@ -453,7 +527,7 @@ def window(reference: Any, start_s: float, end_s: float) -> Any:
 def summary(result: SweepResult) -> dict[str, Any]:
     """``sweep.json``'s content: the spec, counts, and the worst margin and tracking per controller."""
     out: dict[str, Any] = {"spec": result.spec.to_dict(), "runs": result.spec.runs, "rows": len(result.rows),
-                           "negative_margin_rows": result.negative, "stopped_rows": len(result.stopped),
+                           "negative_margin_rows": result.negative_rows, "stopped_rows": len(result.stopped_rows),
                            "controllers": {}}
     for name in result.spec.controllers:
         sel = [r for r in result.rows if r["controller"] == name]

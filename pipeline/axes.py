@@ -240,8 +240,8 @@ class UnitLayout:
 
 
 THREE_UNITS = UnitLayout((1, 3, 5))
-"""The paper's rig: unit 1 on the left beam, 3 in the middle, 5 on the right. Every layer but
-the layout itself is written for it today; the names below are its."""
+"""The paper's rig: unit 1 on the left beam, 3 in the middle, 5 on the right: the default of every
+layer that takes a layout, and the one the names below are of (the three-unit check's too)."""
 
 UNITS: tuple[int, ...] = THREE_UNITS.units
 """The suspension units, left to right in x."""

@@ -482,9 +482,9 @@ class Campaign:
             joint of the URDF, in order).
         interfaces: one per unit, ordered by unit id (left to right); the paper's rig has units 1,
             3, 5. Any N ≥ 2 distinct ids give a reference, a check and a plan
-            (:func:`gravcomp.pipeline.feasibility.check_units`), a rehearsal and a design review;
-            the placement search and the three-unit check (with its elastic schedule and balance
-            bound) take three units today (:meth:`require_three_units`).
+            (:func:`gravcomp.pipeline.feasibility.check_units`), a rehearsal, a design review and a
+            placement search; the three-unit check (with its elastic schedule and balance bound)
+            takes three units (:meth:`require_three_units`).
     """
 
     path: Path
@@ -512,9 +512,9 @@ class Campaign:
         """``what`` is written for the paper's three units (1, 3, 5) today: InputError otherwise."""
         units = tuple(i.unit for i in self.interfaces)
         if units != UNITS:
-            raise InputError(self.path, "interfaces", f"units {', '.join(map(str, UNITS))} for {what} (the N-unit "
-                             "placement search is not built yet; `gravcomp reference`, `check`, `rehearse` and "
-                             f"`model` take any N), got {', '.join(map(str, units))}")
+            raise InputError(self.path, "interfaces", f"units {', '.join(map(str, UNITS))} for {what} (the "
+                             "three-unit check with its elastic schedule; `gravcomp reference`, `check`, `rehearse`, "
+                             f"`model` and `place` take any N), got {', '.join(map(str, units))}")
 
     def __post_init__(self) -> None:
         units = tuple(i.unit for i in self.interfaces)

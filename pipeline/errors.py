@@ -30,6 +30,10 @@ class InputError(GravcompError):
         location = f"{self.source}: {where}" if where else self.source
         super().__init__(f"{location}: {expected}")
 
+    def __reduce__(self) -> tuple[type, tuple[str, str, str]]:
+        """Picklable with its fields (it crosses from a sweep's worker processes)."""
+        return (type(self), (self.source, self.where, self.expected))
+
 
 class RetimingError(GravcompError):
     """toppra could not parameterise the path (it returned no trajectory).

@@ -318,3 +318,37 @@ def test_the_placement_of_five_units_agrees_with_the_full_check(tmp_path: Path, 
     out = tmp_path / "placed.toml"
     assert main(["place", str(FIVE_POINT), "--yaw-steps", "12", "--grid", "1", "--write", str(out)]) == 0
     assert load_campaign(out).layout.units == (1, 2, 3, 4, 5)
+
+
+def test_two_units_rehearse_and_write_every_output(four, tmp_path: Path) -> None:
+    """Two units: no inner unit, no balance state; the run, its files and the comparison still come out."""
+    two = dataclasses.replace(four, interfaces=(four.interfaces[0], dataclasses.replace(four.interfaces[3], unit=2)))
+    t = np.arange(601) * 0.01
+    pos = np.zeros((len(t), 2, 3))
+    pos[:, 1, 0] = 1.2 - 0.5 * np.sin(np.pi * t / t[-1]) ** 2      # unit 2 closes on unit 1 and backs off
+    ref = Reference(t_s=t, q=np.zeros((len(t), 7)), base=np.zeros((len(t), 3)), position=pos,
+                    velocity=np.gradient(pos, 0.01, axis=0), period_s=0.01, delay_s=0.01, mode="synthetic",
+                    units=(1, 2))
+    result = gravcomp.rehearse(two, ["mpc", "pid"], reference=ref)
+    for run in result.runs.values():
+        assert run.log.margins.shape[1] == 1 and run.log.margins.min() >= 0.0 and not run.metrics.balance_mm
+    result.write(tmp_path / "out")
+    assert (tmp_path / "out" / "mpc" / "log.csv").read_text().splitlines()[0].endswith("s5_m,s6_m,a1_m,path,status,step_ms")
+
+
+def test_the_envelope_check_of_the_safety_layer_holds_the_differences_too(four, passing) -> None:
+    from gravcomp.mpc.pid import PIDController
+
+    layer = PIDController(four, passing).safety
+    assert layer.envelope is not None
+    rng = np.random.default_rng(5)
+    lay = passing.layout
+    for k in rng.integers(0, len(passing.t_s) - 1, 40):
+        X = passing.position[k + layer.delay_steps, :, 0]
+        command = np.zeros(lay.n_axes)
+        command[lay.xb] = rng.uniform(-1, 1, 4) * four.rig.slider_travel_m
+        command[lay.xa] = X - command[lay.xb]
+        rec = StepInfo()
+        out = layer.correct(command, int(k), command.copy(), np.zeros(lay.n_axes), rec)
+        if not rec.corrected:                        # passed as it was: it meets the whole look-ahead
+            assert layer.envelope.meets(layer.effective(int(k)), out[lay.xb])

@@ -115,6 +115,10 @@ def test_both_engines_give_the_same_rows_and_a_killed_sweep_resumes(tmp_path: Pa
     (["--runs", "0"], "number of runs"),
     (["--engine", "spark"], "local, dask or dask://HOST:PORT"),
     (["--controllers", "mpc,foo"], "distinct names from"),
+    (["--vary", "delay_s=1:2"], "--vary delay_s: a range the plant accepts (delay_s: a delay in [0,"),
+    (["--seed", "-1"], "--seed: a seed in [0, 2^32)"),
+    (["--window", "1000:2000"], "--window: a window within the campaign"),
+    (["--jobs", "0"], "--jobs: a number of workers in [1, 256]"),
 ])
 def test_bad_sweep_input_is_one_line_and_writes_nothing(tmp_path: Path, capsys, argv: list[str],
                                                         expected: str) -> None:
@@ -152,3 +156,20 @@ def test_the_progress_bar_shows_what_the_sweep_counts_so_far() -> None:
     assert "sweep [#########" in stream.getvalue() and " 30% 1 stopped, 0 negative, 0.5 min left" in stream.getvalue()
     bar.close()
     assert stream.getvalue().endswith("\r") and not bar.drawn
+
+
+def test_a_sweep_into_a_locked_folder_is_refused_and_the_error_crosses_processes(tmp_path: Path, capsys) -> None:
+    import fcntl
+    import pickle
+
+    from gravcomp.mpc.sweep import LOCK_FILE
+
+    out = tmp_path / "out"
+    out.mkdir()
+    with open(out / LOCK_FILE, "a") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        assert main(["sweep", "--runs", "1", "--window", "0:0.5", "-o", str(out)]) == 2
+    assert "a folder no other sweep is running into" in capsys.readouterr().err
+    assert not (out / "runs.csv").exists()
+    err = pickle.loads(pickle.dumps(InputError("f.toml", "key", "a number")))
+    assert (err.source, err.where, err.expected, str(err)) == ("f.toml", "key", "a number", "f.toml: key: a number")
