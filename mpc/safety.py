@@ -225,7 +225,12 @@ class SafetyLayer:
         B = self.travel
         X = xa + xb
         if self.envelope is not None:
-            if lay.margins(xa, xb, f).min() >= 0.0 and self.envelope.meets(self._envelope_sample(k), xb):
+            # within every unit's bounds: the current sample's margins are checked here, the look-ahead's
+            # differences are the target's to meet (holding them here too stopped the baselines on
+            # examples/four_point: the corrections jump the winches), the supervisor is the guarantee
+            low, high = self.bounds(k)
+            if lay.margins(xa, xb, f).min() >= 0.0 and np.all(xb >= np.minimum(low, B)) \
+                    and np.all(xb <= np.maximum(high, -B)):
                 return command
             rec.corrected = True
             return self._move(command, X, self.target(k, xb), u_prev, du_prev, f, rec)

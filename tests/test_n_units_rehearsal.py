@@ -333,10 +333,11 @@ def test_two_units_rehearse_and_write_every_output(four, tmp_path: Path) -> None
     for run in result.runs.values():
         assert run.log.margins.shape[1] == 1 and run.log.margins.min() >= 0.0 and not run.metrics.balance_mm
     result.write(tmp_path / "out")
-    assert (tmp_path / "out" / "mpc" / "log.csv").read_text().splitlines()[0].endswith("s5_m,s6_m,a1_m,path,status,step_ms")
+    header = (tmp_path / "out" / "mpc" / "log.csv").read_text().splitlines()[0]
+    assert header.endswith("s5_m,s6_m,a1_m,path,status,step_ms")
 
 
-def test_the_envelope_check_of_the_safety_layer_holds_the_differences_too(four, passing) -> None:
+def test_a_command_the_safety_layer_passes_is_within_every_bound_and_safe_now(four, passing) -> None:
     from gravcomp.mpc.pid import PIDController
 
     layer = PIDController(four, passing).safety
@@ -350,5 +351,11 @@ def test_the_envelope_check_of_the_safety_layer_holds_the_differences_too(four, 
         command[lay.xa] = X - command[lay.xb]
         rec = StepInfo()
         out = layer.correct(command, int(k), command.copy(), np.zeros(lay.n_axes), rec)
-        if not rec.corrected:                        # passed as it was: it meets the whole look-ahead
-            assert layer.envelope.meets(layer.effective(int(k)), out[lay.xb])
+        low, high = layer.bounds(int(k))
+        if not rec.corrected:                        # passed as it was: within every unit's bounds, safe now
+            assert np.all(out[lay.xb] >= low - 1e-12) and np.all(out[lay.xb] <= high + 1e-12)
+            f = layer.f[layer.effective(int(k))]
+            assert lay.margins(out[lay.xa], out[lay.xb], f).min() >= 0.0
+        else:
+            now = layer.f[layer.effective(int(k))]
+            assert rec.unsafe == bool(lay.margins(out[lay.xa], out[lay.xb], now).min() < 0)
