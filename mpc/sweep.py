@@ -543,57 +543,63 @@ def summary(result: SweepResult) -> dict[str, Any]:
     return out
 
 
-def report_markdown(data: dict[str, Any]) -> str:
+@dataclass(frozen=True)
+class _Table:
+    """One table of the report: its header and rows, already formatted (both renderings read it)."""
+
+    header: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+
+
+def _report(data: dict[str, Any]) -> tuple[str, str, list[_Table], list[str]]:
+    """The report's parts, once: its title, the counts line, the tables and every stop's line."""
     spec = data["spec"]
-    lines = [f"# Sweep: {data['runs']} runs, {', '.join(spec['controllers'])}", "",
-             f"Design {spec['design']}, seed {spec['seed']}; window "
-             f"{'the whole campaign' if spec['window_s'] is None else '{}–{} s'.format(*spec['window_s'])}.", "",
-             "| parameter | low | high |", "|---|---|---|"]
-    lines += [f"| {name} | {lo:g} | {hi:g} |" for name, lo, hi in spec["vary"]]
-    lines += ["", f"Rows with a negative true margin: {data['negative_margin_rows']}; rows ended by a protective stop: "
-              f"{data['stopped_rows']}.", "",
-              "| controller | runs | complete | worst margin min / p5 / median [mm] | tracking max / median [mm] |",
-              "|---|---|---|---|---|"]
+    where = "the whole campaign" if spec["window_s"] is None else "{}–{} s".format(*spec["window_s"])
+    title = f"Sweep: {data['runs']} runs, {', '.join(spec['controllers'])}"
+    counts = (f"Design {spec['design']}, seed {spec['seed']}; window {where}. Rows with a negative true margin: "
+              f"{data['negative_margin_rows']}; rows ended by a protective stop: {data['stopped_rows']}.")
+    params = _Table(("parameter", "low", "high"), tuple((n, f"{lo:g}", f"{hi:g}") for n, lo, hi in spec["vary"]))
+    rows, stops = [], []
     for name, c in data["controllers"].items():
         if c["worst_margin_mm"] is None:
             continue
         w, t = c["worst_margin_mm"], c["tracking_max_mm"]
-        lines.append(f"| {name} | {c['runs']} | {c['complete']} | {w['min']:.1f} / {w['p5']:.1f} / {w['median']:.1f} | "
-                     f"{t['max']:.4f} / {t['median']:.4f} |")
-        for s in c["stops"]:
-            lines.append(f"- {name} run {s['run']}: stopped at {s['t_s']:.2f} s: {s['reason']}")
-    lines += ["", "Figure: `worst_margin.png` (each run's worst margin against each varied parameter)."]
+        rows.append((name, str(c["runs"]), str(c["complete"]), f"{w['min']:.1f} / {w['p5']:.1f} / {w['median']:.1f}",
+                     f"{t['max']:.4f} / {t['median']:.4f}"))
+        stops += [f"{name} run {st['run']}: stopped at {st['t_s']:.2f} s: {st['reason']}" for st in c["stops"]]
+    per_controller = _Table(("controller", "runs", "complete", "worst margin min / p5 / median [mm]",
+                             "tracking max / median [mm]"), tuple(rows))
+    return title, counts, [params, per_controller], stops
+
+
+def report_markdown(data: dict[str, Any]) -> str:
+    """``report.md``: :func:`_report`'s parts as markdown."""
+    title, counts, tables, stops = _report(data)
+    lines = [f"# {title}", "", counts, ""]
+    for table in tables:
+        lines += ["| " + " | ".join(table.header) + " |", "|" + "---|" * len(table.header)]
+        lines += ["| " + " | ".join(row) + " |" for row in table.rows]
+        lines.append("")
+    if stops:
+        lines += [*(f"- {stop}" for stop in stops), ""]
+    lines.append("Figure: `worst_margin.png` (each run's worst margin against each varied parameter).")
     return "\n".join(lines) + "\n"
 
 
 def report_html(data: dict[str, Any], figure_png: bytes) -> str:
-    """One self-contained page: the design, the counts, the per-controller table, every stop and
-    its cause, and the figure embedded."""
+    """``report.html``: the same parts on one self-contained page, the figure embedded."""
     import base64
     import html
 
     esc = html.escape
-    spec = data["spec"]
-    body = [f"<h1>gravcomp sweep: {data['runs']} runs</h1>",
-            f"<p>Rows with a negative true margin: <b>{data['negative_margin_rows']}</b>; rows ended by a protective "
-            f"stop: <b>{data['stopped_rows']}</b>. Design {esc(spec['design'])}, seed {spec['seed']}.</p>",
-            "<table><tr><th>parameter</th><th>low</th><th>high</th></tr>"
-            + "".join(f"<tr><td>{esc(n)}</td><td>{lo:g}</td><td>{hi:g}</td></tr>" for n, lo, hi in spec["vary"])
-            + "</table>",
-            "<table><tr><th>controller</th><th>runs</th><th>complete</th><th>worst margin min / p5 / median [mm]</th>"
-            "<th>tracking max / median [mm]</th></tr>"]
-    stops = []
-    for name, c in data["controllers"].items():
-        if c["worst_margin_mm"] is None:
-            continue
-        w, t = c["worst_margin_mm"], c["tracking_max_mm"]
-        body.append(f"<tr><td>{esc(name)}</td><td>{c['runs']}</td><td>{c['complete']}</td><td>{w['min']:.1f} / "
-                    f"{w['p5']:.1f} / {w['median']:.1f}</td><td>{t['max']:.4f} / {t['median']:.4f}</td></tr>")
-        stops += [f"<li>{esc(name)} run {st['run']}: stopped at {st['t_s']:.2f} s: {esc(st['reason'])}</li>"
-                  for st in c["stops"]]
-    body.append("</table>")
+    title, counts, tables, stops = _report(data)
+    body = [f"<h1>{esc(title)}</h1><p>{esc(counts)}</p>"]
+    for table in tables:
+        body.append("<table><tr>" + "".join(f"<th>{esc(c)}</th>" for c in table.header) + "</tr>"
+                    + "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in row) + "</tr>" for row in table.rows)
+                    + "</table>")
     if stops:
-        body.append("<h2>Protective stops</h2><ul>" + "".join(stops) + "</ul>")
+        body.append("<h2>Protective stops</h2><ul>" + "".join(f"<li>{esc(s)}</li>" for s in stops) + "</ul>")
     b64 = base64.b64encode(figure_png).decode("ascii")
     body.append(f'<figure><img alt="worst margin of each run" src="data:image/png;base64,{b64}"><figcaption>Each '
                 "run's worst true margin against each varied parameter; red x: the run ended in a protective "
