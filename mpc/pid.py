@@ -97,7 +97,7 @@ class PIDController:
         self.r[:, 1::2] = reference.position[:, :, 2]
         # the units' own feed-forward xc + τ ẋc (a plan's offsets are not the baselines')
         u_P = reference.without_offsets().u_P
-        self.u_ff = u_P[:, np.sort(np.concatenate([lay.xa, lay.za]))] if feed_forward else self.r.copy()
+        self.u_ff = u_P[:, lay.xa_za] if feed_forward else self.r.copy()
         lim = AxisArrays.of(rig, lay)
         self.u_min, self.u_max = lim.lower, lim.upper
         self.du_max, self.ddu_max = lim.speed * self.T, lim.accel * self.T**2
@@ -115,15 +115,14 @@ class PIDController:
         self.integral = np.zeros(2 * self.unit_layout.n_units)
         self.cv_prev: np.ndarray | None = None
         self._last_target: np.ndarray | None = None
-        self._k = 0
         self.estimator = Estimator(self.safety.delay_steps, self.u_prev)
 
     def _limit(self, u: np.ndarray) -> np.ndarray:
         return np.clip(rate_limited(u, self.u_prev, self.du_prev, self.du_max, self.ddu_max), self.u_min, self.u_max)
 
-    def _offset_step(self, xb: np.ndarray, X: np.ndarray) -> np.ndarray:
+    def _offset_step(self, xb: np.ndarray, X: np.ndarray, k: int) -> np.ndarray:
         """Move the offsets toward ``xb`` (N,) only as fast as both the winch and its beam allow,
-        the beam carrying ``X − xb`` (speed per period, acceleration per period²)."""
+        the beam carrying ``X − xb`` (speed per period, acceleration per period²), at sample k."""
         a, b = self.XA, self.XB
         prev, dprev = self.u_prev[b], self.du_prev[b]
         dX = X - (self.u_prev[a] + prev)
@@ -133,7 +132,7 @@ class PIDController:
             # four or more units: approach the target on a braking curve at ARRIVAL_ACCEL_SHARE of
             # the winch's acceleration, plus the target's own motion per period, so that the winches
             # arrive slowly where the target stands and keep up where it moves
-            centre = np.mean(self.safety.bounds(self._k), axis=0)      # where the envelope itself goes
+            centre = np.mean(self.safety.bounds(k), axis=0)      # where the envelope itself goes
             moved = np.zeros_like(xb) if self._last_target is None else np.abs(centre - self._last_target)
             self._last_target = centre
             curve = np.sqrt(2 * ARRIVAL_ACCEL_SHARE * self.ddu_max[b] * np.abs(xb - prev))
@@ -172,8 +171,7 @@ class PIDController:
         xb = self.offsets(k, out6[0::2])
         # the safety layer's look-ahead floors, applied here so that the offsets never fight it
         xb = self.safety.target(k, xb, keep=self.keeps_layout)
-        self._k = k
-        xb = self._offset_step(xb, out6[0::2])
+        xb = self._offset_step(xb, out6[0::2], k)
         command = np.empty(len(self.u_prev))
         command[XB] = xb
         command[XA] = out6[0::2] - xb

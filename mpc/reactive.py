@@ -69,5 +69,4 @@ class ReactiveController(PIDController):
             else:
                 target, rate = xb[unit], step
             xb[unit] += np.clip(target - xb[unit], -rate, rate)
-        xb[[u for u in range(len(xb)) if u not in movers]] = 0.0
         return np.clip(xb, -self.travel, self.travel)

@@ -199,9 +199,9 @@ class SafetyLayer:
         if self.envelope is not None:
             return self.envelope.target(self._envelope_sample(k), wanted, keep)
         B = self.travel
-        low1, high5 = self.floors(k)
+        low_first, high_last = self.floors(k)
         out = np.asarray(wanted, dtype=float).copy()
-        out[0], out[-1] = max(out[0], min(low1, B)), min(out[-1], max(high5, -B))
+        out[0], out[-1] = max(out[0], min(low_first, B)), min(out[-1], max(high_last, -B))
         return out
 
     def floors(self, k: int) -> tuple[float, float]:
@@ -234,22 +234,22 @@ class SafetyLayer:
                 return command
             rec.corrected = True
             return self._move(command, X, self.target(k, xb), u_prev, du_prev, f, rec)
-        low1, high5 = self.floors(k)
-        low1, high5 = min(low1, B), max(high5, -B)
-        if lay.margins(xa, xb, f).min() >= 0.0 and xb[0] >= low1 and xb[-1] <= high5:
+        low_first, high_last = self.floors(k)
+        low_first, high_last = min(low_first, B), max(high_last, -B)
+        if lay.margins(xa, xb, f).min() >= 0.0 and xb[0] >= low_first and xb[-1] <= high_last:
             return command
         rec.corrected = True
         D = lay.gaps(X, f)
-        d31, d53 = float(D[0]), float(D[-1])
+        d_first, d_last = float(D[0]), float(D[-1])
         many = lay.n_units > 3
         new = xb.copy()
-        new[0] = max(new[0], -d31 + max(new[1], 0.0), low1)
-        new[-1] = min(new[-1], d53 + min(new[-2], 0.0), high5)
+        new[0] = max(new[0], -d_first + max(new[1], 0.0), low_first)
+        new[-1] = min(new[-1], d_last + min(new[-2], 0.0), high_last)
         if new[0] > B or new[-1] < -B or (many and lay.margins(X - new, new, f).min() < 0.0):
             # centre the inner units and use the full travel of the outer ones
             new[1:-1] = 0.0
-            new[0] = min(max(xb[0], -d31), B)
-            new[-1] = max(min(xb[-1], d53), -B)
+            new[0] = min(max(xb[0], -d_first), B)
+            new[-1] = max(min(xb[-1], d_last), -B)
             if many and lay.margins(X - new, new, f).min() < 0.0:
                 new = lay.best_offsets(X, f, B)[1]
         return self._move(command, X, new, u_prev, du_prev, f, rec)

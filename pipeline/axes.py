@@ -81,6 +81,11 @@ class UnitLayout:
         return self.xa + 2
 
     @property
+    def xa_za(self) -> np.ndarray:
+        """Input indices of the beams and sliders, unit by unit (``xa1, za1, xa3, za3, …``)."""
+        return np.sort(np.concatenate([self.xa, self.za]))
+
+    @property
     def axis_names(self) -> tuple[str, ...]:
         """The axes in input order: ``xa{u}, xb{u}, za{u}`` unit by unit."""
         return tuple(f"{a}{u}" for u in self.units for a in AXIS_KINDS)
@@ -262,7 +267,7 @@ XB = THREE_UNITS.xb
 """Input indices of the winch offsets."""
 ZA = THREE_UNITS.za
 """Input indices of the sliders."""
-XA_ZA = np.sort(np.concatenate([XA, ZA]))
+XA_ZA = THREE_UNITS.xa_za
 """Input indices of the beams and sliders, unit by unit (``xa1, za1, xa3, za3, …``)."""
 
 MARGINS: tuple[str, ...] = THREE_UNITS.margin_names
