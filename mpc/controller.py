@@ -6,7 +6,9 @@ is built from the reference's units (:class:`gravcomp.pipeline.axes.UnitLayout`)
 5n − 4 states, 3n inputs and 3n − 5 margins (for three units the paper's 11, 9 and ``a1, a2, b1,
 b2``); the shapes below are the three units'.
 
-Per step k (``λ = [x̃_k; ũ_{k−1}]``, ``D`` = the reference disturbance over the horizon):
+Per step k (``λ = [x̃_k; ũ_{k−1}]``, ``D`` = the reference disturbance over the horizon; k is the
+arm's progress along the reference, :attr:`gravcomp.mpc.interface.Measurement.progress`, and the
+reference is read between samples where it falls between them):
 
 1. **Fast path** — the unconstrained minimiser ``z* = −H⁻¹ g`` (one matrix–vector product with a
    precomputed inverse) is taken when it satisfies every constraint: it is then the QP's optimum.
@@ -34,9 +36,18 @@ starts below the clearance (both reported as relaxed).
 Presets:
 
 - ``tracking-priority`` (default): each unit's commanded global x ``xa_i + xb_i`` and slider z
-  ``za_i`` are the feed-forward ``u_P`` plus an integral tracking feedback on the measured error,
-  as equalities eliminated from the QP: the variables are the winch-offset increments alone
-  (``ΔU = M z + c``), with Table 3's weights on states 7–11 and R on the offsets.
+  ``za_i`` are the feed-forward ``u_P`` plus a tracking correction, as equalities eliminated from
+  the QP: the variables are the winch-offset increments alone (``ΔU = M z + c``), with Table 3's
+  weights on states 7–11 and R on the offsets. The controller is offset-free
+  (:mod:`gravcomp.mpc.estimator`): the state is formed from the measured positions less each
+  axis's estimated input bias ``b̂`` (the nominal state the model predicts from), the bias is
+  added to every predicted margin (``C δ``, δ the bias in state space, held over the horizon), and
+  the correction heads for ``x_P[k + D] − u_P[k] − δ + deviation`` (the feed-forward's first-order
+  lead against the rig's pure delay, the bias, and where the measured arm is off its reference,
+  :mod:`gravcomp.mpc.arm`) along an acceleration-limited profile over the whole horizon
+  (:func:`correction_profile`, ``c`` holds its increments step by step). The increments are sent
+  over the gain each axis shows (:class:`gravcomp.mpc.estimator.GainEstimate`), within what the
+  drives can follow.
 - ``paper``: Table 3's Q and R on the full nine-input problem, margins as hard constraints.
 """
 
@@ -47,7 +58,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gravcomp.mpc.estimator import Estimator
+from gravcomp.mpc.estimator import Estimator, GainEstimate
 from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, rate_limited
 from gravcomp.mpc.model import Prediction, build_prediction, margin_state_matrix, reference_disturbance
 from gravcomp.mpc.safety import BEST_BACKOFF_M, SafetyLayer, braking_allowance
@@ -64,25 +75,64 @@ FAST_PATH_TOL = 1e-9
 
 
 TRACKING_STEP_LIMIT_M = 2e-4
-"""The tracking feedback changes by at most this per period [m] (20 mm/s): µm errors are corrected
-at once, a large deviation (after a fallback, a fault) more slowly. The feedback starts each step
+"""The tracking correction changes by at most this per period [m] (20 mm/s): µm errors are corrected
+at once, a large deviation (after a fallback, a fault) more slowly. The correction starts each step
 from the last command actually sent, so it cannot wind up."""
+
+CORRECTION_ACCEL_SHARE = 0.2
+"""Share of the beam's (global x) and the slider's (z) acceleration limit the tracking correction
+may use [-]: its rate changes by at most this times ``a T²`` per period, the rest is left to the
+reference and the offsets."""
+
+
+def correction_profile(position: np.ndarray, rate: np.ndarray, target: np.ndarray, rate_max: float,
+                       accel: np.ndarray, steps: int) -> np.ndarray:
+    """(steps, m) the per-period increments [m] of a correction at ``position`` (m,) [m], last moved
+    by ``rate`` (m,) [m/period], heading for ``target`` (m,) [m]: each increment within
+    ``±rate_max`` and within ``±accel`` (m,) [m/period²] of the one before, and no faster than
+    lets it brake to rest at the target (from rate r, braking at A covers about ``r²/(2A) + r/2``,
+    so ``r ≤ √(A²/4 + 2 A |gap|) − A/2``).
+
+    The tracking correction follows this profile over the whole horizon, so the QP's acceleration
+    rows see a correction that ramps up and down within its share of the limits rather than one
+    that steps and stops (which an offset's acceleration row could not absorb).
+    """
+    out = np.empty((steps, len(position)))
+    p = np.asarray(position, dtype=float).copy()
+    r = np.asarray(rate, dtype=float).copy()
+    for i in range(steps):
+        gap = target - p
+        brakeable = np.sqrt(0.25 * accel**2 + 2.0 * accel * np.abs(gap)) - 0.5 * accel
+        wanted = np.sign(gap) * np.minimum(rate_max, brakeable)
+        r = np.clip(wanted, r - accel, r + accel)
+        p += r
+        out[i] = r
+    return out
 
 @dataclass(frozen=True)
 class Formulation:
     """One step's QP ``min ½ zᵀ H z + gᵀ z  s.t.  A z ≤ b (, A_eq z = b_eq)`` and its inputs.
 
-    ``k``: sample; ``lam``: λ (20,); ``D``: disturbance over the horizon (11N,); ``fb``: tracking
-    feedback after this step's update (6,); ``c_vals``: the eliminated equalities' step-0 terms
-    (tracking-priority) or None; ``u_t_prev``: ũ_{k−1} (9,); ``relaxed``: a margin bound is below
+    ``k``: sample (the whole part of the arm's progress; ``w`` the fraction of the way to the next
+    sample the reference rows are read at); ``uP``: the feed-forward over the horizon (N, 9);
+    ``lam``: λ (20,) of the nominal state (the measured positions less the input bias);
+    ``delta``: the bias in state space (11,), added to every predicted margin; ``D``:
+    disturbance over the horizon (11N,); ``fb``: tracking correction after this step's update (6,,
+    ``[X1, Z1, X3, …]``) and ``fb_rate`` its change this step; ``c_vals``: the eliminated
+    equalities' terms, the correction's increments over the horizon (6N,, step by step ``[X…,
+    Z…]``; tracking-priority) or None; ``u_t_prev``: ũ_{k−1} (9,); ``relaxed``: a margin bound is below
     the clearance (the reference allows less, or the rig starts below it); ``estimated``: some axes
     did not report and the controller's estimate stands in for them.
     """
 
     k: int
+    w: float
+    uP: np.ndarray
     lam: np.ndarray
+    delta: np.ndarray
     D: np.ndarray
     fb: np.ndarray
+    fb_rate: np.ndarray
     c_vals: np.ndarray | None
     g: np.ndarray
     b: np.ndarray
@@ -90,6 +140,17 @@ class Formulation:
     u_t_prev: np.ndarray
     relaxed: bool = False
     estimated: bool = False
+
+
+def _rows(a: np.ndarray, k: int, w: float, start: int, n: int) -> np.ndarray:
+    """``a[k + start : k + start + n]`` read ``w`` (in [0, 1)) of the way to the next rows: the
+    reference at a fractional sample (the arm's progress, :mod:`gravcomp.mpc.arm`). Rows before the
+    first are the first."""
+    lo = max(k + start, 0)
+    block = a[lo:lo + n]
+    if w == 0.0:
+        return block
+    return block + w * (a[lo + 1:lo + n + 1] - block)
 
 
 def tracking_gain_is_stable(gain: float, delay_steps: int) -> bool:
@@ -196,6 +257,13 @@ class MPCController:
         w = reference_disturbance(xd_P, f_rate, lay)
         self.x_P = x_P[idx]
         self.u_P = u_P[idx]
+        # the first-order lead u_P = x + τ ẋ against the rig's pure delay: the units' x and z commanded
+        # at k reach the rig at k + D, where the reference is x_P[k + D] (a few µm on the default arm)
+        ahead = np.minimum(np.arange(K + pad) + self.delay_steps, K - 1)
+        commanded = np.empty((K + pad, 2 * nu))
+        commanded[:, 0::2] = self.u_P[:, lay.xa] + self.u_P[:, lay.xb]
+        commanded[:, 1::2] = self.u_P[:, lay.za]
+        self.lead_error = x_P[ahead, : 2 * nu] - commanded
         self.du_P = np.vstack([np.zeros((1, na)), np.diff(self.u_P, axis=0)])
         self.d = (w @ self.model.Gamma.T)[idx]                     # (K+pad, 5n−4) d_k = Γ (E + F)_k
         self.r_margin = r_margin[idx]
@@ -214,6 +282,11 @@ class MPCController:
         self.u_min, self.u_max = lim.lower, lim.upper
         self.du_max = lim.speed * self.T
         self.ddu_max = lim.accel * self.T**2
+        self._centre, self._half = 0.5 * (lim.upper + lim.lower), 0.5 * (lim.upper - lim.lower)
+        accel = np.empty(2 * nu)                   # the correction's share, [X1, Z1, X3, …] [m/period²]
+        accel[0::2] = CORRECTION_ACCEL_SHARE * rig.beam.accel_max_m_s2 * self.T**2
+        accel[1::2] = CORRECTION_ACCEL_SHARE * rig.slider.accel_max_m_s2 * self.T**2
+        self._correction_accel = accel
         self.brake_gain = lim.speed / (BRAKE_ACCEL_SHARE * lim.accel * self.T)   # v_max / (a_b T) [-]
         # second differences of u_P over the horizon (the i = 0 row uses the last command's step)
         self.ddu_P = np.vstack([np.zeros((1, na)), np.diff(self.du_P, axis=0)])
@@ -228,6 +301,9 @@ class MPCController:
         H = 2.0 * (m.W.T @ Qb @ m.W + Rb)
         G_lam = 2.0 * m.W.T @ Qb @ m.V           # g = G_lam λ + G_D D
         G_D = 2.0 * m.W.T @ Qb @ m.Z
+        # the input bias, held over the horizon, shifts every predicted margin by C δ (the cost stays
+        # on the nominal states: chasing a bias a saturated axis shows would feed it)
+        self._margin_delta = np.tile(self.C_margin, (N, 1))
         L = np.kron(np.tril(np.ones((N, N))), np.eye(na))
         eye = np.eye(na * N)
         Dif = np.kron(np.eye(N) - np.eye(N, k=-1), np.eye(na))   # Δũ_{k+i} − Δũ_{k+i−1}
@@ -247,13 +323,14 @@ class MPCController:
                 for i in range(nu):
                     M[na * j + XB[i], nu * j + i] = 1.0
                     M[na * j + XA[i], nu * j + i] = -1.0
-            self._c_cols = np.concatenate([XA, ZA])  # step-0 entries of c
+            self._c_cols = np.concatenate([XA, ZA])  # one step's entries of c: units' x, then z
+            self._c_cols_all = np.concatenate([na * j + self._c_cols for j in range(N)])
             self.M: np.ndarray | None = M
             Hb = M.T @ H @ M
             self._g_lam, self._g_D = M.T @ G_lam, M.T @ G_D
-            self._g_c = (M.T @ H)[:, self._c_cols]
+            self._g_c = (M.T @ H)[:, self._c_cols_all]
             Ab = A_full @ M
-            self._A_c = A_full[:, self._c_cols]          # b_b = b − A_full c
+            self._A_c = A_full[:, self._c_cols_all]      # b_b = b − A_full c
             keep = np.any(np.abs(Ab) > 0, axis=1)        # slider rows do not depend on the offsets
             self._keep = keep
             self.H, self.A = Hb, Ab[keep]
@@ -293,8 +370,14 @@ class MPCController:
         self.u_prev = np.asarray(command, dtype=float).copy()
         self.du_prev = np.zeros(self.n_axes)
         self.fb = np.zeros(2 * self.n_units)
+        self.fb_rate = np.zeros(2 * self.n_units)
         self.plan = np.tile(self.u_prev, (self.N, 1))
-        self.estimator = Estimator(self.delay_steps, self.u_prev)
+        offset_free = self.preset == "tracking-priority"
+        self.estimator = Estimator(self.delay_steps, self.u_prev, self.gain if offset_free else 0.0)
+        # the gain each axis shows, and the commands actually sent (the plan's increments over it)
+        self.gains = GainEstimate(self.delay_steps, self.T, self.u_prev) if offset_free else None
+        self.sent_prev = self.u_prev.copy()
+        self.sent_dprev = np.zeros(self.n_axes)
 
     # ------------------------------------------------------------------ one step
 
@@ -313,18 +396,20 @@ class MPCController:
             x[na + b] = m[i] - m[j]
         return x
 
-    def _rhs(self, k: int, u_tilde_prev: np.ndarray, lam: np.ndarray, D: np.ndarray,
-             target: np.ndarray) -> np.ndarray:
-        """b of ``A_full ΔU ≤ b`` at sample k; ``target`` (N, 3n−5) the margins' lower bounds."""
+    def _rhs(self, k: int, w: float, u_tilde_prev: np.ndarray, lam: np.ndarray, D: np.ndarray,
+             delta: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """b of ``A_full ΔU ≤ b`` at sample k; ``delta`` the input bias in state space (5n−4,);
+        ``target`` (N, 3n−5) the margins' lower bounds (of the true margins: the nominal ones
+        plus ``C δ``); the reference at sample k + w (:func:`_rows`)."""
         N = self.N
-        uP = self.u_P[k:k + N]
+        uP = _rows(self.u_P, k, w, 0, N)
         upper = (self.u_max - uP - u_tilde_prev).ravel()
         lower = (-(self.u_min - uP) + u_tilde_prev).ravel()
-        duP = self.du_P[k:k + N]
+        duP = _rows(self.du_P, k, w, 0, N)
         inc_up = (self.du_max - duP).ravel()
         inc_lo = (self.du_max + duP).ravel()
         # Δu_{k+i} − Δu_{k+i−1} within ± a T², with Δu = Δũ + Δu_P and Δu_{k−1} the last step taken
-        jerk = self.ddu_P[k:k + N].copy()
+        jerk = _rows(self.ddu_P, k, w, 0, N).copy()
         # the last step as the drives could take it (a safety correction may have jumped)
         jerk[0] = duP[0] - np.clip(self.du_prev, -self.du_max, self.du_max)
         acc_up = (self.ddu_max - jerk).ravel()
@@ -335,50 +420,65 @@ class MPCController:
         brake_lo = lower + gain_duP.ravel()
         rows = [upper, lower, inc_up, inc_lo, acc_up, acc_lo, brake_up, brake_lo]
         if self.hard_margins:
-            rows.append((self.r_margin[k + 1:k + N + 1] - target).ravel() + self._CM_V @ lam + self._CM_Z @ D)
+            rows.append((_rows(self.r_margin, k, w, 1, N) - target).ravel() + self._CM_V @ lam + self._CM_Z @ D
+                        + self._margin_delta @ delta)
         return np.concatenate(rows)
 
     def formulate(self, measurement: Measurement, funnel: bool = False) -> Formulation:
         """This step's QP data (no controller state is changed); ``funnel``: bound the margins
         from the measured ones up to the clearance (the retry after an infeasible QP)."""
-        k = min(measurement.k, self.K - 1)
+        progress = float(measurement.k) if measurement.progress is None else measurement.progress
+        progress = min(max(progress, 0.0), self.K - 1.0)
+        k = int(progress)
+        w = progress - k
         positions, estimated = self.estimator.positions(measurement)
-        x = self.state(positions, k)
-        u_t_prev = self.u_prev - self.u_P[max(k - 1, 0)]
-        lam = np.concatenate([x - self.x_P[k], u_t_prev])
-        D = self.d[k:k + self.N].ravel()
-        fb = self.fb
+        bias = self.estimator.bias
+        x_true = self.state(positions, k)
+        x = self.state(positions - bias, k)         # nominal: where the model puts the axes
+        delta = x_true - x                          # the bias in state space (linear in it)
+        u_t_prev = self.u_prev - _rows(self.u_P, k, w, -1, 1)[0]
+        x_P = _rows(self.x_P, k, w, 0, 1)[0]
+        lam = np.concatenate([x - x_P, u_t_prev])
+        D = _rows(self.d, k, w, 0, self.N).ravel()
+        fb, fb_rate = self.fb, np.zeros_like(self.fb)
         c_vals = b_eq = None
         if self.M is not None:
-            # bumpless: the feedback starts from where the last command actually was relative to
-            # the feed-forward (after a fallback or a safety correction too), and moves at most
-            # TRACKING_STEP_LIMIT_M per period
+            # the correction cancels the input bias of each unit's global x and slider z; bumpless:
+            # it starts from where the last command actually was relative to the feed-forward
+            # (after a fallback or a safety correction too), and follows an acceleration-limited
+            # profile toward it over the horizon (correction_profile)
             nt = 2 * self.n_units
             last = np.empty(nt)
             last[0::2] = u_t_prev[self.XA] + u_t_prev[self.XB]
             last[1::2] = u_t_prev[self.ZA]
-            fb = last + np.clip(self.gain * (self.x_P[k, :nt] - x[:nt]), -TRACKING_STEP_LIMIT_M,
-                                TRACKING_STEP_LIMIT_M)
-            c_vals = np.concatenate([fb[0::2] - last[0::2], fb[1::2] - last[1::2]])
+            wanted = _rows(self.lead_error, k, w, 0, 1)[0] - delta[:nt]
+            if measurement.deviation_m is not None:   # the arm where the rig measures it, not the plan
+                # (the deviation is from the reference at measurement.k; this reads it at k + w)
+                at = min(measurement.k, self.K - 1)
+                wanted = wanted + measurement.deviation_m.reshape(-1) + self.x_P[at, :nt] - x_P[:nt]
+            rates = correction_profile(last, self.fb_rate, wanted, TRACKING_STEP_LIMIT_M,
+                                       self._correction_accel, self.N)
+            fb_rate = rates[0]
+            fb = last + fb_rate
+            c_vals = np.concatenate([rates[:, 0::2], rates[:, 1::2]], axis=1).ravel()
         if funnel:
-            target, funnel = self.margin_target(x, k)
+            target, funnel = self.margin_target(x_true, k, w)
         else:
-            target = self.clearance[k + 1:k + self.N + 1]
-        b = self._rhs(k, u_t_prev, lam, D, target)
+            target = _rows(self.clearance, k, w, 1, self.N)
+        b = self._rhs(k, w, u_t_prev, lam, D, delta, target)
         if self.A_eq is not None:
-            b_eq = np.zeros(self.A_eq.shape[0])
-            b_eq[: 2 * self.n_units] = c_vals   # step 0's tracking equalities
+            b_eq = c_vals                       # the tracking equalities, step by step
             c_vals = None  # the solver returns the full ΔU
         elif c_vals is not None:
             b = (b - self._A_c @ c_vals)[self._keep]
         g = self._g_lam @ lam + self._g_D @ D
         if c_vals is not None:
             g += self._g_c @ c_vals
-        return Formulation(k=k, lam=lam, D=D, fb=fb, c_vals=c_vals, g=g, b=b, b_eq=b_eq, u_t_prev=u_t_prev,
-                           estimated=estimated,
+        return Formulation(k=k, w=w, uP=_rows(self.u_P, k, w, 0, self.N), lam=lam, delta=delta, D=D, fb=fb,
+                           fb_rate=fb_rate, c_vals=c_vals, g=g, b=b, b_eq=b_eq, u_t_prev=u_t_prev, estimated=estimated,
                            relaxed=funnel or bool(self.relaxed[min(k + 1, len(self.relaxed) - 1)]))
 
-    def margin_target(self, x: np.ndarray, k: int) -> tuple[np.ndarray, bool]:
+    def margin_target(self, x: np.ndarray, k: int, w: float = 0.0) -> tuple[np.ndarray, bool]:
         """(N, 3n−5) lower bounds of the margins over the horizon, and whether any is below the
         clearance because the rig starts below it (a funnel back up to the clearance).
 
@@ -386,7 +486,7 @@ class MPCController:
         bound rises no faster than half the winches' acceleration can open them.
         """
         now = self.C_margin @ x - self.f[k][self._pair]
-        cap = self.clearance[k + 1:k + self.N + 1]
+        cap = _rows(self.clearance, k, w, 1, self.N)
         funnel = now[None, :] + self._recovery[:, None]
         return np.minimum(cap, funnel), bool(np.any(funnel < cap))
 
@@ -407,9 +507,12 @@ class MPCController:
     def step(self, measurement: Measurement) -> Command:
         """One control period: the command (3n,) ``[xa1, xb1, za1, …]`` [m] for the rig and how
         the step went."""
+        self.estimator.observe(measurement)
+        if self.gains is not None:
+            self.gains.observe(self.estimator.positions(measurement)[0])
         f = self.formulate(measurement)
         k = f.k
-        self.fb = f.fb
+        self.fb, self.fb_rate = f.fb, f.fb_rate
         rec = StepInfo(relaxed=f.relaxed, estimated=f.estimated)
         z = None
         if self._solver_fault is not None and self._solver_fault(measurement.t_s):
@@ -446,12 +549,27 @@ class MPCController:
             command = np.clip(rate_limited(plan[0], self.u_prev, self.du_prev, self.du_max, self.ddu_max),
                               self.u_min, self.u_max)
         if self.safety_layer:
-            command = self.safety.correct(command, k, self.u_prev, self.du_prev, rec)
+            command = self.safety.correct(command, k, self.u_prev, self.du_prev, rec, self.estimator.bias)
         self.plan = plan
         self.du_prev = command - self.u_prev
+        if self.gains is not None:
+            # the increment over the gain the rig shows: the command is in the drive's units, so an
+            # axis of gain ĝ < 1 is sent past its travel to reach its end (the travel over ĝ);
+            # never faster nor harder than the drive can follow (a saturated drive overshoots): its
+            # limits are on the axis's motion, ĝ times the command's
+            g = self.gains.gain
+            sent = rate_limited(self.gains.scaled(self.sent_prev, self.du_prev), self.sent_prev, self.sent_dprev,
+                                self.du_max / g, self.ddu_max / g)
+            reach = 1.0 / np.minimum(g, 1.0)
+            sent = np.clip(sent, self._centre - reach * self._half, self._centre + reach * self._half)
+            self.gains.sent(sent)
+        else:
+            sent = command
         self.u_prev = command
+        self.sent_dprev = sent - self.sent_prev
+        self.sent_prev = sent
         self.estimator.sent(command)
-        return Command(command, rec)
+        return Command(sent, rec)
 
     def _feed_forward(self, k: int, last: np.ndarray) -> np.ndarray:
         """(3n,) a command beyond the plan: the units on their feed-forward (plus the tracking
@@ -470,9 +588,9 @@ class MPCController:
         """(N, 3n) absolute commands over the horizon from the QP's variables z."""
         dU = self.M @ z if self.M is not None and self.A_eq is None else z.copy()
         if f.c_vals is not None:
-            dU[self._c_cols] += f.c_vals
+            dU[self._c_cols_all] += f.c_vals
         u_tilde = f.u_t_prev + np.cumsum(dU.reshape(self.N, self.n_axes), axis=0)
-        return u_tilde + self.u_P[f.k:f.k + self.N]
+        return u_tilde + f.uP
 
     def _unconstrained(self, lam: np.ndarray, D: np.ndarray, c_vals: np.ndarray | None) -> np.ndarray:
         """``z* = −H⁻¹ g``, through the precomputed gains."""

@@ -34,18 +34,26 @@ class Measurement:
     """What the rig reports at one sample.
 
     Attributes:
-        k: the sample index of the loop (0 at the first reference sample); a controller reads its
-            reference at ``k``, never from ``t_s``.
+        k: the reference sample the arm is at (a controller reads its reference at ``k``, never
+            from ``t_s``): the loop's index when the arm follows its plan, else the rig's estimate
+            of the arm's progress from its measured interfaces (:mod:`gravcomp.mpc.arm`).
         t_s: sample time [s].
         positions_m: (3n,) measured axis positions in input order (``[xa1, xb1, za1, xa3, …, za5]``
             for three units) [m], beams and sliders in frame A, winches along their sliders.
         valid: (3n,) which axes reported this sample (None: all).
+        deviation_m: (n, 2) where the arm's interfaces are (x, z in frame A) less the reference
+            at ``k`` [m], as the rig measures them: a controller tracks its reference plus this
+            (None: the arm is where the reference says).
+        progress: the arm's progress along the reference [samples], of which ``k`` is the nearest
+            whole sample (None: ``k``); a controller may read its reference between samples.
     """
 
     k: int
     t_s: float
     positions_m: np.ndarray
     valid: np.ndarray | None = None
+    deviation_m: np.ndarray | None = None
+    progress: float | None = None
 
 
 @dataclass

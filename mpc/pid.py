@@ -164,6 +164,8 @@ class PIDController:
         cv[0::2] = y[XA] + y[XB]
         cv[1::2] = y[ZA]
         e = self.r[k] - cv
+        if measurement.deviation_m is not None:   # the arm where the rig measures it, not the plan
+            e = e + measurement.deviation_m.reshape(-1)
         dcv = np.zeros(len(cv)) if self.cv_prev is None else (cv - self.cv_prev) / self.T
         self.cv_prev = cv
         g = self.gains

@@ -8,11 +8,13 @@ Each axis (beams ``xa``, winches ``xb``, sliders ``za`` of every unit) has
   ``s_{j+1} = (1 − φ) c_{j+1−m} + φ c_{j−m}``. A delay below one period acts as one period: the
   sampled loop cannot act before the next sample;
 - a gain ``g`` on commanded increments (``[plant] gain``, default 1): the axis's target moves by
-  ``g (s_{j+1} − s_j)`` per period, so a gain error makes the axis drift from its commands until
-  the controller's feedback pulls it back;
+  ``g (s_{j+1} − s_j)`` per period, within the travel, so a gain error makes the axis drift from
+  its commands until the controller's feedback pulls it back;
 - an optional first-order servo lag (time constant ``servo_lag_s``), integrated exactly per period;
 - speed and acceleration saturation at the axis's limits (the interlock's guarantee needs it on:
-  the supervisor's braking distances count on the acceleration limit), and hard travel stops;
+  the supervisor's braking distances count on the acceleration limit), closing a gap to its
+  target no faster than it can brake for it (a drive that only clipped its acceleration would
+  overshoot a step and ring), and hard travel stops;
 - encoder quantisation of the measured position (``encoder_resolution_m``);
 - seeded Gaussian measurement noise (``noise_std_m``);
 - a protective stop (:meth:`Plant.brake`, the interlock's stop): it reaches the drives over the
@@ -43,6 +45,12 @@ import numpy as np
 from gravcomp.mpc.interface import Measurement
 from gravcomp.pipeline.axes import THREE_UNITS, AxisArrays, UnitLayout
 from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL, Campaign, PlantSettings, Rig
+
+BRAKING_GAP_PERIODS = 10.0
+"""A drive brakes for its target when it trails it by more than this many periods' acceleration
+(``a T²``, 1 mm on the default rig) [-]: a large gap (a released stuck axis, a command that
+jumped) is closed without overshoot; the sub-millimetre lag of normal tracking is left to the
+acceleration limit alone."""
 
 
 @dataclass(frozen=True)
@@ -86,6 +94,7 @@ class Plant:
         self.sent = [self.position.copy()]          # the commands in flight, newest last
         self.setpoint = self.position.copy()         # the interpolated setpoint s_j
         self.target = self.position.copy()           # the gain-affected target r_j
+        self.last_target = self.position.copy()      # the target the axis headed for last period
         self.set_delay(delay_s)
         self.alpha = 1.0 - math.exp(-self.T / settings.servo_lag_s) if settings.servo_lag_s > 0 else 1.0
         self.rng = np.random.default_rng(settings.seed)
@@ -168,17 +177,29 @@ class Plant:
             new = self.position + v * T
         else:
             setpoint = (1.0 - self.phi) * self.sent[-self.m] + self.phi * self.sent[-self.m - 1]
-            self.target = setpoint if self.unit_gain else self.target + self.gain * (setpoint - self.setpoint)
+            # a drive holds no target beyond its travel (a gain error's would wind up on the hard stop)
+            self.target = setpoint if self.unit_gain else np.clip(self.target + self.gain * (setpoint - self.setpoint),
+                                                                  lim.lower, lim.upper)
             self.setpoint = setpoint
             target = self.target if self.stuck is None else np.where(self.stuck, self.position, self.target)
             new = target.copy() if self.alpha == 1.0 else self.position + self.alpha * (target - self.position)
             if self.settings.saturate:
                 v = (new - self.position) / T
+                # the drive closes a gap to its moving target no faster than it can brake for it
+                # (a position loop with an acceleration limit that did not would overshoot and ring)
+                moved = (target - self.last_target) / T
+                gap = self.last_target - self.position      # beyond the target's own motion
+                a = lim.accel
+                approach = np.sqrt(0.25 * (a * T) ** 2 + 2.0 * a * np.abs(gap)) - 0.5 * a * T
+                far = np.abs(gap) > BRAKING_GAP_PERIODS * a * T**2       # tracking within it is the position loop's
+                v = np.where(far & (gap > 0), np.minimum(v, moved + approach),
+                             np.where(far & (gap < 0), np.maximum(v, moved - approach), v))
                 # a lowered speed limit (a fault) is reached at the acceleration limit, not at once
                 vmax = np.maximum(lim.speed * self.speed_scale, np.abs(self.velocity) - lim.accel * T)
                 v = np.clip(v, np.maximum(-vmax, self.velocity - lim.accel * T),
                             np.minimum(vmax, self.velocity + lim.accel * T))
                 new = self.position + v * T
+            self.last_target = target
         clipped = np.clip(new, lim.lower, lim.upper)
         self.velocity = (clipped - self.position) / T
         if self.brake_from is not None:

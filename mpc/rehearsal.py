@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gravcomp.mpc.arm import ArmTracker, SimulatedArm
 from gravcomp.mpc.interface import (
     CONTROLLERS,
     CUSTOM_PATH,
@@ -218,7 +219,8 @@ BRAKE_MAX_S = 30.0
 def run(campaign: Campaign, reference: Reference, controller: Controller, plant: PlantProtocol,
         f: np.ndarray, name: str = "mpc",
         progress: Callable[[int, int], None] | None = None, steps: int | None = None,
-        faults: tuple[Fault, ...] = (), balance_bound_m: float | None = None) -> ControllerRun:
+        faults: tuple[Fault, ...] = (), balance_bound_m: float | None = None,
+        arm: SimulatedArm | None = None) -> ControllerRun:
     """Run the closed loop over the reference (or its first ``steps`` samples): any controller
     with ``reset`` and ``step(measurement) -> command`` (:class:`Controller`) on any plant
     (:class:`PlantProtocol`), under the supervisor (:mod:`gravcomp.mpc.supervisor`). The loop owns
@@ -233,12 +235,26 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
     halted (the reference freezes), every axis brakes at its limit and the log goes on until the
     rig is at rest: the margins through the braking are the plant's true ones. The protective stop
     is recorded (time, reason, the last state whose margins were ≥ the floor, the rest state).
+
+    ``arm``: the arm as it really moves (:class:`gravcomp.mpc.arm.SimulatedArm`; None: exactly as
+    planned). With it the loop runs until the arm has finished, each measurement carries the
+    rig's estimate of the arm's progress (``k``) and its deviation from the reference
+    (:class:`gravcomp.mpc.arm.ArmTracker`), and tracking error, margins and the supervisor's
+    boundaries are the true arm's.
     """
     from gravcomp.mpc.faults import FaultyPlant, fault_figures, solver_fault
 
-    K = reference.samples if steps is None else min(steps, reference.samples)
     T = campaign.rig.period_s
     lay = reference.layout
+    tracker = None
+    if arm is not None:   # the true arm's boundaries; the rig's estimate of where it is
+        f = arm.f(campaign.rig)
+        tracker = ArmTracker(reference, arm.settings.measurement_latency_s, T, arm.settings.measurement_noise_m)
+        tracker.start(arm.measure(0))
+        arm_x, arm_z = arm.position[:, :, 0], arm.position[:, :, 2]
+    else:
+        arm_x, arm_z = reference.position[:, :, 0], reference.position[:, :, 2]
+    K = len(arm_x) if steps is None else min(steps, len(arm_x))
     f = np.asarray(f, dtype=float).reshape(-1, lay.n_units - 1)
     start_positions = np.array(plant.true_positions, dtype=float)
     supervisor = Supervisor(campaign.rig, campaign.supervisor, f[:K], start_positions,
@@ -262,7 +278,11 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
     for k in range(K):
         position[k] = plant.true_positions
         interlock = plant.interlock()
-        if measurement.k != k:   # the loop's index, whatever the plant counts
+        if arm is not None and tracker is not None:   # where the rig sees the arm
+            seen = tracker.update(arm.measure(k))
+            measurement = dataclasses.replace(measurement, k=seen.k, deviation_m=seen.deviation_m,
+                                              progress=seen.progress)
+        elif measurement.k != k:   # the loop's index, whatever the plant counts
             measurement = dataclasses.replace(measurement, k=k)
         t0 = clock()
         try:
@@ -290,7 +310,8 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
         faultable.set_solver_fault(None)
     controlled = K - (decision is not None)
     f = f[:K]
-    t_s, ref_x, ref_z = reference.t_s[:K], reference.position[:K, :, 0], reference.position[:K, :, 2]
+    t_s = reference.t_s[:K] if arm is None else T * np.arange(K)
+    ref_x, ref_z = arm_x[:K], arm_z[:K]
     if decision is not None:   # brake to rest, the arm halted: reference and f frozen at the stop
         braking = []
         for _ in range(round(BRAKE_MAX_S / T)):
@@ -434,6 +455,12 @@ def rehearse_controller(name: str, controller: Controller, campaign: Campaign, r
             the simulated plant's health controls and the plant has none.
     """
     start = start_positions(controller, reference, feasibility)
+    arm = None if campaign.arm.nominal else SimulatedArm(reference, campaign.arm, campaign.rig.period_s,
+                                                          campaign.plant.seed)
+    if arm is not None:   # the rig starts above the arm as it really is (measured before the start)
+        lay = reference.layout
+        start[lay.xa] += arm.position[0, :, 0] - reference.position[0, :, 0]
+        start[lay.za] += arm.position[0, :, 2] - reference.position[0, :, 2]
     controller.reset(start)
     plan = feasibility.plan
     # the balance bound, where the check computed one (three units; −inf otherwise)
@@ -444,4 +471,4 @@ def rehearse_controller(name: str, controller: Controller, campaign: Campaign, r
                    if not hasattr(rig, m)]
         raise InputError("plant", type(rig).__name__, f"a plant with {', '.join(missing)} (gravcomp.PlantProtocol)")
     return run(campaign, reference, controller, rig, feasibility.f_m, name=name, progress=progress, steps=steps,
-               faults=faults, balance_bound_m=bound)
+               faults=faults, balance_bound_m=bound, arm=arm)

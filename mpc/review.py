@@ -30,12 +30,14 @@ def closed_loop_matrix(ctl: MPCController) -> np.ndarray:
         u_prev = lam[N_STATES:]
         c_vals = None
         if ctl.M is not None and ctl.A_eq is None:
-            c_vals = np.concatenate([-(u_prev[XA] + u_prev[XB]), -u_prev[ZA]])
+            # the correction's first step only (the linear loop; the profile's later steps are zero)
+            c_vals = np.zeros(len(ctl._c_cols_all))
+            c_vals[: len(ctl._c_cols)] = np.concatenate([-(u_prev[XA] + u_prev[XB]), -u_prev[ZA]])
         z = ctl._unconstrained(lam, zero_D, c_vals)
         dU = ctl.M @ z if ctl.M is not None and ctl.A_eq is None else z
         if c_vals is not None:
             dU = dU.copy()
-            dU[ctl._c_cols] += c_vals
+            dU[ctl._c_cols_all] += c_vals
         G[:, j] = dU[:N_AXES]
     return ctl.model.At + ctl.model.Bt @ G
 

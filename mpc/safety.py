@@ -215,8 +215,15 @@ class SafetyLayer:
         return float(np.max(self.need_first[j0:j1] - reach)), float(np.min(self.need_last[j0:j1] + reach))
 
     def correct(self, command: np.ndarray, k: int, u_prev: np.ndarray, du_prev: np.ndarray,
-                rec: StepInfo) -> np.ndarray:
-        """The command (3N,), corrected if needed; ``rec.corrected`` / ``rec.unsafe`` say what happened."""
+                rec: StepInfo, bias: np.ndarray | None = None) -> np.ndarray:
+        """The command (3N,), corrected if needed; ``rec.corrected`` / ``rec.unsafe`` say what happened.
+
+        ``bias`` (3N,) [m]: where the axes sit from their commands (the MPC's input-bias estimate,
+        :mod:`gravcomp.mpc.estimator`): the margins are judged on ``command + bias``, and the
+        corrected offsets are commanded less it."""
+        if bias is not None and np.any(bias):
+            out = self.correct(command + bias, k, u_prev + bias, du_prev, rec)
+            return out - bias if rec.corrected else command
         lay = self.layout
         XA, XB = lay.xa, lay.xb
         j = self.effective(k)

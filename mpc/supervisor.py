@@ -37,12 +37,17 @@ The lag: ``[supervisor] delay_max_s`` (the prior), or the worst lag the rig has 
 longer — never less than the prior, so a rig whose delay is within the prior is covered whatever
 its servo lag and gain (the plant's stop bypasses the position loop; neither changes its latency).
 The lag shown is learnt from the residual between the last command sent and the measured position,
-per axis while it moves: in steady motion an axis of delay ``D`` and servo lag ``λ`` trails its
-newest command by ``r = v (D + λ − T)``, so ``L̂ = T + cov(v, r) / var(v)`` (a least-squares slope
-with an intercept, over about :data:`LAG_WINDOW_S`, so a steady offset from a gain error is not
-taken for latency; only samples below :data:`SATURATED_SHARE` of the axis's speed and acceleration
-limits count: a saturated axis trails its commands because it cannot go faster, not because it is
-late). A late or sluggish rig (a delay beyond the prior, a large servo lag) shows a larger L̂; the
+per axis while it moves: in steady motion an axis of delay ``D``, servo lag ``λ`` and gain ``g``
+trails its newest command by ``r = c0 (1 − g) + (1 − g) y / g + v (D + λ − T)``-like terms: a
+constant, a part proportional to where the axis is (a gain error grows with the distance moved)
+and the lag's part proportional to its speed. ``L̂ − T`` is the speed's coefficient in a
+least-squares fit ``r ≈ α + β v + γ y`` over about :data:`LAG_WINDOW_S` (so neither a steady offset
+nor a gain error is taken for latency: with the speed alone, a gain error of 5 % during an
+acceleration of 0.05 m/s² looked like 0.3 s of lag); a window in which speed and position are
+nearly collinear (|corr| above :data:`LAG_COLLINEAR`, a steady acceleration) cannot tell them
+apart and teaches nothing. Only samples below :data:`SATURATED_SHARE` of the axis's speed and
+acceleration limits count: a saturated axis trails its commands because it cannot go faster, not
+because it is late. A late or sluggish rig (a delay beyond the prior, a large servo lag) shows a larger L̂; the
 supervisor then brakes earlier. Beyond the prior it is only as good as what the rig has shown.
 
 The measurement: each margin's bound is lowered by :data:`NOISE_SIGMAS` of the interlock sensors'
@@ -71,6 +76,9 @@ LEARN_SPEED_M_S = 0.01
 
 LEARN_EVERY = 5
 """The lag shown is updated every this many periods (the sums every period)."""
+
+LAG_COLLINEAR = 0.999
+"""A window whose speed and position are correlated beyond this [-] teaches no lag."""
 
 SATURATED_SHARE = 0.9
 """An axis above this share of its speed or acceleration limit is saturated [-] and teaches no lag."""
@@ -169,7 +177,7 @@ class Supervisor:
         self.prev = np.asarray(initial_m, dtype=float).copy()
         self.prev_v = np.zeros(layout.n_axes)
         self.beta = float(np.exp(-self.T / LAG_WINDOW_S))
-        self.sums = np.zeros((5, layout.n_axes))
+        self.sums = np.zeros((9, layout.n_axes))
         self.learnt = 0
         self.lag_shown_s = 0.0
         # the interlock sensors' noise and resolution: position and speed uncertainty [m], [m/s]
@@ -186,10 +194,9 @@ class Supervisor:
         return max(self.settings.delay_max_s, self.lag_shown_s, self.T)
 
     def _learn(self, y: np.ndarray, v: np.ndarray, last_command: np.ndarray) -> None:
-        """Update the lag the rig has shown from the residual ``r = c_{k−1} − y_k`` and the
-        measured speed ``v`` [m/s] of each free, moving axis: the slope of r over v (a windowed
-        least-squares fit with an intercept, so a steady offset from a gain error is not taken for
-        latency) is ``L − T``."""
+        """Update the lag the rig has shown from the residual ``r = c_{k−1} − y_k``, the measured
+        speed ``v`` [m/s] and position ``y`` [m] of each free, moving axis: the coefficient of v in
+        a windowed least-squares fit ``r ≈ α + β v + γ y`` is ``L − T`` (module docstring)."""
         r = last_command - y
         accel = (v - self.prev_v) / self.T
         self.prev_v = v
@@ -197,20 +204,25 @@ class Supervisor:
         # stuck axis catching up), not because it is late: it teaches nothing
         free = (np.abs(v) < SATURATED_SHARE * self.limits.speed) & (np.abs(accel) < SATURATED_SHARE * self.limits.accel)
         w = ((np.abs(v) > LEARN_SPEED_M_S) & free).astype(float)
-        self.sums *= self.beta                          # windowed sums of w · [1, v, r, v², v r]
-        wv = w * v
-        self.sums += np.stack([w, wv, w * r, wv * v, wv * r])
+        self.sums *= self.beta              # windowed sums of w · [1, v, y, r, v², v y, y², v r, y r]
+        wv, wy = w * v, w * y
+        self.sums += np.stack([w, wv, wy, w * r, wv * v, wv * y, wy * y, wv * r, wy * r])
         self.learnt += 1
         if self.learnt % LEARN_EVERY:
             return
-        s_w, s_v, s_r, s_vv, s_vr = self.sums
+        s_w, s_v, s_y, s_r, s_vv, s_vy, s_yy, s_vr, s_yr = self.sums
         n = np.where(s_w > 0, s_w, 1.0)
-        var_v = s_vv / n - (s_v / n) ** 2
-        cov = s_vr / n - (s_v / n) * (s_r / n)
-        # an axis teaches the lag once its window holds enough samples spread over enough speeds
-        taught = (s_w * self.T > LAG_WINDOW_S / 2) & (var_v > LEARN_SPEED_M_S**2)
+        mv, my, mr = s_v / n, s_y / n, s_r / n
+        c_vv, c_vy, c_yy = s_vv / n - mv * mv, s_vy / n - mv * my, s_yy / n - my * my
+        c_vr, c_yr = s_vr / n - mv * mr, s_yr / n - my * mr
+        det = c_vv * c_yy - c_vy * c_vy
+        # an axis teaches the lag once its window holds enough samples spread over enough speeds,
+        # with speed and position not collinear (else the fit cannot tell lag from gain)
+        spread = (s_w * self.T > LAG_WINDOW_S / 2) & (c_vv > LEARN_SPEED_M_S**2) & (c_yy > 0)
+        taught = spread & (det > (1.0 - LAG_COLLINEAR**2) * c_vv * np.where(c_yy > 0, c_yy, 0.0))
         if taught.any():
-            lag = self.T + float(np.max(cov[taught] / var_v[taught]))
+            beta = (c_vr * c_yy - c_yr * c_vy)[taught] / det[taught]
+            lag = self.T + float(np.max(beta))
             self.lag_shown_s = max(self.lag_shown_s, lag)
 
     def worst_margins(self, y: np.ndarray, v: np.ndarray, k: int, lag_s: float) -> np.ndarray:

@@ -16,11 +16,13 @@ as the default range (:data:`PARAMETERS`):
 - ``gain``: the per-axis gain on commanded increments [-]; the design samples the box's half-width
   ``e`` about 1 as ``|g − 1|`` and each axis draws its own gain in ``[1 − e, 1 + e]`` from the run's
   seed;
-- ``noise_std_m``: measurement noise [m]; ``encoder_resolution_m``: quantisation [m].
-
-The arm's deviations (``arm_speed_error``, ``arm_start_delay_s``, ``arm_path_offset_m``,
-``measurement_noise_m``, ``measurement_latency_s``) need the arm as measured, which is not built
-yet: naming them is refused.
+- ``noise_std_m``: measurement noise [m]; ``encoder_resolution_m``: quantisation [m];
+- the arm as the rig sees it (:mod:`gravcomp.mpc.arm`, the campaign's ``[arm]``):
+  ``arm_speed_error`` [-] and ``arm_start_delay_s`` [s] (signed ranges: the arm early or late,
+  fast or slow), ``arm_path_offset_m`` (the offset's size [m]; its direction in x–z is drawn from
+  the run's seed), ``measurement_noise_m`` [m] and ``measurement_latency_s`` [s] of the interfaces'
+  measurement. The reference and the plan stay the sweep's: the arm's deviations change the arm,
+  not the plan.
 
 Engines, behind one interface (:class:`Engine`): ``local`` (a process pool, ``jobs`` workers) and
 Dask (``distributed``: a ``LocalCluster`` of ``jobs`` single-threaded worker processes, or an
@@ -60,6 +62,8 @@ class Parameter:
     low: float
     high: float
     what: str
+    signed: bool = False
+    """The range may be negative (an early arm, a slow one)."""
 
 
 PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
@@ -68,12 +72,18 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
     Parameter("gain", "-", 0.95, 1.05, "per-axis gain on commanded increments, each axis in 1 ± |g − 1|"),
     Parameter("noise_std_m", "m", 0.0, 1e-5, "measurement noise, standard deviation"),
     Parameter("encoder_resolution_m", "m", 1e-7, 1e-6, "encoder quantisation"),
+    Parameter("arm_speed_error", "-", -0.01, 0.01, "the arm runs at 1 + this of its planned timing", signed=True),
+    Parameter("arm_start_delay_s", "s", -0.2, 0.2, "the arm starts this late (negative: early)", signed=True),
+    Parameter("arm_path_offset_m", "m", 0.0, 0.005, "size of the interfaces' offset (its direction from the seed)"),
+    Parameter("measurement_noise_m", "m", 0.0, 1e-4, "the interfaces' measurement noise, standard deviation"),
+    Parameter("measurement_latency_s", "s", 0.0, 0.01, "the interfaces' measurement latency"),
 )}
-"""The plant parameters a sweep varies, with the nominal box as their default range."""
+"""The plant's and the arm's parameters a sweep varies, with the nominal box as their default range."""
 
-ARM_PARAMETERS: tuple[str, ...] = ("arm_speed_error", "arm_start_delay_s", "arm_path_offset_m",
-                                   "measurement_noise_m", "measurement_latency_s")
-"""The arm's deviations: named by the issue, refused until the arm as measured exists."""
+ARM_KEYS: dict[str, str] = {"arm_speed_error": "speed_error", "arm_start_delay_s": "start_delay_s",
+                            "measurement_noise_m": "measurement_noise_m",
+                            "measurement_latency_s": "measurement_latency_s"}
+"""The arm's parameters by their ``[arm]`` key (``arm_path_offset_m`` is a size, drawn into x and z)."""
 
 SEED_STRIDE = 1_000_003
 """Run r of a sweep with seed S seeds its plant with ``S · SEED_STRIDE + r``."""
@@ -108,13 +118,12 @@ class SweepSpec:
             raise InputError("sweep", "--design", f"one of {', '.join(DESIGNS)}, got {self.design!r}")
         names = [v[0] for v in self.vary]
         for name, low, high in self.vary:
-            if name in ARM_PARAMETERS:
-                raise InputError("sweep", f"--vary {name}", "a plant parameter: the arm as measured (its speed "
-                                 "error, start delay, path offset, measurement noise and latency) is not built yet")
             if name not in PARAMETERS:
                 raise InputError("sweep", f"--vary {name}", f"one of {', '.join(PARAMETERS)}")
-            if not (math.isfinite(low) and math.isfinite(high) and 0 <= low <= high):
-                raise InputError("sweep", f"--vary {name}", f"a range 0 ≤ LO ≤ HI, got {low}:{high}")
+            signed = PARAMETERS[name].signed
+            if not (math.isfinite(low) and math.isfinite(high) and (signed or low >= 0) and low <= high):
+                least = "" if signed else "0 ≤ "
+                raise InputError("sweep", f"--vary {name}", f"a range {least}LO ≤ HI, got {low}:{high}")
         if len(set(names)) != len(names) or not names:
             raise InputError("sweep", "--vary", f"distinct parameters, at least one, got {', '.join(names) or 'none'}")
         if self.window_s is not None and not 0 <= self.window_s[0] < self.window_s[1]:
@@ -185,9 +194,14 @@ def design(spec: SweepSpec) -> np.ndarray:
 
 
 def run_campaign(campaign: Campaign, names: tuple[str, ...], values: np.ndarray, seed: int) -> Campaign:
-    """The campaign with one run's plant parameters and seed."""
+    """The campaign with one run's plant and arm parameters and seed."""
     plant = campaign.plant
     given = dict(zip(names, map(float, values), strict=True))
+    arm: dict[str, Any] = {key: given[name] for name, key in ARM_KEYS.items() if name in given}
+    if "arm_path_offset_m" in given:
+        angle = np.random.default_rng([seed, 4]).uniform(0.0, 2.0 * np.pi)
+        size = given["arm_path_offset_m"]
+        arm["path_offset_m"] = (float(size * np.cos(angle)), float(size * np.sin(angle)))
     changes: dict[str, Any] = {"seed": seed}
     for key in ("delay_s", "servo_lag_s", "noise_std_m", "encoder_resolution_m"):
         if key in given:
@@ -196,7 +210,8 @@ def run_campaign(campaign: Campaign, names: tuple[str, ...], values: np.ndarray,
         spread = abs(given["gain"] - 1.0)
         rng = np.random.default_rng([seed, 2])
         changes["gain"] = tuple(float(g) for g in 1.0 + rng.uniform(-spread, spread, campaign.layout.n_axes))
-    return dataclasses.replace(campaign, plant=dataclasses.replace(plant, **changes))
+    return dataclasses.replace(campaign, plant=dataclasses.replace(plant, **changes),
+                               arm=dataclasses.replace(campaign.arm, **arm))
 
 
 @dataclass(frozen=True)

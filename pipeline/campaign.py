@@ -221,8 +221,9 @@ class ControllerSettings:
         clearance_m: every margin is kept ≥ this in the QP, where the reference allows it [m].
         solver: QP solver when the unconstrained optimum breaks a constraint: ``daqp``
             (active set, warm-started) or ``clarabel`` (interior point).
-        tracking_gain: integral gain of the tracking feedback of ``tracking-priority`` [1/period];
-            checked for stability against the delay.
+        tracking_gain: gain α of the input-bias estimate of ``tracking-priority`` [1/period]
+            (:mod:`gravcomp.mpc.estimator`; the tracking correction cancels the bias); checked for
+            stability against a delay one model delay longer than modelled.
         reactive_threshold_m, reactive_hysteresis_m: the reactive baseline moves its offsets when a
             margin falls below the threshold and backs off above threshold + hysteresis [m].
         plan_backoff_m: the MPC keeps every margin ≥ the plan's less this, where the plan holds
@@ -241,7 +242,7 @@ class ControllerSettings:
     preset: str = "tracking-priority"
     clearance_m: float = 0.02
     solver: str = "daqp"
-    tracking_gain: float = 0.5
+    tracking_gain: float = 0.25
     reactive_threshold_m: float = 0.1
     reactive_hysteresis_m: float = 0.05
     plan_backoff_m: float = 0.005
@@ -352,6 +353,54 @@ class PlantSettings:
         _require(0 <= self.noise_std_m <= NOISE_MAX_M, "noise_std_m",
                  f"a standard deviation in [0, {NOISE_MAX_M:g}] m")
 
+
+@dataclass(frozen=True)
+class ArmSettings:
+    """The arm as the rig really sees it in a rehearsal (``[arm]``, :mod:`gravcomp.mpc.arm`): how it
+    deviates from its planned trajectory and how its interfaces are measured. Every default is
+    zero: the arm follows the plan exactly and is measured perfectly.
+
+    Attributes:
+        start_delay_s: the arm starts this late (negative: early) [s].
+        speed_error: the arm runs at ``1 + speed_error`` of the planned timing [-] (0.02: 2 % fast).
+        path_offset_m: (2,) a constant offset of every interface, x and z in frame A [m].
+        measurement_noise_m: standard deviation of the interfaces' measurement noise (LiDAR), per
+            coordinate [m].
+        measurement_latency_s: the interfaces' measurement is this old when it arrives [s] (a
+            calibrated figure: the rig's estimate of the arm's progress compensates it).
+    """
+
+    start_delay_s: float = 0.0
+    speed_error: float = 0.0
+    path_offset_m: tuple[float, ...] = (0.0, 0.0)
+    measurement_noise_m: float = 0.0
+    measurement_latency_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        _require(abs(self.start_delay_s) <= ARM_DELAY_MAX_S, "start_delay_s",
+                 f"a delay of at most ±{ARM_DELAY_MAX_S:g} s")
+        _require(abs(self.speed_error) <= ARM_SPEED_ERROR_MAX, "speed_error",
+                 f"a share in [−{ARM_SPEED_ERROR_MAX:g}, {ARM_SPEED_ERROR_MAX:g}] of the planned speed")
+        _require(len(self.path_offset_m) == 2 and all(abs(v) <= ARM_OFFSET_MAX_M for v in self.path_offset_m),
+                 "path_offset_m", f"[x, z] of at most ±{ARM_OFFSET_MAX_M:g} m each")
+        _require(0 <= self.measurement_noise_m <= NOISE_MAX_M, "measurement_noise_m",
+                 f"a standard deviation in [0, {NOISE_MAX_M:g}] m")
+        _require(0 <= self.measurement_latency_s <= DELAY_MAX_S, "measurement_latency_s",
+                 f"a latency in [0, {DELAY_MAX_S:g}] s")
+
+    @property
+    def nominal(self) -> bool:
+        """The arm follows its plan exactly and is measured perfectly (every key zero)."""
+        return (self.start_delay_s == 0 and self.speed_error == 0 and not any(self.path_offset_m)
+                and self.measurement_noise_m == 0 and self.measurement_latency_s == 0)
+
+
+ARM_DELAY_MAX_S = 10.0
+"""Largest start delay of the arm accepted [s]."""
+ARM_SPEED_ERROR_MAX = 0.2
+"""Largest speed error of the arm accepted [-] (a fifth off its timing is a different campaign)."""
+ARM_OFFSET_MAX_M = 0.2
+"""Largest path offset of the interfaces accepted [m]."""
 
 PERIOD_RANGE_S = (1e-4, 1.0)
 """Accepted range of the control period [s]."""
@@ -499,6 +548,7 @@ class Campaign:
     timing: Timing
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     plant: PlantSettings = field(default_factory=PlantSettings)
+    arm: ArmSettings = field(default_factory=ArmSettings)
     plan: PlanSettings = field(default_factory=PlanSettings)
     supervisor: SupervisorSettings = field(default_factory=SupervisorSettings)
     faults: tuple[Fault, ...] = ()
@@ -760,6 +810,7 @@ def load_campaign(path: str | Path) -> Campaign:
     plant = _read(plant_table, PlantSettings,
                   gain=(float(gain),) if one_gain else plant_table.numbers("gain", layout.n_axes if layout else 9))
     supervisor = _read(root.table("supervisor", {}), SupervisorSettings)
+    arm = _read(root.table("arm", {}), ArmSettings)
     plan = _read(root.table("plan", {}), PlanSettings)
 
     raw_faults = root.raw("faults", [])
@@ -776,5 +827,5 @@ def load_campaign(path: str | Path) -> Campaign:
     return _build(source, "", Campaign, path=source.resolve(), sha256=sha256_file(source), name=name,
                   urdf_path=urdf_path, keyframes_path=keyframes_path, joints=joints,
                   interfaces=tuple(interfaces), mount=mount, rig=rig, timing=timing,
-                  controller=controller, plant=plant, plan=plan, supervisor=supervisor,
+                  controller=controller, plant=plant, arm=arm, plan=plan, supervisor=supervisor,
                   faults=tuple(faults))

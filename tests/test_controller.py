@@ -3,6 +3,7 @@ constraints at every step, perfect-plant tracking, fallback on solver failure, t
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import numpy as np
@@ -103,6 +104,9 @@ def test_eliminated_equals_full_qp_with_equalities(campaign, reference, check) -
     paths = {"elim": [], "full": []}
     for _ in range(600):
         full.u_prev, full.du_prev, full.fb = elim.u_prev.copy(), elim.du_prev.copy(), elim.fb.copy()
+        full.fb_rate, full.sent_prev = elim.fb_rate.copy(), elim.sent_prev.copy()
+        full.sent_dprev = elim.sent_dprev.copy()
+        full.estimator, full.gains = copy.deepcopy(elim.estimator), copy.deepcopy(elim.gains)
         expected = full.step(meas)
         command = elim.step(meas)
         np.testing.assert_allclose(command.positions_m, expected.positions_m, atol=SOLVER_TOL)

@@ -107,7 +107,8 @@ def test_both_engines_give_the_same_rows_and_a_killed_sweep_resumes(tmp_path: Pa
 
 
 @pytest.mark.parametrize(("argv", "expected"), [
-    (["--vary", "arm_speed_error=0:0.02"], "the arm as measured"),
+    (["--vary", "arm_speed_error=0:0.5"], "--vary arm_speed_error: a range the plant accepts (speed_error: a share"),
+    (["--vary", "measurement_noise_m=-1:0"], "--vary measurement_noise_m: a range 0 ≤ LO ≤ HI"),
     (["--vary", "delay_s=0.02:0.01"], r"--vary delay_s: a range 0 ≤ LO ≤ HI"),
     (["--vary", "bogus=0:1"], "one of delay_s, servo_lag_s"),
     (["--vary", "delay_s=a:b"], "NAME=LO:HI with numbers"),

@@ -1,0 +1,204 @@
+"""The arm as the rig really sees it: a simulated arm that deviates from its plan, and the rig's
+estimate of where along its path the arm is, from the interfaces it measures.
+
+**The simulated arm** (:class:`SimulatedArm`, campaign ``[arm]``). The arm runs its planned
+trajectory late or early and a little fast or slow: at loop time ``t`` it is at the reference's
+time
+
+    s(t) = clip((t − d) (1 + e), 0, t_end)
+
+(``d`` = ``start_delay_s``, ``e`` = ``speed_error``), and every interface sits a constant
+``path_offset_m`` (x, z in frame A) from its planned position. Its interface velocities are the
+reference's at ``s(t)`` times ``ds/dt`` (``1 + e`` while it moves, 0 before it starts and after
+it ends). The rig measures the interfaces (x and z, frame A) ``measurement_latency_s`` late, with
+Gaussian noise of ``measurement_noise_m`` per coordinate. The rehearsal runs until the arm has
+finished (``t_end / (1 + e) + d``) or the reference's length, whichever is longer; tracking error
+and margins are judged against the true arm, its boundaries ``f`` computed from its own z
+positions and velocities.
+
+**The rig's estimate** (:class:`ArmTracker`). From each measurement ``y`` (n, 2) the tracker
+updates the arm's progress ``ŝ`` [samples of the reference] and each interface's offset ``ô`` from
+its path (n, 2) [m]: predicted ``ŝ⁻ = ŝ + ρ`` (ρ the progress rate, 1 nominally), then the best
+fit within :data:`SEARCH_SAMPLES` of it,
+
+    s* = argmin_s ‖y − ô − p(s)‖² / σ² + ((s − ŝ⁻) / S)²,
+
+(p the reference's interfaces; σ the measurement noise, at least :data:`PROGRESS_EPS_M`; S
+:data:`PROGRESS_PRIOR_SAMPLES`: where the arm is at rest every s fits and the prediction stands),
+on the samples and refined by a parabola through the best three; ``ŝ = ŝ⁻ + κ (s* − ŝ⁻)``,
+``ρ ← ρ + κ_ρ clip(s* − ŝ⁻, ±1)`` while the path moves more than ε a sample (a late, early,
+slow or fast arm is learnt), and the part of the residual at ŝ across the path into ``ô`` by
+``κ_o``, ``ô`` within :data:`OFFSET_MAX_M` (the part along the path is the progress's: were the
+offset to take it, the fit would be satisfied at the wrong progress and the estimate could drift
+off the arm). The measurement is ``λ`` old, so the arm is now at ``ŝ + ρ λ / T``: the controllers
+read their reference at ``k = round(ŝ + ρ λ / T)`` (the MPC between samples, at ŝ + ρ λ / T) and
+track the reference there plus the deviation ``p(ŝ + ρ λ / T) + ô − p(k)``
+(:attr:`ArmEstimate.deviation_m`): the plan supplies feed-forward, the rig follows the arm it
+measures.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gravcomp.pipeline.campaign import ArmSettings, Rig
+from gravcomp.pipeline.collision import pair_boundaries
+from gravcomp.pipeline.reference import Reference
+
+PROGRESS_EPS_M = 1e-4
+"""The least measurement noise the progress fit assumes [m]: where the path moves less than this
+per sample (10 mm/s at 10 ms) the fit leans on the predicted progress, so that a few µm of offset
+error do not pull it along a path that is coming to rest."""
+
+PROGRESS_PRIOR_SAMPLES = 5.0
+"""S: how far from the predicted progress the fit expects the arm [samples]."""
+
+SEARCH_SAMPLES = 50
+"""The fit searches this far either side of the predicted progress [samples]."""
+
+PROGRESS_GAIN = 0.5
+"""κ: share of the fit's correction taken per period [-] (filters the measurement noise)."""
+
+RATE_GAIN = 0.01
+"""κ_ρ: how fast the progress rate learns from the steps [-]."""
+
+RATE_RANGE = (0.5, 1.5)
+"""The progress rate the tracker may learn [samples per period]."""
+
+OFFSET_GAIN = 0.02
+"""κ_o: share of the residual across the path taken into the offset per period [-]."""
+
+OFFSET_MAX_M = 0.05
+"""The largest offset of an interface from its path the tracker follows [m]."""
+
+
+def _at(a: np.ndarray, s: np.ndarray | float) -> np.ndarray:
+    """``a`` (K, …) at fractional sample(s) ``s``, linearly interpolated, clipped to [0, K − 1]."""
+    s = np.clip(np.asarray(s, dtype=float), 0.0, len(a) - 1.0)
+    i = np.minimum(np.floor(s).astype(int), len(a) - 2) if len(a) > 1 else np.zeros_like(s, dtype=int)
+    w = (s - i).reshape(np.shape(s) + (1,) * (a.ndim - 1))
+    return (1.0 - w) * a[i] + w * a[np.minimum(i + 1, len(a) - 1)]
+
+
+class SimulatedArm:
+    """The true arm of one rehearsal (module docstring).
+
+    Args:
+        reference: the planned trajectory. settings: ``[arm]``. period_s: T [s]. seed: of the
+            measurement noise.
+
+    Attributes:
+        samples: loop samples until the arm has finished (at least the reference's).
+        position: (samples, n, 3) the true interfaces [m], frame A. velocity: (samples, n, 3) [m/s].
+    """
+
+    def __init__(self, reference: Reference, settings: ArmSettings, period_s: float, seed: int) -> None:
+        self.settings = settings
+        self.T = T = period_s
+        d, e = settings.start_delay_s, settings.speed_error
+        t_end = float(reference.t_s[-1])
+        finish = t_end / (1.0 + e) + max(d, 0.0)
+        self.samples = max(reference.samples, math.ceil(finish / T - 1e-9) + 1)
+        t = T * np.arange(self.samples)
+        raw = (t - d) * (1.0 + e)
+        s = np.clip(raw, 0.0, t_end)
+        moving = (raw > 0.0) & (raw < t_end)
+        # the reference's sample at each loop sample (its clock is uniform at T)
+        self.progress = s / T
+        """(samples,) where along the reference the arm is [samples]."""
+        offset = np.zeros(3)
+        offset[0], offset[2] = settings.path_offset_m
+        self.position = _at(reference.position, self.progress) + offset
+        self.velocity = _at(reference.velocity, self.progress) * np.where(moving, 1.0 + e, 0.0)[:, None, None]
+        self.rng = np.random.default_rng([seed, 3])
+
+    def f(self, rig: Rig) -> np.ndarray:
+        """(samples, n−1) the boundaries of the pairs along the true arm [m]."""
+        return pair_boundaries(self.position[:, :, 2], self.velocity[:, :, 2], rig)
+
+    def measure(self, k: int) -> np.ndarray:
+        """(n, 2) the interfaces' x and z as the rig measures them at loop sample k [m]: the true
+        ones ``measurement_latency_s`` earlier, plus noise."""
+        s = self.settings
+        late = k - s.measurement_latency_s / self.T
+        y = _at(self.position[:, :, ::2], max(late, 0.0))
+        if s.measurement_noise_m > 0:
+            y = y + self.rng.normal(0.0, s.measurement_noise_m, y.shape)
+        return y
+
+
+@dataclass(frozen=True)
+class ArmEstimate:
+    """Where the rig thinks the arm is now.
+
+    Attributes:
+        k: the reference sample the arm is nearest now (the controllers read their reference there).
+        deviation_m: (n, 2) the arm's interfaces (x, z in frame A) less the reference's at ``k``
+            [m]: the controllers track the reference plus this.
+        progress: where along the reference the arm is now [samples] (``k`` rounds it).
+    """
+
+    k: int
+    deviation_m: np.ndarray
+    progress: float
+
+
+class ArmTracker:
+    """The rig's estimate of the arm's progress and offset from its measured interfaces (module
+    docstring).
+
+    Args: reference: the planned trajectory; latency_s: the measurement's (calibrated) latency
+    [s]; period_s: T [s]; noise_m: the measurement's noise (its spec) [m].
+    """
+
+    def __init__(self, reference: Reference, latency_s: float, period_s: float, noise_m: float = 0.0) -> None:
+        self.p = np.ascontiguousarray(reference.position[:, :, ::2])                 # (K, n, 2)
+        self.lead = latency_s / period_s
+        self.inv_var = 1.0 / max(noise_m, PROGRESS_EPS_M) ** 2
+        self.K = len(self.p)
+        self.reset()
+
+    def reset(self) -> None:
+        """The arm at its first sample, on its path, at the nominal rate."""
+        self.s = 0.0
+        self.rate = 1.0
+        self.offset = np.zeros(self.p.shape[1:])
+
+    def start(self, measured_m: np.ndarray) -> None:
+        """The arm measured at rest before the start (n, 2) [m]: its offset from the first sample."""
+        self.reset()
+        self.offset = np.asarray(measured_m, dtype=float) - self.p[0]
+
+    def update(self, measured_m: np.ndarray) -> ArmEstimate:
+        """Take one measurement (n, 2) [m] of the interfaces; where the arm is now."""
+        s = min(self.s + self.rate, self.K - 1.0)
+        lo = max(0, int(s) - SEARCH_SAMPLES)
+        hi = min(self.K - 1, int(s) + SEARCH_SAMPLES + 1)
+        candidates = self.p[lo:hi + 1]
+        miss = (measured_m - self.offset)[None] - candidates
+        cost = np.einsum("kij,kij->k", miss, miss) * self.inv_var \
+            + ((np.arange(lo, hi + 1) - s) / PROGRESS_PRIOR_SAMPLES) ** 2
+        j = int(np.argmin(cost))
+        fit = float(lo + j)
+        if 0 < j < len(cost) - 1:            # the parabola through the best three
+            curvature = cost[j - 1] - 2.0 * cost[j] + cost[j + 1]
+            if curvature > 0:
+                fit += 0.5 * (cost[j - 1] - cost[j + 1]) / curvature
+        step = fit - s
+        along = _at(self.p, min(s + 1.0, self.K - 1.0)) - _at(self.p, max(s - 1.0, 0.0))
+        moving = 0.5 * float(np.sqrt(np.sum(along * along))) > PROGRESS_EPS_M   # the rate is observable
+        self.s = float(np.clip(s + PROGRESS_GAIN * step, 0.0, self.K - 1.0))
+        if moving and 0.0 < self.s < self.K - 1.0:
+            self.rate = float(np.clip(self.rate + RATE_GAIN * np.clip(step, -1.0, 1.0), *RATE_RANGE))
+        residual = measured_m - _at(self.p, self.s) - self.offset
+        along = _at(self.p, min(self.s + 1.0, self.K - 1.0)) - _at(self.p, max(self.s - 1.0, 0.0))
+        tt = float(np.sum(along * along))
+        if tt > PROGRESS_EPS_M**2:                  # the progress's part of the residual is not an offset
+            residual = residual - float(np.sum(residual * along)) / tt * along
+        self.offset = np.clip(self.offset + OFFSET_GAIN * residual, -OFFSET_MAX_M, OFFSET_MAX_M)
+        now = min(self.s + self.rate * self.lead, self.K - 1.0)
+        k = round(now)
+        return ArmEstimate(k, _at(self.p, now) + self.offset - self.p[k], now)

@@ -1,0 +1,224 @@
+"""The robustness issue's pieces, each against an answer derived independently: the input-bias and
+gain estimates against hand computations, the tracking correction's profile against its limits,
+the plant's drive against overshoot, the simulated arm against its formula, the rig's estimate of
+the arm against the arm's truth, the supervisor's lag under a gain error, and closed loops on the
+default campaign under a gain error, a longer delay and an arm off its plan."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gravcomp.mpc.arm import PROGRESS_EPS_M, ArmTracker, SimulatedArm
+from gravcomp.mpc.controller import CORRECTION_ACCEL_SHARE, TRACKING_STEP_LIMIT_M, correction_profile
+from gravcomp.mpc.estimator import GAIN_DEADBAND, Estimator, GainEstimate
+from gravcomp.mpc.interface import Measurement
+from gravcomp.mpc.plant import BRAKING_GAP_PERIODS, Plant
+from gravcomp.mpc.rehearsal import make_controller, rehearse_controller
+from gravcomp.mpc.sweep import run_campaign, window
+from gravcomp.pipeline.campaign import ArmSettings, load_campaign
+from gravcomp.pipeline.errors import InputError
+
+TRACKING_TARGET_M = 1e-3
+"""The issue's tracking target against the true arm [m]."""
+
+
+def test_the_bias_is_the_measurement_less_the_command_a_delay_ago() -> None:
+    """A unit-gain rig two periods late, offset 3 mm: the bias filter converges to 3 mm at the rate
+    (1 − α)^k a first-order filter has (hand computation)."""
+    est = Estimator(2, np.zeros(3), bias_gain=0.5)
+    commands = [np.full(3, 0.01 * j) for j in range(12)]
+    for j, c in enumerate(commands):
+        y = (commands[j - 2] if j >= 2 else np.zeros(3)) + 0.003
+        est.observe(Measurement(j, 0.01 * j, y))
+        est.sent(c)
+        np.testing.assert_allclose(est.bias, 0.003 * (1 - 0.5 ** (j + 1)), atol=1e-15)
+
+
+def test_an_axis_that_did_not_report_keeps_its_bias() -> None:
+    est = Estimator(1, np.zeros(2), bias_gain=0.5)
+    est.observe(Measurement(0, 0.0, np.array([0.002, 0.002])))
+    est.sent(np.zeros(2))
+    est.observe(Measurement(1, 0.01, np.array([0.004, 99.0]), valid=np.array([True, False])))
+    np.testing.assert_allclose(est.bias, [0.001 + 0.5 * (0.004 - 0.001), 0.001])
+    pos, estimated = est.positions(Measurement(2, 0.02, np.array([0.0, 99.0]), valid=np.array([True, False])))
+    assert estimated and pos[1] == pytest.approx(0.001)   # the nominal response (0) plus its bias
+
+
+@given(gain=st.floats(0.8, 1.25), speed=st.floats(0.02, 0.5))
+@settings(max_examples=25, deadline=None)
+def test_the_gain_learnt_is_the_axis_gain(gain: float, speed: float) -> None:
+    """An axis moving at ``speed`` through a pure one-period delay with gain g: ĝ = g."""
+    T = 0.01
+    est = GainEstimate(1, T, np.zeros(1))
+    c = np.zeros(1)
+    sent = [c.copy()]
+    for _ in range(300):
+        y = gain * sent[-1]                      # the command one period ago, times the gain
+        est.observe(y)
+        c = c + speed * T * np.sin(len(sent) * 0.01) ** 2 + speed * T
+        est.sent(c)
+        sent.append(c.copy())
+    expected = 1.0 if abs(gain - 1.0) <= GAIN_DEADBAND else gain    # a gain error that small is the bias's
+    assert est.gain[0] == pytest.approx(expected, rel=1e-6)
+
+
+def test_a_stuck_axis_teaches_no_gain() -> None:
+    est = GainEstimate(1, 0.01, np.zeros(1))
+    c = np.zeros(1)
+    for _ in range(300):
+        est.observe(np.zeros(1))               # it never moves
+        c = c + 0.003
+        est.sent(c)
+    assert est.gain[0] == 1.0
+
+
+@given(position=st.floats(-0.05, 0.05), rate=st.floats(-2e-4, 2e-4), target=st.floats(-0.05, 0.05))
+@settings(max_examples=200, deadline=None)
+def test_the_correction_profile_keeps_its_limits_and_never_overshoots(position: float, rate: float,
+                                                                      target: float) -> None:
+    accel = CORRECTION_ACCEL_SHARE * 1.0 * 0.01**2
+    steps = correction_profile(np.array([position]), np.array([rate]), np.array([target]),
+                               TRACKING_STEP_LIMIT_M, np.array([accel]), 1000)[:, 0]
+    assert np.all(np.abs(steps) <= TRACKING_STEP_LIMIT_M + 1e-15)
+    assert np.all(np.abs(np.diff(np.concatenate([[rate], steps]))) <= accel * (1 + 1e-9))
+    path = position + np.cumsum(steps)
+    assert path[-1] == pytest.approx(target, abs=accel)           # it arrives (0.1 m at 0.2 mm a period: 500)
+    # from rest, a correction approaches its target from one side: it never passes it by more
+    # than one period's acceleration
+    if rate == 0.0:
+        side = np.sign(target - position)
+        assert np.all(side * (path - target) <= accel * (1 + 1e-9))
+
+
+def test_the_drive_closes_a_step_without_ringing(campaign) -> None:
+    """A winch asked to jump 50 mm at once: it accelerates and brakes at its limit and comes to
+    rest on the command, overshooting by no more than the gap its braking leaves to the position
+    loop (``BRAKING_GAP_PERIODS`` periods' acceleration, 1 mm) and one period's acceleration (a
+    drive that only clipped its acceleration passed it by 15 mm and rang)."""
+    plant = dataclasses.replace(campaign.plant, servo_lag_s=0.0, noise_std_m=0.0, encoder_resolution_m=0.0)
+    p = Plant(campaign.rig, plant, campaign.rig.delay_s, np.zeros(9))
+    command = np.zeros(9)
+    command[1] = 0.05
+    xb = []
+    for _ in range(300):
+        p.step(command)
+        xb.append(p.true_positions[1])
+    aT2 = campaign.rig.winch.accel_max_m_s2 * campaign.rig.period_s**2
+    assert max(xb) <= 0.05 + (BRAKING_GAP_PERIODS + 1) * aT2
+    assert np.all(np.abs(np.array(xb[-100:]) - 0.05) <= 1e-9)     # at rest on the command, no ringing
+
+
+def test_the_simulated_arm_runs_its_plan_late_and_fast(reference) -> None:
+    """At loop time t the arm is at the reference's time (t − d)(1 + e), plus its offset."""
+    T = reference.t_s[1] - reference.t_s[0]
+    arm = SimulatedArm(reference, ArmSettings(start_delay_s=0.5, speed_error=0.02, path_offset_m=(0.003, -0.002)),
+                       T, seed=1)
+    k = 2000
+    s = (k * T - 0.5) * 1.02 / T
+    i = int(s)
+    expected = reference.position[i] + (s - i) * (reference.position[i + 1] - reference.position[i])
+    np.testing.assert_allclose(arm.position[k], expected + np.array([0.003, 0.0, -0.002]), atol=1e-12)
+    np.testing.assert_allclose(arm.position[10], reference.position[0] + [0.003, 0.0, -0.002])   # not started
+    assert arm.samples == reference.samples                        # done early: the reference's length
+    slow = SimulatedArm(reference, ArmSettings(start_delay_s=0.5, speed_error=-0.02), T, seed=1)
+    assert slow.samples == pytest.approx((reference.t_s[-1] / 0.98 + 0.5) / T + 1, abs=1)
+    np.testing.assert_allclose(slow.position[-1], reference.position[-1])   # it has finished
+
+
+@pytest.mark.parametrize("arm", [ArmSettings(start_delay_s=0.2, speed_error=-0.01),
+                                 ArmSettings(start_delay_s=-0.2, speed_error=0.01, measurement_noise_m=1e-4,
+                                             measurement_latency_s=0.01, path_offset_m=(0.004, -0.003))])
+def test_the_rig_sees_where_the_arm_is(reference, arm: ArmSettings) -> None:
+    """The tracker's target (the reference at its estimate plus the deviation) is the true arm's
+    interfaces within ε (the least noise the fit assumes, where a path coming to rest leaves its
+    progress to the prediction) plus three standard deviations of the measurement noise (the
+    estimate passes κ = 0.5 of a noisy fit), whatever the arm's lateness, speed, offset and latency:
+    0.4 mm at the nominal box's 0.1 mm noise."""
+    T = reference.t_s[1] - reference.t_s[0]
+    truth = SimulatedArm(reference, arm, T, seed=5)
+    tracker = ArmTracker(reference, arm.measurement_latency_s, T, arm.measurement_noise_m)
+    tracker.start(truth.measure(0))
+    worst = 0.0
+    for k in range(truth.samples):
+        seen = tracker.update(truth.measure(k))
+        target = reference.position[seen.k][:, ::2] + seen.deviation_m
+        worst = max(worst, float(np.abs(target - truth.position[k][:, ::2]).max()))
+    assert worst < PROGRESS_EPS_M + 3 * arm.measurement_noise_m
+
+
+def test_the_arm_table_is_read_and_checked(campaign_copy) -> None:
+    text = campaign_copy.read_text()
+    campaign_copy.write_text(text + "\n[arm]\nstart_delay_s = 0.1\nspeed_error = -0.01\npath_offset_m = [0.002, 0.0]\n")
+    arm = load_campaign(campaign_copy).arm
+    assert (arm.start_delay_s, arm.speed_error, arm.path_offset_m) == (0.1, -0.01, (0.002, 0.0))
+    assert not arm.nominal
+    campaign_copy.write_text(text + "\n[arm]\nspeed_error = 2.0\n")
+    with pytest.raises(InputError, match=r"arm\.speed_error"):
+        load_campaign(campaign_copy)
+
+
+def test_a_sweep_run_gets_the_arm_it_names(campaign) -> None:
+    names = ("arm_speed_error", "arm_start_delay_s", "arm_path_offset_m", "measurement_noise_m",
+             "measurement_latency_s")
+    run = run_campaign(campaign, names, np.array([-0.01, 0.15, 0.004, 5e-5, 0.008]), seed=9)
+    a = run.arm
+    assert (a.speed_error, a.start_delay_s) == (-0.01, 0.15)
+    assert (a.measurement_noise_m, a.measurement_latency_s) == (5e-5, 0.008)
+    assert np.hypot(*a.path_offset_m) == pytest.approx(0.004)
+
+
+def _mpc_run(campaign, reference, seconds: float, **changes):
+    """The MPC on the first ``seconds`` of the default campaign, plant and arm changed."""
+    plant = {k: v for k, v in changes.items() if k in {f.name for f in dataclasses.fields(campaign.plant)}}
+    arm = {k: v for k, v in changes.items() if k not in plant}
+    camp = dataclasses.replace(campaign, plant=dataclasses.replace(campaign.plant, **plant),
+                               arm=dataclasses.replace(campaign.arm, **arm))
+    short = window(reference, 0.0, seconds)
+    from gravcomp.mpc.workflow import check_any
+
+    chk = check_any(camp, short)
+    return rehearse_controller("mpc", make_controller("mpc", camp, short, chk), camp, short, chk)
+
+
+def _tracking(run) -> float:
+    log = run.log
+    C = log.controlled
+    return float(max(np.abs(log.error_x[:C]).max(), np.abs(log.error_z[:C]).max()))
+
+
+@pytest.mark.parametrize("changes", [
+    {"gain": tuple(1.0 + 0.05 * np.sin(np.arange(9.0) + 1.0))},     # every axis its own gain, ±5 %
+    {"gain": tuple(1.0 + 0.15 * np.cos(np.arange(9.0)))},           # the wide box's ±15 %
+    {"start_delay_s": -0.2, "speed_error": 0.01, "measurement_noise_m": 1e-4, "measurement_latency_s": 0.01,
+     "path_offset_m": (0.003, -0.002)},
+])
+def test_the_mpc_tracks_the_true_arm_off_nominal(campaign, reference, changes) -> None:
+    """Off-nominal rigs and arms the MPC used to lose (a gain error drifted it by 88–971 mm into a
+    protective stop; the delay mismatch stopped it): complete, every margin positive, tracking
+    within the issue's 1 mm of the true arm."""
+    run = _mpc_run(campaign, reference, 40.0, **changes)
+    assert run.metrics.protective_stop is None
+    assert run.log.margins.min() > 0
+    assert _tracking(run) <= TRACKING_TARGET_M
+
+
+def test_a_delay_twice_the_model_is_ridden_out(campaign, reference) -> None:
+    """The delay-mismatch that stopped the MPC 3.3 s after its window, now for 40 s: no stop, every
+    margin positive, and µm tracking outside one transient. What is left (measured, so that a
+    regression shows): at 12–16 s unit 1 trails by up to 6.5 mm while the margin rows cannot be
+    held (the bias of a winch moving at speed is a period of its motion, more than the plan's
+    back-off), so the QP runs on its limits with the safety layer; the issue's 1 mm is not met
+    there."""
+    run = _mpc_run(campaign, reference, 40.0, delay_s=0.02)
+    assert run.metrics.protective_stop is None
+    assert run.log.margins.min() > 0
+    log = run.log
+    err = np.maximum(np.abs(log.error_x).max(axis=1), np.abs(log.error_z).max(axis=1))
+    quiet = (log.t_s < 12.0) | (log.t_s >= 20.0)
+    assert err[quiet].max() <= 0.05 * TRACKING_TARGET_M
+    assert err.max() <= 10 * TRACKING_TARGET_M
