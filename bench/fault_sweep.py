@@ -22,7 +22,13 @@ from gravcomp.mpc.faults import jumped_reference
 from gravcomp.mpc.rehearsal import make_controller, rehearse_controller
 from gravcomp.mpc.sweep import window
 from gravcomp.mpc.workflow import check_any
-from gravcomp.pipeline.campaign import DEFAULT_FAULT_DURATION_S, FAULT_NAMES, Fault, default_campaign_path, load_campaign
+from gravcomp.pipeline.campaign import (
+    DEFAULT_FAULT_DURATION_S,
+    FAULT_NAMES,
+    Fault,
+    default_campaign_path,
+    load_campaign,
+)
 from gravcomp.pipeline.reference import build_reference
 
 
@@ -55,8 +61,9 @@ def main() -> None:
             collisions += res.metrics.negative_margin_samples > 0
             if res.metrics.protective_stop is not None:
                 stops += 1
-                lines.append(f"    t0 {t0:7.1f} s: stopped at {t0 - args.before + res.metrics.protective_stop.t_s:.2f} s: "
-                             f"{res.metrics.protective_stop.reason}")
+                stop = res.metrics.protective_stop
+                lines.append(f"    t0 {t0:7.1f} s: stopped {stop.t_s:.2f} s into its window (campaign time "
+                             f"{t0 - args.before + stop.t_s:.2f} s): {stop.reason}")
             if figures.recovery_time_s is not None:
                 recoveries.append(figures.recovery_time_s)
         rec = (f"recovery median {statistics.median(recoveries):.2f} s, max {max(recoveries):.2f} s "

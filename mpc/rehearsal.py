@@ -174,13 +174,15 @@ def planned_reference(reference: Reference, feasibility: Check) -> Reference:
 
 
 def initial_positions(reference: Reference, feasibility: Check | None,
-                      offsets: np.ndarray | None = None) -> np.ndarray:
+                      offsets: np.ndarray | None = None, travel_m: float | None = None) -> np.ndarray:
     """(3n,) the rig at rest on the reference's first sample.
 
     Offsets: ``offsets`` (n,) when given and they keep every margin ≥ 0 at the first sample (a
     rehearsal never starts in a collision: offsets that collide there are not taken); else the
     reference's planned ones when it carries a plan; else zero where zero keeps every margin ≥ 0
-    at the first sample; else the check's
+    at the first sample; else, given the slider travel ``travel_m`` [m], the first sample's best
+    offsets (:meth:`~gravcomp.pipeline.axes.UnitLayout.best_offsets`: a check without a plan may
+    start its schedule on margins of 0); else the check's
     (:attr:`~gravcomp.pipeline.feasibility.Feasibility.first_offsets_m`)."""
     lay = reference.layout
     if offsets is not None and feasibility is not None:
@@ -194,6 +196,8 @@ def initial_positions(reference: Reference, feasibility: Check | None,
         xb = reference.offsets[0]
     elif feasibility is None or feasibility.zero_offset_margins_m[0].min() >= 0:
         xb = np.zeros(lay.n_units)
+    elif travel_m is not None:
+        xb = lay.best_offsets(reference.position[0, :, 0], feasibility.f_m[0], travel_m)[1]
     else:
         xb = feasibility.first_offsets_m
     out = np.zeros(lay.n_axes)
@@ -434,13 +438,15 @@ def simulated_plant(campaign: Campaign, initial_m: np.ndarray) -> PlantProtocol:
     return Plant.for_campaign(campaign, initial_m)
 
 
-def start_positions(controller: Controller, reference: Reference, feasibility: Check) -> np.ndarray:
+def start_positions(controller: Controller, reference: Reference, feasibility: Check,
+                    travel_m: float | None = None) -> np.ndarray:
     """(3n,) where the rig starts for a controller, at rest on the first sample: on the offsets the
     controller asks for (its optional ``start_offsets()`` hook: the MPC on its plan's, the spread
-    baseline on its layout), else zero offsets where zero keeps every margin ≥ 0, else the
-    feasibility schedule's."""
+    baseline on its layout), else zero offsets where zero keeps every margin ≥ 0, else the first
+    sample's best offsets for the slider travel ``travel_m`` [m] (the feasibility schedule's
+    without it) (:func:`initial_positions`)."""
     offsets = controller.start_offsets() if isinstance(controller, ChoosesStart) else None
-    return initial_positions(reference, feasibility, offsets)
+    return initial_positions(reference, feasibility, offsets, travel_m)
 
 
 def rehearse_controller(name: str, controller: Controller, campaign: Campaign, reference: Reference,
@@ -454,7 +460,7 @@ def rehearse_controller(name: str, controller: Controller, campaign: Campaign, r
         InputError: the factory's plant lacks a :class:`PlantProtocol` method, or a fault needs
             the simulated plant's health controls and the plant has none.
     """
-    start = start_positions(controller, reference, feasibility)
+    start = start_positions(controller, reference, feasibility, campaign.rig.slider_travel_m)
     arm = None if campaign.arm.nominal else SimulatedArm(reference, campaign.arm, campaign.rig.period_s,
                                                           campaign.plant.seed)
     if arm is not None:   # the rig starts above the arm as it really is (measured before the start)
