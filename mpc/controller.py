@@ -154,8 +154,11 @@ def _rows(a: np.ndarray, k: int, w: float, start: int, n: int) -> np.ndarray:
 
 
 def tracking_gain_is_stable(gain: float, delay_steps: int) -> bool:
-    """Integral feedback ``fb += gain · e`` through a pure delay of d periods is stable iff every
-    root of ``z^{d+1} − z^d + gain`` lies inside the unit circle."""
+    """The input-bias estimate of gain ``gain`` (:mod:`gravcomp.mpc.estimator`), whose correction
+    the rig sees d periods later than the model assumes, is stable iff every root of
+    ``z^{d+1} − z^d + gain`` lies inside the unit circle (the same polynomial as an integral
+    feedback ``fb += gain · e`` through a pure delay of d periods); checked with d the model's
+    delay, so a rig up to twice as late is covered."""
     coeffs = np.zeros(delay_steps + 2)
     coeffs[0], coeffs[1], coeffs[-1] = 1.0, -1.0, gain
     return bool(np.max(np.abs(np.roots(coeffs))) < 1.0)
@@ -396,13 +399,13 @@ class MPCController:
             x[na + b] = m[i] - m[j]
         return x
 
-    def _rhs(self, k: int, w: float, u_tilde_prev: np.ndarray, lam: np.ndarray, D: np.ndarray,
-             delta: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """b of ``A_full ΔU ≤ b`` at sample k; ``delta`` the input bias in state space (5n−4,);
-        ``target`` (N, 3n−5) the margins' lower bounds (of the true margins: the nominal ones
-        plus ``C δ``); the reference at sample k + w (:func:`_rows`)."""
+    def _rhs(self, k: int, w: float, uP: np.ndarray, u_tilde_prev: np.ndarray, lam: np.ndarray,
+             D: np.ndarray, delta: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """b of ``A_full ΔU ≤ b`` at sample k; ``uP`` (N, 3n) the feed-forward over the horizon;
+        ``delta`` the input bias in state space (5n−4,); ``target`` (N, 3n−5) the margins' lower
+        bounds (of the true margins: the nominal ones plus ``C δ``); the reference at sample k + w
+        (:func:`_rows`)."""
         N = self.N
-        uP = _rows(self.u_P, k, w, 0, N)
         upper = (self.u_max - uP - u_tilde_prev).ravel()
         lower = (-(self.u_min - uP) + u_tilde_prev).ravel()
         duP = _rows(self.du_P, k, w, 0, N)
@@ -437,6 +440,7 @@ class MPCController:
         x = self.state(positions - bias, k)         # nominal: where the model puts the axes
         delta = x_true - x                          # the bias in state space (linear in it)
         u_t_prev = self.u_prev - _rows(self.u_P, k, w, -1, 1)[0]
+        uP = _rows(self.u_P, k, w, 0, self.N)
         x_P = _rows(self.x_P, k, w, 0, 1)[0]
         lam = np.concatenate([x - x_P, u_t_prev])
         D = _rows(self.d, k, w, 0, self.N).ravel()
@@ -465,7 +469,7 @@ class MPCController:
             target, funnel = self.margin_target(x_true, k, w)
         else:
             target = _rows(self.clearance, k, w, 1, self.N)
-        b = self._rhs(k, w, u_t_prev, lam, D, delta, target)
+        b = self._rhs(k, w, uP, u_t_prev, lam, D, delta, target)
         if self.A_eq is not None:
             b_eq = c_vals                       # the tracking equalities, step by step
             c_vals = None  # the solver returns the full ΔU
@@ -474,7 +478,7 @@ class MPCController:
         g = self._g_lam @ lam + self._g_D @ D
         if c_vals is not None:
             g += self._g_c @ c_vals
-        return Formulation(k=k, w=w, uP=_rows(self.u_P, k, w, 0, self.N), lam=lam, delta=delta, D=D, fb=fb,
+        return Formulation(k=k, w=w, uP=uP, lam=lam, delta=delta, D=D, fb=fb,
                            fb_rate=fb_rate, c_vals=c_vals, g=g, b=b, b_eq=b_eq, u_t_prev=u_t_prev, estimated=estimated,
                            relaxed=funnel or bool(self.relaxed[min(k + 1, len(self.relaxed) - 1)]))
 
