@@ -46,8 +46,10 @@ Presets:
   lead against the rig's pure delay, the bias, and where the measured arm is off its reference,
   :mod:`gravcomp.mpc.arm`) along an acceleration-limited profile over the whole horizon
   (:func:`correction_profile`, ``c`` holds its increments step by step). The increments are sent
-  over the gain each axis shows (:class:`gravcomp.mpc.estimator.GainEstimate`), within what the
-  drives can follow.
+  over the gain each axis shows (:class:`gravcomp.mpc.estimator.ResponseEstimate`), within what the
+  drives can follow; a rig later than the model by e periods (learnt by the same estimate) is
+  controlled e periods ahead: the reference read at the arm's progress plus e, the state formed
+  from the measured positions plus the commands still in flight.
 - ``paper``: Table 3's Q and R on the full nine-input problem, margins as hard constraints.
 """
 
@@ -58,7 +60,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gravcomp.mpc.estimator import Estimator, GainEstimate
+from gravcomp.mpc.estimator import Estimator, ResponseEstimate
 from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, rate_limited
 from gravcomp.mpc.model import Prediction, build_prediction, margin_state_matrix, reference_disturbance
 from gravcomp.mpc.safety import BEST_BACKOFF_M, SafetyLayer, braking_allowance
@@ -377,8 +379,10 @@ class MPCController:
         self.plan = np.tile(self.u_prev, (self.N, 1))
         offset_free = self.preset == "tracking-priority"
         self.estimator = Estimator(self.delay_steps, self.u_prev, self.gain if offset_free else 0.0)
-        # the gain each axis shows, and the commands actually sent (the plan's increments over it)
-        self.gains = GainEstimate(self.delay_steps, self.T, self.u_prev) if offset_free else None
+        # the gain each axis shows and the rig's delay, and the commands actually sent (the plan's
+        # increments over the gain)
+        self.response = (ResponseEstimate(self.delay_steps, self.T, self.u_prev, self.du_max / self.T)
+                         if offset_free else None)
         self.sent_prev = self.u_prev.copy()
         self.sent_dprev = np.zeros(self.n_axes)
 
@@ -430,11 +434,14 @@ class MPCController:
     def formulate(self, measurement: Measurement, funnel: bool = False) -> Formulation:
         """This step's QP data (no controller state is changed); ``funnel``: bound the margins
         from the measured ones up to the clearance (the retry after an infeasible QP)."""
-        progress = float(measurement.k) if measurement.progress is None else measurement.progress
-        progress = min(max(progress, 0.0), self.K - 1.0)
+        arm = float(measurement.k) if measurement.progress is None else measurement.progress
+        # a rig later than the model: its commands reach it e periods later, so the controller reads
+        # the reference e ahead and predicts from where the commands in flight will put the axes
+        progress = min(max(arm + self.estimator.extra_periods, 0.0), self.K - 1.0)
         k = int(progress)
         w = progress - k
         positions, estimated = self.estimator.positions(measurement)
+        positions = positions + self.estimator.in_flight
         bias = self.estimator.bias
         x_true = self.state(positions, k)
         x = self.state(positions - bias, k)         # nominal: where the model puts the axes
@@ -457,9 +464,12 @@ class MPCController:
             last[1::2] = u_t_prev[self.ZA]
             wanted = _rows(self.lead_error, k, w, 0, 1)[0] - delta[:nt]
             if measurement.deviation_m is not None:   # the arm where the rig measures it, not the plan
-                # (the deviation is from the reference at measurement.k; this reads it at k + w)
+                # (the deviation is from the reference at measurement.k; the arm is off the
+                # reference at its own progress by this)
                 at = min(measurement.k, self.K - 1)
-                wanted = wanted + measurement.deviation_m.reshape(-1) + self.x_P[at, :nt] - x_P[:nt]
+                arm = min(max(arm, 0.0), self.K - 1.0)
+                x_arm = _rows(self.x_P, int(arm), arm - int(arm), 0, 1)[0]
+                wanted = wanted + measurement.deviation_m.reshape(-1) + self.x_P[at, :nt] - x_arm[:nt]
             rates = correction_profile(last, self.fb_rate, wanted, TRACKING_STEP_LIMIT_M,
                                        self._correction_accel, self.N)
             fb_rate = rates[0]
@@ -511,9 +521,9 @@ class MPCController:
     def step(self, measurement: Measurement) -> Command:
         """One control period: the command (3n,) ``[xa1, xb1, za1, …]`` [m] for the rig and how
         the step went."""
-        self.estimator.observe(measurement)
-        if self.gains is not None:
-            self.gains.observe(self.estimator.positions(measurement)[0])
+        if self.response is not None:
+            self.response.observe(self.estimator.positions(measurement)[0])
+        self.estimator.observe(measurement, 0.0 if self.response is None else self.response.extra_periods)
         f = self.formulate(measurement)
         k = f.k
         self.fb, self.fb_rate = f.fb, f.fb_rate
@@ -556,17 +566,17 @@ class MPCController:
             command = self.safety.correct(command, k, self.u_prev, self.du_prev, rec, self.estimator.bias)
         self.plan = plan
         self.du_prev = command - self.u_prev
-        if self.gains is not None:
+        if self.response is not None:
             # the increment over the gain the rig shows: the command is in the drive's units, so an
             # axis of gain ĝ < 1 is sent past its travel to reach its end (the travel over ĝ);
             # never faster nor harder than the drive can follow (a saturated drive overshoots): its
             # limits are on the axis's motion, ĝ times the command's
-            g = self.gains.gain
-            sent = rate_limited(self.gains.scaled(self.sent_prev, self.du_prev), self.sent_prev, self.sent_dprev,
+            g = self.response.gain
+            sent = rate_limited(self.response.scaled(self.sent_prev, self.du_prev), self.sent_prev, self.sent_dprev,
                                 self.du_max / g, self.ddu_max / g)
             reach = 1.0 / np.minimum(g, 1.0)
             sent = np.clip(sent, self._centre - reach * self._half, self._centre + reach * self._half)
-            self.gains.sent(sent)
+            self.response.sent(sent)
         else:
             sent = command
         self.u_prev = command

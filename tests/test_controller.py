@@ -106,7 +106,7 @@ def test_eliminated_equals_full_qp_with_equalities(campaign, reference, check) -
         full.u_prev, full.du_prev, full.fb = elim.u_prev.copy(), elim.du_prev.copy(), elim.fb.copy()
         full.fb_rate, full.sent_prev = elim.fb_rate.copy(), elim.sent_prev.copy()
         full.sent_dprev = elim.sent_dprev.copy()
-        full.estimator, full.gains = copy.deepcopy(elim.estimator), copy.deepcopy(elim.gains)
+        full.estimator, full.response = copy.deepcopy(elim.estimator), copy.deepcopy(elim.response)
         expected = full.step(meas)
         command = elim.step(meas)
         np.testing.assert_allclose(command.positions_m, expected.positions_m, atol=SOLVER_TOL)

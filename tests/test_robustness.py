@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 from gravcomp.mpc.arm import PROGRESS_EPS_M, ArmTracker, SimulatedArm
 from gravcomp.mpc.controller import CORRECTION_ACCEL_SHARE, TRACKING_STEP_LIMIT_M, correction_profile
-from gravcomp.mpc.estimator import GAIN_DEADBAND, Estimator, GainEstimate
+from gravcomp.mpc.estimator import DELAY_STEP_PERIODS, GAIN_DEADBAND, Estimator, ResponseEstimate, delayed
 from gravcomp.mpc.interface import Measurement
 from gravcomp.mpc.plant import BRAKING_GAP_PERIODS, Plant
 from gravcomp.mpc.rehearsal import make_controller, rehearse_controller
@@ -54,7 +54,7 @@ def test_an_axis_that_did_not_report_keeps_its_bias() -> None:
 def test_the_gain_learnt_is_the_axis_gain(gain: float, speed: float) -> None:
     """An axis moving at ``speed`` through a pure one-period delay with gain g: ĝ = g."""
     T = 0.01
-    est = GainEstimate(1, T, np.zeros(1))
+    est = ResponseEstimate(1, T, np.zeros(1))
     c = np.zeros(1)
     sent = [c.copy()]
     for _ in range(300):
@@ -67,8 +67,49 @@ def test_the_gain_learnt_is_the_axis_gain(gain: float, speed: float) -> None:
     assert est.gain[0] == pytest.approx(expected, rel=1e-6)
 
 
+@given(whole=st.integers(0, 12), gain=st.floats(0.85, 1.2), lag_share=st.floats(0.0, 1.0))
+@settings(max_examples=15, deadline=None)
+def test_the_rig_shows_its_delay_and_gain(campaign, whole: int, gain: float, lag_share: float) -> None:
+    """The real plant (a pure delay ``(1 + e) T`` with e on the candidates' grid, gain g, a servo
+    lag of up to a tenth of a period, no noise) moved back and forth by a commanded sine: the
+    estimate learns e exactly and g to within what the lag leaves, and the estimator's nominal
+    response then is the plant's setpoint (the commands e periods further back, interpolated as the
+    drive interpolates them, times g)."""
+    T = campaign.rig.period_s
+    extra = whole * DELAY_STEP_PERIODS
+    plant_settings = dataclasses.replace(campaign.plant, servo_lag_s=0.1 * lag_share * T, noise_std_m=0.0,
+                                         encoder_resolution_m=0.0, gain=(gain,))
+    start = np.full(9, -0.05)                   # at rest on the first command
+    plant = Plant(campaign.rig, plant_settings, (1.0 + extra) * T, start)
+    est = ResponseEstimate(1, T, start)
+    y = plant.measure().positions_m
+    for j in range(600):                        # 6 s: a 0.1 m swing at 0.5 Hz (0.5 m/s², within the limits)
+        est.observe(y)
+        c = np.full(9, 0.1 * np.sin(0.5 * np.pi * j * T) ** 2 - 0.05)
+        est.sent(c)
+        y = plant.step(c).positions_m
+    assert est.extra_periods == pytest.approx(extra)
+    expected = 1.0 if abs(gain - 1.0) <= GAIN_DEADBAND else gain
+    np.testing.assert_allclose(est.gain, expected, rtol=2e-3)
+
+
+def test_the_commands_in_flight_are_the_moves_beyond_the_model_delay() -> None:
+    """Hand computation: the commands 0, 1, …, 9 mm sent one a period; with the model's one period
+    and 1.5 periods more, the nominal response is the command 2.5 periods back (7.5 mm, half-way
+    between the 8 mm and the 7 mm ones), and the moves in flight are what the command one period
+    back (9 mm) adds to it."""
+    est = Estimator(1, np.zeros(2), bias_gain=0.5)
+    for j in range(10):
+        est.sent(np.full(2, 1e-3 * j))
+    est.observe(Measurement(10, 0.1, np.full(2, 7.5e-3)), extra_periods=1.5)
+    np.testing.assert_allclose(est.bias, 0.0, atol=1e-15)          # the measurement is the nominal response
+    np.testing.assert_allclose(est.in_flight, 9e-3 - 7.5e-3)
+    ring = np.arange(5.0)[:, None]                                 # ring[0] sent 5 periods ago, ring[4] 1 ago
+    assert delayed(ring, 0, 1.0)[0] == 4.0 and delayed(ring, 0, 2.25)[0] == pytest.approx(2.75)
+
+
 def test_a_stuck_axis_teaches_no_gain() -> None:
-    est = GainEstimate(1, 0.01, np.zeros(1))
+    est = ResponseEstimate(1, 0.01, np.zeros(1))
     c = np.zeros(1)
     for _ in range(300):
         est.observe(np.zeros(1))               # it never moves
@@ -207,21 +248,30 @@ def test_the_mpc_tracks_the_true_arm_off_nominal(campaign, reference, changes) -
     assert _tracking(run) <= TRACKING_TARGET_M
 
 
-def test_a_delay_twice_the_model_is_ridden_out(campaign, reference) -> None:
-    """The delay-mismatch that stopped the MPC 3.3 s after its window, now for 40 s: no stop, every
-    margin positive, and µm tracking outside one transient. What is left (measured, so that a
-    regression shows): at 12–16 s unit 1 trails by up to 6.5 mm while the margin rows cannot be
-    held (the bias of a winch moving at speed is a period of its motion, more than the plan's
-    back-off), so the QP runs on its limits with the safety layer; the issue's 1 mm is not met
-    there."""
-    run = _mpc_run(campaign, reference, 40.0, delay_s=0.02)
+@pytest.mark.parametrize("delay_s", [0.0164, 0.02, 0.04])
+def test_a_rig_later_than_the_model_is_learnt_and_tracked(campaign, reference, delay_s: float) -> None:
+    """A plant delay of 1.64, 2 and 4 periods against the model's one (the delay-mismatch fault
+    that stopped the MPC 3.3 s after its window; 1.64 T trailed by 71 mm in a sweep): the delay
+    the rig shows is learnt to the candidate nearest it (the plant interpolates its setpoints, so
+    0.64 extra periods fit 0.75 best among 0.5 and 0.75), and over the first 40 s of the campaign
+    there is no stop, every margin is positive and the tracking is within the issue's 1 mm of the
+    arm throughout (before the delay was learnt, a 2 T rig trailed by 6.5 mm at 12–16 s), within 10
+    µm once it is learnt (measured: 0.33, 0.12, 0.19 mm while learning, 7, 6, 5 µm after 20 s)."""
+    from gravcomp.mpc.workflow import check_any
+
+    camp = dataclasses.replace(campaign, plant=dataclasses.replace(campaign.plant, delay_s=delay_s))
+    short = window(reference, 0.0, 40.0)
+    chk = check_any(camp, short)
+    controller = make_controller("mpc", camp, short, chk)
+    run = rehearse_controller("mpc", controller, camp, short, chk)
+    extra = delay_s / campaign.rig.period_s - 1.0
+    assert abs(controller.response.extra_periods - extra) <= DELAY_STEP_PERIODS / 2
     assert run.metrics.protective_stop is None
     assert run.log.margins.min() > 0
     log = run.log
     err = np.maximum(np.abs(log.error_x).max(axis=1), np.abs(log.error_z).max(axis=1))
-    quiet = (log.t_s < 12.0) | (log.t_s >= 20.0)
-    assert err[quiet].max() <= 0.05 * TRACKING_TARGET_M
-    assert err.max() <= 10 * TRACKING_TARGET_M
+    assert err.max() <= TRACKING_TARGET_M
+    assert err[log.t_s >= 20.0].max() <= 0.01 * TRACKING_TARGET_M
 
 
 def test_a_check_without_a_plan_starts_the_rig_on_the_best_offsets(campaign, reference) -> None:
