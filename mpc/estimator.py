@@ -48,7 +48,6 @@ import numpy as np
 
 from gravcomp.mpc.interface import Measurement
 
-
 GAIN_WINDOW_S = 1.0
 """Time constant of the sums the gain and the delay are learnt from [s]."""
 
@@ -196,7 +195,7 @@ class ResponseEstimate:
         self.delay_steps = max(delay_steps, 1)
         self.beta = float(np.exp(-period_s / GAIN_WINDOW_S))
         self.stride = GAIN_STRIDE
-        steps = int(round(DELAY_EXTRA_MAX_PERIODS / DELAY_STEP_PERIODS))
+        steps = round(DELAY_EXTRA_MAX_PERIODS / DELAY_STEP_PERIODS)
         self.candidates = DELAY_STEP_PERIODS * np.arange(steps + 1)
         """(c,) the extra delays considered [periods]."""
         self.reset(positions_m)
