@@ -34,7 +34,9 @@ off the arm). The measurement is ``λ`` old, so the arm is now at ``ŝ + ρ λ /
 read their reference at ``k = round(ŝ + ρ λ / T)`` (the MPC between samples, at ŝ + ρ λ / T) and
 track the reference there plus the deviation ``p(ŝ + ρ λ / T) + ô − p(k)``
 (:attr:`ArmEstimate.deviation_m`): the plan supplies feed-forward, the rig follows the arm it
-measures.
+measures. An interface measured more than :data:`LOCK_LOSS_M` from where the tracker puts it for
+:data:`LOCK_LOSS_PERIODS` periods in a row means the tracker has lost the arm
+(:attr:`ArmEstimate.lost_m`): the rehearsal stops the rig, as the interlock would.
 """
 
 from __future__ import annotations
@@ -70,6 +72,22 @@ RATE_RANGE = (0.5, 1.5)
 
 OFFSET_GAIN = 0.02
 """κ_o: share of the residual across the path taken into the offset per period [-]."""
+
+LOCK_LOSS_M = 0.01
+"""An interface measured this far from where the tracker puts it (its path at the estimated
+progress plus its offset) [m], or :data:`LOCK_LOSS_SIGMAS` of the measurement noise when that is
+more, is not where the rig thinks: over :data:`LOCK_LOSS_PERIODS` periods in a row the tracker has
+lost the arm (an arm off its path by more than :data:`OFFSET_MAX_M`, or further from its predicted
+progress than the search reaches), and the rig follows an arm that is not there. Tracked, the
+residual stays within 0.5 mm at the nominal box's worst arm and 2.4 mm at the wide box's (0.5 mm
+noise, 30 ms latency) on the default campaign."""
+
+LOCK_LOSS_SIGMAS = 10.0
+"""The lock-loss threshold in measurement-noise standard deviations, where that exceeds
+:data:`LOCK_LOSS_M` [-]."""
+
+LOCK_LOSS_PERIODS = 10
+"""Periods in a row beyond the lock-loss threshold before the arm counts as lost."""
 
 OFFSET_MAX_M = 0.05
 """The largest offset of an interface from its path the tracker follows [m]."""
@@ -139,11 +157,14 @@ class ArmEstimate:
         deviation_m: (n, 2) the arm's interfaces (x, z in frame A) less the reference's at ``k``
             [m]: the controllers track the reference plus this.
         progress: where along the reference the arm is now [samples] (``k`` rounds it).
+        lost_m: the largest distance of an interface from where the tracker puts it [m] when the
+            arm counts as lost (:data:`LOCK_LOSS_M`), else None.
     """
 
     k: int
     deviation_m: np.ndarray
     progress: float
+    lost_m: float | None = None
 
 
 class ArmTracker:
@@ -158,6 +179,7 @@ class ArmTracker:
         self.p = np.ascontiguousarray(reference.position[:, :, ::2])                 # (K, n, 2)
         self.lead = latency_s / period_s
         self.inv_var = 1.0 / max(noise_m, PROGRESS_EPS_M) ** 2
+        self.lock_loss_m = max(LOCK_LOSS_M, LOCK_LOSS_SIGMAS * noise_m)
         self.K = len(self.p)
         self.reset()
 
@@ -166,11 +188,13 @@ class ArmTracker:
         self.s = 0.0
         self.rate = 1.0
         self.offset = np.zeros(self.p.shape[1:])
+        self.far_periods = 0
+        """Periods in a row an interface was measured beyond the lock-loss threshold."""
 
     def start(self, measured_m: np.ndarray) -> None:
         """The arm measured at rest before the start (n, 2) [m]: its offset from the first sample."""
         self.reset()
-        self.offset = np.asarray(measured_m, dtype=float) - self.p[0]
+        self.offset = np.clip(np.asarray(measured_m, dtype=float) - self.p[0], -OFFSET_MAX_M, OFFSET_MAX_M)
 
     def update(self, measured_m: np.ndarray) -> ArmEstimate:
         """Take one measurement (n, 2) [m] of the interfaces; where the arm is now."""
@@ -194,6 +218,8 @@ class ArmTracker:
         if moving and 0.0 < self.s < self.K - 1.0:
             self.rate = float(np.clip(self.rate + RATE_GAIN * np.clip(step, -1.0, 1.0), *RATE_RANGE))
         residual = measured_m - _at(self.p, self.s) - self.offset
+        miss_m = float(np.sqrt(np.max(np.sum(residual * residual, axis=1))))
+        self.far_periods = self.far_periods + 1 if miss_m > self.lock_loss_m else 0
         along = _at(self.p, min(self.s + 1.0, self.K - 1.0)) - _at(self.p, max(self.s - 1.0, 0.0))
         tt = float(np.sum(along * along))
         if tt > PROGRESS_EPS_M**2:                  # the progress's part of the residual is not an offset
@@ -201,4 +227,5 @@ class ArmTracker:
         self.offset = np.clip(self.offset + OFFSET_GAIN * residual, -OFFSET_MAX_M, OFFSET_MAX_M)
         now = min(self.s + self.rate * self.lead, self.K - 1.0)
         k = round(now)
-        return ArmEstimate(k, _at(self.p, now) + self.offset - self.p[k], now)
+        lost = miss_m if self.far_periods >= LOCK_LOSS_PERIODS else None
+        return ArmEstimate(k, _at(self.p, now) + self.offset - self.p[k], now, lost)

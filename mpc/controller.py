@@ -24,7 +24,8 @@ reference is read between samples where it falls between them):
    units' global x unchanged), and the event is counted.
 
 Constraints over the horizon: inputs within travel, input increments within ``speed · T``, their
-changes within ``accel · T²`` (so the drives never saturate on a planned move), braking rows
+changes within ``accel · T²``, both less :data:`DRIVE_RESERVE` (so the drives never saturate on a
+planned move, whatever the model does not know), braking rows
 (``u + v v_max / a_b`` within travel, ``a_b`` 80 % of the axis's acceleration: an invariant set,
 so no axis runs into a stop it cannot brake for beyond the horizon), and the four margins of the
 predicted states ≥ ``clearance_m`` plus what a protective stop there would take from them
@@ -80,6 +81,17 @@ TRACKING_STEP_LIMIT_M = 2e-4
 """The tracking correction changes by at most this per period [m] (20 mm/s): µm errors are corrected
 at once, a large deviation (after a fallback, a fault) more slowly. The correction starts each step
 from the last command actually sent, so it cannot wind up."""
+
+DRIVE_RESERVE = 0.01
+"""Share of each axis's speed and acceleration limits the MPC leaves to the drives [-]: its QP's
+increment and acceleration rows (and its fallback) use the rest. What the model does not know acts
+on top of the commands (a gain within the gain estimate's deadband, GAIN_DEADBAND = 0.5 %, the
+learnt gain's own error), and a drive asked for its full limit by a command a gain above 1
+magnifies saturates, trails and overshoots when it catches up: in one nominal-box run a winch ran
+70 mm past its command and its unit's global x trailed the arm by 99 mm. Twice the deadband; 3 %
+left the QP too little to follow the plan's offsets (whose rate changes at their knots ask for
+more than the limit in one period) and three of eight nominal-box runs were stopped. The commands
+sent are rate-limited to the drives' full limits (over the gain each axis shows)."""
 
 CORRECTION_ACCEL_SHARE = 0.2
 """Share of the beam's (global x) and the slider's (z) acceleration limit the tracking correction
@@ -285,8 +297,11 @@ class MPCController:
         self._recovery = 0.25 * rig.winch.accel_max_m_s2 * steps**2
         lim = AxisArrays.of(rig, lay)
         self.u_min, self.u_max = lim.lower, lim.upper
-        self.du_max = lim.speed * self.T
-        self.ddu_max = lim.accel * self.T**2
+        # the drives' limits, and the share of them the MPC plans with (DRIVE_RESERVE)
+        self.drive_du_max = lim.speed * self.T
+        self.drive_ddu_max = lim.accel * self.T**2
+        self.du_max = (1.0 - DRIVE_RESERVE) * self.drive_du_max
+        self.ddu_max = (1.0 - DRIVE_RESERVE) * self.drive_ddu_max
         self._centre, self._half = 0.5 * (lim.upper + lim.lower), 0.5 * (lim.upper - lim.lower)
         accel = np.empty(2 * nu)                   # the correction's share, [X1, Z1, X3, …] [m/period²]
         accel[0::2] = CORRECTION_ACCEL_SHARE * rig.beam.accel_max_m_s2 * self.T**2
@@ -381,7 +396,7 @@ class MPCController:
         self.estimator = Estimator(self.delay_steps, self.u_prev, self.gain if offset_free else 0.0)
         # the gain each axis shows and the rig's delay, and the commands actually sent (the plan's
         # increments over the gain)
-        self.response = (ResponseEstimate(self.delay_steps, self.T, self.u_prev, self.du_max / self.T)
+        self.response = (ResponseEstimate(self.delay_steps, self.T, self.u_prev, self.drive_du_max / self.T)
                          if offset_free else None)
         self.sent_prev = self.u_prev.copy()
         self.sent_dprev = np.zeros(self.n_axes)
@@ -573,7 +588,7 @@ class MPCController:
             # limits are on the axis's motion, ĝ times the command's
             g = self.response.gain
             sent = rate_limited(self.response.scaled(self.sent_prev, self.du_prev), self.sent_prev, self.sent_dprev,
-                                self.du_max / g, self.ddu_max / g)
+                                self.drive_du_max / g, self.drive_ddu_max / g)
             reach = 1.0 / np.minimum(g, 1.0)
             sent = np.clip(sent, self._centre - reach * self._half, self._centre + reach * self._half)
             self.response.sent(sent)

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gravcomp.mpc.arm import ArmTracker, SimulatedArm
+from gravcomp.mpc.arm import LOCK_LOSS_PERIODS, ArmTracker, SimulatedArm
 from gravcomp.mpc.interface import (
     CONTROLLERS,
     CUSTOM_PATH,
@@ -286,18 +286,23 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
             seen = tracker.update(arm.measure(k))
             measurement = dataclasses.replace(measurement, k=seen.k, deviation_m=seen.deviation_m,
                                               progress=seen.progress)
+            if seen.lost_m is not None:   # the rig would follow an arm that is not there
+                decision = supervisor.failed(k, interlock, f"the arm is lost: an interface measured "
+                                             f"{1e3 * seen.lost_m:.1f} mm from where the tracker puts it for "
+                                             f"{LOCK_LOSS_PERIODS} periods")
         elif measurement.k != k:   # the loop's index, whatever the plant counts
             measurement = dataclasses.replace(measurement, k=k)
         t0 = clock()
-        try:
-            out = as_command(controller.step(measurement))
-        except Exception as exc:   # a controller that fails is stopped, never trusted again
-            error = exc
-            decision = supervisor.failed(k, interlock, f"the controller failed: {type(exc).__name__}: {exc}")
-        else:
-            buffers.put(k, out.info, 1e3 * (clock() - t0))
-            proposed = out.positions_m
-            decision = supervisor.check(k, interlock, last, proposed, out.info is not None and out.info.unsafe)
+        if decision is None:
+            try:
+                out = as_command(controller.step(measurement))
+            except Exception as exc:   # a controller that fails is stopped, never trusted again
+                error = exc
+                decision = supervisor.failed(k, interlock, f"the controller failed: {type(exc).__name__}: {exc}")
+            else:
+                buffers.put(k, out.info, 1e3 * (clock() - t0))
+                proposed = out.positions_m
+                decision = supervisor.check(k, interlock, last, proposed, out.info is not None and out.info.unsafe)
         if decision is not None:
             plant.brake()
             K = k + 1

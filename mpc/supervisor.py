@@ -243,7 +243,8 @@ class Supervisor:
         return (lo @ self.M_pos + hi @ self.M_neg).min(axis=0) - f
 
     def failed(self, k: int, measurement: Measurement, reason: str) -> StopDecision:
-        """The stop when the controller gave no command at ``k`` (it raised): ``reason``."""
+        """The stop when the rig has no command it can trust at ``k`` (the controller raised, or
+        the rig has lost the arm it follows): ``reason``."""
         return StopDecision(k, measurement.t_s, reason, "", float("nan"), self.lag_s)
 
     def check(self, k: int, measurement: Measurement, last_command: np.ndarray,

@@ -250,7 +250,7 @@ def test_safety_layer_corrects_a_colliding_command(campaign, reference) -> None:
     rec = StepInfo()
     out = ctl.safety.correct(deep, k, ctl.u_prev, ctl.du_prev, rec)
     assert rec.corrected and rec.unsafe
-    assert out[XB[0]] - ctl.u_prev[XB[0]] <= ctl.du_prev[XB[0]] + ctl.ddu_max[XB[0]] + 1e-15
+    assert out[XB[0]] - ctl.u_prev[XB[0]] <= ctl.du_prev[XB[0]] + ctl.drive_ddu_max[XB[0]] + 1e-15   # the drive's limit
 
 
 def test_tracking_gain_stability_bound() -> None:

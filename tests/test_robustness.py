@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gravcomp.mpc.arm import PROGRESS_EPS_M, ArmTracker, SimulatedArm
+from gravcomp.mpc.arm import LOCK_LOSS_M, LOCK_LOSS_PERIODS, OFFSET_MAX_M, PROGRESS_EPS_M, ArmTracker, SimulatedArm
 from gravcomp.mpc.controller import CORRECTION_ACCEL_SHARE, TRACKING_STEP_LIMIT_M, correction_profile
 from gravcomp.mpc.estimator import DELAY_STEP_PERIODS, GAIN_DEADBAND, Estimator, ResponseEstimate, delayed
 from gravcomp.mpc.interface import Measurement
@@ -187,9 +187,31 @@ def test_the_rig_sees_where_the_arm_is(reference, arm: ArmSettings) -> None:
     worst = 0.0
     for k in range(truth.samples):
         seen = tracker.update(truth.measure(k))
+        assert seen.lost_m is None                                  # tracked, never taken for lost
         target = reference.position[seen.k][:, ::2] + seen.deviation_m
         worst = max(worst, float(np.abs(target - truth.position[k][:, ::2]).max()))
     assert worst < PROGRESS_EPS_M + 3 * arm.measurement_noise_m
+
+
+def test_an_arm_off_its_path_beyond_the_tracker_is_lost(campaign, reference) -> None:
+    """An arm 80 mm off its path, beyond the 50 mm the tracker's offset may hold: from the first
+    update an interface is measured up to 30 mm from where the tracker puts it (the offset clipped
+    to 50 mm; the progress fit takes a part of the rest along the path, 21 mm are left at the
+    tenth), so the arm counts as lost after exactly LOCK_LOSS_PERIODS periods; the rehearsal stops
+    the rig then, names why, and no margin goes negative through the braking."""
+    T = reference.t_s[1] - reference.t_s[0]
+    arm = ArmSettings(path_offset_m=(0.08, 0.0))
+    truth = SimulatedArm(reference, arm, T, seed=2)
+    tracker = ArmTracker(reference, 0.0, T, 0.0)
+    tracker.start(truth.measure(0))
+    lost = [tracker.update(truth.measure(k)).lost_m for k in range(LOCK_LOSS_PERIODS + 1)]
+    assert lost[:LOCK_LOSS_PERIODS - 1] == [None] * (LOCK_LOSS_PERIODS - 1)
+    assert LOCK_LOSS_M < lost[LOCK_LOSS_PERIODS - 1] <= 0.08 - OFFSET_MAX_M
+    run = _mpc_run(campaign, reference, 5.0, path_offset_m=(0.08, 0.0))
+    stop = run.metrics.protective_stop
+    assert stop is not None and stop.reason.startswith("the arm is lost")
+    assert stop.t_s == pytest.approx((LOCK_LOSS_PERIODS - 1) * T)
+    assert run.log.margins.min() > 0
 
 
 def test_the_arm_table_is_read_and_checked(campaign_copy) -> None:
@@ -272,6 +294,26 @@ def test_a_rig_later_than_the_model_is_learnt_and_tracked(campaign, reference, d
     err = np.maximum(np.abs(log.error_x).max(axis=1), np.abs(log.error_z).max(axis=1))
     assert err.max() <= TRACKING_TARGET_M
     assert err[log.t_s >= 20.0].max() <= 0.01 * TRACKING_TARGET_M
+
+
+def test_a_gain_in_the_deadband_does_not_saturate_a_drive(campaign, reference) -> None:
+    """Nominal-box run 3 (seed 1000006): per-axis gains within ±0.47 % (inside the gain estimate's
+    deadband, so they stay in the bias) and an arm 4.7 mm off its path, measured with 19 µm of noise
+    and 6 ms of latency. When the MPC planned with the drives' full limits, a winch asked for its
+    full acceleration by a command its gain magnified saturated, ran 70 mm past its command when it
+    caught up, and its unit's global x trailed the arm by 99 mm at 88.5 s; with the drives'
+    reserve (DRIVE_RESERVE) the first 90 s track within 1 mm (0.14 mm measured)."""
+    from gravcomp.mpc.workflow import check_any
+
+    names = ("gain", "arm_speed_error", "arm_start_delay_s", "arm_path_offset_m", "measurement_noise_m",
+             "measurement_latency_s")
+    camp = run_campaign(campaign, names, np.array([1.004706378, 0.000206755738, -0.1519796438, 0.00466963171,
+                                                   1.925830146e-05, 0.006172063026]), seed=1000006)
+    chk = check_any(camp, reference)
+    run = rehearse_controller("mpc", make_controller("mpc", camp, reference, chk), camp, reference, chk, steps=9000)
+    assert run.metrics.protective_stop is None
+    assert run.log.margins.min() > 0
+    assert _tracking(run) <= TRACKING_TARGET_M
 
 
 def test_a_check_without_a_plan_starts_the_rig_on_the_best_offsets(campaign, reference) -> None:
