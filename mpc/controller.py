@@ -14,8 +14,12 @@ reference is read between samples where it falls between them):
    precomputed inverse) is taken when it satisfies every constraint: it is then the QP's optimum.
 2. **QP** — otherwise DAQP or Clarabel (campaign setting) on the same H and A; if it is
    infeasible because the rig starts below the clearance, once more with the margin bounds
-   funnelled up from the measured margins, and if no plan keeps the margins, once more without
-   the margin rows (counted; the safety layer then holds the margins).
+   funnelled up from the measured margins, and if no plan keeps the margins, once more with the
+   margin rows softened (a slack on each at a high quadratic cost, :data:`SOFT_MARGIN_WEIGHT`:
+   the margins held as closely as the limits allow; counted as margins dropped, the safety layer
+   then holds them ≥ 0). Dropping the rows instead let the offsets drift from the plan: under a
+   gain, delay and arm mismatch the rig fell 160 mm behind the plan's margins in a close
+   approach and was stopped.
 3. **Fallback** — a solver status other than solved is never passed on: the step takes the
    previous plan shifted by one step (extended past its end by the feed-forward with the offsets
    held), clipped to the travel, increment and acceleration limits, and counts it.
@@ -56,6 +60,7 @@ Presets:
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -72,6 +77,11 @@ from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.plan import BRAKE_ACCEL_SHARE
 from gravcomp.pipeline.qp import ParametricQP
 from gravcomp.pipeline.reference import Reference
+
+SOFT_MARGIN_WEIGHT = 1e4
+"""The softened margin rows' slack costs this times the largest diagonal entry of the QP's H, per
+m² [-] (the last resort when no plan keeps the margins: 1 mm of shortfall then weighs as 10 mm of
+the costliest variable's move, so the QP gives up tracking cost before margin)."""
 
 FAST_PATH_TOL = 1e-9
 """A constraint row counts as satisfied by the unconstrained minimiser within this [m]."""
@@ -379,10 +389,22 @@ class MPCController:
         self.qp = ParametricQP(self.H, self.A, self.A_eq, solver=self.solver_name)
         n_margin = self.layout.n_margins * N if self.hard_margins else 0
         self._n_margin_rows = n_margin
-        # the last resort before the fallback: the same QP without its margin rows (the safety
-        # layer then keeps the margins)
-        self.qp_limits = ParametricQP(self.H, self.A[: self.A.shape[0] - n_margin], self.A_eq,
-                                      solver=self.solver_name) if n_margin else None
+        # the last resort before the fallback: the margin rows softened, a slack s ≥ 0 on each at
+        # the quadratic cost SOFT_MARGIN_WEIGHT · max diag H per m² (the QP holds the margins as
+        # closely as the limits allow; the safety layer keeps them ≥ 0)
+        self.qp_soft: ParametricQP | None = None
+        if n_margin:
+            n = self.H.shape[0]
+            lim_rows = self.A.shape[0] - n_margin
+            H_soft = np.zeros((n + n_margin, n + n_margin))
+            H_soft[:n, :n] = self.H
+            H_soft[n:, n:] = SOFT_MARGIN_WEIGHT * float(np.max(np.diag(self.H))) * np.eye(n_margin)
+            A_soft = np.zeros((self.A.shape[0] + n_margin, n + n_margin))
+            A_soft[: self.A.shape[0], :n] = self.A
+            A_soft[lim_rows: self.A.shape[0], n:] = -np.eye(n_margin)
+            A_soft[self.A.shape[0]:, n:] = -np.eye(n_margin)
+            A_eq_soft = None if self.A_eq is None else np.hstack([self.A_eq, np.zeros((self.A_eq.shape[0], n_margin))])
+            self.qp_soft = ParametricQP(H_soft, A_soft, A_eq_soft, solver=self.solver_name)
         self._solver_fault: Callable[[float], bool] | None = None
 
     def reset(self, command: np.ndarray) -> None:
@@ -557,9 +579,12 @@ class MPCController:
                     f = retry
                     rec.relaxed = True
                     res = self.qp.solve(f.g, f.b, f.b_eq)
-                if not res.found and self.qp_limits is not None:   # built exactly with hard margins
-                    res = self.qp_limits.solve(f.g, f.b[: len(f.b) - self._n_margin_rows], f.b_eq)
+                if not res.found and self.qp_soft is not None:   # built exactly with hard margins
+                    nm = self._n_margin_rows
+                    res = self.qp_soft.solve(np.concatenate([f.g, np.zeros(nm)]), np.concatenate([f.b, np.zeros(nm)]),
+                                             f.b_eq)
                     if res.found:
+                        res = dataclasses.replace(res, x=res.x[: len(f.g)])
                         rec.relaxed = True
                         rec.margins_dropped = True
             rec.iterations, rec.solve_ms, rec.status = res.iterations, 1e3 * res.solve_time_s, res.status
