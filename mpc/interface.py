@@ -67,8 +67,8 @@ class StepInfo:
     ``solve_ms``: QP time [ms]; ``corrected``: the safety layer changed the command; ``unsafe``:
     not even the corrected command keeps every margin ≥ 0 (the supervisor stops the rig);
     ``relaxed``: a margin bound was below the clearance; ``margins_dropped``: no plan kept the
-    margins, the QP ran with its margin rows softened (held as closely as the limits allow); ``estimated``: some axes did not report, the
-    controller used its estimate for them.
+    margins, the QP ran with its margin rows softened (held as closely as the limits allow);
+    ``estimated``: some axes did not report, the controller used its estimate for them.
     """
 
     path: str = "fast"
