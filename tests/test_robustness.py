@@ -316,6 +316,29 @@ def test_a_gain_in_the_deadband_does_not_saturate_a_drive(campaign, reference) -
     assert _tracking(run) <= TRACKING_TARGET_M
 
 
+def test_margins_no_plan_keeps_are_held_as_closely_as_the_limits_allow(campaign, reference) -> None:
+    """Per-axis gains within ±3 %, a delay of 1.5 T, a 2 ms servo lag, an arm 0.5 % fast and 3 mm
+    off its path: in the close approach at 18 s no plan keeps the margin rows (the plan's own
+    rates there ask for what the drives have, and the mismatch for more). With the rows dropped,
+    the offsets drifted: the binding margin fell 160 mm behind the plan's and the supervisor
+    stopped the rig at 18.71 s. With them softened, over the first 25 s there is no stop, the least
+    true margin is within the plan's back-off of the least the plan holds (335.8 against 340.1 mm
+    measured), and tracking stays within 1 mm."""
+    from gravcomp.mpc.workflow import check_any
+
+    names = ("delay_s", "servo_lag_s", "gain", "noise_std_m", "arm_speed_error", "arm_path_offset_m",
+             "measurement_noise_m", "measurement_latency_s")
+    camp = run_campaign(campaign, names, np.array([0.015, 0.002, 1.03, 5e-6, 0.005, 0.003, 5e-5, 0.005]), seed=3)
+    chk = check_any(camp, reference)
+    controller = make_controller("mpc", camp, reference, chk)
+    run = rehearse_controller("mpc", controller, camp, reference, chk, steps=2500)
+    assert run.metrics.protective_stop is None
+    assert run.log.counts()["margins_dropped"] > 0                  # the case the softened rows are for
+    C = run.log.controlled
+    assert run.log.margins.min() >= controller.r_margin[:C].min() - campaign.controller.plan_backoff_m
+    assert _tracking(run) <= TRACKING_TARGET_M
+
+
 def test_a_check_without_a_plan_starts_the_rig_on_the_best_offsets(campaign, reference) -> None:
     """A reference the check cannot plan (a 0.3 m jump of unit 3 five seconds into a window at
     34.4 s): the rig used to start on the check's schedule, every margin at 0.0 mm, and was stopped
