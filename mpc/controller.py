@@ -67,7 +67,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gravcomp.mpc.estimator import Estimator, ResponseEstimate
-from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, rate_limited
+from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, braking_speed, rate_limited
 from gravcomp.mpc.model import Prediction, build_prediction, margin_state_matrix, reference_disturbance
 from gravcomp.mpc.safety import BEST_BACKOFF_M, SafetyLayer, braking_allowance
 from gravcomp.pipeline.axes import AxisArrays
@@ -114,8 +114,7 @@ def correction_profile(position: np.ndarray, rate: np.ndarray, target: np.ndarra
     """(steps, m) the per-period increments [m] of a correction at ``position`` (m,) [m], last moved
     by ``rate`` (m,) [m/period], heading for ``target`` (m,) [m]: each increment within
     ``±rate_max`` and within ``±accel`` (m,) [m/period²] of the one before, and no faster than
-    lets it brake to rest at the target (from rate r, braking at A covers about ``r²/(2A) + r/2``,
-    so ``r ≤ √(A²/4 + 2 A |gap|) − A/2``).
+    lets it brake to rest at the target (:func:`gravcomp.mpc.interface.braking_speed`, per period).
 
     The tracking correction follows this profile over the whole horizon, so the QP's acceleration
     rows see a correction that ramps up and down within its share of the limits rather than one
@@ -126,8 +125,7 @@ def correction_profile(position: np.ndarray, rate: np.ndarray, target: np.ndarra
     r = np.asarray(rate, dtype=float).copy()
     for i in range(steps):
         gap = target - p
-        brakeable = np.sqrt(0.25 * accel**2 + 2.0 * accel * np.abs(gap)) - 0.5 * accel
-        wanted = np.sign(gap) * np.minimum(rate_max, brakeable)
+        wanted = np.sign(gap) * np.minimum(rate_max, braking_speed(gap, accel))
         r = np.clip(wanted, r - accel, r + accel)
         p += r
         out[i] = r

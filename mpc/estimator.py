@@ -47,6 +47,7 @@ from __future__ import annotations
 import numpy as np
 
 from gravcomp.mpc.interface import Measurement
+from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL
 
 GAIN_WINDOW_S = 1.0
 """Time constant of the sums the gain and the delay are learnt from [s]."""
@@ -92,7 +93,7 @@ def delayed(ring: np.ndarray, oldest: int, periods: np.ndarray | float) -> np.nd
     plant's drive interpolates its setpoints (:mod:`gravcomp.mpc.plant`): ``(1 − φ) c_{−m} + φ
     c_{−m−1}`` for ``periods = m + φ``. ``periods`` scalar: (3n,); (c,): (c, 3n)."""
     p = np.asarray(periods, dtype=float)
-    m = np.floor(p + 1e-9).astype(int)
+    m = np.floor(p + WHOLE_PERIODS_TOL).astype(int)    # as the plant counts whole periods
     phi = (p - m)[..., None] if p.ndim else p - m
     L = len(ring)
     return (1.0 - phi) * ring[(oldest - m) % L] + phi * ring[(oldest - m - 1) % L]
@@ -227,12 +228,12 @@ class ResponseEstimate:
         y = np.asarray(positions_m, dtype=float)
         W = self.stride
         periods = self.delay_steps + self.candidates
-        dc = (delayed(self._sent, self._oldest, periods) - delayed(self._sent, self._oldest, periods + W)) / W
+        now = delayed(self._sent, self._oldest, periods)              # (c, 3n) each candidate's c_{k−d}
+        dc = (now - delayed(self._sent, self._oldest, periods + W)) / W
         dy = (y - self._y[self._y_oldest]) / W
         used = dc[self._in_use]
         # the axis's speed now, as its drive makes it (the commands d ago, times the gain) and measured
-        d = self.delay_steps + self.candidates[self._in_use]
-        c0, c1 = delayed(self._sent, self._oldest, d), delayed(self._sent, self._oldest, d + 1.0)
+        c0, c1 = now[self._in_use], delayed(self._sent, self._oldest, periods[self._in_use] + 1.0)
         y1 = self._y[(self._y_oldest - 1) % W]                 # measured a period ago
         near = (self.gain * np.abs(c0 - c1) > self._step_max) | (np.abs(y - y1) > self._step_max)
         self._calm = np.where(near, 0, self._calm + 1)

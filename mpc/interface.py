@@ -178,6 +178,14 @@ class PlantProtocol(Protocol):
         """A protective stop: every axis brakes to rest, commands are ignored from now on."""
 
 
+def braking_speed(gap: np.ndarray, accel: np.ndarray | float, period: float = 1.0) -> np.ndarray:
+    """The fastest an axis may close ``gap`` [m] and still brake to rest on it at ``accel``,
+    sampled every ``period``: from speed v, braking at a covers about ``v²/(2a) + v T/2``, so ``v ≤
+    √(a² T²/4 + 2 a |gap|) − a T/2``. In [m/s] with ``accel`` [m/s²] and ``period`` T [s]; in [m
+    per period] with ``accel`` [m/period²] and ``period`` 1."""
+    return np.sqrt(0.25 * (accel * period) ** 2 + 2.0 * accel * np.abs(gap)) - 0.5 * accel * period
+
+
 def rate_limited(target: np.ndarray, prev: np.ndarray, dprev: np.ndarray, d_max: np.ndarray | float,
                  dd_max: np.ndarray | float) -> np.ndarray:
     """The position nearest ``target`` an axis can reach in one period from ``prev``, having last

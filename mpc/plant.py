@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gravcomp.mpc.interface import Measurement
+from gravcomp.mpc.interface import Measurement, braking_speed
 from gravcomp.pipeline.axes import THREE_UNITS, AxisArrays, UnitLayout
 from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL, Campaign, PlantSettings, Rig
 
@@ -190,7 +190,7 @@ class Plant:
                 moved = (target - self.last_target) / T
                 gap = self.last_target - self.position      # beyond the target's own motion
                 a = lim.accel
-                approach = np.sqrt(0.25 * (a * T) ** 2 + 2.0 * a * np.abs(gap)) - 0.5 * a * T
+                approach = braking_speed(gap, a, T)
                 far = np.abs(gap) > BRAKING_GAP_PERIODS * a * T**2       # tracking within it is the position loop's
                 v = np.where(far & (gap > 0), np.minimum(v, moved + approach),
                              np.where(far & (gap < 0), np.maximum(v, moved - approach), v))
