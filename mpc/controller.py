@@ -19,7 +19,14 @@ reference is read between samples where it falls between them):
    the margins held as closely as the limits allow; counted as margins dropped, the safety layer
    then holds them ≥ 0). Dropping the rows instead let the offsets drift from the plan: under a
    gain, delay and arm mismatch the rig fell 160 mm behind the plan's margins in a close
-   approach and was stopped.
+   approach and was stopped. If even that has no solution, the drives' limit rows cannot all be
+   met with the tracking correction as fixed (its profile plus the feed-forward's change at a
+   knot of the plan can ask a beam for more than its acceleration in one period): once more with
+   the correction moved by the least departure from its profile that lets the limit rows be met
+   (a QP in the offsets and the correction's increments, ``ΔU = M z + S e + c``, least ``‖e‖``),
+   margins softened (counted as correction yielded): the correction gives way to the drives'
+   limits and to nothing else. Each axis's own limit rows are feasible from wherever it is (the
+   braking rows' invariance), so the fallback is left to solver failures.
 3. **Fallback** — a solver status other than solved is never passed on: the step takes the
    previous plan shifted by one step (extended past its end by the feed-forward with the offsets
    held), clipped to the travel, increment and acceleration limits, and counts it.
@@ -75,8 +82,12 @@ from gravcomp.pipeline.campaign import PRESETS, Campaign
 from gravcomp.pipeline.collision import pair_boundaries
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.plan import BRAKE_ACCEL_SHARE
-from gravcomp.pipeline.qp import ParametricQP
+from gravcomp.pipeline.qp import ParametricQP, Solution
 from gravcomp.pipeline.reference import Reference
+
+YIELD_OFFSET_REGULARISATION = 1e-6
+"""The offsets' weight against the correction's departures (1) in the least-departure QP of a
+yielding correction [-]: only there to make its Hessian positive definite."""
 
 SOFT_MARGIN_WEIGHT = 1e4
 """The softened margin rows' slack costs this times the largest diagonal entry of the QP's H, per
@@ -142,7 +153,8 @@ class Formulation:
     disturbance over the horizon (11N,); ``fb``: tracking correction after this step's update (6,,
     ``[X1, Z1, X3, …]``) and ``fb_rate`` its change this step; ``c_vals``: the eliminated
     equalities' terms, the correction's increments over the horizon (6N,, step by step ``[X…,
-    Z…]``; tracking-priority) or None; ``u_t_prev``: ũ_{k−1} (9,); ``relaxed``: a margin bound is below
+    Z…]``; tracking-priority) or None; ``b_full``: (with c_vals) b of every row before c's
+    elimination; ``u_t_prev``: ũ_{k−1} (9,); ``relaxed``: a margin bound is below
     the clearance (the reference allows less, or the rig starts below it); ``estimated``: some axes
     did not report and the controller's estimate stands in for them.
     """
@@ -162,6 +174,7 @@ class Formulation:
     u_t_prev: np.ndarray
     relaxed: bool = False
     estimated: bool = False
+    b_full: np.ndarray | None = None
 
 
 def _rows(a: np.ndarray, k: int, w: float, start: int, n: int) -> np.ndarray:
@@ -403,7 +416,45 @@ class MPCController:
             A_soft[self.A.shape[0]:, n:] = -np.eye(n_margin)
             A_eq_soft = None if self.A_eq is None else np.hstack([self.A_eq, np.zeros((self.A_eq.shape[0], n_margin))])
             self.qp_soft = ParametricQP(H_soft, A_soft, A_eq_soft, solver=self.solver_name)
+        self.qp_yield: ParametricQP | None = None
+        if n_margin and self.M is not None and self.A_eq is None:
+            self._prepare_yield(A_full, n_margin)
         self._solver_fault: Callable[[float], bool] | None = None
+
+    def _prepare_yield(self, A_full: np.ndarray, n_margin: int) -> None:
+        """The least departure of the tracking correction from its profile that the drives' limit
+        rows allow: ``min ½ ‖e‖² + ½ ε ‖z‖²`` over ``y = [z; e]`` subject to the limit rows of
+        ``ΔU = P y + c``, ``P = [M S]`` (S puts e where c goes, so the slider rows depend on e);
+        ε = :data:`YIELD_OFFSET_REGULARISATION` keeps the Hessian positive definite. The offsets
+        are free here: the softened QP then chooses them for the corrected correction."""
+        assert self.M is not None
+        nz, ne = self.M.shape[1], len(self._c_cols_all)
+        S = np.zeros((self.M.shape[0], ne))
+        S[self._c_cols_all, np.arange(ne)] = 1.0
+        limits = A_full.shape[0] - n_margin
+        H = np.diag(np.concatenate([np.full(nz, YIELD_OFFSET_REGULARISATION), np.ones(ne)]))
+        self._yield_rows = limits
+        self.qp_yield = ParametricQP(H, A_full[:limits] @ np.hstack([self.M, S]), None, solver=self.solver_name)
+
+    def _yielded(self, f: Formulation) -> tuple[Formulation, np.ndarray] | None:
+        """The step ``f`` with its correction's increments ``c`` moved by the least departure e
+        the limit rows allow (:meth:`_prepare_yield`), and e (6N,) in c's order; None when the
+        limit rows cannot be met whatever the correction."""
+        assert self.qp_yield is not None and f.c_vals is not None and f.b_full is not None
+        nz = self.H.shape[0]
+        b_lim = (f.b_full - self._A_c @ f.c_vals)[: self._yield_rows]
+        res = self.qp_yield.solve(np.zeros(nz + len(f.c_vals)), b_lim)
+        if not res.found:
+            return None
+        e = res.x[nz:]
+        c = f.c_vals + e
+        nu = self.n_units
+        fb_rate = f.fb_rate.copy()
+        fb_rate[0::2] += e[:nu]
+        fb_rate[1::2] += e[nu:2 * nu]
+        g = self._g_lam @ f.lam + self._g_D @ f.D + self._g_c @ c
+        b = (f.b_full - self._A_c @ c)[self._keep]
+        return dataclasses.replace(f, c_vals=c, g=g, b=b, fb_rate=fb_rate, fb=f.fb - f.fb_rate + fb_rate), e
 
     def reset(self, command: np.ndarray) -> None:
         """Start from a known previous command (3n,) (the rig's initial positions)."""
@@ -514,7 +565,7 @@ class MPCController:
             target, funnel = self.margin_target(x_true, k, w)
         else:
             target = _rows(self.clearance, k, w, 1, self.N)
-        b = self._rhs(k, w, uP, u_t_prev, lam, D, delta, target)
+        b = b_full = self._rhs(k, w, uP, u_t_prev, lam, D, delta, target)
         if self.A_eq is not None:
             b_eq = c_vals                       # the tracking equalities, step by step
             c_vals = None  # the solver returns the full ΔU
@@ -525,6 +576,7 @@ class MPCController:
             g += self._g_c @ c_vals
         return Formulation(k=k, w=w, uP=uP, lam=lam, delta=delta, D=D, fb=fb,
                            fb_rate=fb_rate, c_vals=c_vals, g=g, b=b, b_eq=b_eq, u_t_prev=u_t_prev, estimated=estimated,
+                           b_full=b_full if c_vals is not None else None,
                            relaxed=funnel or bool(self.relaxed[min(k + 1, len(self.relaxed) - 1)]))
 
     def margin_target(self, x: np.ndarray, k: int, w: float = 0.0) -> tuple[np.ndarray, bool]:
@@ -578,13 +630,15 @@ class MPCController:
                     rec.relaxed = True
                     res = self.qp.solve(f.g, f.b, f.b_eq)
                 if not res.found and self.qp_soft is not None:   # built exactly with hard margins
-                    nm = self._n_margin_rows
-                    res = self.qp_soft.solve(np.concatenate([f.g, np.zeros(nm)]), np.concatenate([f.b, np.zeros(nm)]),
-                                             f.b_eq)
-                    if res.found:
-                        res = dataclasses.replace(res, x=res.x[: len(f.g)])
-                        rec.relaxed = True
-                        rec.margins_dropped = True
+                    res = self._solve_soft(f)
+                    rec.relaxed = rec.margins_dropped = res.found
+                if not res.found and self.qp_yield is not None and f.c_vals is not None:
+                    yielded = self._yielded(f)
+                    if yielded is not None:
+                        f = yielded[0]
+                        self.fb, self.fb_rate = f.fb, f.fb_rate   # the next profile starts from the correction sent
+                        res = self._solve_soft(f)
+                        rec.relaxed = rec.margins_dropped = rec.correction_yielded = res.found
             rec.iterations, rec.solve_ms, rec.status = res.iterations, 1e3 * res.solve_time_s, res.status
             if res.found:
                 rec.path = "qp"
@@ -622,6 +676,13 @@ class MPCController:
         self.sent_prev = sent
         self.estimator.sent(command)
         return Command(sent, rec)
+
+    def _solve_soft(self, f: Formulation) -> Solution:
+        """The step's QP with its margin rows softened (:attr:`qp_soft`); x the QP's variables alone."""
+        assert self.qp_soft is not None
+        nm = self._n_margin_rows
+        res = self.qp_soft.solve(np.concatenate([f.g, np.zeros(nm)]), np.concatenate([f.b, np.zeros(nm)]), f.b_eq)
+        return dataclasses.replace(res, x=res.x[: len(f.g)]) if res.found else res
 
     def _feed_forward(self, k: int, last: np.ndarray) -> np.ndarray:
         """(3n,) a command beyond the plan: the units on their feed-forward (plus the tracking

@@ -68,7 +68,9 @@ class StepInfo:
     not even the corrected command keeps every margin ≥ 0 (the supervisor stops the rig);
     ``relaxed``: a margin bound was below the clearance; ``margins_dropped``: no plan kept the
     margins, the QP ran with its margin rows softened (held as closely as the limits allow);
-    ``estimated``: some axes did not report, the controller used its estimate for them.
+    ``correction_yielded``: not even then, the tracking correction yielded to the drives' limits
+    by the least departure from its profile; ``estimated``: some axes did not report, the
+    controller used its estimate for them.
     """
 
     path: str = "fast"
@@ -80,6 +82,7 @@ class StepInfo:
     unsafe: bool = False
     relaxed: bool = False
     margins_dropped: bool = False
+    correction_yielded: bool = False
     estimated: bool = False
 
 

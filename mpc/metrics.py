@@ -47,6 +47,7 @@ class SolverUse:
     unsafe_commands: int
     relaxed_margin_steps: int
     margins_dropped_steps: int
+    correction_yielded_steps: int
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@
   margin over ``min(m*, plan.margin_target_m)``, m* the best achievable (:mod:`gravcomp.pipeline.plan`);
 - ``negative_margin_samples``;
 - ``solver`` → ``{fast_path_share, qp_solves, failures, fallbacks, safety_corrections,
-  unsafe_commands, relaxed_margin_steps, margins_dropped_steps}``;
+  unsafe_commands, relaxed_margin_steps, margins_dropped_steps, correction_yielded_steps}``;
 - ``step_time_ms`` → ``{p50, p99, max}`` of the controller step;
 - ``feasibility`` → ``{feasible, min_margin_m}`` of the pre-campaign check;
 - ``faults``: per injected fault ``{name, start_s, end_s, axis, what_happened, worst_margin_mm,

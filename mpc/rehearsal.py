@@ -60,7 +60,7 @@ class RehearsalLog:
         path, status: (K,) str per step, from the controller's :class:`StepInfo` (``stop`` /
             ``braking`` after a protective stop). step_ms: (K,) controller step time the loop
             measured [ms]. violation [m], iterations, solve_ms [ms]: (K,) the QP's, per step.
-        corrected, unsafe, relaxed, margins_dropped, estimated: (K,) bool, per step (see
+        corrected, unsafe, relaxed, margins_dropped, correction_yielded, estimated: (K,) bool, per step (see
             :class:`StepInfo`).
         controlled: the rows under the controller; after them the rig was braking to rest.
         layout: the units (their names and indices).
@@ -83,6 +83,7 @@ class RehearsalLog:
     unsafe: np.ndarray
     relaxed: np.ndarray
     margins_dropped: np.ndarray
+    correction_yielded: np.ndarray
     estimated: np.ndarray
     controlled: int
     layout: UnitLayout = THREE_UNITS
@@ -111,7 +112,7 @@ class RehearsalLog:
 
 STEP_FLAGS: tuple[tuple[str, str], ...] = (("corrected", "safety_corrections"), ("unsafe", "unsafe"),
                                            ("relaxed", "relaxed"), ("margins_dropped", "margins_dropped"),
-                                           ("estimated", "estimated"))
+                                           ("correction_yielded", "correction_yielded"), ("estimated", "estimated"))
 """Each :class:`StepInfo` flag (a column of the log) and the count it makes."""
 
 
@@ -406,7 +407,8 @@ def metrics(log: RehearsalLog, wall_time_s: float, description: ControllerDescri
         solver=SolverUse(fast_path_share=counts["fast"] / K if K else 0.0, qp_solves=counts["qp"],
                          failures=counts["failures"], fallbacks=counts["fallback"],
                          safety_corrections=counts["safety_corrections"], unsafe_commands=counts["unsafe"],
-                         relaxed_margin_steps=counts["relaxed"], margins_dropped_steps=counts["margins_dropped"]),
+                         relaxed_margin_steps=counts["relaxed"], margins_dropped_steps=counts["margins_dropped"],
+                         correction_yielded_steps=counts["correction_yielded"]),
         step_time_ms=StepTimes(p50=float(np.percentile(steps, 50)), p99=float(np.percentile(steps, 99)),
                                max=float(steps.max())) if K else StepTimes(p50=0.0, p99=0.0, max=0.0),
         margin_efficiency=efficiency, balance_bound_mm=None if balance_bound_m is None else 1e3 * balance_bound_m,

@@ -356,3 +356,68 @@ def test_a_check_without_a_plan_starts_the_rig_on_the_best_offsets(campaign, ref
     run = rehearse_controller("mpc", make_controller("mpc", campaign, jumped, chk), campaign, jumped, chk, (fault,))
     assert run.log.margins[0].min() == pytest.approx(float(best), abs=1e-9)
     assert run.log.margins.min() >= 0.0
+
+
+RUN6_NAMES = ("delay_s", "servo_lag_s", "gain", "noise_std_m", "encoder_resolution_m", "arm_speed_error",
+              "arm_start_delay_s", "arm_path_offset_m", "measurement_noise_m", "measurement_latency_s")
+RUN6_VALUES = (0.006277789818, 0.001405141902, 0.9886071222, 2.275028318e-06, 6.389996158e-07, 0.007323826358,
+               0.1098097729, 0.003337604472, 7.873420365e-05, 0.006572852852)
+"""Nominal-box run 6 (seed 1000009) of the 32-run sweep: its 16.45–16.64 s and 308.3 s steps
+had no plan, the fixed correction leaving the drives' limit rows infeasible by a few µm."""
+
+LIMIT_LP_TOL_M = 1e-9
+"""A limit row counts as met by HiGHS's point within this [m] (its feasibility tolerance is 1e-7
+on scaled rows; the departures measured are µm)."""
+
+
+def test_a_correction_the_limits_cannot_hold_yields_to_them(campaign, reference) -> None:
+    """Run 6's first 17 s: at 16.45, 16.52 and 16.64 s the tracking correction's profile plus the
+    feed-forward's change asked beam 1 for a few µm more than its acceleration row allows, no
+    plan existed and the step fell back (three fallbacks; the 308 s ones took tracking to 1.25
+    mm). Now the correction yields: at each such step HiGHS (not the controller's solver) confirms
+    the limit rows are infeasible with the profile as it was and feasible with the departure e
+    the controller took, and e is the least: no larger (2-norm) than the least-|e|₁ departure
+    HiGHS finds. No fallback, no stop, margins positive, tracking within 1 mm."""
+    from scipy.optimize import linprog
+
+    from gravcomp.mpc.workflow import check_any
+
+    camp = run_campaign(campaign, RUN6_NAMES, np.array(RUN6_VALUES), seed=1000009)
+    chk = check_any(camp, reference)
+    controller = make_controller("mpc", camp, reference, chk)
+    seen = []
+    yielded = controller._yielded
+
+    def recording(f):
+        out = yielded(f)
+        seen.append((f, out))
+        return out
+
+    controller._yielded = recording
+    run = rehearse_controller("mpc", controller, camp, reference, chk, steps=1700)
+    assert run.metrics.solver.fallbacks == 0
+    assert run.metrics.solver.correction_yielded_steps == len(seen) >= 1
+    assert run.metrics.protective_stop is None and run.log.margins.min() > 0
+    assert _tracking(run) <= TRACKING_TARGET_M
+    M, cols, rows = controller.M, controller._c_cols_all, controller._yield_rows
+    A = controller.A_full[:rows]
+    nz, ne = M.shape[1], len(cols)
+    A_z, A_e = A @ M, A[:, cols]
+    for f, out in seen:
+        assert out is not None
+        b = f.b_full[:rows] - A_e @ f.c_vals
+        # the profile as it was: the least total excess over the rows, z free, is positive
+        elastic = linprog(np.concatenate([np.zeros(nz), np.ones(rows)]), A_ub=np.hstack([A_z, -np.eye(rows)]), b_ub=b,
+                          bounds=[(None, None)] * nz + [(0, None)] * rows, method="highs")
+        assert elastic.status == 0 and elastic.fun > LIMIT_LP_TOL_M
+        e = out[1]
+        # with e, some z meets every row (HiGHS finds it)
+        fixed = linprog(np.zeros(nz), A_ub=A_z, b_ub=b - A_e @ e + LIMIT_LP_TOL_M, bounds=[(None, None)] * nz,
+                        method="highs")
+        assert fixed.status == 0
+        # the least-|e|₁ departure: e = p − q, p, q ≥ 0
+        l1 = linprog(np.concatenate([np.zeros(nz), np.ones(2 * ne)]), A_ub=np.hstack([A_z, A_e, -A_e]), b_ub=b,
+                     bounds=[(None, None)] * nz + [(0, None)] * (2 * ne), method="highs")
+        assert l1.status == 0
+        e_l1 = l1.x[nz:nz + ne] - l1.x[nz + ne:]
+        assert np.linalg.norm(e) <= np.linalg.norm(e_l1) * (1 + 1e-6) + LIMIT_LP_TOL_M

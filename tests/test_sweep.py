@@ -25,7 +25,8 @@ SMALL = ["--runs", "3", "--window", "0:3", "--jobs", "2"]
 """A small sweep: three runs of the first 3 s."""
 
 RESULT_COLUMNS = ("run", "controller", "seed", "complete", "worst_margin_mm", "negative_samples", "tracking_max_mm",
-                  "tracking_p95_mm", "protective_stop_t_s", "qp_solves", "fallbacks", "safety_corrections")
+                  "tracking_p95_mm", "protective_stop_t_s", "qp_solves", "fallbacks", "margins_dropped_steps",
+                  "correction_yielded_steps", "safety_corrections")
 """What must be equal whichever engine ran a sweep (the wall time aside)."""
 
 
