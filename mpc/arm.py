@@ -25,11 +25,14 @@ fit within :data:`SEARCH_SAMPLES` of it,
 
 (p the reference's interfaces; σ the measurement noise, at least :data:`PROGRESS_EPS_M`; S
 :data:`PROGRESS_PRIOR_SAMPLES`: where the arm is at rest every s fits and the prediction stands),
-on the samples and refined by a parabola through the best three; ``ŝ = ŝ⁻ + κ (s* − ŝ⁻)``,
-``ρ ← ρ + κ_ρ clip(s* − ŝ⁻, ±1)`` while the path moves more than ε a sample (a late, early,
-slow or fast arm is learnt), and the part of the residual at ŝ across the path into ``ô`` by
-``κ_o``, ``ô`` within :data:`OFFSET_MAX_M` (the part along the path is the progress's: were the
-offset to take it, the fit would be satisfied at the wrong progress and the estimate could drift
+on the samples and refined by a parabola through the best three; ``ŝ = ŝ⁻ + κ (s* − ŝ⁻)``, ``ρ ← ρ +
+κ_ρ w clip(s* − ŝ⁻, ±1)`` while the path moves more than ε a sample (a late, early, slow or fast arm
+is learnt), weighted by ``w = v² / (v² + σ²)``, ``v² = Σ_i |dp_i/ds|²`` (the fit's variance is σ² /
+v² samples²: with 0.5 mm of noise on a path moving 0.1 mm a sample, unweighted steps walked the rate
+to 0.92 on an arm running at 1.016, and the tracker, coasting through a rest at that rate, came out
+of it 64 samples behind and lost the arm), and the part of the residual at ŝ across the path into
+``ô`` by ``κ_o``, ``ô`` within :data:`OFFSET_MAX_M` (the part along the path is the progress's: were
+the offset to take it, the fit would be satisfied at the wrong progress and the estimate could drift
 off the arm). The measurement is ``λ`` old, so the arm is now at ``ŝ + ρ λ / T``: the controllers
 read their reference at ``k = round(ŝ + ρ λ / T)`` (the MPC between samples, at ŝ + ρ λ / T) and
 track the reference there plus the deviation ``p(ŝ + ρ λ / T) + ô − p(k)``
@@ -64,8 +67,12 @@ SEARCH_SAMPLES = 50
 PROGRESS_GAIN = 0.5
 """κ: share of the fit's correction taken per period [-] (filters the measurement noise)."""
 
-RATE_GAIN = 0.01
-"""κ_ρ: how fast the progress rate learns from the steps [-]."""
+RATE_GAIN = 0.0025
+"""κ_ρ: how fast the progress rate learns from the steps [-] (a time constant of 400 observable
+periods). With 0.01, 0.5 mm of measurement noise (the wide sweep box's) walked the rate 4 % off an
+arm running 1.6 % fast, weighted as it is (10 % unweighted); with 0.0025, 1.2–1.8 % over six noise
+seeds, and the progress the tracker coasts through the campaign's rests on comes out of them
+within 29 samples of the arm's (the search reaches 50)."""
 
 RATE_RANGE = (0.5, 1.5)
 """The progress rate the tracker may learn [samples per period]."""
@@ -178,7 +185,8 @@ class ArmTracker:
     def __init__(self, reference: Reference, latency_s: float, period_s: float, noise_m: float = 0.0) -> None:
         self.p = np.ascontiguousarray(reference.position[:, :, ::2])                 # (K, n, 2)
         self.lead = latency_s / period_s
-        self.inv_var = 1.0 / max(noise_m, PROGRESS_EPS_M) ** 2
+        self.sigma_m = max(noise_m, PROGRESS_EPS_M)
+        self.inv_var = 1.0 / self.sigma_m**2
         self.lock_loss_m = max(LOCK_LOSS_M, LOCK_LOSS_SIGMAS * noise_m)
         self.K = len(self.p)
         self.reset()
@@ -213,10 +221,12 @@ class ArmTracker:
                 fit += 0.5 * (cost[j - 1] - cost[j + 1]) / curvature
         step = fit - s
         along = _at(self.p, min(s + 1.0, self.K - 1.0)) - _at(self.p, max(s - 1.0, 0.0))
-        moving = 0.5 * float(np.sqrt(np.sum(along * along))) > PROGRESS_EPS_M   # the rate is observable
+        speed2 = 0.25 * float(np.sum(along * along))   # Σ |dp/ds|² over the interfaces [m² per sample²]
         self.s = float(np.clip(s + PROGRESS_GAIN * step, 0.0, self.K - 1.0))
-        if moving and 0.0 < self.s < self.K - 1.0:
-            self.rate = float(np.clip(self.rate + RATE_GAIN * np.clip(step, -1.0, 1.0), *RATE_RANGE))
+        if speed2 > PROGRESS_EPS_M**2 and 0.0 < self.s < self.K - 1.0:   # the rate is observable
+            # weighted by what the fit tells: its variance is σ² / Σ|dp/ds|² [samples²]
+            weight = speed2 / (speed2 + self.sigma_m**2)
+            self.rate = float(np.clip(self.rate + RATE_GAIN * weight * np.clip(step, -1.0, 1.0), *RATE_RANGE))
         residual = measured_m - _at(self.p, self.s) - self.offset
         miss_m = float(np.sqrt(np.max(np.sum(residual * residual, axis=1))))
         self.far_periods = self.far_periods + 1 if miss_m > self.lock_loss_m else 0

@@ -171,26 +171,39 @@ def test_the_simulated_arm_runs_its_plan_late_and_fast(reference) -> None:
     np.testing.assert_allclose(slow.position[-1], reference.position[-1])   # it has finished
 
 
+RATE_TOL = 0.025
+"""How far the tracker's rate may be from the arm's once learnt [samples per period] (1.2–1.8 %
+measured at 0.5 mm of noise over six seeds)."""
+
+
 @pytest.mark.parametrize("arm", [ArmSettings(start_delay_s=0.2, speed_error=-0.01),
                                  ArmSettings(start_delay_s=-0.2, speed_error=0.01, measurement_noise_m=1e-4,
-                                             measurement_latency_s=0.01, path_offset_m=(0.004, -0.003))])
+                                             measurement_latency_s=0.01, path_offset_m=(0.004, -0.003)),
+                                 ArmSettings(speed_error=0.0157, measurement_noise_m=4.87e-4,
+                                             measurement_latency_s=0.0099)])
 def test_the_rig_sees_where_the_arm_is(reference, arm: ArmSettings) -> None:
     """The tracker's target (the reference at its estimate plus the deviation) is the true arm's
     interfaces within ε (the least noise the fit assumes, where a path coming to rest leaves its
     progress to the prediction) plus three standard deviations of the measurement noise (the
     estimate passes κ = 0.5 of a noisy fit), whatever the arm's lateness, speed, offset and latency:
-    0.4 mm at the nominal box's 0.1 mm noise."""
+    0.4 mm at the nominal box's 0.1 mm noise. The rate learnt stays within RATE_TOL of the arm's
+    after 20 s: at the wide box's 0.5 mm of noise, unweighted steps at the old gain walked it 9–12 %
+    off over six seeds (it is what the tracker coasts through a rest on; one sweep run came out of
+    a rest 64 samples behind and lost the arm)."""
     T = reference.t_s[1] - reference.t_s[0]
     truth = SimulatedArm(reference, arm, T, seed=5)
     tracker = ArmTracker(reference, arm.measurement_latency_s, T, arm.measurement_noise_m)
     tracker.start(truth.measure(0))
-    worst = 0.0
+    worst = rate_error = 0.0
     for k in range(truth.samples):
         seen = tracker.update(truth.measure(k))
         assert seen.lost_m is None                                  # tracked, never taken for lost
         target = reference.position[seen.k][:, ::2] + seen.deviation_m
         worst = max(worst, float(np.abs(target - truth.position[k][:, ::2]).max()))
+        if k * T >= 20.0:
+            rate_error = max(rate_error, abs(tracker.rate - (1.0 + arm.speed_error)))
     assert worst < PROGRESS_EPS_M + 3 * arm.measurement_noise_m
+    assert rate_error <= RATE_TOL
 
 
 def test_an_arm_off_its_path_beyond_the_tracker_is_lost(campaign, reference) -> None:
