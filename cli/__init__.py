@@ -307,13 +307,15 @@ def _cmd_check(args: argparse.Namespace) -> int:
     _output_folder(args.output)
     if campaign.layout != THREE_UNITS:   # any number of units: the per-sample check and the plan
         return _check_units(campaign, reference, args.output, inputs)
-    _check_outputs([args.output / n for n in ("report.md", "report.json", *FIGURES)], inputs)
+    from gravcomp.pipeline.feasibility_report import GRAVITY_FIGURES
+
+    _check_outputs([args.output / n for n in ("report.md", "report.json", *FIGURES, *GRAVITY_FIGURES)], inputs)
     result = check_campaign(campaign, reference)
     _prepare_output_dir(args.output / "report.json")
     data = write_report(result, campaign, args.output, args.reference)
     print(verdict_line(data))
     print(f"report: {args.output / 'report.md'}")
-    return EXIT_OK if result.feasible else EXIT_FAILED_CHECK
+    return EXIT_OK if data["feasible"] else EXIT_FAILED_CHECK
 
 
 def _check_units(campaign, reference, output: Path, inputs: list[Path]) -> int:

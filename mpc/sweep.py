@@ -536,7 +536,8 @@ def window(reference: Any, start_s: float, end_s: float) -> Any:
 
     return dataclasses.replace(reference, t_s=t[sl] - t[sl][0], q=reference.q[sl], base=reference.base[sl],
                                position=reference.position[sl], velocity=reference.velocity[sl],
-                               offsets=cut(reference.offsets), offset_rates=cut(reference.offset_rates))
+                               offsets=cut(reference.offsets), offset_rates=cut(reference.offset_rates),
+                               tension_N=cut(reference.tension_N))
 
 
 # --------------------------------------------------------------------------- the report

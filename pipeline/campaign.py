@@ -98,6 +98,25 @@ class Interface:
 
 
 @dataclass(frozen=True)
+class Cables:
+    """The winches' cables (``[rig.winch]``, with the axis limits of the winch units): each hangs
+    vertically from its drum at ``height_m`` (y in frame A) [m] to its interface, and pulls within
+    ``[tension_min_N, tension_max_N]`` [N] (taut to rated), changing by at most
+    ``tension_rate_max_N_s`` [N/s]. The defaults describe a rig whose cables are rated well above
+    the default arm's 1305 N (the plan's tensions there: 103–518 N, rates ≤ 28 N/s)."""
+
+    tension_min_N: float = 20.0
+    tension_max_N: float = 1500.0
+    tension_rate_max_N_s: float = 500.0
+    height_m: float = 3.0
+
+    def __post_init__(self) -> None:
+        _require(self.tension_min_N >= 0, "tension_min_N", "a tension ≥ 0 N")
+        _require(self.tension_max_N > self.tension_min_N, "tension_max_N", "a tension above tension_min_N")
+        _require(self.tension_rate_max_N_s > 0, "tension_rate_max_N_s", "a positive rate")
+
+
+@dataclass(frozen=True)
 class Mount:
     """The arm base pose in frame A at the keyframes' zero base pose.
 
@@ -127,6 +146,8 @@ class Rig:
         slider_travel_m: winch offset travel B along each slider, ±B [m].
         beam: X-axis bridge beams (global x). slider: Z-axis sliders (global z).
         winch: winch units along their sliders (travel ±slider_travel_m).
+        gravity_m_s2: gravity, along −y of frame A [m/s²].
+        cables: the winches' cables (tensions, drum height).
     """
 
     period_s: float
@@ -139,8 +160,11 @@ class Rig:
     beam: AxisLimits
     slider: AxisLimits
     winch: AxisLimits
+    gravity_m_s2: float = 9.81
+    cables: Cables = field(default_factory=Cables)
 
     def __post_init__(self) -> None:
+        _require(self.gravity_m_s2 > 0, "gravity_m_s2", "a positive acceleration")
         for name in ("period_s", "delay_s", "collision_distance_m", "shape_factor",
                      "avoid_speed_max_m_s", "close_speed_min_m_s", "slider_travel_m"):
             _require(getattr(self, name) > 0, name, "a positive number")
@@ -722,13 +746,24 @@ def _read(t: _Table, cls: type, **given: Any) -> Any:
     return _build(t.source, t.name, cls, **kwargs)
 
 
-def _axis(t: _Table, travel: tuple[float, float] | None = None) -> AxisLimits:
+def _axis(t: _Table, travel: tuple[float, float] | None = None, done: bool = True) -> AxisLimits:
     if travel is None:
         travel = (t.number("travel_min_m"), t.number("travel_max_m"))
     limits = _build(t.source, t.name, AxisLimits, travel_min_m=travel[0], travel_max_m=travel[1],
                     speed_max_m_s=t.number("speed_max_m_s"), accel_max_m_s2=t.number("accel_max_m_s2"))
-    t.done()
+    if done:
+        t.done()
     return limits
+
+
+def _winch(t: _Table, slider_travel: float) -> tuple[AxisLimits, Cables]:
+    """The winch units' axis limits and their cables, from one table (``[rig.winch]``)."""
+    axis = _axis(t, (-slider_travel, slider_travel), done=False)
+    defaults = Cables()
+    cables = _build(t.source, t.name, Cables, **{f.name: t.number(f.name, getattr(defaults, f.name))
+                                                 for f in dataclasses.fields(Cables)})
+    t.done()
+    return axis, cables
 
 
 def load_campaign(path: str | Path) -> Campaign:
@@ -775,6 +810,7 @@ def load_campaign(path: str | Path) -> Campaign:
 
     r = root.table("rig")
     slider_travel = r.number("slider_travel_m", positive=True)
+    winch, cables = _winch(r.table("winch"), slider_travel)
     rig_kwargs = dict(
         period_s=r.number("period_s", positive=True),
         delay_s=r.number("delay_s", positive=True),
@@ -785,7 +821,9 @@ def load_campaign(path: str | Path) -> Campaign:
         slider_travel_m=slider_travel,
         beam=_axis(r.table("beam")),
         slider=_axis(r.table("slider")),
-        winch=_axis(r.table("winch"), (-slider_travel, slider_travel)),
+        winch=winch,
+        gravity_m_s2=r.number("gravity_m_s2", 9.81),
+        cables=cables,
     )
     r.done()
     rig = _build(source, "rig", Rig, **rig_kwargs)

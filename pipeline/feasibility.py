@@ -37,6 +37,7 @@ exists, an elastic QP (penalised slack on the margin and beam rows) locates the 
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -53,6 +54,7 @@ from gravcomp.pipeline.qp import Problem, Solution, solve_problem
 
 if TYPE_CHECKING:
     from gravcomp.pipeline.reference import Reference
+    from gravcomp.pipeline.tension import TensionPlan
 
 SCHEDULE_CLEARANCE_M = 1e-6
 """The schedule keeps each margin at least this far above zero, so that the solver's tolerance
@@ -467,6 +469,9 @@ class Feasibility:
         balance_windows: where the balanced state is out of reach (tracking would be traded).
         zero_offset_windows: where offsets held at zero would collide (avoidance is needed).
         peak_speed_m_s, peak_accel_m_s2: per axis along the schedule (per-period differences).
+        gravity: the cables' tension plan (:mod:`gravcomp.pipeline.tension`; None: not computed,
+            or the URDF has no inertias). ``feasible`` is the collision check's; the report is NOT
+            FEASIBLE too where a tension leaves its limits (:attr:`gravity_feasible`).
     """
 
     feasible: bool
@@ -486,6 +491,12 @@ class Feasibility:
     plan: Plan | None = None
     clearance_m: float = 0.0
     wall_time_s: float = field(default=0.0)
+    gravity: TensionPlan | None = None
+
+    @property
+    def gravity_feasible(self) -> bool:
+        """No tension at its upper limit nor faster than its rate limit (True without a plan)."""
+        return self.gravity is None or not self.gravity.windows()
 
     @property
     def min_margin_m(self) -> float:
@@ -607,11 +618,14 @@ def check_campaign(campaign: Campaign, reference: Reference) -> Feasibility:
     """
     campaign.require_three_units("the feasibility check")
     try:
-        return check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig,
-                                 campaign.plan, campaign.controller.clearance_m)
+        result = check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig,
+                                   campaign.plan, campaign.controller.clearance_m)
     except SolverError as exc:
         raise InputError(campaign.path, "[plan], [rig]", f"limits under which the offset schedule can be "
                          f"solved ({exc})") from None
+    from gravcomp.pipeline.reference import tension_plan
+
+    return dataclasses.replace(result, gravity=tension_plan(reference, campaign))
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,10 @@
   shortfall_windows: [{start_s, end_s, shortfall_m}]}`` (:mod:`gravcomp.pipeline.plan`);
 - ``balance_bound_m``: the least max(|s10|, |s11|) any schedule can hold within the winch limits
   (null without a plan);
+- ``gravity``: the gravity-compensation section (:mod:`gravcomp.pipeline.gravity_report`), null
+  with ``gravity_unavailable`` (why) when the URDF has no inertias; ``feasible`` is false too
+  where a tension leaves its limits (``gravity.windows``), ``collision_feasible`` the collision
+  check's alone;
 - ``samples``, ``duration_s``, ``period_s``; ``campaign``, ``campaign_sha256``, ``urdf``,
   ``urdf_sha256``, ``reference`` (the reference CSV, or ``null`` when computed), ``reference_sha256``.
 """
@@ -37,6 +41,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from gravcomp.pipeline import gravity_report
 from gravcomp.pipeline.axes import AXIS_NAMES, MARGINS, UNITS
 from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.feasibility import Feasibility, Window
@@ -47,6 +52,9 @@ if TYPE_CHECKING:
 
 SCHEMA = "gravcomp.feasibility/1"
 FIGURES = ("margins.png", "topview.png", "boundaries.png", "schedule.png")
+"""The collision check's figures (the gravity section adds :data:`GRAVITY_FIGURES` when available)."""
+
+GRAVITY_FIGURES = gravity_report.FIGURES
 
 
 def _crossings(xc: np.ndarray) -> dict[str, dict]:
@@ -79,7 +87,8 @@ def report_dict(result: Feasibility, campaign: Campaign, reference_path: Path | 
                               for w in p.shortfall_windows]}
     return {
         "schema": SCHEMA,
-        "feasible": result.feasible,
+        "feasible": result.feasible and result.gravity_feasible,
+        "collision_feasible": result.feasible,
         "min_margin_m": result.min_margin_m,
         "min_margin_t_s": float(result.t_s[result.min_margin_index]),
         "min_margin_constraint": result.min_margin_constraint,
@@ -100,6 +109,8 @@ def report_dict(result: Feasibility, campaign: Campaign, reference_path: Path | 
         "clearance_m": result.clearance_m,
         "plan": plan,
         "balance_bound_m": None if p is None else p.balance_bound_m,
+        "gravity": gravity_report.gravity_dict(result.gravity),
+        "gravity_unavailable": None if result.gravity is not None else gravity_report.UNAVAILABLE,
         "samples": len(result.t_s),
         "duration_s": float(result.t_s[-1] - result.t_s[0]),
         "period_s": float(result.t_s[1] - result.t_s[0]),
@@ -132,6 +143,11 @@ def verdict_of(result: Feasibility, campaign: Campaign) -> str:
 def verdict_line(data: dict) -> str:
     """The report's first line."""
     clear = _mm(data["clearance_m"])
+    gravity = data["gravity"]
+    if data["collision_feasible"] and not data["feasible"] and gravity is not None:
+        return (f"NOT FEASIBLE: {len(gravity['windows'])} window(s) where a cable's tension leaves its limits "
+                f"(at tension_max_N or faster than tension_rate_max_N_s); collisions: worst achievable margin "
+                f"{_mm(data['min_margin_m'])} at {data['min_margin_t_s']:.2f} s, the plan keeps the clearance {clear}.")
     if data["feasible"]:
         plan = data["plan"]
         return (f"FEASIBLE: worst achievable margin {_mm(data['min_margin_m'])} at {data['min_margin_t_s']:.2f} s "
@@ -207,11 +223,12 @@ def report_markdown(data: dict) -> str:
                      f"[{1e3 * lim['travel_min_m']:.0f}, {1e3 * lim['travel_max_m']:.0f}] mm |")
     lines += ["", "Slider travel used: " + ", ".join(f"{k} {_mm(v)}" for k, v in data["slider_travel_used_m"].items())
               + ".", ""]
+    lines += gravity_report.gravity_markdown(data["gravity"])
     s = data["schedule"]
     lines += [f"Schedule QP (Clarabel): {s['variables']} variables, {s['rows']} rows, {s['rounds']} round(s), "
               f"{s['iterations']} iterations, {s['solve_time_s']:.2f} s; free offsets: units "
               f"{', '.join(map(str, s['free_units']))}.", "",
-              "Figures: " + ", ".join(f"`{f}`" for f in FIGURES) + "."]
+              "Figures: " + ", ".join(f"`{f}`" for f in FIGURES + (GRAVITY_FIGURES if data["gravity"] else ())) + "."]
     return "\n".join(lines) + "\n"
 
 
@@ -286,5 +303,5 @@ def write_report(result: Feasibility, campaign: Campaign, out_dir: Path, referen
     """Write ``report.md``, ``report.json`` and the figures into ``out_dir``, all or nothing."""
     data = report_dict(result, campaign, reference_path)
     texts = {"report.json": json_text(data, out_dir / "report.json"), "report.md": report_markdown(data)}
-    write_outputs(out_dir, texts, _figures(result), dpi=110)
+    write_outputs(out_dir, texts, {**_figures(result), **gravity_report.gravity_figures(result.gravity)}, dpi=110)
     return data

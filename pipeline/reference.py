@@ -18,12 +18,14 @@ The CSV written by :func:`write_reference` has the columns of
 from __future__ import annotations
 
 import csv
+import dataclasses
 import platform
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -35,6 +37,9 @@ from gravcomp.pipeline.keyframes import Keyframes, excerpt, load_keyframes
 from gravcomp.pipeline.kinematics import ArmModel
 from gravcomp.pipeline.timing import SAMPLES_MAX, Motion, quintic_motion, toppra_motion
 
+if TYPE_CHECKING:
+    from gravcomp.pipeline.tension import TensionPlan
+
 UNIFORM_STEP_TOL_S = 1e-7
 """Largest deviation of a reference CSV's time step from its period [s]."""
 
@@ -43,14 +48,17 @@ CSV_FORMAT = "%.12g"
 
 
 
-def reference_columns(n_joints: int, units: tuple[int, ...] = UNITS) -> list[str]:
+def reference_columns(n_joints: int, units: tuple[int, ...] = UNITS, tensions: bool = False) -> list[str]:
     """The reference CSV header for an arm with ``n_joints`` driven joints and interfaces of the
-    units ``units`` (ids, left to right): ``sp{id}_{x,y,z}_m``, ``sp{id}_v{x,y,z}_m_s``, then the
-    feed-forward ``up_{xa,xb,za}{id}_m`` by kind."""
+    units ``units`` (ids, left to right): ``sp{id}_{x,y,z}_m``, ``sp{id}_v{x,y,z}_m_s``, the
+    feed-forward ``up_{xa,xb,za}{id}_m`` by kind, then (``tensions``) the cables' planned tensions
+    ``tension{id}_N`` (:mod:`gravcomp.pipeline.tension`)."""
     cols = ["t_s", *[f"q{j + 1}_rad" for j in range(n_joints)], "base_x_m", "base_z_m", "base_yaw_rad"]
     cols += [f"sp{u}_{c}_m" for u in units for c in "xyz"]
     cols += [f"sp{u}_v{c}_m_s" for u in units for c in "xyz"]
     cols += [f"up_{a}{u}_m" for a in AXIS_KINDS for u in units]
+    if tensions:
+        cols += [f"tension{u}_N" for u in units]
     return cols
 
 
@@ -73,6 +81,7 @@ class Reference:
         offsets: (N, U) planned winch offsets [m] and offset_rates: (N, U) their rates [m/s]
             (None: zero, no plan).
         units: the unit ids (default: the paper's 1, 3, 5).
+        tension_N: (N, U) the cables' planned tensions [N] (None: the URDF has no inertias).
     """
 
     t_s: np.ndarray
@@ -86,6 +95,7 @@ class Reference:
     offsets: np.ndarray | None = None
     offset_rates: np.ndarray | None = None
     units: tuple[int, ...] = UNITS
+    tension_N: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if np.shape(self.position)[1:] != (len(self.units), 3):
@@ -119,7 +129,8 @@ class Reference:
 
         return dataclasses.replace(self, t_s=self.t_s[:samples], q=self.q[:samples], base=self.base[:samples],
                                    position=self.position[:samples], velocity=self.velocity[:samples],
-                                   offsets=cut(self.offsets), offset_rates=cut(self.offset_rates))
+                                   offsets=cut(self.offsets), offset_rates=cut(self.offset_rates),
+                                   tension_N=cut(self.tension_N))
 
     @property
     def planned_offsets(self) -> np.ndarray:
@@ -173,9 +184,15 @@ class Reference:
         """(N, columns) the CSV body, in :func:`reference_columns` order."""
         u, n = self.u_P, len(self.units)
         inputs = np.column_stack([u[:, 3 * i + AXIS_KINDS.index(a)] for a in AXIS_KINDS for i in range(n)])
+        tensions = [] if self.tension_N is None else [self.tension_N]
         return np.column_stack([self.t_s, self.q, self.base,
                                 self.position.reshape(self.samples, 3 * n),
-                                self.velocity.reshape(self.samples, 3 * n), inputs])
+                                self.velocity.reshape(self.samples, 3 * n), inputs, *tensions])
+
+    @property
+    def columns(self) -> list[str]:
+        """The CSV header of this reference (:func:`reference_columns`)."""
+        return reference_columns(self.q.shape[1], self.units, tensions=self.tension_N is not None)
 
 
 PERIOD_TOL_S = 1e-9
@@ -239,7 +256,26 @@ def build_reference(campaign: Campaign, mode: str | None = None,
         motion = toppra_motion(keyframes, model, campaign.rig, campaign.timing)
     else:
         raise InputError("build_reference", "retime", f"keyframes or toppra, got {mode!r}")
-    return compute_reference(model, motion, campaign.rig.period_s, campaign.rig.delay_s, progress)
+    reference = compute_reference(model, motion, campaign.rig.period_s, campaign.rig.delay_s, progress)
+    return with_tensions(reference, campaign, model)
+
+
+def with_tensions(reference: Reference, campaign: Campaign, model: ArmModel) -> Reference:
+    """The reference with the cables' tension plan (:mod:`gravcomp.pipeline.tension`), or as it is,
+    with a warning, when the URDF has no inertias."""
+    plan = tension_plan(reference, campaign, model)
+    return reference if plan is None else dataclasses.replace(reference, tension_N=plan.tension_N)
+
+
+def tension_plan(reference: Reference, campaign: Campaign, model: ArmModel | None = None) -> TensionPlan | None:
+    """The reference's tension plan (:class:`gravcomp.pipeline.tension.TensionPlan`): its own
+    tensions evaluated when it carries them (a file's), else planned; None when the URDF has no
+    inertias (with a warning)."""
+    from gravcomp.pipeline.tension import campaign_tensions
+
+    model = campaign_model(campaign) if model is None else model
+    return campaign_tensions(campaign, model, reference.t_s, reference.q, reference.base, reference.units,
+                             reference.tension_N)
 
 
 # --------------------------------------------------------------------------- files
@@ -287,9 +323,9 @@ def write_reference(reference: Reference, path: str | Path, meta: dict) -> Path:
     failure leaves neither new file and no earlier output damaged.
     """
     path = Path(path)
-    header = ",".join(reference_columns(reference.q.shape[1], reference.units))
+    header = ",".join(reference.columns)
     sidecar = meta_path(path)
-    finite_or_raise(reference.table(), reference_columns(reference.q.shape[1], reference.units), path)
+    finite_or_raise(reference.table(), reference.columns, path)
     with AtomicBatch() as batch:
         csv_fh, meta_fh = batch.open(path), batch.open(sidecar)
         np.savetxt(csv_fh, reference.table(), delimiter=",", header=header, comments="",
@@ -326,7 +362,8 @@ def load_reference(path: str | Path, delay_s: float) -> Reference:
     if len(units) < 2 or len(set(units)) != len(units) or min(units) < 1:
         raise InputError(source, "header", "columns sp{id}_x_m … of at least two distinct units (ids ≥ 1), got "
                          f"{', '.join(map(str, units)) or 'none'}")
-    expected = reference_columns(n, units)
+    tensions = any(h.startswith("tension") for h in header)
+    expected = reference_columns(n, units, tensions=tensions)
     if header != expected:
         missing = [c for c in expected if c not in header]
         if missing:
@@ -363,5 +400,6 @@ def load_reference(path: str | Path, delay_s: float) -> Reference:
     position = body[:, c:c + 3 * u].reshape(-1, u, 3)
     c += 3 * u
     velocity = body[:, c:c + 3 * u].reshape(-1, u, 3)
+    tension_N = body[:, -u:] if tensions else None
     return Reference(t_s=t, q=q, base=base, position=position, velocity=velocity,
-                     period_s=round(period, 9), delay_s=delay_s, mode="file", units=units)
+                     period_s=round(period, 9), delay_s=delay_s, mode="file", units=units, tension_N=tension_N)

@@ -56,7 +56,7 @@ def test_the_command_writes_a_five_unit_reference_and_check_refuses(campaign_cop
     out = tmp_path / "ref.csv"
     assert main(["reference", str(camp), "-o", str(out)]) == 0
     header = out.read_text().splitlines()[0].split(",")
-    assert header == reference_columns(7, (1, 2, 4, 6, 9))
+    assert header == reference_columns(7, (1, 2, 4, 6, 9), tensions=True)
     assert "sp9_vz_m_s" in header and "up_xb6_m" in header and "sp3_x_m" not in header
     back = load_reference(out, 0.01)
     assert back.units == (1, 2, 4, 6, 9) and back.position.shape[1:] == (5, 3)

@@ -55,9 +55,11 @@ def test_csv_round_trip_and_sidecar(tmp_path: Path, reference: Reference, campai
     out = tmp_path / "ref.csv"
     write_reference(reference, out, reference_meta(reference, campaign))
     header = out.read_text().splitlines()[0].split(",")
-    assert header == reference_columns(7)
-    assert header[-9:] == [f"up_{a}{u}_m" for a in ("xa", "xb", "za") for u in (1, 3, 5)]
+    assert header == reference_columns(7, tensions=True)
+    assert header[-12:-3] == [f"up_{a}{u}_m" for a in ("xa", "xb", "za") for u in (1, 3, 5)]
+    assert header[-3:] == ["tension1_N", "tension3_N", "tension5_N"]
     back = load_reference(out, campaign.rig.delay_s)
+    np.testing.assert_allclose(back.tension_N, reference.tension_N, rtol=CSV_REL_TOL)
     np.testing.assert_allclose(back.position, reference.position, rtol=CSV_REL_TOL, atol=1e-12)
     np.testing.assert_allclose(back.velocity, reference.velocity, rtol=CSV_REL_TOL, atol=1e-12)
     np.testing.assert_allclose(back.u_P, reference.u_P, rtol=CSV_REL_TOL, atol=1e-12)

@@ -1,0 +1,189 @@
+"""The arm's static loads under gravity and vertical cable forces, at every sample of a reference.
+
+Frame A has y up; gravity is ``g = (0, −g, 0)`` [m/s²]; each cable pulls its interface straight
+up, ``F_i ŷ`` with tension ``F_i`` [N]. The arm hangs at rest at each sample (the static part of
+what its joints transmit: velocities and accelerations are slow on a ground-test arm and are left
+out). Joint ``j`` transmits to its subtree (the links it carries) the wrench that balances the
+subtree's loads; its moment about the joint's origin ``o_j``, in frame A, is affine in the
+tensions:
+
+    M_j(F) = (C_j − o_j) × (m_j g)  +  Σ_{i carried by j} (r_i − o_j) × F_i ŷ      [N·m]
+           =        M0_j             +  B_j F
+
+with ``m_j`` and ``C_j`` the subtree's mass [kg] and centre of mass [m], ``r_i`` interface i's
+position [m], all in A. This is the full 3-D moment (about the joint's axis it is the joint's
+torque; across the axis the bearing carries it); its norm does not depend on the frame it is
+written in. ``(r − o) × ŷ = (−d_z, 0, d_x)`` for ``d = r − o``: vertical forces make no moment
+about y. The base carries what the cables do not: its vertical force is ``m g − Σ F_i`` [N].
+
+:func:`static_loads` computes ``M0`` and ``B`` with a forward kinematics of the joint origins and
+bodies' centres of mass batched over the samples (NumPy, from the Pinocchio model's joint axes,
+placements and inertias); :func:`static_loads_pinocchio` does the same sample by sample with
+Pinocchio's own kinematics and centre-of-mass computations (the reference the batched form is
+tested against, and the path for a joint kind the batched form does not know).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from gravcomp.pipeline.kinematics import ArmModel
+
+UP = np.array([0.0, 1.0, 0.0])
+"""ŷ, the cables' direction in frame A (up) [-]."""
+
+_AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
+
+
+@dataclass(frozen=True)
+class StaticLoads:
+    """The joints' static moments, affine in the cable tensions (module docstring).
+
+    Attributes:
+        joint_names: (J,) the arm's joints (the base's root joint excluded), in model order.
+        gravity_Nm: (K, J, 3) ``M0_j``, each joint's moment under gravity alone, in A [N·m].
+        per_tension_m: (K, J, 3, U) ``B_j``, its moment per newton of each cable [N·m/N = m].
+        weight_N: the arm's weight ``m g`` [N].
+    """
+
+    joint_names: tuple[str, ...]
+    gravity_Nm: np.ndarray
+    per_tension_m: np.ndarray
+    weight_N: float
+
+    def moments(self, tension_N: np.ndarray) -> np.ndarray:
+        """(K, J, 3) the joints' moments [N·m] under tensions (K, U) [N]."""
+        K, J, _, U = self.per_tension_m.shape
+        cables = self.per_tension_m.reshape(K, 3 * J, U) @ np.asarray(tension_N, dtype=float)[..., None]
+        return self.gravity_Nm + cables.reshape(K, J, 3)
+
+
+def _revolute(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(K, 3, 3) rotations by ``angle`` (K,) [rad] about the unit ``axis`` (Rodrigues)."""
+    x, y, z = axis
+    c, s = np.cos(angle), np.sin(angle)
+    C = 1.0 - c
+    R = np.empty((len(angle), 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 0, 2] = c + x * x * C, x * y * C - z * s, x * z * C + y * s
+    R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = y * x * C + z * s, c + y * y * C, y * z * C - x * s
+    R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = z * x * C - y * s, z * y * C + x * s, c + z * z * C
+    return R
+
+
+def _times(R: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """(K, 3, 3) each ``R[k] @ M`` for one (3, 3) M, as a single matrix product (NumPy's batched
+    ``@`` broadcasting a constant matrix is several times slower, and Pinocchio's matrices are
+    column-major views: copied to row-major first, the product is 20 times faster)."""
+    return (R.reshape(-1, 3) @ np.ascontiguousarray(M)).reshape(R.shape)
+
+
+def _one_dof(joint: pin.JointModel) -> tuple[str, np.ndarray] | None:
+    """("R" or "P", the unit axis in the joint's frame) of a one-DOF revolute or prismatic joint;
+    None for any other kind."""
+    name = joint.shortname()
+    for kind, prefix in (("R", "JointModelR"), ("P", "JointModelP")):
+        if name in (prefix + "X", prefix + "Y", prefix + "Z"):
+            return kind, _AXES[name[-1]]
+    if name in ("JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned"):
+        axis = np.asarray(joint.extract().axis, dtype=float)
+        return name[10], axis / np.linalg.norm(axis)
+    return None
+
+
+def _chain(joint: pin.JointModel) -> list[tuple[pin.SE3, str, np.ndarray, int]] | None:
+    """The joint as a chain of one-DOF joints: (placement before it, kind, axis, its q index); a
+    composite joint is its parts in order; None when a part is of another kind."""
+    if joint.shortname() == "JointModelComposite":
+        comp = joint.extract()
+        parts: list[tuple[pin.SE3, str, np.ndarray, int]] = []
+        for placement, part in zip(comp.jointPlacements, comp.joints, strict=True):
+            one = _one_dof(part)
+            if one is None:
+                return None
+            parts.append((placement, one[0], one[1], joint.idx_q + len(parts)))
+        return parts
+    one = _one_dof(joint)
+    return None if one is None else [(pin.SE3.Identity(), one[0], one[1], joint.idx_q)]
+
+
+def static_loads(arm: ArmModel, q_full: np.ndarray, gravity_m_s2: float) -> StaticLoads:
+    """The joints' static moments at every sample of ``q_full`` (K, 3 + n) (module docstring),
+    gravity ``gravity_m_s2`` [m/s²] along −y of frame A; batched over the samples (falls back to
+    :func:`static_loads_pinocchio` for a joint kind it does not know)."""
+    model = arm.model
+    chains = [_chain(model.joints[j]) for j in range(1, model.njoints)]
+    if any(c is None for c in chains):
+        return static_loads_pinocchio(arm, q_full, gravity_m_s2)
+    q = np.atleast_2d(np.asarray(q_full, dtype=float))
+    K = len(q)
+    R = np.empty((model.njoints, K, 3, 3))
+    p = np.empty((model.njoints, K, 3))
+    R[0], p[0] = np.eye(3), 0.0
+    for j, chain in zip(range(1, model.njoints), chains, strict=True):
+        if chain is None:   # (checked above)
+            raise TypeError(model.joints[j].shortname())
+        placement = model.jointPlacements[j]          # the joint in its parent's frame at q = 0
+        parent = model.parents[j]
+        Rj, pj = _times(R[parent], placement.rotation), p[parent] + R[parent] @ np.array(placement.translation)
+        for inner, kind, axis, iq in chain:
+            pj = pj + Rj @ np.array(inner.translation)
+            Rj = _times(Rj, inner.rotation)
+            if kind == "R":
+                Rj = Rj @ _revolute(axis, q[:, iq])
+            else:
+                pj = pj + (Rj @ axis) * q[:, iq][:, None]
+        R[j], p[j] = Rj, pj
+    mass = np.array([model.inertias[j].mass for j in range(model.njoints)])
+    com = p + np.einsum("jkab,jb->jka", R, np.array([model.inertias[j].lever for j in range(model.njoints)]))
+    frames = [model.frames[fid] for fid in arm.frame_ids]
+    r = np.stack([p[f.parentJoint] + R[f.parentJoint] @ np.array(f.placement.translation) for f in frames],
+                 axis=1)                                                                          # (K, U, 3)
+    return _assemble(arm, p, mass, com, r, gravity_m_s2)
+
+
+def static_loads_pinocchio(arm: ArmModel, q_full: np.ndarray, gravity_m_s2: float) -> StaticLoads:
+    """:func:`static_loads` sample by sample with Pinocchio's forward kinematics, frame placements
+    and subtree centres of mass (``centerOfMass``)."""
+    model, data = arm.model, arm.model.createData()
+    q = np.atleast_2d(np.asarray(q_full, dtype=float))
+    K = len(q)
+    p = np.empty((model.njoints, K, 3))
+    com = np.empty((model.njoints, K, 3))
+    r = np.empty((K, len(arm.frame_ids), 3))
+    for k in range(K):
+        pin.forwardKinematics(model, data, q[k])
+        pin.updateFramePlacements(model, data)
+        for j in range(model.njoints):
+            p[j, k] = data.oMi[j].translation
+            com[j, k] = data.oMi[j].act(model.inertias[j].lever)
+        for i, fid in enumerate(arm.frame_ids):
+            r[k, i] = data.oMf[fid].translation
+    mass = np.array([model.inertias[j].mass for j in range(model.njoints)])
+    return _assemble(arm, p, mass, com, r, gravity_m_s2)
+
+
+def _assemble(arm: ArmModel, origin: np.ndarray, mass: np.ndarray, com: np.ndarray, r: np.ndarray,
+              gravity_m_s2: float) -> StaticLoads:
+    """M0 and B from the joints' origins (njoints, K, 3), the bodies' masses (njoints,) and
+    centres of mass (njoints, K, 3), and the interfaces (K, U, 3), all in A."""
+    model = arm.model
+    joints = range(2, model.njoints)             # the arm's joints: universe and the base's root left out
+    frames = [model.frames[fid].parentJoint for fid in arm.frame_ids]
+    K, U = r.shape[0], r.shape[1]
+    g = np.array([0.0, -gravity_m_s2, 0.0])
+    M0 = np.zeros((K, len(joints), 3))
+    B = np.zeros((K, len(joints), 3, U))
+    for c, j in enumerate(joints):
+        sub = list(model.subtrees[j])
+        m = float(mass[sub].sum())
+        if m > 0:
+            C = np.einsum("b,bka->ka", mass[sub], com[sub]) / m
+            M0[:, c] = np.cross(C - origin[j], m * g)
+        for i, parent in enumerate(frames):
+            if parent in sub:
+                B[:, c, :, i] = np.cross(r[:, i] - origin[j], UP)
+    return StaticLoads(joint_names=tuple(model.names[j] for j in joints), gravity_Nm=M0, per_tension_m=B,
+                       weight_N=float(mass.sum() * gravity_m_s2))
