@@ -131,6 +131,17 @@ def comparison_sections(metrics: dict[str, Metrics]) -> list[Section]:
                         "holds max(|s10|, |s11|) lower)", *([""] * (len(names) - 1))))
     margins.append(("step p50 [ms]", *(f"{metrics[n].step_time_ms.p50:.3f}" for n in names)))
     out.append(Section("Minimum margins [mm]", ("", *names), tuple(margins)))
+    torques = {n: t for n in names if (t := metrics[n].disturbance_torque_Nm) is not None}
+    forces = {n: f for n in names if (f := metrics[n].tilt_force_N) is not None}
+    if len(torques) == len(names) == len(forces):   # every run had the tensions
+        cost: list[tuple[str, ...]] = [(f"{j} torque max [N·m]", *(f"{torques[n][j].max:.4f}" for n in names))
+                                       for j in torques[names[0]]]
+        cost += [(f"{u} force max [N]", *(f"{forces[n][u].max:.4f}" for n in names)) for u in forces[names[0]]]
+        worst = {n: max(v.max for v in torques[n].values()) for n in names}
+        ranked = sorted(names, key=lambda n: worst[n])
+        out.append(Section("What the tracking error costs the arm", ("", *names), tuple(cost),
+                           ("Ranked by the largest joint torque the tilted cables put on the arm (least first): "
+                            + ", ".join(f"{n} {worst[n]:.4f} N·m" for n in ranked) + ".",)))
     out.append(Section("Verdict", statements=tuple(verdicts(metrics))))
     return out
 

@@ -12,6 +12,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 if TYPE_CHECKING:
     from gravcomp.pipeline.plan import MarginEfficiency
 
@@ -33,6 +35,23 @@ class Spread:
 
     def __post_init__(self) -> None:
         _check(self.max >= 0 and self.std >= 0, f"max and std ≥ 0, got {self.max}, {self.std}")
+
+
+@dataclass(frozen=True)
+class Peak:
+    """Max of |value| and root mean square of a series (in the unit its key names)."""
+
+    max: float
+    rms: float
+
+    def __post_init__(self) -> None:
+        _check(self.max >= 0 and self.rms >= 0, f"max and rms ≥ 0, got {self.max}, {self.rms}")
+
+    @classmethod
+    def of(cls, values: np.ndarray) -> Peak:
+        """The peak of a series (0, 0 when empty)."""
+        v = np.abs(np.asarray(values, dtype=float))
+        return cls(float(v.max()), float(np.sqrt(np.mean(v * v)))) if v.size else cls(0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -139,6 +158,9 @@ class Metrics:
             hold (None without a plan).
         faults, supervisor, protective_stop (None: no stop): see their types.
         feasibility: the check's verdict on the campaign (None until the run is completed with it).
+        disturbance_torque_Nm: URDF joint name → the torque about its axis the tilted cables of the
+            tracking error put on it (:mod:`gravcomp.mpc.disturbance`); tilt_force_N: ``sp{u}`` →
+            the horizontal force at each interface (its magnitude); both None without tensions.
     """
 
     steps: int
@@ -158,6 +180,8 @@ class Metrics:
     supervisor: SupervisorFigures
     protective_stop: ProtectiveStop | None
     feasibility: CheckSummary | None = None
+    disturbance_torque_Nm: dict[str, Peak] | None = None
+    tilt_force_N: dict[str, Peak] | None = None
 
     def __post_init__(self) -> None:
         _check(self.steps >= 0 and self.braking_steps >= 0, "steps and braking_steps ≥ 0")
@@ -204,7 +228,8 @@ class Metrics:
             ordered[name] = out[name]
         ordered["balance_mm"] = plain(self.balance_mm)
         for name in ("min_margin_mm", "negative_margin_samples", "solver", "step_time_ms", "margin_efficiency",
-                     "balance_bound_mm", "faults", "supervisor", "protective_stop", "feasibility"):
+                     "balance_bound_mm", "faults", "supervisor", "protective_stop", "feasibility",
+                     "disturbance_torque_Nm", "tilt_force_N"):
             ordered[name] = out[name]
         ordered["tracking_traded"] = self.tracking_traded
         return ordered
@@ -216,6 +241,9 @@ class Metrics:
 
         def spreads(d: dict[str, Any]) -> dict[str, Spread]:
             return {k: Spread(**v) for k, v in d.items()}
+
+        def peaks(d: dict[str, Any] | None) -> dict[str, Peak] | None:
+            return None if d is None else {k: Peak(**v) for k, v in d.items()}
 
         stop = data["protective_stop"]
         check = data.get("feasibility")
@@ -229,4 +257,6 @@ class Metrics:
                    faults=tuple(FaultFigures(**f) for f in data["faults"]),
                    supervisor=SupervisorFigures(**data["supervisor"]),
                    protective_stop=None if stop is None else ProtectiveStop(**stop),
-                   feasibility=None if check is None else CheckSummary(**check))
+                   feasibility=None if check is None else CheckSummary(**check),
+                   disturbance_torque_Nm=peaks(data.get("disturbance_torque_Nm")),
+                   tilt_force_N=peaks(data.get("tilt_force_N")))

@@ -29,6 +29,10 @@
   predicted_margin_mm, lag_s, min_margin_through_braking_mm, at_rest_t_s, rest_state_m,
   last_safe_t_s, last_safe_margins_mm, last_safe_state_m}`` (the last state whose true margins
   were all ≥ the floor);
+- ``disturbance_torque_Nm`` → URDF joint name → ``{max, rms}``: the torque about its axis the
+  tilted cables of the tracking error put on each joint, and ``tilt_force_N`` → ``sp{u}`` →
+  ``{max, rms}``: the horizontal force at each interface (:mod:`gravcomp.mpc.disturbance`; both
+  null when the reference has no tensions);
 - ``tracking_traded``: true when some unit's max tracking error exceeds
   :data:`TRACKING_TRADE_MM` (the preset gave up tracking for balance).
 
@@ -59,6 +63,8 @@ if TYPE_CHECKING:
 FIGURES = ("fig10_x.png", "fig11_z.png", "fig12_xz.png", "fig13_error_x.png", "fig14_error_z.png",
            "fig17_states_7_9.png", "fig18_states_10_11.png", "fig21_inputs_xa.png", "fig22_inputs_xb.png",
            "fig23_inputs_za.png")
+DISTURBANCE_FIGURE = "disturbance.png"
+"""The tilted cables' forces and the joints' torques over time (when the reference has tensions)."""
 
 
 def log_columns(layout: UnitLayout = THREE_UNITS) -> list[str]:
@@ -124,8 +130,17 @@ def report_markdown(result: ControllerRun, feasibility_line: str) -> str:
               f"Steps: fast path {100 * s.fast_path_share:.1f} %, QP ({m.qp_solver}) {s.qp_solves}, "
               f"solver failures {s.failures}, fallbacks {s.fallbacks}, safety-layer corrections "
               f"{s.safety_corrections} (of which still unsafe {s.unsafe_commands}), steps with the margin "
-              f"target lowered because the reference allows less {s.relaxed_margin_steps}.", "",
-              "Figures: " + ", ".join(f"`{f}`" for f in FIGURES) + "."]
+              f"target lowered because the reference allows less {s.relaxed_margin_steps}.", ""]
+    if m.disturbance_torque_Nm is not None and m.tilt_force_N is not None:
+        lines += ["## What the tracking error costs the arm", "",
+                  "The tilted cables push the interfaces sideways (F e / L) and the joints feel it about their "
+                  "axes (Jᵀ f), as an arm in orbit would not.", "",
+                  "| | max | rms |", "|---|---|---|"]
+        lines += [f"| {k} torque | {v.max:.4f} N·m | {v.rms:.4f} N·m |" for k, v in m.disturbance_torque_Nm.items()]
+        lines += [f"| {k} force | {v.max:.4f} N | {v.rms:.4f} N |" for k, v in m.tilt_force_N.items()]
+        lines.append("")
+    figures = FIGURES + ((DISTURBANCE_FIGURE,) if result.disturbance is not None else ())
+    lines.append("Figures: " + ", ".join(f"`{f}`" for f in figures) + ".")
     stop = m.protective_stop
     if stop:
         safe = ("no earlier state kept every margin above the floor" if stop.last_safe_t_s is None else
@@ -201,6 +216,19 @@ def _figures(result: ControllerRun) -> dict[str, Figure]:
                               ("fig23_inputs_za.png", lay.za, "za")):
         series(name, f"Inputs {label} (Figs. 21–23)", f"{label} command [mm]",
                [(1e3 * log.command[:, a], f"{label}{u}", {"lw": 0.8}) for a, u in zip(axes, UNITS, strict=True)])
+    dist = result.disturbance
+    if dist is not None:
+        fig, axes2 = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+        for j, joint in enumerate(dist.joint_names):
+            axes2[0].plot(dist.t_s, dist.torque_Nm[:, j], lw=0.8, label=joint)
+        for i, u in enumerate(dist.units):
+            axes2[1].plot(dist.t_s, np.linalg.norm(dist.force_N[:, i], axis=1), lw=0.8, label=f"sp{u}")
+        axes2[0].set(ylabel="torque [N·m]", title="What the tracking error costs the arm: joint torques (Jᵀ f)")
+        axes2[1].set(xlabel="t [s]", ylabel="|force| [N]", title="Horizontal force of each tilted cable (F e / L)")
+        for ax in axes2:
+            ax.legend(fontsize=8, ncol=4)
+        fig.tight_layout()
+        figs[DISTURBANCE_FIGURE] = fig
     return figs
 
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gravcomp.mpc.arm import LOCK_LOSS_PERIODS, ArmTracker, SimulatedArm
+from gravcomp.mpc.disturbance import Disturbance, disturbance
 from gravcomp.mpc.interface import (
     CONTROLLERS,
     CUSTOM_PATH,
@@ -29,6 +30,7 @@ from gravcomp.mpc.interface import (
 from gravcomp.mpc.metrics import (
     FaultFigures,
     Metrics,
+    Peak,
     ProtectiveStop,
     SolverUse,
     Spread,
@@ -42,7 +44,7 @@ from gravcomp.pipeline.campaign import Campaign, Fault
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.feasibility import Check
 from gravcomp.pipeline.plan import MarginEfficiency, margin_efficiency
-from gravcomp.pipeline.reference import Reference
+from gravcomp.pipeline.reference import Reference, campaign_model
 
 
 @dataclass(frozen=True)
@@ -166,6 +168,9 @@ class ControllerRun:
     error: Exception | None = None
     """What the controller raised, when its run ended in a protective stop for it (its traceback
     kept in ``error.__traceback__``)."""
+    disturbance: Disturbance | None = None
+    """The tilted cables' forces and torques on the arm, per row (:mod:`gravcomp.mpc.disturbance`;
+    None when the reference has no tensions)."""
 
 
 def planned_reference(reference: Reference, feasibility: Check) -> Reference:
@@ -352,7 +357,14 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
     stop = None if decision is None else _stop_record(decision, log, campaign.supervisor.floor_m)
     result = metrics(log, wall, description, counts, efficiency, balance_bound_m,
                      tuple(fault_figures(f, log, worst_error) for f in faults), figures, stop)
-    return ControllerRun(name=name, preset=description.preset, log=log, metrics=result, counts=counts, error=error)
+    dist = disturbance(log, reference, campaign, campaign_model(campaign))
+    if dist is not None:
+        result = dataclasses.replace(
+            result, disturbance_torque_Nm={n: Peak.of(dist.torque_Nm[:, j]) for j, n in enumerate(dist.joint_names)},
+            tilt_force_N={f"sp{u}": Peak.of(np.linalg.norm(dist.force_N[:, i], axis=1))
+                          for i, u in enumerate(dist.units)})
+    return ControllerRun(name=name, preset=description.preset, log=log, metrics=result, counts=counts, error=error,
+                         disturbance=dist)
 
 
 def _stop_record(decision: StopDecision, log: RehearsalLog, floor_m: float) -> ProtectiveStop:

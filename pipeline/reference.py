@@ -273,6 +273,10 @@ def tension_plan(reference: Reference, campaign: Campaign, model: ArmModel | Non
     inertias (with a warning)."""
     from gravcomp.pipeline.tension import campaign_tensions
 
+    top = float(reference.position[:, :, 1].max())
+    if campaign.rig.cables.height_m <= top:
+        raise InputError(campaign.path, "rig.winch.height_m", f"the drums above every interface (the highest is at "
+                         f"y = {top:.3f} m in frame A)")
     model = campaign_model(campaign) if model is None else model
     return campaign_tensions(campaign, model, reference.t_s, reference.q, reference.base, reference.units,
                              reference.tension_N)

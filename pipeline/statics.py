@@ -109,22 +109,32 @@ def _chain(joint: pin.JointModel) -> list[tuple[pin.SE3, str, np.ndarray, int]] 
     return None if one is None else [(pin.SE3.Identity(), one[0], one[1], joint.idx_q)]
 
 
-def static_loads(arm: ArmModel, q_full: np.ndarray, gravity_m_s2: float) -> StaticLoads:
-    """The joints' static moments at every sample of ``q_full`` (K, 3 + n) (module docstring),
-    gravity ``gravity_m_s2`` [m/s²] along −y of frame A; batched over the samples (falls back to
-    :func:`static_loads_pinocchio` for a joint kind it does not know)."""
+@dataclass(frozen=True)
+class _Kinematics:
+    """The batched forward kinematics of every joint (frame A): rotations R (njoints, K, 3, 3),
+    origins p (njoints, K, 3) [m]; the interfaces r (K, U, 3) [m]; each joint's chain of one-DOF
+    parts (:func:`_chain`)."""
+
+    R: np.ndarray
+    p: np.ndarray
+    r: np.ndarray
+    chains: list[list[tuple[pin.SE3, str, np.ndarray, int]]]
+
+
+def _kinematics(arm: ArmModel, q_full: np.ndarray) -> _Kinematics | None:
+    """The batched forward kinematics at every sample of ``q_full`` (K, 3 + n); None when a joint
+    is of a kind it does not know."""
     model = arm.model
     chains = [_chain(model.joints[j]) for j in range(1, model.njoints)]
-    if any(c is None for c in chains):
-        return static_loads_pinocchio(arm, q_full, gravity_m_s2)
+    known = [c for c in chains if c is not None]
+    if len(known) != len(chains):
+        return None
     q = np.atleast_2d(np.asarray(q_full, dtype=float))
     K = len(q)
     R = np.empty((model.njoints, K, 3, 3))
     p = np.empty((model.njoints, K, 3))
     R[0], p[0] = np.eye(3), 0.0
-    for j, chain in zip(range(1, model.njoints), chains, strict=True):
-        if chain is None:   # (checked above)
-            raise TypeError(model.joints[j].shortname())
+    for j, chain in zip(range(1, model.njoints), known, strict=True):
         placement = model.jointPlacements[j]          # the joint in its parent's frame at q = 0
         parent = model.parents[j]
         Rj, pj = _times(R[parent], placement.rotation), p[parent] + R[parent] @ np.array(placement.translation)
@@ -136,12 +146,56 @@ def static_loads(arm: ArmModel, q_full: np.ndarray, gravity_m_s2: float) -> Stat
             else:
                 pj = pj + (Rj @ axis) * q[:, iq][:, None]
         R[j], p[j] = Rj, pj
-    mass = np.array([model.inertias[j].mass for j in range(model.njoints)])
-    com = p + np.einsum("jkab,jb->jka", R, np.array([model.inertias[j].lever for j in range(model.njoints)]))
     frames = [model.frames[fid] for fid in arm.frame_ids]
     r = np.stack([p[f.parentJoint] + R[f.parentJoint] @ np.array(f.placement.translation) for f in frames],
                  axis=1)                                                                          # (K, U, 3)
-    return _assemble(arm, p, mass, com, r, gravity_m_s2)
+    return _Kinematics(R=R, p=p, r=r, chains=known)
+
+
+def static_loads(arm: ArmModel, q_full: np.ndarray, gravity_m_s2: float) -> StaticLoads:
+    """The joints' static moments at every sample of ``q_full`` (K, 3 + n) (module docstring),
+    gravity ``gravity_m_s2`` [m/s²] along −y of frame A; batched over the samples (falls back to
+    :func:`static_loads_pinocchio` for a joint kind it does not know)."""
+    kin = _kinematics(arm, q_full)
+    if kin is None:
+        return static_loads_pinocchio(arm, q_full, gravity_m_s2)
+    model = arm.model
+    mass = np.array([model.inertias[j].mass for j in range(model.njoints)])
+    com = kin.p + np.einsum("jkab,jb->jka", kin.R, np.array([model.inertias[j].lever for j in range(model.njoints)]))
+    return _assemble(arm, kin.p, mass, com, kin.r, gravity_m_s2)
+
+
+def joint_torques(arm: ArmModel, q_full: np.ndarray, force_N: np.ndarray) -> np.ndarray:
+    """(K, J) the torque [N·m] (a prismatic joint: the force [N]) each arm joint feels about (along)
+    its axis from forces (K, U, 3) [N] in frame A at the interfaces: ``τ_j = Σ_i a_j · ((r_i −
+    o_j) × f_i)`` over the interfaces joint j carries (``Σ_i a_j · f_i`` prismatic), the same as
+    ``Σ_i J_iᵀ f_i`` with the interfaces' translational Jacobians."""
+    model = arm.model
+    kin = _kinematics(arm, q_full)
+    force_N = np.asarray(force_N, dtype=float)
+    if kin is None:
+        return _joint_torques_pinocchio(arm, q_full, force_N)
+    frames = [model.frames[fid].parentJoint for fid in arm.frame_ids]
+    out = np.zeros((force_N.shape[0], model.njoints - 2))
+    for c, j in enumerate(range(2, model.njoints)):
+        _, kind, axis, _ = kin.chains[j - 1][0]
+        a = kin.R[j] @ axis                             # the axis in A (a rotation about it keeps it)
+        sub = list(model.subtrees[j])
+        for i, parent in enumerate(frames):
+            if parent in sub:
+                lever = np.cross(kin.r[:, i] - kin.p[j], force_N[:, i]) if kind == "R" else force_N[:, i]
+                out[:, c] += np.einsum("ka,ka->k", a, lever)
+    return out
+
+
+def _joint_torques_pinocchio(arm: ArmModel, q_full: np.ndarray, force_N: np.ndarray) -> np.ndarray:
+    """:func:`joint_torques` sample by sample, ``Σ_i J_iᵀ f_i`` with Pinocchio's frame Jacobians."""
+    q = np.atleast_2d(np.asarray(q_full, dtype=float))
+    out = np.empty((len(q), arm.model.njoints - 2))
+    for k in range(len(q)):
+        J = arm.interface_jacobians(q[k])                         # (U, 3, 3 + n)
+        out[k] = np.einsum("uav,ua->v", J, force_N[k])[3:]
+    return out
 
 
 def static_loads_pinocchio(arm: ArmModel, q_full: np.ndarray, gravity_m_s2: float) -> StaticLoads:

@@ -119,6 +119,20 @@ def test_bad_input(command: str, case: str, campaign_copy: Path, tmp_path: Path,
     assert (out / "previous.txt").read_text() == "an earlier run"
 
 
+@pytest.mark.parametrize("command", ["reference", "check", "rehearse"])
+def test_drums_below_the_arm_are_refused(command: str, campaign_copy: Path, tmp_path: Path, capsys) -> None:
+    """A winch height at or below an interface (known only once the reference is computed; `place`
+    plans no tensions and does not ask): one line naming the key, exit 2, nothing written."""
+    _edit(campaign_copy, TOML, "height_m = 3.0", "height_m = -1.0")
+    out = tmp_path / "out"
+    out.mkdir()
+    assert main(COMMANDS[command](campaign_copy, out)) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and re.search(r"rig\.winch\.height_m: the drums above every interface \(the highest is at "
+                                       r"y = 0\.000 m", err[0]), err
+    assert list(out.iterdir()) == []
+
+
 def test_toppra_refuses_a_zero_velocity_limit(campaign_copy: Path, tmp_path: Path, capsys) -> None:
     replace_in(campaign_copy, 'mode = "keyframes"', 'mode = "toppra"')
     replace_in(campaign_copy.parents[2] / "urdf" / URDF, 'velocity="0.1745"', 'velocity="0"')

@@ -18,7 +18,7 @@ from scipy.optimize import lsq_linear
 
 from gravcomp.pipeline.campaign import Cables, Mount
 from gravcomp.pipeline.kinematics import ArmModel
-from gravcomp.pipeline.statics import static_loads, static_loads_pinocchio
+from gravcomp.pipeline.statics import _joint_torques_pinocchio, joint_torques, static_loads, static_loads_pinocchio
 from gravcomp.pipeline.tension import bounded_least_squares, plan_tensions
 from tests.conftest import panda_urdf
 from tests.test_kinematics import PANDA_INTERFACES, PANDA_JOINTS
@@ -56,6 +56,17 @@ def test_the_batched_kinematics_equal_pinocchios(model, panda, which: str) -> No
     np.testing.assert_allclose(fast.gravity_Nm, slow.gravity_Nm, atol=MOMENT_TOL_NM)
     np.testing.assert_allclose(fast.per_tension_m, slow.per_tension_m, atol=MOMENT_TOL_NM)
     assert fast.weight_N == pytest.approx(slow.weight_N)
+
+
+@pytest.mark.parametrize("which", ["default", "panda"])
+def test_the_joint_torques_of_interface_forces_are_the_jacobians_transposed(model, panda, which: str) -> None:
+    """The torque each joint feels about its axis from horizontal forces at the interfaces (the
+    tilted cables of a tracking error) equals ``Σ_i J_iᵀ f_i`` with Pinocchio's frame Jacobians."""
+    arm = model if which == "default" else panda
+    q = _configurations(arm, 30, seed=9)
+    f = np.random.default_rng(10).normal(size=(30, 3, 3))
+    f[:, :, 1] = 0.0
+    np.testing.assert_allclose(joint_torques(arm, q, f), _joint_torques_pinocchio(arm, q, f), atol=MOMENT_TOL_NM)
 
 
 def _rnea(arm: ArmModel, q: np.ndarray, tension_N: np.ndarray) -> tuple[np.ndarray, float]:
@@ -229,3 +240,51 @@ def test_a_urdf_without_inertias_gives_a_reference_without_tensions(campaign_cop
     assert data["gravity"] is None and "no inertias" in data["gravity_unavailable"]
     assert "Unavailable: the URDF's links have no inertias" in (out / "report.md").read_text()
     assert not (out / "tensions.png").exists()
+
+
+def test_the_tilt_force_is_the_hand_computation() -> None:
+    """The model notes' figure: a 1 mm tracking error under 300 N on a 3 m cable is a 0.1 N
+    horizontal force, along the error; 2 mm in z under 450 N on 1.5 m is 0.6 N."""
+    from gravcomp.mpc.disturbance import tilt_force
+
+    f = tilt_force(np.array([300.0, 450.0]), np.array([[1e-3, 0.0], [0.0, -2e-3]]), np.array([3.0, 1.5]))
+    np.testing.assert_allclose(f, [[0.1, 0.0], [0.0, -0.6]], rtol=1e-12)
+
+
+def test_what_the_tracking_error_costs_the_arm(campaign, reference) -> None:
+    """The first 5 s of the default campaign, the MPC alone and with a winch stuck from 1 to 3 s:
+    each row's force is the planned tension times the true tracking error over the cable's length,
+    the joint torques are Jᵀ f of those forces, the metrics carry both for every URDF joint and
+    interface, and the stuck winch (a tilted cable) costs the arm more than tracking does."""
+    from gravcomp.mpc.rehearsal import make_controller, rehearse_controller
+    from gravcomp.mpc.sweep import window
+    from gravcomp.mpc.workflow import check_any
+    from gravcomp.pipeline.campaign import Fault
+
+    short = window(reference, 0.0, 5.0)
+    chk = check_any(campaign, short)
+    runs = {}
+    for name, faults in (("nominal", ()), ("stuck", (Fault("stuck-axis", 1.0, 3.0, axis="xa3"),))):
+        runs[name] = rehearse_controller("mpc", make_controller("mpc", campaign, short, chk), campaign, short, chk,
+                                         faults=faults)
+    run = runs["stuck"]
+    d, log = run.disturbance, run.log
+    assert d is not None
+    k = int(np.argmax(np.abs(log.error_x[:, 1])))
+    L = campaign.rig.cables.height_m - short.position[k, 1, 1]
+    assert d.force_N[k, 1, 0] == pytest.approx(short.tension_N[k, 1] * log.error_x[k, 1] / L, rel=1e-12)
+    from gravcomp.pipeline.reference import campaign_model
+
+    arm = campaign_model(campaign)
+    f3 = np.zeros((1, 3, 3))
+    f3[0, :, 0], f3[0, :, 2] = d.force_N[k, :, 0], d.force_N[k, :, 1]
+    q = arm.full_coordinates(short.q[k:k + 1], short.base[k:k + 1])
+    np.testing.assert_allclose(d.torque_Nm[k], _joint_torques_pinocchio(arm, q, f3)[0], atol=MOMENT_TOL_NM)
+    for r in runs.values():
+        m = r.metrics
+        assert list(m.disturbance_torque_Nm) == [f"joint{j}" for j in range(1, 8)]
+        assert list(m.tilt_force_N) == ["sp1", "sp3", "sp5"]
+    stuck, nominal = runs["stuck"].metrics, runs["nominal"].metrics
+    assert max(v.max for v in stuck.disturbance_torque_Nm.values()) > 10 * max(
+        v.max for v in nominal.disturbance_torque_Nm.values())
+    assert stuck.tilt_force_N["sp3"].max > 10 * nominal.tilt_force_N["sp3"].max
