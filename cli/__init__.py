@@ -319,16 +319,17 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _check_units(campaign, reference, output: Path, inputs: list[Path]) -> int:
-    from gravcomp.pipeline.feasibility import check_units
+    from gravcomp.pipeline.feasibility import check_campaign_units
+    from gravcomp.pipeline.gravity_report import FIGURES as GRAVITY_FIGURES
     from gravcomp.pipeline.units_report import FIGURES, units_verdict, write_units_report
 
-    _check_outputs([output / n for n in ("report.md", "report.json", *FIGURES)], inputs)
-    result = check_units(reference, campaign.rig, campaign.plan, campaign.controller.clearance_m)
+    _check_outputs([output / n for n in ("report.md", "report.json", *FIGURES, *GRAVITY_FIGURES)], inputs)
+    result = check_campaign_units(campaign, reference)
     _prepare_output_dir(output / "report.json")
-    write_units_report(result, campaign, output)
+    data = write_units_report(result, campaign, output)
     print(units_verdict(result))
     print(f"report: {output / 'report.md'}")
-    return EXIT_OK if result.feasible else EXIT_FAILED_CHECK
+    return EXIT_OK if data["feasible"] else EXIT_FAILED_CHECK
 
 
 def _cmd_place(args: argparse.Namespace) -> int:

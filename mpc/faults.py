@@ -187,11 +187,13 @@ def solver_fault(faults: tuple[Fault, ...]) -> Callable[[float], bool] | None:
     return lambda t_s: any(f.active(t_s) for f in windows)
 
 
-def fault_figures(fault: Fault, log: RehearsalLog, error: np.ndarray) -> FaultFigures:
+def fault_figures(fault: Fault, log: RehearsalLog, error: np.ndarray,
+                  torque_Nm: np.ndarray | None = None) -> FaultFigures:
     """What one fault did, from the rehearsal's log.
 
     Args: log: the whole log, braking included; error (C,) worst |tracking error| over the
-    units' x and z [m] of the C rows under control.
+    units' x and z [m] of the C rows under control; torque_Nm (rows, J): the joints' torques from
+    the tilted cables, per row of the log (:mod:`gravcomp.mpc.disturbance`; None without tensions).
     """
     t_s, margins = log.t_s, log.margins
     during_all = (t_s >= fault.start_s) & (t_s < fault.end_s)
@@ -233,4 +235,6 @@ def fault_figures(fault: Fault, log: RehearsalLog, error: np.ndarray) -> FaultFi
                         worst_margin_during_mm=None if worst_during is None else 1e3 * worst_during,
                         tracking_error_during_mm=1e3 * float(error[during].max()) if during.any() else 0.0,
                         tracking_error_after_mm=1e3 * float(error[after].max()) if after.any() else 0.0,
-                        recovery_time_s=recovery, **events)
+                        recovery_time_s=recovery, **events,
+                        disturbance_torque_during_Nm=None if torque_Nm is None or not during_all.any()
+                        else float(np.abs(torque_Nm[during_all]).max()))

@@ -101,6 +101,9 @@ class FaultFigures:
     estimated: int
     safety_corrections: int
     unsafe: int
+    disturbance_torque_during_Nm: float | None = None
+    """The largest joint torque the tilted cables put on the arm during the window [N·m] (None
+    without tensions)."""
 
 
 @dataclass(frozen=True)

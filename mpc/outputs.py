@@ -23,7 +23,8 @@
 - ``faults``: per injected fault ``{name, start_s, end_s, axis, what_happened, worst_margin_mm,
   negative_margin, negative_margin_samples`` (both over the whole run) ``, worst_margin_during_mm,
   tracking_error_during_mm, tracking_error_after_mm, recovery_time_s, fallbacks, estimated,
-  safety_corrections, unsafe}``;
+  safety_corrections, unsafe, disturbance_torque_during_Nm}`` (the last: the largest joint torque
+  of the tilted cables in the window, null without tensions);
 - ``supervisor`` → ``{floor_mm, delay_max_s, lag_learnt_s, lag_used_max_s}`` (:mod:`gravcomp.mpc.supervisor`);
 - ``protective_stop``: null, or, when the supervisor stopped the rig, ``{t_s, reason, margin,
   predicted_margin_mm, lag_s, min_margin_through_braking_mm, at_rest_t_s, rest_state_m,
@@ -152,12 +153,14 @@ def report_markdown(result: ControllerRun, feasibility_line: str) -> str:
     if m.faults:
         lines += ["", "## Faults", "", "Worst margin and negative samples over the whole run.", "",
                   "| fault | window [s] | what happened | worst margin [mm] | negative samples | "
-                  "error during [mm] | error after [mm] | recovery [s] |", "|---|---|---|---|---|---|---|---|"]
+                  "error during [mm] | error after [mm] | recovery [s] | joint torque during [N·m] |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for f in m.faults:
             rec = "—" if f.recovery_time_s is None else f"{f.recovery_time_s:.2f}"
+            torque = "—" if f.disturbance_torque_during_Nm is None else f"{f.disturbance_torque_during_Nm:.3f}"
             lines.append(f"| {f.name} | {f.start_s:g}–{f.end_s:g} | {f.what_happened} | "
                          f"{f.worst_margin_mm:.1f} | {f.negative_margin_samples} | "
-                         f"{f.tracking_error_during_mm:.3f} | {f.tracking_error_after_mm:.3f} | {rec} |")
+                         f"{f.tracking_error_during_mm:.3f} | {f.tracking_error_after_mm:.3f} | {rec} | {torque} |")
     return "\n".join(lines) + "\n"
 
 

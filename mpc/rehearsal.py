@@ -355,9 +355,10 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
                                 delay_max_s=campaign.supervisor.delay_max_s,
                                 lag_learnt_s=supervisor.lag_shown_s or None, lag_used_max_s=supervisor.lag_max_used_s)
     stop = None if decision is None else _stop_record(decision, log, campaign.supervisor.floor_m)
-    result = metrics(log, wall, description, counts, efficiency, balance_bound_m,
-                     tuple(fault_figures(f, log, worst_error) for f in faults), figures, stop)
     dist = disturbance(log, reference, campaign, campaign_model(campaign))
+    torque = None if dist is None else dist.torque_Nm
+    result = metrics(log, wall, description, counts, efficiency, balance_bound_m,
+                     tuple(fault_figures(f, log, worst_error, torque) for f in faults), figures, stop)
     if dist is not None:
         result = dataclasses.replace(
             result, disturbance_torque_Nm={n: Peak.of(dist.torque_Nm[:, j]) for j, n in enumerate(dist.joint_names)},

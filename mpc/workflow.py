@@ -28,7 +28,7 @@ from gravcomp.mpc.rehearsal import (
 )
 from gravcomp.pipeline.campaign import Campaign, Fault, parse_fault
 from gravcomp.pipeline.errors import InputError
-from gravcomp.pipeline.feasibility import Check, Feasibility, check_campaign, check_units
+from gravcomp.pipeline.feasibility import Check, Feasibility, check_campaign, check_campaign_units
 from gravcomp.pipeline.files import StagedFolder
 from gravcomp.pipeline.reference import Reference, build_reference, check_reference
 
@@ -95,8 +95,8 @@ class Rehearsal:
 
     @property
     def passed(self) -> bool:
-        """The campaign is feasible and no run ended in a protective stop."""
-        return self.feasibility.feasible and not self.stopped
+        """The campaign is feasible (collisions and cable tensions) and no run ended in a protective stop."""
+        return self.feasibility.feasible and self.feasibility.gravity_feasible and not self.stopped
 
     def write(self, out_dir: str | Path, animate: bool = False) -> Path:
         """Write every output into ``out_dir`` (created if needed), replacing an earlier run's all
@@ -136,13 +136,13 @@ class Rehearsal:
 
 def check_any(campaign: Campaign, reference: Reference) -> Check:
     """The check of a campaign's reference: :func:`gravcomp.pipeline.feasibility.check_campaign`
-    for the paper's three units (1, 3, 5), :func:`gravcomp.pipeline.feasibility.check_units` (the
+    for the paper's three units (1, 3, 5), :func:`gravcomp.pipeline.feasibility.check_campaign_units` (the
     per-sample best and the plan) for any other units."""
     from gravcomp.pipeline.axes import THREE_UNITS
 
     if campaign.layout == THREE_UNITS:
         return check_campaign(campaign, reference)
-    return check_units(reference, campaign.rig, campaign.plan, campaign.controller.clearance_m)
+    return check_campaign_units(campaign, reference)
 
 
 def verdict_of_check(check: Check, campaign: Campaign) -> str:

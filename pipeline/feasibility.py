@@ -649,6 +649,7 @@ class UnitsCheck:
             limit (the plan's own shortfalls on its target are in ``plan.shortfall_windows``).
             feasible: a plan exists and there is no window.
         min_margin_m, min_margin_t_s: the least best margin and when.
+        gravity: the cables' tension plan (as :attr:`Feasibility.gravity`).
     """
 
     units: tuple[int, ...]
@@ -664,6 +665,12 @@ class UnitsCheck:
     feasible: bool
     min_margin_m: float
     min_margin_t_s: float
+    gravity: TensionPlan | None = None
+
+    @property
+    def gravity_feasible(self) -> bool:
+        """No tension at its upper limit nor faster than its rate limit (True without a plan)."""
+        return self.gravity is None or not self.gravity.windows()
 
     @property
     def first_offsets_m(self) -> np.ndarray:
@@ -708,6 +715,14 @@ def check_units(reference: Reference, rig: Rig, settings: PlanSettings | None = 
                       windows=tuple(sorted(windows, key=lambda w: w.start_s)),
                       feasible=bool(planned is not None and not windows), min_margin_m=float(best[k]),
                       min_margin_t_s=float(reference.t_s[k]))
+
+
+def check_campaign_units(campaign: Campaign, reference: Reference) -> UnitsCheck:
+    """:func:`check_units` of a campaign's reference with its ``[plan]``, clearance and tension plan."""
+    from gravcomp.pipeline.reference import tension_plan
+
+    result = check_units(reference, campaign.rig, campaign.plan, campaign.controller.clearance_m)
+    return dataclasses.replace(result, gravity=tension_plan(reference, campaign))
 
 
 Check = Feasibility | UnitsCheck

@@ -9,7 +9,10 @@ documented scheme of :class:`gravcomp.pipeline.axes.UnitLayout`); ``windows`` (`
 constraint, shortfall_m, excess, excess_unit``); ``zero_offset_windows``; ``plan`` (null, or
 ``min_margin_m``, ``bound_gap_m`` = the least best margin less the plan's worst, ``balance_max_m``,
 ``travel_used_m`` by unit, ``shortfall_windows``, ``variables``, ``rows``, ``solve_time_s``) and
-``plan_status``; ``campaign`` (path, SHA-256). All lengths in metres, times in seconds.
+``plan_status``; ``campaign`` (path, SHA-256); ``gravity`` and ``gravity_unavailable`` as in the
+three-unit report (:mod:`gravcomp.pipeline.gravity_report`), ``feasible`` false too where a tension
+leaves its limits and ``collision_feasible`` the collision check's alone. All lengths in metres,
+times in seconds.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from gravcomp.pipeline import gravity_report
 from gravcomp.pipeline.axes import UnitLayout
 from gravcomp.pipeline.files import json_text, write_outputs
 
@@ -34,7 +38,8 @@ def units_report_dict(result: UnitsCheck, campaign: Campaign) -> dict:
     plan = result.plan
     return {
         "units": list(result.units),
-        "feasible": result.feasible,
+        "feasible": result.feasible and result.gravity_feasible,
+        "collision_feasible": result.feasible,
         "clearance_m": result.clearance_m,
         "min_margin_m": result.min_margin_m,
         "min_margin_t_s": result.min_margin_t_s,
@@ -51,6 +56,8 @@ def units_report_dict(result: UnitsCheck, campaign: Campaign) -> dict:
             "variables": plan.variables, "rows": plan.rows, "solve_time_s": plan.solve_time_s},
         "plan_status": result.plan_status,
         "campaign": {"path": str(campaign.path), "sha256": campaign.sha256},
+        "gravity": gravity_report.gravity_dict(result.gravity),
+        "gravity_unavailable": None if result.gravity is not None else gravity_report.UNAVAILABLE,
     }
 
 
@@ -64,6 +71,9 @@ def units_verdict(result: UnitsCheck) -> str:
     worst = max(result.windows, key=lambda w: w.shortfall_m) if result.windows else None
     where = "" if worst is None else (f"; worst {worst.constraint} {worst.start_s:.2f}–{worst.end_s:.2f} s, short by "
                                       f"{1e3 * worst.shortfall_m:.1f} mm")
+    if result.feasible and not result.gravity_feasible and result.gravity is not None:
+        return (f"NOT FEASIBLE ({len(result.units)} units: {units}): {len(result.gravity.windows())} window(s) where a "
+                f"cable's tension leaves its limits; collisions: {best}, the plan keeps the clearance")
     return (f"NOT FEASIBLE ({len(result.units)} units: {units}): {best} against the clearance "
             f"{1e3 * result.clearance_m:.1f} mm; {len(result.windows)} window(s){where}")
 
@@ -87,7 +97,9 @@ def units_report_markdown(data: dict, verdict: str) -> str:
         lines += [f"| {w['start_s']:.2f}–{w['end_s']:.2f} | {w['constraint']} | {1e3 * w['shortfall_m']:.1f} |"
                   for w in data["windows"]]
         lines.append("")
-    lines.append("Figure: `margins.png` (the best margin per sample, the plan's worst, the clearance).")
+    lines += gravity_report.gravity_markdown(data["gravity"])
+    gravity = ", `tensions.png`, `joint_moments.png` (the gravity compensation)" if data["gravity"] else ""
+    lines.append(f"Figures: `margins.png` (the best margin per sample, the plan's worst, the clearance){gravity}.")
     return "\n".join(lines) + "\n"
 
 
@@ -114,5 +126,6 @@ def write_units_report(result: UnitsCheck, campaign: Campaign, out_dir: Path) ->
     data = units_report_dict(result, campaign)
     verdict = units_verdict(result)
     write_outputs(out_dir, {"report.json": json_text(data, out_dir / "report.json"),
-                            "report.md": units_report_markdown(data, verdict)}, _figures(result), dpi=110)
+                            "report.md": units_report_markdown(data, verdict)},
+                  {**_figures(result), **gravity_report.gravity_figures(result.gravity)}, dpi=110)
     return data

@@ -141,7 +141,10 @@ def test_the_check_of_five_units_says_where_and_by_how_much(campaign_copy: Path,
     data = json.loads((out / "report.json").read_text())
     assert data["units"] == [1, 2, 4, 6, 9] and not data["feasible"] and data["windows"]
     assert data["margins"] == ["a1", "a2", "a3", "a4", "b1", "b2", "b3", "b4", "b5", "b6"]
-    assert {p.name for p in out.iterdir()} == {"report.md", "report.json", "margins.png"}
+    assert {p.name for p in out.iterdir()} == {"report.md", "report.json", "margins.png", "tensions.png",
+                                               "joint_moments.png"}
+    assert list(data["gravity"]["tension_N"]) == ["1", "2", "4", "6", "9"]   # five cables share the weight
+    assert data["gravity"]["residual_share"] < 0.2       # 10.7 % measured: the cables take the most of the weight
     # the reported worst is the LP's at that sample
     campaign = load_campaign(camp)
     reference = build_reference(campaign)

@@ -288,3 +288,5 @@ def test_what_the_tracking_error_costs_the_arm(campaign, reference) -> None:
     assert max(v.max for v in stuck.disturbance_torque_Nm.values()) > 10 * max(
         v.max for v in nominal.disturbance_torque_Nm.values())
     assert stuck.tilt_force_N["sp3"].max > 10 * nominal.tilt_force_N["sp3"].max
+    during = (d.t_s >= 1.0) & (d.t_s < 3.0)
+    assert stuck.faults[0].disturbance_torque_during_Nm == pytest.approx(np.abs(d.torque_Nm[during]).max())
