@@ -177,7 +177,9 @@ def test_unwritable_output(command: str, campaign_copy: Path, tmp_path: Path, ca
 
 
 REFERENCE_CASES = {
-    "missing column": (lambda lines: [",".join(ln.split(",")[:-1]) for ln in lines], r"missing column 'up_za5_m'"),
+    "missing column": (lambda lines: [",".join(ln.split(",")[:-1]) for ln in lines], r"missing column 'tension5_N'"),
+    "missing feed-forward column": (lambda lines: [",".join(c for i, c in enumerate(ln.split(",")) if i != 37)
+                                                   for ln in lines], r"missing column 'up_za5_m'"),
     "reordered columns": (lambda lines: [lines[0].replace("sp3_x_m,sp3_y_m", "sp3_y_m,sp3_x_m"), *lines[1:]],
                           r"column 15: 'sp3_x_m', got 'sp3_y_m'"),
     "non-uniform step": (lambda lines: [*lines[:20], "0.1901" + lines[20][lines[20].index(","):], *lines[21:]],
