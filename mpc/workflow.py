@@ -95,8 +95,9 @@ class Rehearsal:
 
     @property
     def passed(self) -> bool:
-        """The campaign is feasible (collisions and cable tensions) and no run ended in a protective stop."""
-        return self.feasibility.feasible and self.feasibility.gravity_feasible and not self.stopped
+        """The campaign is collision-feasible and no run ended in a protective stop (the cables'
+        tension windows are the check's verdict, in its report, not the rehearsal's)."""
+        return self.feasibility.feasible and not self.stopped
 
     def write(self, out_dir: str | Path, animate: bool = False) -> Path:
         """Write every output into ``out_dir`` (created if needed), replacing an earlier run's all
