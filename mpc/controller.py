@@ -452,7 +452,7 @@ class MPCController:
         fb_rate = f.fb_rate.copy()
         fb_rate[0::2] += e[:nu]
         fb_rate[1::2] += e[nu:2 * nu]
-        g = self._g_lam @ f.lam + self._g_D @ f.D + self._g_c @ c
+        g = self._linear_term(f.lam, f.D, c)
         b = (f.b_full - self._A_c @ c)[self._keep]
         return dataclasses.replace(f, c_vals=c, g=g, b=b, fb_rate=fb_rate, fb=f.fb - f.fb_rate + fb_rate), e
 
@@ -571,9 +571,7 @@ class MPCController:
             c_vals = None  # the solver returns the full ΔU
         elif c_vals is not None:
             b = (b - self._A_c @ c_vals)[self._keep]
-        g = self._g_lam @ lam + self._g_D @ D
-        if c_vals is not None:
-            g += self._g_c @ c_vals
+        g = self._linear_term(lam, D, c_vals)
         return Formulation(k=k, w=w, uP=uP, lam=lam, delta=delta, D=D, fb=fb,
                            fb_rate=fb_rate, c_vals=c_vals, g=g, b=b, b_eq=b_eq, u_t_prev=u_t_prev, estimated=estimated,
                            b_full=b_full if c_vals is not None else None,
@@ -631,14 +629,16 @@ class MPCController:
                     res = self.qp.solve(f.g, f.b, f.b_eq)
                 if not res.found and self.qp_soft is not None:   # built exactly with hard margins
                     res = self._solve_soft(f)
-                    rec.relaxed = rec.margins_dropped = res.found
+                    if res.found:
+                        rec.relaxed = rec.margins_dropped = True
                 if not res.found and self.qp_yield is not None and f.c_vals is not None:
                     yielded = self._yielded(f)
                     if yielded is not None:
                         f = yielded[0]
                         self.fb, self.fb_rate = f.fb, f.fb_rate   # the next profile starts from the correction sent
                         res = self._solve_soft(f)
-                        rec.relaxed = rec.margins_dropped = rec.correction_yielded = res.found
+                        if res.found:
+                            rec.relaxed = rec.margins_dropped = rec.correction_yielded = True
             rec.iterations, rec.solve_ms, rec.status = res.iterations, 1e3 * res.solve_time_s, res.status
             if res.found:
                 rec.path = "qp"
@@ -676,6 +676,11 @@ class MPCController:
         self.sent_prev = sent
         self.estimator.sent(command)
         return Command(sent, rec)
+
+    def _linear_term(self, lam: np.ndarray, D: np.ndarray, c_vals: np.ndarray | None) -> np.ndarray:
+        """g of the QP: ``G_λ λ + G_D D`` (+ ``G_c c`` with the eliminated correction)."""
+        g = self._g_lam @ lam + self._g_D @ D
+        return g if c_vals is None else g + self._g_c @ c_vals
 
     def _solve_soft(self, f: Formulation) -> Solution:
         """The step's QP with its margin rows softened (:attr:`qp_soft`); x the QP's variables alone."""
