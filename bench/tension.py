@@ -1,12 +1,15 @@
 """The tension plan over the whole default campaign: its time, and what it achieves against what
 no cables achieve.
 
-    python bench/tension.py [--repeats 5]
+    python bench/tension.py [--repeats 5] [--campaign examples/five_point/campaign.toml]
 
 Prints the median wall time of the static loads (batched kinematics of every sample) and of the
 bounded least squares (issue budget: both together ≤ 2 s), the tensions' range per unit, the peak
 tension rate against its limit, the share of the arm's weight the cables carry, and the largest
-residual joint moment with the cables against the largest without (issue: ≤ 5 %).
+residual joint moment with the cables against the largest without (issue: ≤ 5 %), and how far the
+tie-broken plan is from the bound, the plan by the moments alone (the root of the weighted squared
+moments per sample [N·m]; the tie-break's only purpose is to make the plan unique, module docstring
+of ``pipeline/tension.py``).
 """
 
 from __future__ import annotations
@@ -26,8 +29,9 @@ from gravcomp.pipeline.tension import plan_tensions
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--campaign", default=None, help="a campaign.toml (default: the packaged Table 2 one)")
     args = parser.parse_args()
-    campaign = load_campaign(default_campaign_path())
+    campaign = load_campaign(args.campaign or default_campaign_path())
     reference = build_reference(campaign)
     model = campaign_model(campaign)
     q = model.full_coordinates(reference.q, reference.base)
@@ -57,6 +61,11 @@ def main() -> None:
         print(f"  {name}: max {plan.residual_Nm[k, j]:.1f} N·m at {plan.t_s[k]:.2f} s "
               f"(without cables max {plan.gravity_Nm[:, j].max():.1f} N·m)")
     print(f"windows not feasible: {len(plan.windows())}")
+    bound = plan_tensions(loads, reference.t_s, reference.units, campaign.rig.cables, tie_break=0.0)
+    cost, least = (np.sqrt(np.sum(p.residual_Nm ** 2, axis=1)) for p in (plan, bound))
+    print(f"against the untied plan (the bound): root squared moment at most {np.max(cost - least):.2e} N·m above it "
+          f"(max {least.max():.1f} N·m); its peak rate {np.abs(bound.rate_N_s).max():.1f} N/s, "
+          f"{len(bound.windows())} windows")
 
 
 if __name__ == "__main__":

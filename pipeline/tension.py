@@ -8,7 +8,16 @@ With the joints' static moments affine in the tensions, ``M_j(F) = M0_j + B_j F`
               F
 
 (the objective in N²·m², the weights ``w_j`` [-] default 1: every joint's moment counts alike;
-the base carries the rest, ``m g − Σ F_i`` [N]). It is a bounded least squares in U unknowns: at the
+the base carries the rest, ``m g − Σ F_i`` [N]), plus a tie-break ``ε ‖F‖²`` with ``ε = TIE_BREAK ·
+tr(G) / U`` [m²] (G below): among the tensions of least moment, the least loaded. The moments alone
+need not fix the tensions: on the five-point example (two cables on each of two booms) the
+combination (−1, 2, −4, 3, 0) of the five tensions changes no joint's moment at any sample (rank 4
+of 5: it is a zero wrench on link3 and a force through joint4's axis on link4), and without the
+tie-break the plan jumped along it from sample to sample (25 kN/s against 500 N/s). With it the
+plan is unique and continuous in the pose: 23.5 N/s there, and the moments within 1e-9 N·m of the
+untied optimum on both examples (``python bench/tension.py``).
+
+It is a bounded least squares in U unknowns: at the
 optimum each tension is free or at one of its bounds, and on each of the 3^U such faces the cost is
 least at the solution of the face's normal equations (a pseudo-inverse where they are singular).
 The optimum is the least-cost face solution that lies within the bounds (each is feasible, so none
@@ -32,6 +41,11 @@ import numpy as np
 from gravcomp.pipeline.campaign import Cables, Campaign
 from gravcomp.pipeline.kinematics import ArmModel
 from gravcomp.pipeline.statics import StaticLoads, static_loads
+
+TIE_BREAK = 1e-10
+"""The tie-break's weight relative to the mean of G's diagonal [-] (module docstring): small enough
+that a well-posed plan moves by < 1e-5 N (the default campaign: 4.5e-6 N), large enough against the
+1e-16 round-off of a rank-deficient G."""
 
 AT_BOUND_TOL_N = 1e-6
 """A tension within this of its upper bound counts as at it [N]."""
@@ -146,9 +160,10 @@ def bounded_least_squares_faces(G: np.ndarray, h: np.ndarray, lower: float, uppe
 
 
 def plan_tensions(loads: StaticLoads, t_s: np.ndarray, units: tuple[int, ...], limits: Cables,
-                  joint_weights: np.ndarray | None = None) -> TensionPlan:
+                  joint_weights: np.ndarray | None = None, tie_break: float = TIE_BREAK) -> TensionPlan:
     """The tension plan over the samples of ``loads`` at times ``t_s`` (K,) [s] (module
-    docstring); ``joint_weights`` (J,) [-] (None: 1 each)."""
+    docstring); ``joint_weights`` (J,) [-] (None: 1 each); ``tie_break`` [-] (0: the moments alone,
+    the bound the tied plan is measured against)."""
     J = len(loads.joint_names)
     w = np.ones(J) if joint_weights is None else np.asarray(joint_weights, dtype=float)
     if w.shape != (J,) or np.any(w < 0):
@@ -159,6 +174,7 @@ def plan_tensions(loads: StaticLoads, t_s: np.ndarray, units: tuple[int, ...], l
     b = (loads.gravity_Nm * root).reshape(K, 3 * J, 1)
     At = A.transpose(0, 2, 1)
     G = At @ A
+    G = G + (tie_break * np.trace(G, axis1=1, axis2=2) / U)[:, None, None] * np.eye(U)
     h = -(At @ b)[..., 0]
     F = bounded_least_squares(G, h, limits.tension_min_N, limits.tension_max_N)
     return evaluate_tensions(loads, t_s, units, limits, F)

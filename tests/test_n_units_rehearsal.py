@@ -241,10 +241,9 @@ def test_the_five_point_example_checks_and_rehearses_to_the_default_standard(tmp
     assert main(["rehearse", str(FIVE_POINT), "-o", str(out)]) == 0, capsys.readouterr().out
     check = json.loads((out / "check" / "report.json").read_text())
     assert check["collision_feasible"] and check["needs_avoidance"] and check["units"] == [1, 2, 3, 4, 5]
-    # five cables on this arm leave the tension plan ill-posed along a combination of them: per sample
-    # it jumps along it, up to 25 kN/s against the default 500 N/s limit, and the check says so (open
-    # in issue 14: a rate-aware or regularised plan)
-    assert not check["feasible"] and {w["why"] for w in check["gravity"]["windows"]} == {"rate"}
+    # the moments do not fix five cables on this arm; the tie-broken plan keeps within its limits
+    # (tests/test_tension.py::test_five_cables_whose_moments_do_not_fix_them_are_planned_smoothly)
+    assert check["feasible"] and check["gravity"]["windows"] == []
     assert check["min_margin_m"] >= 0.1 and check["plan"]["min_margin_m"] >= 0.1
     campaign = load_campaign(FIVE_POINT)
     for name in ("mpc", "pid", "reactive", "spread"):

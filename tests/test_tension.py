@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -16,10 +17,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import lsq_linear
 
-from gravcomp.pipeline.campaign import Cables, Mount
+from gravcomp.pipeline.campaign import Cables, Mount, load_campaign
 from gravcomp.pipeline.kinematics import ArmModel
+from gravcomp.pipeline.reference import build_reference, campaign_model
 from gravcomp.pipeline.statics import _joint_torques_pinocchio, joint_torques, static_loads, static_loads_pinocchio
-from gravcomp.pipeline.tension import bounded_least_squares, plan_tensions
+from gravcomp.pipeline.tension import TIE_BREAK, bounded_least_squares, plan_tensions
 from tests.conftest import panda_urdf
 from tests.test_kinematics import PANDA_INTERFACES, PANDA_JOINTS
 
@@ -168,7 +170,9 @@ def test_the_default_campaign_plan(model, campaign, reference) -> None:
     assert np.all(plan.tension_N >= LIMITS.tension_min_N) and np.all(plan.tension_N <= LIMITS.tension_max_N)
     for k in np.linspace(0, len(q) - 1, 25).astype(int):
         A = loads.per_tension_m[k].reshape(-1, 3)
-        ref = lsq_linear(A, -loads.gravity_Nm[k].reshape(-1), bounds=(20.0, 1500.0), method="bvls", tol=1e-12)
+        tie = np.sqrt(TIE_BREAK * np.sum(A ** 2) / 3) * np.eye(3)                # the plan's ε‖F‖² as rows
+        ref = lsq_linear(np.vstack([A, tie]), np.concatenate([-loads.gravity_Nm[k].reshape(-1), np.zeros(3)]),
+                         bounds=(20.0, 1500.0), method="bvls", tol=1e-12)
         np.testing.assert_allclose(plan.tension_N[k], ref.x, atol=TENSION_TOL_N)
     assert plan.residual_Nm.max() <= 0.05 * plan.gravity_Nm.max()
     assert plan.gravity_Nm[0, 0] == pytest.approx(1604.2, abs=0.1)
@@ -176,6 +180,42 @@ def test_the_default_campaign_plan(model, campaign, reference) -> None:
     share = plan.tension_N.sum(axis=1) / plan.weight_N
     assert share.min() > 0.6 and share.max() < 0.8
     assert plan.windows() == []
+
+
+FIVE_POINT = Path(__file__).resolve().parents[1] / "examples" / "five_point" / "campaign.toml"
+
+SAME_MOMENT_NM = 1e-6
+"""A moment this small is round-off on moments of order 1e3 N·m [N·m]."""
+
+SPLIT_TOL_N = 0.1
+"""The least-norm split along a direction of zero cost, to round-off [N]: there the plan's tension
+is ``(h·n̂) / ε`` with ``h·n̂`` the ~1e-15 relative round-off of ``Aᵀb·n̂`` (0.027 N measured; the
+untied plan's split is off by up to hundreds of N)."""
+
+
+def test_five_cables_whose_moments_do_not_fix_them_are_planned_smoothly() -> None:
+    """The five-point example: the combination (−1, 2, −4, 3, 0) of its tensions changes no joint's
+    moment at any sample (two vertical forces per boom: a zero wrench on link3, a force through
+    joint4 on link4; the geometry of the campaign's offsets), so the moments alone do not fix the
+    plan. The tie-broken plan keeps within the rate limit (it jumped at 25 kN/s without), its
+    moments are the untied optimum's (the bound), and its split along the combination is the least
+    loaded one (F·n = 0, the least-norm condition along a direction of zero cost)."""
+    campaign = load_campaign(FIVE_POINT)
+    arm = campaign_model(campaign)
+    reference = build_reference(campaign)
+    loads = static_loads(arm, arm.full_coordinates(reference.q, reference.base), campaign.rig.gravity_m_s2)
+    n = np.array([-1.0, 2.0, -4.0, 3.0, 0.0])
+    assert np.abs(loads.per_tension_m @ n).max() < SAME_MOMENT_NM
+    plan = plan_tensions(loads, reference.t_s, reference.units, campaign.rig.cables)
+    bound = plan_tensions(loads, reference.t_s, reference.units, campaign.rig.cables, tie_break=0.0)
+    assert np.abs(plan.rate_N_s).max() <= 0.1 * campaign.rig.cables.tension_rate_max_N_s
+    assert plan.windows() == []
+    cost, least = (np.sqrt(np.sum(p.residual_Nm ** 2, axis=1)) for p in (plan, bound))
+    np.testing.assert_allclose(cost, least, atol=SAME_MOMENT_NM)
+    lo, hi = campaign.rig.cables.tension_min_N, campaign.rig.cables.tension_max_N
+    interior = np.all((plan.tension_N > lo + 1.0) & (plan.tension_N < hi - 1.0), axis=1)
+    assert interior.mean() > 0.4                          # where no bound binds: least norm along n
+    assert np.abs(plan.tension_N[interior] @ n).max() / np.linalg.norm(n) < SPLIT_TOL_N
 
 
 def test_the_check_reports_the_gravity_compensation(campaign_copy, tmp_path, capsys) -> None:
