@@ -102,6 +102,11 @@ OFFSET_MAX_M = 0.05
 
 def _at(a: np.ndarray, s: np.ndarray | float) -> np.ndarray:
     """``a`` (K, …) at fractional sample(s) ``s``, linearly interpolated, clipped to [0, K − 1]."""
+    if isinstance(s, float) and len(a) > 1:            # one sample, the tracker's every step: the same sums
+        one = min(max(s, 0.0), len(a) - 1.0)
+        j = min(int(one), len(a) - 2)
+        v = one - j
+        return (1.0 - v) * a[j] + v * a[j + 1]
     s = np.clip(np.asarray(s, dtype=float), 0.0, len(a) - 1.0)
     i = np.minimum(np.floor(s).astype(int), len(a) - 2) if len(a) > 1 else np.zeros_like(s, dtype=int)
     w = (s - i).reshape(np.shape(s) + (1,) * (a.ndim - 1))
@@ -222,11 +227,12 @@ class ArmTracker:
         step = fit - s
         along = _at(self.p, min(s + 1.0, self.K - 1.0)) - _at(self.p, max(s - 1.0, 0.0))
         speed2 = 0.25 * float(np.sum(along * along))   # Σ |dp/ds|² over the interfaces [m² per sample²]
-        self.s = float(np.clip(s + PROGRESS_GAIN * step, 0.0, self.K - 1.0))
+        self.s = min(max(s + PROGRESS_GAIN * step, 0.0), self.K - 1.0)
         if speed2 > PROGRESS_EPS_M**2 and 0.0 < self.s < self.K - 1.0:   # the rate is observable
             # weighted by what the fit tells: its variance is σ² / Σ|dp/ds|² [samples²]
             weight = speed2 / (speed2 + self.sigma_m**2)
-            self.rate = float(np.clip(self.rate + RATE_GAIN * weight * np.clip(step, -1.0, 1.0), *RATE_RANGE))
+            rate = self.rate + RATE_GAIN * weight * min(max(step, -1.0), 1.0)
+            self.rate = min(max(rate, RATE_RANGE[0]), RATE_RANGE[1])
         residual = measured_m - _at(self.p, self.s) - self.offset
         miss_m = float(np.sqrt(np.max(np.sum(residual * residual, axis=1))))
         self.far_periods = self.far_periods + 1 if miss_m > self.lock_loss_m else 0

@@ -74,7 +74,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gravcomp.mpc.estimator import Estimator, ResponseEstimate
-from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, braking_speed, rate_limited
+from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, rate_limited
 from gravcomp.mpc.model import Prediction, build_prediction, margin_state_matrix, reference_disturbance
 from gravcomp.mpc.safety import BEST_BACKOFF_M, SafetyLayer, braking_allowance
 from gravcomp.pipeline.axes import AxisArrays
@@ -132,12 +132,14 @@ def correction_profile(position: np.ndarray, rate: np.ndarray, target: np.ndarra
     that steps and stops (which an offset's acceleration row could not absorb).
     """
     out = np.empty((steps, len(position)))
-    p = np.asarray(position, dtype=float).copy()
-    r = np.asarray(rate, dtype=float).copy()
+    p = np.array(position, dtype=float)
+    r = np.array(rate, dtype=float)
+    # braking_speed(gap, accel) at a period of 1, its constants hoisted out of the loop (the same sums)
+    quarter_a2, two_a, half_a = 0.25 * accel ** 2, 2.0 * accel, 0.5 * accel
     for i in range(steps):
         gap = target - p
-        wanted = np.sign(gap) * np.minimum(rate_max, braking_speed(gap, accel))
-        r = np.clip(wanted, r - accel, r + accel)
+        wanted = np.sign(gap) * np.minimum(rate_max, np.sqrt(quarter_a2 + two_a * np.abs(gap)) - half_a)
+        r = np.minimum(np.maximum(wanted, r - accel), r + accel)
         p += r
         out[i] = r
     return out
@@ -242,6 +244,8 @@ class MPCController:
         self.layout = lay = reference.layout
         self.XA, self.XB, self.ZA = lay.xa, lay.xb, lay.za
         self.n_axes, self.n_units = lay.n_axes, lay.n_units
+        pairs = np.array(lay.balance_pairs(), dtype=int).reshape(-1, 2)
+        self._balance_i, self._balance_j = pairs[:, 0], pairs[:, 1]    # balance b = margin i − margin j
         self.model: Prediction = build_prediction(rig.delay_s, rig.period_s, N, lay)
         self.C_margin = margin_state_matrix(lay)
         q = settings.state_weights(lay) if q_diag is None else np.asarray(q_diag, dtype=float)
@@ -485,8 +489,7 @@ class MPCController:
         x[1:2 * nu:2] = p[ZA]
         x[2 * nu:na] = p[XB]
         m = lay.margins(p[XA], p[XB], self.f[k])
-        for b, (i, j) in enumerate(lay.balance_pairs()):
-            x[na + b] = m[i] - m[j]
+        x[na:] = m[self._balance_i] - m[self._balance_j]
         return x
 
     def _rhs(self, k: int, w: float, uP: np.ndarray, u_tilde_prev: np.ndarray, lam: np.ndarray,
@@ -504,7 +507,7 @@ class MPCController:
         # Δu_{k+i} − Δu_{k+i−1} within ± a T², with Δu = Δũ + Δu_P and Δu_{k−1} the last step taken
         jerk = _rows(self.ddu_P, k, w, 0, N).copy()
         # the last step as the drives could take it (a safety correction may have jumped)
-        jerk[0] = duP[0] - np.clip(self.du_prev, -self.du_max, self.du_max)
+        jerk[0] = duP[0] - np.minimum(np.maximum(self.du_prev, -self.du_max), self.du_max)
         acc_up = (self.ddu_max - jerk).ravel()
         acc_lo = (self.ddu_max + jerk).ravel()
         # braking rows: ũ + g (Δũ + Δu_P) within [u_min − u_P, u_max − u_P]
@@ -652,8 +655,8 @@ class MPCController:
             command = plan[0].copy()
         else:
             plan = np.vstack([self.plan[1:], self._feed_forward(k + self.N - 1, self.plan[-1])])
-            command = np.clip(rate_limited(plan[0], self.u_prev, self.du_prev, self.du_max, self.ddu_max),
-                              self.u_min, self.u_max)
+            command = np.minimum(np.maximum(rate_limited(plan[0], self.u_prev, self.du_prev, self.du_max,
+                                                         self.ddu_max), self.u_min), self.u_max)
         if self.safety_layer:
             command = self.safety.correct(command, k, self.u_prev, self.du_prev, rec, self.estimator.bias)
         self.plan = plan
@@ -667,7 +670,7 @@ class MPCController:
             sent = rate_limited(self.response.scaled(self.sent_prev, self.du_prev), self.sent_prev, self.sent_dprev,
                                 self.drive_du_max / g, self.drive_ddu_max / g)
             reach = 1.0 / np.minimum(g, 1.0)
-            sent = np.clip(sent, self._centre - reach * self._half, self._centre + reach * self._half)
+            sent = np.minimum(np.maximum(sent, self._centre - reach * self._half), self._centre + reach * self._half)
             self.response.sent(sent)
         else:
             sent = command

@@ -92,9 +92,20 @@ def delayed(ring: np.ndarray, oldest: int, periods: np.ndarray | float) -> np.nd
     commands (``ring[oldest]`` sent L periods ago, the newest just before it), interpolated as the
     plant's drive interpolates its setpoints (:mod:`gravcomp.mpc.plant`): ``(1 − φ) c_{−m} + φ
     c_{−m−1}`` for ``periods = m + φ``. ``periods`` scalar: (3n,); (c,): (c, 3n)."""
+    return delayed_at(ring, oldest, *whole_and_fraction(periods))
+
+
+def whole_and_fraction(periods: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+    """``(m, φ)`` of ``periods = m + φ`` as :func:`delayed` splits them (whole periods as the plant
+    counts them), φ shaped to weigh rows of a ring: what :func:`delayed_at` takes, computed once for
+    delays that do not change."""
     p = np.asarray(periods, dtype=float)
     m = np.floor(p + WHOLE_PERIODS_TOL).astype(int)    # as the plant counts whole periods
-    phi = (p - m)[..., None] if p.ndim else p - m
+    return m, ((p - m)[..., None] if p.ndim else p - m)
+
+
+def delayed_at(ring: np.ndarray, oldest: int, m: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """:func:`delayed` with its periods split already (:func:`whole_and_fraction`)."""
     L = len(ring)
     return (1.0 - phi) * ring[(oldest - m) % L] + phi * ring[(oldest - m - 1) % L]
 
@@ -199,6 +210,10 @@ class ResponseEstimate:
         steps = round(DELAY_EXTRA_MAX_PERIODS / DELAY_STEP_PERIODS)
         self.candidates = DELAY_STEP_PERIODS * np.arange(steps + 1)
         """(c,) the extra delays considered [periods]."""
+        periods = self.delay_steps + self.candidates
+        self._now = whole_and_fraction(periods)             # each candidate's c_{k−d} …
+        self._back = whole_and_fraction(periods + self.stride)   # … and a stride before
+        self._before = [whole_and_fraction(d + 1.0) for d in periods]   # a period before, per candidate
         self.reset(positions_m)
 
     def reset(self, positions_m: np.ndarray) -> None:
@@ -227,13 +242,12 @@ class ResponseEstimate:
         """Learn from this period's measured positions (3n,) [m], before its command is recorded."""
         y = np.asarray(positions_m, dtype=float)
         W = self.stride
-        periods = self.delay_steps + self.candidates
-        now = delayed(self._sent, self._oldest, periods)              # (c, 3n) each candidate's c_{k−d}
-        dc = (now - delayed(self._sent, self._oldest, periods + W)) / W
+        now = delayed_at(self._sent, self._oldest, *self._now)         # (c, 3n) each candidate's c_{k−d}
+        dc = (now - delayed_at(self._sent, self._oldest, *self._back)) / W
         dy = (y - self._y[self._y_oldest]) / W
         used = dc[self._in_use]
         # the axis's speed now, as its drive makes it (the commands d ago, times the gain) and measured
-        c0, c1 = now[self._in_use], delayed(self._sent, self._oldest, periods[self._in_use] + 1.0)
+        c0, c1 = now[self._in_use], delayed_at(self._sent, self._oldest, *self._before[self._in_use])
         y1 = self._y[(self._y_oldest - 1) % W]                 # measured a period ago
         near = (self.gain * np.abs(c0 - c1) > self._step_max) | (np.abs(y - y1) > self._step_max)
         self._calm = np.where(near, 0, self._calm + 1)
@@ -259,7 +273,8 @@ class ResponseEstimate:
                 self._in_use = best
                 known = self._s_cc[best] > GAIN_LEARN_STEP_M**2 / (1.0 - self.beta)
         s_cc = self._s_cc[self._in_use]
-        learnt = np.clip(self._s_cy[self._in_use] / np.where(known, s_cc, 1.0), *GAIN_RANGE)
+        learnt = np.minimum(np.maximum(self._s_cy[self._in_use] / np.where(known, s_cc, 1.0), GAIN_RANGE[0]),
+                            GAIN_RANGE[1])
         learnt = np.where(np.abs(learnt - 1.0) <= GAIN_DEADBAND, 1.0, learnt)
         self.gain = np.where(known, learnt, self.gain)
 

@@ -194,5 +194,5 @@ def rate_limited(target: np.ndarray, prev: np.ndarray, dprev: np.ndarray, d_max:
     """The position nearest ``target`` an axis can reach in one period from ``prev``, having last
     moved by ``dprev``: its step changes by at most ``dd_max`` (acceleration · T²) and is at most
     ``d_max`` (speed · T) [m]."""
-    step = np.clip(target - prev, dprev - dd_max, dprev + dd_max)
-    return prev + np.clip(step, -d_max, d_max)
+    step = np.minimum(np.maximum(target - prev, dprev - dd_max), dprev + dd_max)   # np.clip's sums, without
+    return prev + np.minimum(np.maximum(step, -d_max), d_max)                       # its overhead

@@ -178,6 +178,7 @@ class Supervisor:
         self.prev_v = np.zeros(layout.n_axes)
         self.beta = float(np.exp(-self.T / LAG_WINDOW_S))
         self.sums = np.zeros((9, layout.n_axes))
+        self._terms = np.empty_like(self.sums)      # this step's terms of the sums (filled in place)
         self.learnt = 0
         self.lag_shown_s = 0.0
         # the interlock sensors' noise and resolution: position and speed uncertainty [m], [m/s]
@@ -206,7 +207,10 @@ class Supervisor:
         w = ((np.abs(v) > LEARN_SPEED_M_S) & free).astype(float)
         self.sums *= self.beta              # windowed sums of w · [1, v, y, r, v², v y, y², v r, y r]
         wv, wy = w * v, w * y
-        self.sums += np.stack([w, wv, wy, w * r, wv * v, wv * y, wy * y, wv * r, wy * r])
+        terms = self._terms
+        terms[0], terms[1], terms[2], terms[3], terms[4] = w, wv, wy, w * r, wv * v
+        terms[5], terms[6], terms[7], terms[8] = wv * y, wy * y, wv * r, wy * r
+        self.sums += terms
         self.learnt += 1
         if self.learnt % LEARN_EVERY:
             return

@@ -14,6 +14,7 @@ are ``a1, a2`` (beam against beam) and ``b1, b2`` (unit 3 against beams 1 and 5)
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -186,12 +187,33 @@ class UnitLayout:
         """(…, 3N−5) the margins [m] from beam x (…, N), offsets (…, N) and boundaries (…, N−1),
         by their definitions (class docstring): the one place the margins are formed."""
         xa, xb, f = (np.asarray(a, dtype=float) for a in (xa, xb, f))
+        if xa.ndim == 1 and xb.ndim == 1 and f.ndim == 1:    # one sample (every control step): the same sums
+            plus, minus, pair, inner, adds, takes = self._margin_terms
+            b = xb[inner]
+            return xa[plus] + adds * b - xa[minus] - takes * b - f[pair]
         n = self.n_units
         out = [xa[..., j + 1] - xa[..., j] - f[..., j] for j in range(n - 1)]
         for i in range(1, n - 1):
             out.append(xa[..., i] + xb[..., i] - xa[..., i - 1] - f[..., i - 1])
             out.append(xa[..., i + 1] - xa[..., i] - xb[..., i] - f[..., i])
         return np.stack(out, axis=-1)
+
+    @functools.cached_property
+    def _margin_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`margins` of one sample as ``xa[plus] + adds · xb[inner] − xa[minus] − takes ·
+        xb[inner] − f[pair]``, term for term in the order the definitions add them (``adds``,
+        ``takes`` (3N−5,) are 1 where a margin adds or takes away its inner unit's offset, else 0:
+        exact zeros added)."""
+        n, nm = self.n_units, self.n_margins
+        plus, minus, pair, inner = (np.zeros(nm, dtype=int) for _ in range(4))
+        adds, takes = np.zeros(nm), np.zeros(nm)
+        for j in range(n - 1):
+            plus[j], minus[j], pair[j] = j + 1, j, j
+        for m, i in enumerate(range(1, n - 1)):
+            left, right = n - 1 + 2 * m, n + 2 * m
+            plus[left], minus[left], pair[left], inner[left], adds[left] = i, i - 1, i - 1, i, 1.0
+            plus[right], minus[right], pair[right], inner[right], takes[right] = i + 1, i, i, i, 1.0
+        return plus, minus, pair, inner, adds, takes
 
     def gaps(self, xc: np.ndarray, f: np.ndarray) -> np.ndarray:
         """(…, N−1) ``D_j = X_{j+1} − X_j − f_j`` [m] from the units' global x (…, N) and f (…, N−1)."""
