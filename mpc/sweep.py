@@ -38,6 +38,7 @@ import json
 import math
 import os
 import time
+import warnings
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -521,9 +522,16 @@ def _lock(out_dir: Path) -> io.TextIOWrapper:
     return handle
 
 
+REST_SPEED_M_S = 1e-6
+"""An interface slower than this in x and z is at rest [m/s] (a window's end, :func:`window`)."""
+
+
 def window(reference: Any, start_s: float, end_s: float) -> Any:
     """The reference's samples with ``start_s ≤ t < end_s``, its clock starting at 0 (a shorter
-    campaign); InputError when the window holds fewer than two samples."""
+    campaign); InputError when the window holds fewer than two samples, a warning naming the
+    reference's rests when it ends with the arm moving (the arm then stops dead: the controllers'
+    feed-forward runs on past it, 89.7 mm on one nominal-box run of a 0–60 s window, against
+    0.16 mm on the same run to the rest at 40 s)."""
     t = reference.t_s
     keep = np.flatnonzero((t >= start_s - 1e-9) & (t < end_s - 1e-9))
     if len(keep) < 2:
@@ -533,6 +541,16 @@ def window(reference: Any, start_s: float, end_s: float) -> Any:
 
     def cut(a: np.ndarray | None) -> np.ndarray | None:
         return None if a is None else a[sl]
+
+    speed = np.abs(reference.velocity[:, :, ::2]).max(axis=(1, 2))      # the interfaces' fastest x, z [m/s]
+    if keep[-1] < len(t) - 1 and speed[keep[-1]] > REST_SPEED_M_S:
+        rest = speed <= REST_SPEED_M_S
+        starts = np.flatnonzero(rest & ~np.concatenate([[False], rest[:-1]]))
+        warnings.warn(f"--window {start_s:g}:{end_s:g}: the arm still moves at its end ({1e3 * speed[keep[-1]]:.0f} "
+                      "mm/s): the simulated arm stops dead there, and a rig that follows the measured arm runs past it "
+                      "(its feed-forward advances a sample a period; tracking errors near the end measure that, "
+                      "not the rig); the reference is at rest from " + ", ".join(f"{t[i]:.1f}" for i in starts) + " s",
+                      stacklevel=2)
 
     return dataclasses.replace(reference, t_s=t[sl] - t[sl][0], q=reference.q[sl], base=reference.base[sl],
                                position=reference.position[sl], velocity=reference.velocity[sl],

@@ -10,6 +10,8 @@ key and what was expected. The embedded default campaign (Table 2 of the seed pa
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import functools
 import math
 import re
 import tomllib
@@ -53,6 +55,23 @@ def _require(ok: bool, where: str, expected: str) -> None:
         raise InputError("campaign", where, expected)
 
 
+RIG_SIZE_MAX_M = 100.0
+"""The largest length or position of the rig or the arm's mount accepted [m]: a rig fits a hall, and
+a number beyond this is millimetres written for metres (``slider_travel_m = 700``)."""
+
+ANGLE_MAX_RAD = 2.0 * math.pi
+"""The largest mount angle accepted [rad]: beyond a turn it is degrees written for radians
+(``yaw_rad = 20``)."""
+
+
+def _length(value: float, key: str) -> None:
+    _require(abs(value) <= RIG_SIZE_MAX_M, key, _length_expected(value))
+
+
+def _length_expected(value: float) -> str:
+    return f"a length of at most {RIG_SIZE_MAX_M:g} m in metres, got {value:g} (millimetres?)"
+
+
 @dataclass(frozen=True)
 class AxisLimits:
     """Travel, speed and acceleration limits of one kind of rig axis.
@@ -74,6 +93,8 @@ class AxisLimits:
                  f"less than travel_max_m ({self.travel_min_m} >= {self.travel_max_m})")
         _require(self.speed_max_m_s > 0, "speed_max_m_s", "a positive speed")
         _require(self.accel_max_m_s2 > 0, "accel_max_m_s2", "a positive acceleration")
+        _length(self.travel_min_m, "travel_min_m")
+        _length(self.travel_max_m, "travel_max_m")
 
 
 @dataclass(frozen=True)
@@ -95,6 +116,8 @@ class Interface:
         _require(isinstance(self.unit, int) and self.unit >= 1, "unit", f"a positive integer id, got {self.unit}")
         _require(bool(self.link), "link", "a URDF link name")
         _require(len(self.offset_m) == 3, "offset_m", "three numbers [m]")
+        for v in self.offset_m:
+            _length(v, "offset_m")
 
 
 @dataclass(frozen=True)
@@ -109,25 +132,69 @@ class Cables:
     tension_max_N: float = 1500.0
     tension_rate_max_N_s: float = 500.0
     height_m: float = 3.0
+    vertical_travel_max_m: float = 0.2
+    """The most an interface may rise and fall over a campaign [m] before the reference warns: the
+    rig follows x and z, the cable takes y (an arm mounted on its side moves by a metre)."""
 
     def __post_init__(self) -> None:
         _require(self.tension_min_N >= 0, "tension_min_N", "a tension ≥ 0 N")
         _require(self.tension_max_N > self.tension_min_N, "tension_max_N", "a tension above tension_min_N")
         _require(self.tension_rate_max_N_s > 0, "tension_rate_max_N_s", "a positive rate")
+        _length(self.height_m, "height_m")
+        _require(self.vertical_travel_max_m > 0, "vertical_travel_max_m", "a positive length")
+        _length(self.vertical_travel_max_m, "vertical_travel_max_m")
+
+
+UP_AXES = ("y", "z")
+"""The URDF axes ``[mount] up_axis`` may name as the arm's up: frame A's (gravcomp's, y up) or ROS's
+(every ROS and example-robot-data arm is z up)."""
+
+
+def _rot_x(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _rot_z(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 @dataclass(frozen=True)
 class Mount:
-    """The arm base pose in frame A at the keyframes' zero base pose.
+    """The arm base pose in frame A (y up) at the keyframes' zero base pose.
 
     At every instant the base pose in A is
-    ``Trans(x_m + base_x, y_m, z_m + base_z) · RotY(yaw_rad + base_yaw)``.
+
+        Trans(x_m + base_x, y_m, z_m + base_z) · RotY(yaw_rad + base_yaw) · RotZ(pitch_rad) · RotX(roll_rad) · U
+
+    with ``U`` turning the URDF's ``up_axis`` onto A's +y: the identity for ``"y"``, ``RotX(−π/2)``
+    for ``"z"`` (the URDF's +z up, its +x along A's +x, its +y along A's −z). Roll and pitch tilt
+    the base about A's x and z before the yaw about the vertical; the base moves (keyframes'
+    base_x, base_z, base_yaw) in A's horizontal plane. Angles [rad], within ±2π.
     """
 
     x_m: float = 0.0
     y_m: float = 0.0
     z_m: float = 0.0
     yaw_rad: float = 0.0
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
+    up_axis: str = "y"
+
+    def __post_init__(self) -> None:
+        for name in ("x_m", "y_m", "z_m"):
+            _length(getattr(self, name), name)
+        for name in ("yaw_rad", "roll_rad", "pitch_rad"):
+            value = getattr(self, name)
+            _require(abs(value) <= ANGLE_MAX_RAD, name, f"an angle in radians within ±2π, got {value:g} (degrees?)")
+        _require(self.up_axis in UP_AXES, "up_axis", f"one of {', '.join(map(repr, UP_AXES))}, got {self.up_axis!r}")
+
+    def fixed_rotation(self) -> np.ndarray:
+        """(3, 3) ``RotZ(pitch_rad) · RotX(roll_rad) · U``: the URDF's base frame in the frame the
+        base's yaw turns (class docstring)."""
+        up = np.eye(3) if self.up_axis == "y" else _rot_x(-math.pi / 2)
+        return _rot_z(self.pitch_rad) @ _rot_x(self.roll_rad) @ up
 
 
 @dataclass(frozen=True)
@@ -169,6 +236,8 @@ class Rig:
                      "avoid_speed_max_m_s", "close_speed_min_m_s", "slider_travel_m"):
             _require(getattr(self, name) > 0, name, "a positive number")
         _require(self.delay_s <= DELAY_MAX_S, "delay_s", f"a delay of at most {DELAY_MAX_S} s")
+        for name in ("collision_distance_m", "slider_travel_m"):
+            _length(getattr(self, name), name)
         _require(PERIOD_RANGE_S[0] <= self.period_s <= PERIOD_RANGE_S[1], "period_s",
                  f"a period in [{PERIOD_RANGE_S[0]}, {PERIOD_RANGE_S[1]}] s")
         ratio = self.delay_s / self.period_s
@@ -620,6 +689,20 @@ class Campaign:
 _REQUIRED = object()
 
 
+@functools.cache
+def _known_keys() -> frozenset[str]:
+    """Every key a campaign file may hold, in any table (a key a reader would take is no typo of
+    another)."""
+    tables = ("campaign", "interfaces", "mount", "rig", "winch", "beam", "slider", "timing", "controller",
+              "plant", "supervisor", "arm", "plan", "faults")
+    readers = ("name", "urdf", "keyframes", "joints", "unit", "link", "offset_m", "travel_min_m", "travel_max_m",
+               "speed_max_m_s", "accel_max_m_s2", "q_diag", "r_diag", "gain", "start_s", "end_s")
+    classes = (AxisLimits, Interface, Cables, Mount, Rig, Timing, ControllerSettings, PlanSettings, PlantSettings,
+               ArmSettings, SupervisorSettings, Fault)
+    fields = {f.name for cls in classes for f in dataclasses.fields(cls)}
+    return frozenset((*tables, *readers, *fields))
+
+
 class _Table:
     """Reads one TOML table with typed, unit-named keys and rejects unknown ones."""
 
@@ -641,7 +724,9 @@ class _Table:
         self.seen.add(key)
         if key not in self.data:
             if default is _REQUIRED:
-                raise InputError(self.source, self._where(key), "missing (required key)")
+                near = difflib.get_close_matches(key, [k for k in self.data if k not in _known_keys()], n=1)
+                hint = f"; the table has the unknown key {near[0]!r}: did you mean {key!r}?" if near else ""
+                raise InputError(self.source, self._where(key), f"missing (required key{hint})")
             return default
         return self.data[key]
 
@@ -810,6 +895,8 @@ def load_campaign(path: str | Path) -> Campaign:
 
     r = root.table("rig")
     slider_travel = r.number("slider_travel_m", positive=True)
+    if abs(slider_travel) > RIG_SIZE_MAX_M:   # before the winch's travel, which is made of it
+        raise InputError(source, "rig.slider_travel_m", _length_expected(slider_travel))
     winch, cables = _winch(r.table("winch"), slider_travel)
     rig_kwargs = dict(
         period_s=r.number("period_s", positive=True),

@@ -136,6 +136,8 @@ class AtomicBatch:
         if not directory.is_dir():
             raise InputError(dest, "", f"output directory {directory} does not exist")
         refuse_special(dest)
+        if dest.is_dir():   # a file's rename would move the folder aside and delete it
+            raise InputError(dest, "", "a file to write, not an existing directory (it is left as it is)")
         try:
             fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=suffix, dir=directory)
             os.chmod(tmp, 0o666 & ~_umask())

@@ -196,6 +196,23 @@ def _joint_kind(joint: pin.JointModel) -> str | None:
     return None
 
 
+def _turn_base(model: pin.Model, rotation: np.ndarray) -> None:
+    """Turn the URDF's tree on the root joint by ``rotation`` (3, 3) (the mount's roll, pitch and
+    up axis, :meth:`gravcomp.pipeline.campaign.Mount.fixed_rotation`): every joint, body inertia
+    and frame the root joint carries directly, in place. The root joint's own frame stays."""
+    if np.allclose(rotation, np.eye(3), rtol=0.0, atol=0.0):
+        return
+    turn = pin.SE3(np.asarray(rotation, dtype=float), np.zeros(3))
+    for j in range(2, model.njoints):
+        if model.parents[j] == 1:
+            model.jointPlacements[j] = turn * model.jointPlacements[j]
+    model.inertias[1] = turn.act(model.inertias[1])
+    for i, frame in enumerate(model.frames):
+        if frame.parentJoint == 1 and not (frame.type == pin.FrameType.JOINT and frame.name == model.names[1]):
+            frame.placement = turn * frame.placement
+            model.frames[i] = frame
+
+
 class ArmModel:
     """The arm of a campaign, with its base in frame A and its interface frames (one per unit).
 
@@ -221,6 +238,7 @@ class ArmModel:
         root.addJoint(pin.JointModelPZ())
         root.addJoint(pin.JointModelRY())
         full, mimics = _parse_urdf(self.urdf_path, root)
+        _turn_base(full, mount.fixed_rotation())
 
         candidates = [j for j in range(2, full.njoints) if full.joints[j].nq > 0]
         if joints:

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gravcomp.pipeline.campaign import Campaign, Mount
+from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.collision import pair_boundaries
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.files import atomic_write_text
@@ -96,7 +96,7 @@ def search_placement(campaign: Campaign, yaw_steps: int = 360, grid: int = 5, sp
                          f"[1, {GRID_MAX}] and a finite span in [0, {SPAN_MAX_M}] m, got {yaw_steps}, {grid}, {span_m}")
     start = time.perf_counter()
     rig = campaign.rig
-    zero = dataclasses.replace(campaign, mount=Mount(y_m=campaign.mount.y_m))
+    zero = dataclasses.replace(campaign, mount=dataclasses.replace(campaign.mount, x_m=0.0, z_m=0.0, yaw_rad=0.0))
     model = campaign_model(zero)
     keyframes = campaign_keyframes(zero, model)
     if campaign.timing.mode == "toppra":
@@ -150,7 +150,11 @@ def write_placed_campaign(campaign: Campaign, candidate: Candidate, out: Path) -
     out_dir = out.resolve().parent
     yaw_deg = math.degrees(candidate.yaw_rad)
     mount = (f"[mount]\nx_m = {candidate.x_m!r}\ny_m = {campaign.mount.y_m!r}\nz_m = {candidate.z_m!r}\n"
-             f"yaw_rad = {candidate.yaw_rad!r}  # {yaw_deg:.1f} deg, chosen by gravcomp place\n")
+             f"yaw_rad = {candidate.yaw_rad!r}  # {yaw_deg:.1f} deg, chosen by gravcomp place\n"
+             + "".join(f"{key} = {value!r}\n" for key, value, default in (
+                 ("roll_rad", campaign.mount.roll_rad, 0.0), ("pitch_rad", campaign.mount.pitch_rad, 0.0))
+                 if value != default)
+             + (f'up_axis = "{campaign.mount.up_axis}"\n' if campaign.mount.up_axis != "y" else ""))
     section = re.compile(r"^\[mount\][^\[]*", re.MULTILINE)
     text = section.sub(lambda _: mount + "\n", text, count=1) if section.search(text) else text + "\n" + mount
     for key, path in (("urdf", campaign.urdf_path), ("keyframes", campaign.keyframes_path)):

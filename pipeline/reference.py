@@ -21,6 +21,7 @@ import csv
 import dataclasses
 import platform
 import re
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
@@ -35,7 +36,7 @@ from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.files import AtomicBatch, check_file, finite_or_raise, json_text, sha256_file
 from gravcomp.pipeline.keyframes import Keyframes, excerpt, load_keyframes
 from gravcomp.pipeline.kinematics import ArmModel
-from gravcomp.pipeline.timing import SAMPLES_MAX, Motion, quintic_motion, toppra_motion
+from gravcomp.pipeline.timing import SAMPLES_MAX, Motion, keyframe_speed_warning, quintic_motion, toppra_motion
 
 if TYPE_CHECKING:
     from gravcomp.pipeline.tension import TensionPlan
@@ -252,11 +253,22 @@ def build_reference(campaign: Campaign, mode: str | None = None,
     mode = mode or campaign.timing.mode
     if mode == "keyframes":
         motion = quintic_motion(keyframes, campaign.rig.period_s)
+        too_fast = keyframe_speed_warning(keyframes, motion, model)
+        if too_fast is not None:
+            warnings.warn(too_fast, stacklevel=2)
     elif mode == "toppra":
         motion = toppra_motion(keyframes, model, campaign.rig, campaign.timing)
     else:
         raise InputError("build_reference", "retime", f"keyframes or toppra, got {mode!r}")
     reference = compute_reference(model, motion, campaign.rig.period_s, campaign.rig.delay_s, progress)
+    rise = np.ptp(reference.position[:, :, 1], axis=0)                  # (U,) each interface's range of y
+    worst = int(np.argmax(rise))
+    if rise[worst] > campaign.rig.cables.vertical_travel_max_m:
+        unit, link = reference.units[worst], campaign.interfaces[worst].link
+        warnings.warn(f"{campaign.path}: the interface of unit {unit} ({link}) rises and falls by {rise[worst]:.3f} m "
+                      f"(y in frame A), more than rig.winch.vertical_travel_max_m = "
+                      f"{campaign.rig.cables.vertical_travel_max_m:g} m: the rig follows x and z, the cable takes y; "
+                      "is the arm upright? (frame A is y up; a ROS arm is z up: [mount] up_axis = \"z\")", stacklevel=2)
     return with_tensions(reference, campaign, model)
 
 

@@ -267,6 +267,28 @@ def _rig_rate_limits(rig: Rig, units: int) -> tuple[np.ndarray, np.ndarray]:
     return vmax, amax
 
 
+def keyframe_speed_warning(keyframes: Keyframes, motion: Motion, model: ArmModel) -> str | None:
+    """The one line a keyframe-timed motion deserves when a joint moves faster than its URDF
+    ``<limit velocity>`` (which keyframes timing does not respect; toppra does): the worst joint,
+    its segment's rows of the keyframes CSV (the header is row 1), its peak against its limit;
+    None when every joint keeps within its limit (or has none)."""
+    vlim = model.velocity_limit[model.column_order]
+    ok = np.isfinite(vlim) & (vlim > 0)
+    if not np.any(ok) or len(motion.t_s) == 0:
+        return None
+    ratio = np.where(ok, np.abs(motion.qd) / np.where(ok, vlim, 1.0), 0.0)       # (K, n)
+    k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+    if ratio[k, j] <= 1.0 + TOPPRA_LIMIT_TOL:
+        return None
+    segment = int(np.searchsorted(keyframes.times_s, motion.t_s[k], side="left"))   # keyframe it moves to
+    segment = min(max(segment, 1), len(keyframes.times_s) - 1)
+    revolute = model.column_kinds()[j] == "revolute"
+    scale, unit = (180.0 / np.pi, "deg/s") if revolute else (1.0, "m/s")
+    return (f"{keyframes.path}: rows {segment + 1}–{segment + 2}: joint {model.column_names()[j]} moves at "
+            f"{scale * abs(motion.qd[k, j]):.3g} {unit} against its URDF limit {scale * vlim[j]:.3g} {unit} "
+            f"({ratio[k, j]:.2f}×) at {motion.t_s[k]:.2f} s: lengthen the segment or retime with --retime toppra")
+
+
 def _coordinate_limits(model: ArmModel, timing: Timing) -> tuple[np.ndarray, np.ndarray]:
     """(n + 3,) velocity and acceleration limits of ``[joints in column order, base x, z, yaw]``."""
     n = model.n

@@ -31,6 +31,15 @@ CASES = {
                          r"rig\.shape_facter: unknown key"),
     "toml wrong type": (TOML, "horizon_steps = 10", 'horizon_steps = "ten"', r"controller\.horizon_steps: an integer"),
     "toml missing value": (TOML, "period_s = 0.01", "", r"rig\.period_s: missing"),
+    "toml typo in a required key": (TOML, "period_s = 0.01", "periods_s = 0.01",
+                                    r"rig\.period_s: missing \(required key; the table has the unknown key "
+                                    r"'periods_s': did you mean 'period_s'\?\)$"),
+    "toml yaw in degrees": (TOML, "yaw_rad = 0.3490658503988659", "yaw_rad = 20",
+                            r"mount\.yaw_rad: an angle in radians within ±2π, got 20 \(degrees\?\)$"),
+    "toml up axis": (TOML, "yaw_rad = 0.3490658503988659", 'yaw_rad = 0.3490658503988659\nup_axis = "x"',
+                     r"mount\.up_axis: one of 'y', 'z', got 'x'$"),
+    "toml travel in mm": (TOML, "slider_travel_m = 0.7", "slider_travel_m = 700",
+                          r"rig\.slider_travel_m: a length of at most 100 m in metres, got 700 \(millimetres\?\)$"),
     "toml negative value": (TOML, "slider_travel_m = 0.7", "slider_travel_m = -0.7",
                             r"rig\.slider_travel_m: a positive"),
     "toml delay not whole periods": (TOML, "delay_s = 0.01", "delay_s = 0.013", r"rig\.delay_s: a whole number"),
@@ -117,6 +126,39 @@ def test_bad_input(command: str, case: str, campaign_copy: Path, tmp_path: Path,
     assert re.search(needle, lines[0]), lines[0]
     assert sorted(p.name for p in out.iterdir()) == ["previous.txt"]
     assert (out / "previous.txt").read_text() == "an earlier run"
+
+
+@pytest.mark.parametrize("command", ["reference", "place"])
+def test_a_file_output_onto_a_directory_is_refused(command: str, campaign_copy: Path, tmp_path: Path,
+                                                   capsys) -> None:
+    """A file output named like an existing folder: exit 2, one line, the folder and what it holds
+    left as they were, no temporary file beside it (``place --write`` used to move the folder aside
+    and delete it)."""
+    folder = tmp_path / "out"
+    folder.mkdir()
+    (folder / "keep.txt").write_text("an earlier run")
+    argv = {"reference": ["reference", str(campaign_copy), "-o", str(folder)],
+            "place": ["place", str(campaign_copy), "--yaw-steps", "2", "--grid", "1", "--write", str(folder)]}[command]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in err[0] and re.search(r"out\b.*(is a directory|not an existing "
+                                                                     r"directory)", err[0]), err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["examples", "out", "urdf"]
+    assert [p.name for p in folder.iterdir()] == ["keep.txt"] and (folder / "keep.txt").read_text() == "an earlier run"
+
+
+def test_keyframes_faster_than_the_urdf_allows_are_named(campaign_copy: Path, tmp_path: Path, capsys) -> None:
+    """Keyframes timing does not respect the URDF's joint velocity limits: joint1's 180° in 20 s
+    instead of 40 peaks at 15/8 · 9 = 16.9 °/s against its 10 °/s (0.1745 rad/s); the reference is
+    written, with one warning naming the rows, the joint and the way out."""
+    _edit(campaign_copy, CSV, "\n40,-180,0,90,180", "\n20,-180,0,90,180")
+    out = tmp_path / "ref.csv"
+    assert main(["reference", str(campaign_copy), "-o", str(out)]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and out.is_file(), err
+    assert re.fullmatch(r"gravcomp: warning: \S*keyframes\.csv: rows 2–3: joint joint1 moves at 16\.9 deg/s against "
+                        r"its URDF limit 10 deg/s \(1\.69×\) at 10\.00 s: lengthen the segment or retime with "
+                        r"--retime toppra", err[0]), err[0]
 
 
 @pytest.mark.parametrize("command", ["reference", "check", "rehearse"])

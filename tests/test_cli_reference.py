@@ -104,6 +104,43 @@ def test_reference_on_a_panda_from_example_robot_data(tmp_path: Path, capsys, re
     assert f"({retime})" in stdout
 
 
+TURNING_KEYFRAMES = """duration_s,j1_deg,j2_deg,j3_deg,j4_deg,j5_deg,j6_deg,j7_deg,base_x_mm
+0,0,0,0,-90,0,90,0,0
+4,60,0,0,-90,0,90,0,100
+4,-60,0,0,-90,0,90,0,0
+"""
+"""The Panda turning on its joint1 alone (its URDF z axis), the rest of it still."""
+
+
+@pytest.mark.parametrize("up_axis", [None, "z"])
+def test_a_ros_arm_is_mounted_upright_or_its_rise_and_fall_is_named(tmp_path: Path, capsys,
+                                                                    up_axis: str | None) -> None:
+    """A ROS arm is z up, frame A y up: mounted as written, the Panda lies on its side and its
+    joint1 swings the hand up and down by 0.96 m, which the reference names in one warning (the key
+    and the way out); with ``up_axis = "z"`` it stands upright, joint1 turns about A's vertical,
+    the interfaces keep their heights and nothing is said."""
+    text = PANDA_CAMPAIGN.format(urdf=panda_urdf().as_posix()).replace("y_m = 1.5", "y_m = 0.5")
+    if up_axis is not None:
+        text = text.replace("yaw_rad = 0.5", f'yaw_rad = 0.5\nup_axis = "{up_axis}"')
+    camp = tmp_path / "panda.toml"
+    camp.write_text(text)
+    (tmp_path / "keyframes.csv").write_text(TURNING_KEYFRAMES)
+    out = tmp_path / "ref.csv"
+    code, _, err = run(["reference", str(camp), "-o", str(out)], capsys)
+    assert code == 0, err
+    rise = np.ptp(load_reference(out, 0.02).position[:, :, 1], axis=0)
+    lines = err.strip().splitlines()
+    if up_axis is None:
+        assert rise.max() > 0.5
+        assert len(lines) == 1 and re.fullmatch(
+            r"gravcomp: warning: \S*panda\.toml: the interface of unit 5 \(panda_hand\) rises and falls by "
+            r"\d\.\d{3} m \(y in frame A\), more than rig\.winch\.vertical_travel_max_m = 0\.2 m: the rig follows x "
+            r"and z, the cable takes y; is the arm upright\? \(frame A is y up; a ROS arm is z up: \[mount\] "
+            r'up_axis = "z"\)', lines[0]), lines
+    else:
+        assert rise.max() < 1e-9 and lines == []
+
+
 # --------------------------------------------------------------------------- bad input
 
 BAD_CSV = {

@@ -89,15 +89,18 @@ def test_random_poses_against_hand_model(model: ArmModel, q: list[float], bx: fl
 
 
 def yourdfpy_interfaces(urdf: Path, joint_names: list[str], q: np.ndarray, base_a: np.ndarray,
-                        interfaces: tuple[Interface, ...], mount_y: float = 0.0) -> np.ndarray:
-    """Interface positions in A from yourdfpy's FK of the same URDF, base pose applied by hand."""
+                        interfaces: tuple[Interface, ...], mount_y: float = 0.0,
+                        tilt: np.ndarray | None = None) -> np.ndarray:
+    """Interface positions in A from yourdfpy's FK of the same URDF, base pose applied by hand
+    (``tilt`` (3, 3): the mount's fixed rotation after the yaw, None: none)."""
     robot = yourdfpy.URDF.load(str(urdf), load_meshes=False, load_collision_meshes=False)
     robot.update_cfg(dict(zip(joint_names, q, strict=True)))
     out = []
     for itf in interfaces:
         t = robot.get_transform(frame_to=itf.link, frame_from=robot.base_link)
         p_base = t[:3, :3] @ np.asarray(itf.offset_m) + t[:3, 3]
-        out.append(np.array([base_a[0], mount_y, base_a[1]]) + rot_y(base_a[2]) @ p_base)
+        turned = p_base if tilt is None else tilt @ p_base
+        out.append(np.array([base_a[0], mount_y, base_a[1]]) + rot_y(base_a[2]) @ turned)
     return np.stack(out)
 
 
@@ -133,6 +136,40 @@ def test_panda_locks_fingers_and_matches_yourdfpy(panda: ArmModel) -> None:
         base_a = panda.base_in_frame_a(base)
         pos = panda.interface_states(panda.full_coordinates(q[None], base_a[None]), np.zeros((1, 10))).position[0]
         expected = yourdfpy_interfaces(panda_urdf(), list(PANDA_JOINTS), q, base_a, PANDA_INTERFACES, mount_y=1.2)
+        np.testing.assert_allclose(pos, expected, atol=POSITION_TOL_M)
+
+
+UPRIGHT = Mount(x_m=0.5, y_m=1.2, z_m=-0.3, yaw_rad=0.4, up_axis="z")
+"""The Panda as ROS draws it, z up, mounted upright on the y-up rig."""
+
+
+def test_a_z_up_arm_stands_upright_and_tilts_as_its_mount_says() -> None:
+    """``up_axis = "z"``: the Panda's joint1 (about its URDF z) turns about A's vertical, so no
+    interface changes height with it (on its side, as without ``up_axis``, they move by up to
+    0.2 m); roll and pitch on top agree with yourdfpy's FK turned by scipy's rotation of the same
+    angles (x then z, after the URDF's z is turned onto y)."""
+    from scipy.spatial.transform import Rotation
+
+    upright = ArmModel(panda_urdf(), PANDA_INTERFACES, UPRIGHT, PANDA_JOINTS)
+    lying = ArmModel(panda_urdf(), PANDA_INTERFACES, Mount(x_m=0.5, y_m=1.2, z_m=-0.3, yaw_rad=0.4), PANDA_JOINTS)
+    rng = np.random.default_rng(11)
+    q = np.tile(rng.uniform(upright.lower, upright.upper), (9, 1))
+    q[:, 0] = np.linspace(upright.lower[0], upright.upper[0], 9)                  # joint1 alone turns
+    base = np.tile(upright.base_in_frame_a(np.zeros(3)), (9, 1))
+    heights = [arm.interface_states(arm.full_coordinates(q, base), np.zeros((9, 10))).position[:, :, 1]
+               for arm in (upright, lying)]
+    assert np.ptp(heights[0], axis=0).max() < POSITION_TOL_M
+    assert np.ptp(heights[1], axis=0).max() > 0.1
+    roll, pitch = 0.3, -0.2
+    tilted = ArmModel(panda_urdf(), PANDA_INTERFACES, Mount(x_m=0.5, y_m=1.2, z_m=-0.3, yaw_rad=0.4, roll_rad=roll,
+                                                            pitch_rad=pitch, up_axis="z"), PANDA_JOINTS)
+    tilt = Rotation.from_euler("xz", [-math.pi / 2 + roll, pitch], degrees=False).as_matrix()   # extrinsic x, then z
+    for _ in range(10):
+        qk = rng.uniform(tilted.lower, tilted.upper)
+        base_a = tilted.base_in_frame_a(rng.uniform(-1, 1, size=3))
+        pos = tilted.interface_states(tilted.full_coordinates(qk[None], base_a[None]), np.zeros((1, 10))).position[0]
+        expected = yourdfpy_interfaces(panda_urdf(), list(PANDA_JOINTS), qk, base_a, PANDA_INTERFACES, mount_y=1.2,
+                                       tilt=tilt)
         np.testing.assert_allclose(pos, expected, atol=POSITION_TOL_M)
 
 

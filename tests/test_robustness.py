@@ -154,6 +154,17 @@ def test_the_drive_closes_a_step_without_ringing(campaign) -> None:
     assert np.all(np.abs(np.array(xb[-100:]) - 0.05) <= 1e-9)     # at rest on the command, no ringing
 
 
+@settings(max_examples=200, deadline=None)
+@given(s=st.floats(-3.0, 12.0), seed=st.integers(0, 2**31))
+def test_one_sample_is_read_as_a_batch_reads_it(s: float, seed: int) -> None:
+    """The tracker's one-sample read of a path (a float progress, every step) gives the bits the
+    batched read gives, clipped to the path's ends alike."""
+    from gravcomp.mpc.arm import _at
+
+    a = np.random.default_rng(seed).normal(size=(10, 3, 2))
+    assert np.array_equal(_at(a, s), _at(a, np.array([s]))[0])
+
+
 def test_the_simulated_arm_runs_its_plan_late_and_fast(reference) -> None:
     """At loop time t the arm is at the reference's time (t − d)(1 + e), plus its offset."""
     T = reference.t_s[1] - reference.t_s[0]

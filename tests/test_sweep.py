@@ -175,3 +175,19 @@ def test_a_sweep_into_a_locked_folder_is_refused_and_the_error_crosses_processes
     assert not (out / "runs.csv").exists()
     err = pickle.loads(pickle.dumps(InputError("f.toml", "key", "a number")))
     assert (err.source, err.where, err.expected, str(err)) == ("f.toml", "key", "a number", "f.toml: key: a number")
+
+
+def test_a_window_that_ends_with_the_arm_moving_is_named_with_the_rests(reference) -> None:
+    """The default campaign moves at 28 mm/s 3 s in and rests from 40 s (its second keyframe): a
+    window to 3 s warns, naming the rests; one to 40 s, at rest, does not."""
+    import warnings
+
+    from gravcomp.mpc.sweep import window
+
+    rests = r"--window 0:3: the arm still moves at its end \(28 mm/s\).* 0.0, 40.0, 70.0, "
+    with pytest.warns(UserWarning, match=rests):
+        short = window(reference, 0.0, 3.0)
+    assert short.samples == 300
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert window(reference, 0.0, 40.0).samples == 4000

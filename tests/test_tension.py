@@ -38,6 +38,13 @@ LIMITS = Cables(tension_min_N=20.0, tension_max_N=1500.0, tension_rate_max_N_s=5
 
 
 @pytest.fixture(scope="module")
+def tilted() -> ArmModel:
+    """The Panda upright (z up) on the rig, its base tilted by a roll and a pitch."""
+    mount = Mount(x_m=0.5, y_m=1.2, z_m=-0.3, yaw_rad=0.4, roll_rad=0.3, pitch_rad=-0.2, up_axis="z")
+    return ArmModel(panda_urdf(), PANDA_INTERFACES, mount, PANDA_JOINTS)
+
+
+@pytest.fixture(scope="module")
 def panda() -> ArmModel:
     return ArmModel(panda_urdf(), PANDA_INTERFACES, Mount(x_m=0.5, y_m=1.2, z_m=-0.3, yaw_rad=0.4), PANDA_JOINTS)
 
@@ -48,11 +55,12 @@ def _configurations(arm: ArmModel, n: int, seed: int) -> np.ndarray:
     return arm.full_coordinates(q, rng.uniform(-2.0, 2.0, size=(n, 3)))
 
 
-@pytest.mark.parametrize("which", ["default", "panda"])
-def test_the_batched_kinematics_equal_pinocchios(model, panda, which: str) -> None:
+@pytest.mark.parametrize("which", ["default", "panda", "tilted"])
+def test_the_batched_kinematics_equal_pinocchios(model, panda, tilted, which: str) -> None:
     """The batched forward kinematics (the default arm's unaligned and aligned revolute joints; the
-    Panda's inertial frames off its joints) gives the moments Pinocchio's own kinematics give."""
-    arm = model if which == "default" else panda
+    Panda's inertial frames off its joints; upright and tilted) gives the moments Pinocchio's own
+    kinematics give."""
+    arm = {"default": model, "panda": panda, "tilted": tilted}[which]
     q = _configurations(arm, 40, seed=3)
     fast, slow = static_loads(arm, q, G), static_loads_pinocchio(arm, q, G)
     np.testing.assert_allclose(fast.gravity_Nm, slow.gravity_Nm, atol=MOMENT_TOL_NM)
@@ -95,12 +103,12 @@ def _rnea(arm: ArmModel, q: np.ndarray, tension_N: np.ndarray) -> tuple[np.ndarr
     return moments, float(base[1])
 
 
-@pytest.mark.parametrize("which", ["default", "panda"])
-def test_the_moments_are_pinocchios_rnea_with_external_forces(model, panda, which: str) -> None:
+@pytest.mark.parametrize("which", ["default", "panda", "tilted"])
+def test_the_moments_are_pinocchios_rnea_with_external_forces(model, panda, tilted, which: str) -> None:
     """At rest the wrench each joint transmits is minus its subtree's loads: RNEA's ``data.f``
     (rotated to A) is −M(F), with zero tensions (gravity alone) and with random tensions (the cable
     terms); and the base's vertical force balances the weight, ``m g − Σ F``."""
-    arm = model if which == "default" else panda
+    arm = {"default": model, "panda": panda, "tilted": tilted}[which]
     q = _configurations(arm, 12, seed=5)
     loads = static_loads(arm, q, G)
     rng = np.random.default_rng(6)

@@ -75,7 +75,7 @@ def test_three_unit_margins_and_best_margin_equal_todays(u: list[float], f31: fl
     assert lay.best_margin(xc, np.array([f31, f53]), 0.7) == pytest.approx(0.7 + min(d31, d53), abs=EXACT_M)
 
 
-@pytest.mark.parametrize("n", [4, 5, 8])
+@pytest.mark.parametrize("n", [3, 4, 5, 8])
 def test_margins_follow_their_definitions(n: int) -> None:
     lay = UnitLayout(tuple(range(1, 2 * n, 2)))
     rng = np.random.default_rng(n)
@@ -95,6 +95,8 @@ def test_margins_follow_their_definitions(n: int) -> None:
     assert bal.shape == (50, 2 * n - 4) and lay.n_states == 5 * n - 4
     np.testing.assert_allclose(bal[:, 0], m[:, 0] - m[:, 1], atol=EXACT_M)      # a1 − a2
     np.testing.assert_allclose(bal[:, n - 2], m[:, n - 1] - m[:, n], atol=EXACT_M)   # first inner unit centred
+    for k in range(50):                  # one sample (the control step's path) gives the same bits
+        assert np.array_equal(lay.margins(xa[k], xb[k], f[k]), m[k])
 
 
 @settings(max_examples=60, deadline=None)
