@@ -213,13 +213,17 @@ def _check_output_dir(path: Path) -> None:
         raise InputError(path, "", f"cannot write in {ancestor} (permission denied)")
 
 
-def _check_outputs(outputs: list[Path], inputs: list[Path]) -> None:
-    """Fail early, before any work: no output is one of the ``inputs`` or an existing file that is
-    not a regular one (a device), and each output's directory can be made and written."""
+def _check_outputs(outputs: list[Path], inputs: list[Path], option: str = "-o") -> None:
+    """Fail early, before any work: no output file (given by ``option``) is one of the ``inputs``,
+    an existing folder or an existing file that is not a regular one (a device), and each output's
+    directory can be made and written."""
+    from gravcomp.pipeline.errors import InputError
     from gravcomp.pipeline.files import refuse_inputs, refuse_special
 
-    refuse_inputs(outputs, inputs, ("command line", "-o"))
+    refuse_inputs(outputs, inputs, ("command line", option))
     for path in outputs:
+        if path.is_dir():
+            raise InputError("command line", option, f"a file to write, {path} is a directory")
         refuse_special(path)
         _check_output_dir(path)
 
@@ -244,13 +248,10 @@ def _prepare_output_dir(path: Path) -> None:
 
 
 def _cmd_reference(args: argparse.Namespace) -> int:
-    from gravcomp.pipeline.errors import InputError
     from gravcomp.pipeline.progress import Progress
     from gravcomp.pipeline.reference import build_reference, meta_path, reference_meta, write_reference
 
     campaign = _load_campaign(args.campaign)
-    if args.output.is_dir():
-        raise InputError("command line", "-o", f"a file to write, {args.output} is a directory")
     _check_outputs([args.output, meta_path(args.output)], _campaign_inputs(campaign))
     bar = Progress("reference")
     try:
@@ -340,7 +341,7 @@ def _cmd_place(args: argparse.Namespace) -> int:
 
     campaign = _load_campaign(args.campaign)
     if args.write is not None:
-        _check_outputs([args.write], _campaign_inputs(campaign))
+        _check_outputs([args.write], _campaign_inputs(campaign), "--write")
     bar = Progress("place")
     try:
         search = search_placement(campaign, args.yaw_steps, args.grid, args.span_m, progress=bar,
@@ -358,6 +359,11 @@ def _cmd_place(args: argparse.Namespace) -> int:
     here = min(current, key=lambda c: abs(math.remainder(c.yaw_rad - campaign.mount.yaw_rad, 2 * math.pi)))
     print(f"  current mount (yaw {math.degrees(campaign.mount.yaw_rad):.1f} deg): worst margin "
           f"{1e3 * here.min_margin_m:.1f} mm (nearest searched yaw {math.degrees(here.yaw_rad):.1f} deg)")
+    if search.best.min_margin_m < 0.0:
+        print(f"NOT FEASIBLE at every mount searched: the best worst margin is {1e3 * search.best.min_margin_m:.1f} mm "
+              f"(yaw {math.degrees(search.best.yaw_rad):.1f} deg); search more yaws (--yaw-steps), a wider span "
+              "(--span-m), or other interfaces" + ("; nothing written" if args.write is not None else ""))
+        return EXIT_FAILED_CHECK
     if args.write is not None:
         _prepare_output_dir(args.write)
         write_placed_campaign(campaign, search.best, args.write)

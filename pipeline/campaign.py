@@ -695,8 +695,8 @@ def _known_keys() -> frozenset[str]:
     another)."""
     tables = ("campaign", "interfaces", "mount", "rig", "winch", "beam", "slider", "timing", "controller",
               "plant", "supervisor", "arm", "plan", "faults")
-    readers = ("name", "urdf", "keyframes", "joints", "unit", "link", "offset_m", "travel_min_m", "travel_max_m",
-               "speed_max_m_s", "accel_max_m_s2", "q_diag", "r_diag", "gain", "start_s", "end_s")
+    readers = ("name", "urdf", "robot", "keyframes", "joints", "unit", "link", "offset_m", "travel_min_m",
+               "travel_max_m", "speed_max_m_s", "accel_max_m_s2", "q_diag", "r_diag", "gain", "start_s", "end_s")
     classes = (AxisLimits, Interface, Cables, Mount, Rig, Timing, ControllerSettings, PlanSettings, PlantSettings,
                ArmSettings, SupervisorSettings, Fault)
     fields = {f.name for cls in classes for f in dataclasses.fields(cls)}
@@ -872,7 +872,17 @@ def load_campaign(path: str | Path) -> Campaign:
 
     c = root.table("campaign")
     name = c.string("name", source.stem)
-    urdf_path = c.path("urdf", base)
+    if c.has("robot") and c.has("urdf"):
+        raise InputError(source, "campaign.robot", "either robot or urdf, not both")
+    if c.has("robot"):
+        from gravcomp.pipeline.robots import robot_urdf
+
+        urdf_path = robot_urdf(c.string("robot"), source)
+    elif c.has("urdf"):
+        urdf_path = c.path("urdf", base)
+    else:
+        raise InputError(source, "campaign.urdf", "missing (required key: a URDF's path, or robot = the name of an "
+                         "example-robot-data robot)")
     keyframes_path = c.path("keyframes", base)
     joints = c.strings("joints", [])
     twice = sorted({j for j in joints if joints.count(j) > 1})

@@ -132,8 +132,8 @@ def test_bad_input(command: str, case: str, campaign_copy: Path, tmp_path: Path,
 def test_a_file_output_onto_a_directory_is_refused(command: str, campaign_copy: Path, tmp_path: Path,
                                                    capsys) -> None:
     """A file output named like an existing folder: exit 2, one line, the folder and what it holds
-    left as they were, no temporary file beside it (``place --write`` used to move the folder aside
-    and delete it)."""
+    left as they were, before any work (``place --write`` used to move the folder aside and delete
+    it)."""
     folder = tmp_path / "out"
     folder.mkdir()
     (folder / "keep.txt").write_text("an earlier run")
@@ -141,8 +141,8 @@ def test_a_file_output_onto_a_directory_is_refused(command: str, campaign_copy: 
             "place": ["place", str(campaign_copy), "--yaw-steps", "2", "--grid", "1", "--write", str(folder)]}[command]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "Traceback" not in err[0] and re.search(r"out\b.*(is a directory|not an existing "
-                                                                     r"directory)", err[0]), err
+    option = {"reference": "-o", "place": "--write"}[command]
+    assert err == [f"gravcomp: error: command line: {option}: a file to write, {folder} is a directory"], err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["examples", "out", "urdf"]
     assert [p.name for p in folder.iterdir()] == ["keep.txt"] and (folder / "keep.txt").read_text() == "an earlier run"
 

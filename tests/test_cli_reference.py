@@ -104,6 +104,32 @@ def test_reference_on_a_panda_from_example_robot_data(tmp_path: Path, capsys, re
     assert f"({retime})" in stdout
 
 
+def test_a_robot_of_example_robot_data_by_name(tmp_path: Path, capsys) -> None:
+    """``robot = "panda"`` is example-robot-data's panda.urdf: the same reference as its path gives;
+    a misspelt name, or both keys, is one line naming the key (and the nearest name)."""
+    (tmp_path / "keyframes.csv").write_text(TURNING_KEYFRAMES)
+    by_path = PANDA_CAMPAIGN.format(urdf=panda_urdf().as_posix())
+    refs = []
+    for name, text in (("path", by_path), ("name", by_path.replace(f'urdf = "{panda_urdf().as_posix()}"',
+                                                                    'robot = "panda"'))):
+        camp = tmp_path / f"{name}.toml"
+        camp.write_text(text)
+        assert run(["reference", str(camp), "-o", str(tmp_path / f"{name}.csv")], capsys)[0] == 0
+        refs.append(load_reference(tmp_path / f"{name}.csv", 0.02))
+    assert 'robot = "panda"' in (tmp_path / "name.toml").read_text()
+    np.testing.assert_array_equal(refs[0].position, refs[1].position)
+    for text, expected in ((by_path.replace(f'urdf = "{panda_urdf().as_posix()}"', 'robot = "pandaa"'),
+                            r"campaign\.robot: a robot of example-robot-data \(a URDF's name such as panda, ur5, "
+                            r"kinova\), got 'pandaa'; did you mean panda\?$"),
+                           (by_path.replace("[campaign]", '[campaign]\nrobot = "panda"'),
+                            r"campaign\.robot: either robot or urdf, not both$")):
+        camp = tmp_path / "bad.toml"
+        camp.write_text(text)
+        code, _, err = run(["reference", str(camp), "-o", str(tmp_path / "bad.csv")], capsys)
+        assert code == 2 and len(err.strip().splitlines()) == 1 and re.search(expected, err.strip()), err
+        assert not (tmp_path / "bad.csv").exists()
+
+
 TURNING_KEYFRAMES = """duration_s,j1_deg,j2_deg,j3_deg,j4_deg,j5_deg,j6_deg,j7_deg,base_x_mm
 0,0,0,0,-90,0,90,0,0
 4,60,0,0,-90,0,90,0,100

@@ -237,6 +237,18 @@ def test_place_cli_writes_a_campaign_that_checks(tmp_path: Path, capsys) -> None
     assert main(["check", str(out), "-o", str(tmp_path / "check")]) == 0
 
 
+def test_place_says_when_no_mount_searched_is_feasible(tmp_path: Path, capsys) -> None:
+    """Two yaws (0° and 180°) at the campaign's x and z: the best worst margin is −12.2 mm, so
+    ``place`` says NOT FEASIBLE, exits 1 and writes nothing."""
+    out = tmp_path / "placed.toml"
+    assert main(["place", "--yaw-steps", "2", "--grid", "1", "--write", str(out)]) == 1
+    printed = capsys.readouterr().out.strip().splitlines()
+    assert printed[-1] == ("NOT FEASIBLE at every mount searched: the best worst margin is -12.2 mm (yaw 0.0 deg); "
+                           "search more yaws (--yaw-steps), a wider span (--span-m), or other interfaces; nothing "
+                           "written")
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
 def test_sample_times_cover_the_duration() -> None:
     assert sample_times(1.0, 0.01).size == 101
     assert sample_times(1.005, 0.01)[-1] == pytest.approx(1.01)
