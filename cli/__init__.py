@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 from gravcomp._version import __version__
 from gravcomp.mpc.interface import CONTROLLERS
 from gravcomp.mpc.metrics import TRACKING_TRADE_MM
+from gravcomp.mpc.sweep import PARAMETERS as SWEEP_PARAMETERS
 from gravcomp.pipeline.axes import THREE_UNITS
 from gravcomp.pipeline.campaign import PRESETS
 
@@ -44,32 +45,60 @@ def _retime_arg(p: argparse.ArgumentParser) -> None:
                    help="timing mode (default: the campaign's timing.mode)")
 
 
+EXIT_CODES = ("exit codes: 0 success; 1 a check that did not pass (NOT FEASIBLE, a collision, a sweep run "
+              "with a negative margin); 2 bad input (one line naming the file and the row, column or key; "
+              "nothing written); 130/143 interrupted (earlier outputs intact)")
+"""What every command's ``--help`` ends with."""
+
+PRESET_HELP = ("tracking-priority (the units track their interfaces first and the winch offsets follow the "
+               "plan) or paper (the seed paper's Table 3: zero references for the offsets and balance states); "
+               "default: the campaign's controller.preset")
+
+
+def _epilog(*examples: str) -> str:
+    import textwrap
+
+    return "examples:\n" + "\n".join(f"  {e}" for e in examples) + "\n\n" + textwrap.fill(EXIT_CODES, 79)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``gravcomp`` argument parser with all its subcommands."""
     parser = _Parser(prog="gravcomp", description="Ground-test toolkit for a multi-point "
-                     "suspension gravity-compensation rig: reference, feasibility, rehearsal.")
+                     "suspension gravity-compensation rig: reference, feasibility, rehearsal. SI units "
+                     "throughout (every option says its unit).",
+                     epilog=_epilog("gravcomp check                      # the embedded Table 2 campaign",
+                                    "gravcomp rehearse my/campaign.toml -o out"),
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     parser.add_argument("--version", action="version", version=f"gravcomp {__version__}")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
 
-    ref = sub.add_parser("reference", help="keyframes → suspension-interface reference CSV")
+    ref = sub.add_parser("reference", help="keyframes → suspension-interface reference CSV",
+                         epilog=_epilog("gravcomp reference my/campaign.toml -o out/reference.csv --retime toppra"),
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
     _campaign_arg(ref)
     ref.add_argument("-o", "--output", type=Path, default=Path("gravcomp-out/reference.csv"),
                      help="reference CSV to write (default: %(default)s); a .meta.json goes beside it")
     _retime_arg(ref)
     ref.set_defaults(func=_cmd_reference)
 
-    chk = sub.add_parser("check", help="can the rig follow the reference without its mechanisms colliding?")
+    chk = sub.add_parser("check", help="can the rig follow the reference without its mechanisms colliding?",
+                         epilog=_epilog("gravcomp check my/campaign.toml -o out/check",
+                                        "gravcomp check --reference out/reference.csv --campaign my/campaign.toml"),
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
     _campaign_arg(chk)
     chk.add_argument("--reference", type=Path, help="a reference CSV (from gravcomp reference) to check "
                      "instead of computing one; needs --campaign")
-    chk.add_argument("--campaign", dest="campaign_opt", type=Path, help="the campaign of --reference")
+    chk.add_argument("--campaign", dest="campaign_opt", type=Path, metavar="CAMPAIGN",
+                     help="the campaign of --reference")
     chk.add_argument("-o", "--output", type=Path, default=Path("gravcomp-out/check"),
                      help="directory for report.md, report.json and figures (default: %(default)s)")
     _retime_arg(chk)
     chk.set_defaults(func=_cmd_check)
 
-    plc = sub.add_parser("place", help="search the arm's mount pose (yaw, x, z) for the largest worst margin")
+    plc = sub.add_parser("place", help="search the arm's mount pose (yaw, x, z) for the largest worst margin",
+                         epilog=_epilog("gravcomp place my/campaign.toml --yaw-steps 72 --write placed.toml"),
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
     _campaign_arg(plc)
     plc.add_argument("--yaw-steps", type=int, default=360, help="yaw angles over a full turn (default: %(default)s)")
     plc.add_argument("--grid", type=int, default=5, help="x and z positions per axis (default: %(default)s)")
@@ -80,36 +109,46 @@ def build_parser() -> argparse.ArgumentParser:
                      help="write a copy of the campaign with the best mount")
     plc.set_defaults(func=_cmd_place)
 
-    mdl = sub.add_parser("model", help="design review of the state-extended model and the MPC")
+    mdl = sub.add_parser("model", help="design review of the state-extended model and the MPC",
+                         epilog=_epilog("gravcomp model my/campaign.toml --json"),
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
     _campaign_arg(mdl)
     mdl.add_argument("--json", action="store_true", help="print JSON (default: a readable summary)")
-    mdl.add_argument("--preset", choices=PRESETS, help="default: the campaign's")
+    mdl.add_argument("--preset", choices=PRESETS, help=PRESET_HELP)
     mdl.set_defaults(func=_cmd_model)
 
-    reh = sub.add_parser("rehearse", help="closed-loop rehearsal of the whole campaign")
+    reh = sub.add_parser("rehearse", help="closed-loop rehearsal of the whole campaign",
+                         epilog=_epilog("gravcomp rehearse my/campaign.toml -o out --controllers mpc,pid",
+                                        "gravcomp rehearse --fault stuck-axis@18:20 --fault delay-mismatch"),
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
     _campaign_arg(reh)
     reh.add_argument("-o", "--output", type=Path, default=Path("gravcomp-out"),
                      help="output directory; the check writes into DIR/check/, each controller into "
                      "DIR/<name>/, the comparison beside them; they replace an earlier run's together "
                      "(other files in DIR are kept) (default: %(default)s)")
-    reh.add_argument("--preset", choices=PRESETS, help="default: the campaign's")
+    reh.add_argument("--preset", choices=PRESETS, help=PRESET_HELP)
     reh.add_argument("--controllers", default=",".join(CONTROLLERS),
                      help="comma-separated, of mpc, pid, reactive, spread (default: %(default)s)")
     reh.add_argument("--animate", action="store_true", help="also write topview.gif (the first controller)")
     reh.add_argument("--fault", action="append", default=[], metavar="NAME[@START_S[:END_S]]",
-                     help="inject a fault (repeatable): dropout, noise-burst, stuck-axis, delay-mismatch, "
+                     help="inject a fault (repeatable; times in s, default a 2 s window): dropout, noise-burst, "
+                     "stuck-axis, delay-mismatch, "
                      "slow-axis, solver-fail, reference-jump; also [[faults]] in the campaign")
     _retime_arg(reh)
     reh.set_defaults(func=_cmd_rehearse)
 
-    swp = sub.add_parser("sweep", help="Monte-Carlo rehearsals over the rig's imperfections")
+    swp = sub.add_parser("sweep", help="Monte-Carlo rehearsals over the rig's imperfections",
+                         epilog=_epilog("gravcomp sweep --runs 200 --jobs 2 -o out/sweep",
+                                        "gravcomp sweep --runs 8 --window 0:40 --vary delay_s=0:0.04 --engine dask"),
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
     _campaign_arg(swp)
     swp.add_argument("--runs", type=int, default=20, help="number of runs (default: %(default)s)")
     swp.add_argument("--seed", type=int, default=1, help="seed of the design and the plants (default: %(default)s)")
     swp.add_argument("--vary", action="append", default=[], metavar="NAME=LO:HI",
-                     help="a plant parameter and its range, SI units (repeatable; default: every one of delay_s, "
-                     "servo_lag_s, gain, noise_std_m, encoder_resolution_m over the nominal box)")
-    swp.add_argument("--window", default=None, metavar="START_S:END_S", help="rehearse this part of the campaign")
+                     help="a plant or arm parameter and its range, SI units as its name says (repeatable; default: "
+                     "every one over the nominal box: " + ", ".join(SWEEP_PARAMETERS) + ")")
+    swp.add_argument("--window", default=None, metavar="START_S:END_S",
+                     help="rehearse this part of the campaign [s]; end it where the arm is at rest")
     swp.add_argument("--controllers", default="mpc", help="comma-separated (default: %(default)s)")
     swp.add_argument("--design", choices=("lhs", "sobol"), default="lhs", help="space-filling design (default: lhs)")
     swp.add_argument("--jobs", type=int, default=None, help="workers (default: the cores)")

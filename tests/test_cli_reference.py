@@ -167,6 +167,22 @@ def test_a_ros_arm_is_mounted_upright_or_its_rise_and_fall_is_named(tmp_path: Pa
         assert rise.max() < 1e-9 and lines == []
 
 
+@pytest.mark.parametrize("command", [None, "reference", "check", "place", "model", "rehearse", "sweep"])
+def test_every_help_has_examples_and_exit_codes(command: str | None, capsys) -> None:
+    """``--help``: examples and the exit codes at the end of every command's; the presets explained
+    where a preset is chosen; ``check --campaign`` shown as CAMPAIGN."""
+    with pytest.raises(SystemExit) as stop:
+        main(["--help"] if command is None else [command, "--help"])
+    assert stop.value.code == 0
+    text = capsys.readouterr().out
+    assert "examples:\n  gravcomp " in text and "exit codes: 0 success; 1 a check that did not pass" in text
+    assert "2 bad input" in " ".join(text.split())
+    if command in ("model", "rehearse"):
+        assert "tracking-priority (the units track their interfaces first" in " ".join(text.split())
+    if command == "check":
+        assert "--campaign CAMPAIGN" in text and "CAMPAIGN_OPT" not in text
+
+
 # --------------------------------------------------------------------------- bad input
 
 BAD_CSV = {
