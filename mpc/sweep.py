@@ -523,7 +523,11 @@ def _lock(out_dir: Path) -> io.TextIOWrapper:
 
 
 REST_SPEED_M_S = 1e-6
-"""An interface slower than this in x and z is at rest [m/s] (a window's end, :func:`window`)."""
+"""An interface slower than this in x and z is at rest [m/s] (the rests :func:`window` names)."""
+
+WINDOW_END_SPEED_M_S = 0.005
+"""A window may end with the arm slower than this [m/s] without a warning (:func:`window`): stopping
+dead from it takes the rig ``v² / (2 a)`` = 12.5 µm past the arm at 1 m/s²."""
 
 
 def window(reference: Any, start_s: float, end_s: float) -> Any:
@@ -543,7 +547,7 @@ def window(reference: Any, start_s: float, end_s: float) -> Any:
         return None if a is None else a[sl]
 
     speed = np.abs(reference.velocity[:, :, ::2]).max(axis=(1, 2))      # the interfaces' fastest x, z [m/s]
-    if keep[-1] < len(t) - 1 and speed[keep[-1]] > REST_SPEED_M_S:
+    if keep[-1] < len(t) - 1 and speed[keep[-1]] > WINDOW_END_SPEED_M_S:
         rest = speed <= REST_SPEED_M_S
         starts = np.flatnonzero(rest & ~np.concatenate([[False], rest[:-1]]))
         warnings.warn(f"--window {start_s:g}:{end_s:g}: the arm still moves at its end ({1e3 * speed[keep[-1]]:.0f} "

@@ -191,3 +191,4 @@ def test_a_window_that_ends_with_the_arm_moving_is_named_with_the_rests(referenc
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert window(reference, 0.0, 40.0).samples == 4000
+        assert window(reference, 310.0, 332.0).samples == 2200    # 2.5 µm/s at its last sample: no warning
