@@ -12,7 +12,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from gravcomp._version import __version__
 from gravcomp.mpc.interface import CONTROLLERS
@@ -55,10 +55,13 @@ PRESET_HELP = ("tracking-priority (the units track their interfaces first and th
                "default: the campaign's controller.preset")
 
 
-def _epilog(*examples: str) -> str:
+def _ending(*examples: str) -> dict[str, Any]:
+    """The keywords that end a parser's ``--help`` with ``examples`` and the exit codes (kept as
+    written: a raw epilog)."""
     import textwrap
 
-    return "examples:\n" + "\n".join(f"  {e}" for e in examples) + "\n\n" + textwrap.fill(EXIT_CODES, 79)
+    epilog = "examples:\n" + "\n".join(f"  {e}" for e in examples) + "\n\n" + textwrap.fill(EXIT_CODES, 79)
+    return {"epilog": epilog, "formatter_class": argparse.RawDescriptionHelpFormatter}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -66,16 +69,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="gravcomp", description="Ground-test toolkit for a multi-point "
                      "suspension gravity-compensation rig: reference, feasibility, rehearsal. SI units "
                      "throughout (every option says its unit).",
-                     epilog=_epilog("gravcomp check                      # the embedded Table 2 campaign",
-                                    "gravcomp rehearse my/campaign.toml -o out"),
-                     formatter_class=argparse.RawDescriptionHelpFormatter)
+                     **_ending("gravcomp check                      # the embedded Table 2 campaign",
+                               "gravcomp rehearse my/campaign.toml -o out"))
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     parser.add_argument("--version", action="version", version=f"gravcomp {__version__}")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser)
 
     ref = sub.add_parser("reference", help="keyframes → suspension-interface reference CSV",
-                         epilog=_epilog("gravcomp reference my/campaign.toml -o out/reference.csv --retime toppra"),
-                         formatter_class=argparse.RawDescriptionHelpFormatter)
+                         **_ending("gravcomp reference my/campaign.toml -o out/reference.csv --retime toppra"))
     _campaign_arg(ref)
     ref.add_argument("-o", "--output", type=Path, default=Path("gravcomp-out/reference.csv"),
                      help="reference CSV to write (default: %(default)s); a .meta.json goes beside it")
@@ -83,9 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
     ref.set_defaults(func=_cmd_reference)
 
     chk = sub.add_parser("check", help="can the rig follow the reference without its mechanisms colliding?",
-                         epilog=_epilog("gravcomp check my/campaign.toml -o out/check",
-                                        "gravcomp check --reference out/reference.csv --campaign my/campaign.toml"),
-                         formatter_class=argparse.RawDescriptionHelpFormatter)
+                         **_ending("gravcomp check my/campaign.toml -o out/check",
+                                   "gravcomp check --reference out/reference.csv --campaign my/campaign.toml"))
     _campaign_arg(chk)
     chk.add_argument("--reference", type=Path, help="a reference CSV (from gravcomp reference) to check "
                      "instead of computing one; needs --campaign")
@@ -97,8 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     chk.set_defaults(func=_cmd_check)
 
     plc = sub.add_parser("place", help="search the arm's mount pose (yaw, x, z) for the largest worst margin",
-                         epilog=_epilog("gravcomp place my/campaign.toml --yaw-steps 72 --write placed.toml"),
-                         formatter_class=argparse.RawDescriptionHelpFormatter)
+                         **_ending("gravcomp place my/campaign.toml --yaw-steps 72 --write placed.toml"))
     _campaign_arg(plc)
     plc.add_argument("--yaw-steps", type=int, default=360, help="yaw angles over a full turn (default: %(default)s)")
     plc.add_argument("--grid", type=int, default=5, help="x and z positions per axis (default: %(default)s)")
@@ -110,17 +109,15 @@ def build_parser() -> argparse.ArgumentParser:
     plc.set_defaults(func=_cmd_place)
 
     mdl = sub.add_parser("model", help="design review of the state-extended model and the MPC",
-                         epilog=_epilog("gravcomp model my/campaign.toml --json"),
-                         formatter_class=argparse.RawDescriptionHelpFormatter)
+                         **_ending("gravcomp model my/campaign.toml --json"))
     _campaign_arg(mdl)
     mdl.add_argument("--json", action="store_true", help="print JSON (default: a readable summary)")
     mdl.add_argument("--preset", choices=PRESETS, help=PRESET_HELP)
     mdl.set_defaults(func=_cmd_model)
 
     reh = sub.add_parser("rehearse", help="closed-loop rehearsal of the whole campaign",
-                         epilog=_epilog("gravcomp rehearse my/campaign.toml -o out --controllers mpc,pid",
-                                        "gravcomp rehearse --fault stuck-axis@18:20 --fault delay-mismatch"),
-                         formatter_class=argparse.RawDescriptionHelpFormatter)
+                         **_ending("gravcomp rehearse my/campaign.toml -o out --controllers mpc,pid",
+                                   "gravcomp rehearse --fault stuck-axis@18:20 --fault delay-mismatch"))
     _campaign_arg(reh)
     reh.add_argument("-o", "--output", type=Path, default=Path("gravcomp-out"),
                      help="output directory; the check writes into DIR/check/, each controller into "
@@ -138,9 +135,8 @@ def build_parser() -> argparse.ArgumentParser:
     reh.set_defaults(func=_cmd_rehearse)
 
     swp = sub.add_parser("sweep", help="Monte-Carlo rehearsals over the rig's imperfections",
-                         epilog=_epilog("gravcomp sweep --runs 200 --jobs 2 -o out/sweep",
-                                        "gravcomp sweep --runs 8 --window 0:40 --vary delay_s=0:0.04 --engine dask"),
-                         formatter_class=argparse.RawDescriptionHelpFormatter)
+                         **_ending("gravcomp sweep --runs 200 --jobs 2 -o out/sweep",
+                                   "gravcomp sweep --runs 8 --window 0:40 --vary delay_s=0:0.04 --engine dask"))
     _campaign_arg(swp)
     swp.add_argument("--runs", type=int, default=20, help="number of runs (default: %(default)s)")
     swp.add_argument("--seed", type=int, default=1, help="seed of the design and the plants (default: %(default)s)")

@@ -74,7 +74,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gravcomp.mpc.estimator import Estimator, ResponseEstimate
-from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, rate_limited
+from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, clip, rate_limited
 from gravcomp.mpc.model import Prediction, build_prediction, margin_state_matrix, reference_disturbance
 from gravcomp.mpc.safety import BEST_BACKOFF_M, SafetyLayer, braking_allowance
 from gravcomp.pipeline.axes import AxisArrays
@@ -139,7 +139,7 @@ def correction_profile(position: np.ndarray, rate: np.ndarray, target: np.ndarra
     for i in range(steps):
         gap = target - p
         wanted = np.sign(gap) * np.minimum(rate_max, np.sqrt(quarter_a2 + two_a * np.abs(gap)) - half_a)
-        r = np.minimum(np.maximum(wanted, r - accel), r + accel)
+        r = clip(wanted, r - accel, r + accel)
         p += r
         out[i] = r
     return out
@@ -507,7 +507,7 @@ class MPCController:
         # Δu_{k+i} − Δu_{k+i−1} within ± a T², with Δu = Δũ + Δu_P and Δu_{k−1} the last step taken
         jerk = _rows(self.ddu_P, k, w, 0, N).copy()
         # the last step as the drives could take it (a safety correction may have jumped)
-        jerk[0] = duP[0] - np.minimum(np.maximum(self.du_prev, -self.du_max), self.du_max)
+        jerk[0] = duP[0] - clip(self.du_prev, -self.du_max, self.du_max)
         acc_up = (self.ddu_max - jerk).ravel()
         acc_lo = (self.ddu_max + jerk).ravel()
         # braking rows: ũ + g (Δũ + Δu_P) within [u_min − u_P, u_max − u_P]
@@ -655,8 +655,8 @@ class MPCController:
             command = plan[0].copy()
         else:
             plan = np.vstack([self.plan[1:], self._feed_forward(k + self.N - 1, self.plan[-1])])
-            command = np.minimum(np.maximum(rate_limited(plan[0], self.u_prev, self.du_prev, self.du_max,
-                                                         self.ddu_max), self.u_min), self.u_max)
+            command = clip(rate_limited(plan[0], self.u_prev, self.du_prev, self.du_max, self.ddu_max),
+                           self.u_min, self.u_max)
         if self.safety_layer:
             command = self.safety.correct(command, k, self.u_prev, self.du_prev, rec, self.estimator.bias)
         self.plan = plan
@@ -670,7 +670,7 @@ class MPCController:
             sent = rate_limited(self.response.scaled(self.sent_prev, self.du_prev), self.sent_prev, self.sent_dprev,
                                 self.drive_du_max / g, self.drive_ddu_max / g)
             reach = 1.0 / np.minimum(g, 1.0)
-            sent = np.minimum(np.maximum(sent, self._centre - reach * self._half), self._centre + reach * self._half)
+            sent = clip(sent, self._centre - reach * self._half, self._centre + reach * self._half)
             self.response.sent(sent)
         else:
             sent = command

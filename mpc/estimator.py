@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gravcomp.mpc.interface import Measurement
+from gravcomp.mpc.interface import Measurement, clip
 from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL
 
 GAIN_WINDOW_S = 1.0
@@ -273,8 +273,7 @@ class ResponseEstimate:
                 self._in_use = best
                 known = self._s_cc[best] > GAIN_LEARN_STEP_M**2 / (1.0 - self.beta)
         s_cc = self._s_cc[self._in_use]
-        learnt = np.minimum(np.maximum(self._s_cy[self._in_use] / np.where(known, s_cc, 1.0), GAIN_RANGE[0]),
-                            GAIN_RANGE[1])
+        learnt = clip(self._s_cy[self._in_use] / np.where(known, s_cc, 1.0), *GAIN_RANGE)
         learnt = np.where(np.abs(learnt - 1.0) <= GAIN_DEADBAND, 1.0, learnt)
         self.gain = np.where(known, learnt, self.gain)
 

@@ -189,10 +189,16 @@ def braking_speed(gap: np.ndarray, accel: np.ndarray | float, period: float = 1.
     return np.sqrt(0.25 * (accel * period) ** 2 + 2.0 * accel * np.abs(gap)) - 0.5 * accel * period
 
 
+def clip(a: np.ndarray | float, lo: np.ndarray | float, hi: np.ndarray | float) -> np.ndarray:
+    """``np.clip(a, lo, hi)``, by its own sums ``minimum(maximum(a, lo), hi)``, without the
+    microsecond its wrapper costs on a few-element array (the control step clips a dozen times)."""
+    return np.minimum(np.maximum(a, lo), hi)
+
+
 def rate_limited(target: np.ndarray, prev: np.ndarray, dprev: np.ndarray, d_max: np.ndarray | float,
                  dd_max: np.ndarray | float) -> np.ndarray:
     """The position nearest ``target`` an axis can reach in one period from ``prev``, having last
     moved by ``dprev``: its step changes by at most ``dd_max`` (acceleration · T²) and is at most
     ``d_max`` (speed · T) [m]."""
-    step = np.minimum(np.maximum(target - prev, dprev - dd_max), dprev + dd_max)   # np.clip's sums, without
-    return prev + np.minimum(np.maximum(step, -d_max), d_max)                       # its overhead
+    step = clip(target - prev, dprev - dd_max, dprev + dd_max)
+    return prev + clip(step, -d_max, d_max)

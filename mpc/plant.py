@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gravcomp.mpc.interface import Measurement, braking_speed
+from gravcomp.mpc.interface import Measurement, braking_speed, clip
 from gravcomp.pipeline.axes import THREE_UNITS, AxisArrays, UnitLayout
 from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL, Campaign, PlantSettings, Rig
 
@@ -178,8 +178,8 @@ class Plant:
         else:
             setpoint = (1.0 - self.phi) * self.sent[-self.m] + self.phi * self.sent[-self.m - 1]
             # a drive holds no target beyond its travel (a gain error's would wind up on the hard stop)
-            self.target = setpoint if self.unit_gain else np.minimum(np.maximum(
-                self.target + self.gain * (setpoint - self.setpoint), lim.lower), lim.upper)
+            self.target = setpoint if self.unit_gain else clip(self.target + self.gain * (setpoint - self.setpoint),
+                                                               lim.lower, lim.upper)
             self.setpoint = setpoint
             target = self.target if self.stuck is None else np.where(self.stuck, self.position, self.target)
             new = target.copy() if self.alpha == 1.0 else self.position + self.alpha * (target - self.position)
@@ -196,11 +196,11 @@ class Plant:
                              np.where(far & (gap < 0), np.maximum(v, moved - approach), v))
                 # a lowered speed limit (a fault) is reached at the acceleration limit, not at once
                 vmax = np.maximum(lim.speed * self.speed_scale, np.abs(self.velocity) - lim.accel * T)
-                v = np.minimum(np.maximum(v, np.maximum(-vmax, self.velocity - lim.accel * T)),
-                               np.minimum(vmax, self.velocity + lim.accel * T))    # np.clip, without its overhead
+                v = clip(v, np.maximum(-vmax, self.velocity - lim.accel * T),
+                         np.minimum(vmax, self.velocity + lim.accel * T))
                 new = self.position + v * T
             self.last_target = target
-        clipped = np.minimum(np.maximum(new, lim.lower), lim.upper)
+        clipped = clip(new, lim.lower, lim.upper)
         self.velocity = (clipped - self.position) / T
         if self.brake_from is not None:
             self.velocity[clipped != new] = 0.0       # an axis on its hard stop is at rest

@@ -200,7 +200,7 @@ def _turn_base(model: pin.Model, rotation: np.ndarray) -> None:
     """Turn the URDF's tree on the root joint by ``rotation`` (3, 3) (the mount's roll, pitch and
     up axis, :meth:`gravcomp.pipeline.campaign.Mount.fixed_rotation`): every joint, body inertia
     and frame the root joint carries directly, in place. The root joint's own frame stays."""
-    if np.allclose(rotation, np.eye(3), rtol=0.0, atol=0.0):
+    if np.array_equal(rotation, np.eye(3)):
         return
     turn = pin.SE3(np.asarray(rotation, dtype=float), np.zeros(3))
     for j in range(2, model.njoints):

@@ -14,7 +14,7 @@ need not fix the tensions: on the five-point example (two cables on each of two 
 combination (−1, 2, −4, 3, 0) of the five tensions changes no joint's moment at any sample (rank 4
 of 5: it is a zero wrench on link3 and a force through joint4's axis on link4), and without the
 tie-break the plan jumped along it from sample to sample (25 kN/s against 500 N/s). With it the
-plan is unique and continuous in the pose: 23.5 N/s there, and the moments within 1e-9 N·m of the
+plan is unique and continuous in the pose: 23.5 N/s there, and the moments within 1e-12 N·m of the
 untied optimum on both examples (``python bench/tension.py``).
 
 It is a bounded least squares in U unknowns: at the
