@@ -40,6 +40,10 @@ def _campaign_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("campaign", nargs="?", type=Path, help="campaign TOML (default: the embedded Table 2 campaign)")
 
 
+def _quiet_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bars (errors and results are printed)")
+
+
 def _retime_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--retime", choices=("keyframes", "toppra"),
                    help="timing mode (default: the campaign's timing.mode)")
@@ -81,6 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     ref.add_argument("-o", "--output", type=Path, default=Path("gravcomp-out/reference.csv"),
                      help="reference CSV to write (default: %(default)s); a .meta.json goes beside it")
     _retime_arg(ref)
+    _quiet_arg(ref)
     ref.set_defaults(func=_cmd_reference)
 
     chk = sub.add_parser("check", help="can the rig follow the reference without its mechanisms colliding?",
@@ -94,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     chk.add_argument("-o", "--output", type=Path, default=Path("gravcomp-out/check"),
                      help="directory for report.md, report.json and figures (default: %(default)s)")
     _retime_arg(chk)
+    _quiet_arg(chk)
     chk.set_defaults(func=_cmd_check)
 
     plc = sub.add_parser("place", help="search the arm's mount pose (yaw, x, z) for the largest worst margin",
@@ -106,6 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     plc.add_argument("--top", type=int, default=5, help="candidates to print (default: %(default)s)")
     plc.add_argument("--write", type=Path, metavar="OUT.toml",
                      help="write a copy of the campaign with the best mount")
+    _quiet_arg(plc)
     plc.set_defaults(func=_cmd_place)
 
     mdl = sub.add_parser("model", help="design review of the state-extended model and the MPC",
@@ -132,6 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
                      "stuck-axis, delay-mismatch, "
                      "slow-axis, solver-fail, reference-jump; also [[faults]] in the campaign")
     _retime_arg(reh)
+    _quiet_arg(reh)
     reh.set_defaults(func=_cmd_rehearse)
 
     swp = sub.add_parser("sweep", help="Monte-Carlo rehearsals over the rig's imperfections",
@@ -152,6 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("-o", "--output", type=Path, default=Path("gravcomp-out/sweep"),
                      help="DIR: runs.csv streams there, a rerun with the same arguments resumes; report.md, "
                      "report.html, sweep.json and worst_margin.png at the end (default: %(default)s)")
+    _quiet_arg(swp)
     swp.set_defaults(func=_cmd_sweep)
     return parser
 
@@ -288,7 +297,7 @@ def _cmd_reference(args: argparse.Namespace) -> int:
 
     campaign = _load_campaign(args.campaign)
     _check_outputs([args.output, meta_path(args.output)], _campaign_inputs(campaign))
-    bar = Progress("reference")
+    bar = Progress("reference", quiet=args.quiet)
     try:
         reference = build_reference(campaign, args.retime, progress=bar)
     finally:
@@ -332,7 +341,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
         if args.campaign_opt is not None and args.campaign is not None:
             raise InputError("command line", "--campaign", "either a positional campaign or --campaign, not both")
         campaign = _load_campaign(args.campaign if args.campaign is not None else args.campaign_opt)
-        bar = Progress("reference")
+        bar = Progress("reference", quiet=args.quiet)
         try:
             reference = build_reference(campaign, args.retime, progress=bar)
         finally:
@@ -342,27 +351,34 @@ def _cmd_check(args: argparse.Namespace) -> int:
     inputs = _campaign_inputs(campaign) + ([args.reference] if args.reference is not None else [])
     _output_folder(args.output)
     if campaign.layout != THREE_UNITS:   # any number of units: the per-sample check and the plan
-        return _check_units(campaign, reference, args.output, inputs)
+        return _check_units(campaign, reference, args.output, inputs, args.quiet)
     from gravcomp.pipeline.feasibility_report import GRAVITY_FIGURES
 
     _check_outputs([args.output / n for n in ("report.md", "report.json", *FIGURES, *GRAVITY_FIGURES)], inputs)
-    result = check_campaign(campaign, reference)
-    _prepare_output_dir(args.output / "report.json")
-    data = write_report(result, campaign, args.output, args.reference)
+    with Progress("check", quiet=args.quiet) as bar:
+        bar.stage(0, 2, "the plan and the tensions")
+        result = check_campaign(campaign, reference)
+        bar.stage(1, 2, "the report and its figures")
+        _prepare_output_dir(args.output / "report.json")
+        data = write_report(result, campaign, args.output, args.reference)
     print(verdict_line(data))
     print(f"report: {args.output / 'report.md'}")
     return EXIT_OK if data["feasible"] else EXIT_FAILED_CHECK
 
 
-def _check_units(campaign, reference, output: Path, inputs: list[Path]) -> int:
+def _check_units(campaign, reference, output: Path, inputs: list[Path], quiet: bool = False) -> int:
     from gravcomp.pipeline.feasibility import check_campaign_units
     from gravcomp.pipeline.gravity_report import FIGURES as GRAVITY_FIGURES
+    from gravcomp.pipeline.progress import Progress
     from gravcomp.pipeline.units_report import FIGURES, units_verdict, write_units_report
 
     _check_outputs([output / n for n in ("report.md", "report.json", *FIGURES, *GRAVITY_FIGURES)], inputs)
-    result = check_campaign_units(campaign, reference)
-    _prepare_output_dir(output / "report.json")
-    data = write_units_report(result, campaign, output)
+    with Progress("check", quiet=quiet) as bar:
+        bar.stage(0, 2, "the plan and the tensions")
+        result = check_campaign_units(campaign, reference)
+        bar.stage(1, 2, "the report and its figures")
+        _prepare_output_dir(output / "report.json")
+        data = write_units_report(result, campaign, output)
     print(units_verdict(result))
     print(f"report: {output / 'report.md'}")
     return EXIT_OK if data["feasible"] else EXIT_FAILED_CHECK
@@ -377,7 +393,7 @@ def _cmd_place(args: argparse.Namespace) -> int:
     campaign = _load_campaign(args.campaign)
     if args.write is not None:
         _check_outputs([args.write], _campaign_inputs(campaign), "--write")
-    bar = Progress("place")
+    bar = Progress("place", quiet=args.quiet)
     try:
         search = search_placement(campaign, args.yaw_steps, args.grid, args.span_m, progress=bar,
                                   where=("command line", "--yaw-steps/--grid/--span-m"))
@@ -441,6 +457,7 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     from gravcomp.pipeline.campaign import parse_fault
     from gravcomp.pipeline.errors import InputError
     from gravcomp.pipeline.files import StagedFolder, refuse_inputs
+    from gravcomp.pipeline.progress import Progress
     from gravcomp.pipeline.reference import build_reference
 
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]
@@ -457,11 +474,14 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     reference = build_reference(campaign, args.retime)
     check_fault_windows(faults_given, reference, "command line")
     with StagedFolder(args.output, stale=output_entries(names)) as out:   # the lock, then the work
-        feasibility = check_any(campaign, jumped_reference(reference, (*campaign.faults, *faults_given)))
+        with Progress("check", quiet=args.quiet) as bar:
+            bar.stage(0, 1, "the plan and the tensions")
+            feasibility = check_any(campaign, jumped_reference(reference, (*campaign.faults, *faults_given)))
         print(f"check: {verdict_of_check(feasibility, campaign)}")
         rehearsal = rehearse(campaign, names, faults_given, reference=reference, feasibility=feasibility,
-                             progress=True, preset=args.preset)
-        frames = rehearsal.write_staged(out, animate=args.animate)
+                             progress=not args.quiet, preset=args.preset)
+        with Progress("outputs", quiet=args.quiet) as bar:
+            frames = rehearsal.write_staged(out, animate=args.animate, progress=bar.stage)
         out.commit()
     for name, metrics in rehearsal.metrics.items():
         print(summarise_rehearsal(metrics, args.output / name, name))
@@ -539,7 +559,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     _check_outputs([args.output / n for n in ("runs.csv", "sweep-spec.json", "report.md", "report.html", "sweep.json",
                                               "worst_margin.png")], _campaign_inputs(campaign))
     engine = make_engine(args.engine, os.cpu_count() or 1 if args.jobs is None else args.jobs)
-    bar = Progress("sweep")
+    bar = Progress("sweep", quiet=args.quiet)
     try:
         result = run_sweep(campaign, spec, args.output, engine, progress=bar)
     finally:

@@ -8,16 +8,12 @@ Writes into the rehearsal's directory, next to each controller's own folder:
   MPC does not win;
 - ``fig15_error_x_compared.png``, ``fig16_error_z_compared.png``, ``fig19_states_7_9_compared.png``,
   ``fig20_states_10_11_compared.png``, ``inputs_compared.png``;
-- ``report.html``: one self-contained page (figures embedded) with the feasibility verdict, the
-  tables and every figure, readable offline;
+- ``report.html`` is written beside them by :mod:`gravcomp.mpc.report` (every figure embedded);
 - with ``animate``: ``topview.gif``, the rig seen from above over the campaign.
 """
 
 from __future__ import annotations
 
-import base64
-import html
-import io
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from gravcomp.mpc.metrics import Metrics, Spread
+from gravcomp.mpc.outputs import mark_events
 from gravcomp.mpc.rehearsal import ControllerRun
 from gravcomp.pipeline.files import AtomicBatch, json_text, write_outputs
 
@@ -34,6 +31,21 @@ if TYPE_CHECKING:
 
 FIGURES = ("fig15_error_x_compared.png", "fig16_error_z_compared.png", "fig19_states_7_9_compared.png",
            "fig20_states_10_11_compared.png", "inputs_compared.png")
+
+CAPTIONS = {
+    "fig15_error_x_compared.png": "The units' x tracking error, one panel per unit, one colour and line style per "
+                                  "controller (the largest drawn first, under the others).",
+    "fig16_error_z_compared.png": "The sliders' z tracking error, as Fig. 15.",
+    "fig19_states_7_9_compared.png": "The winch offsets of every controller: where they move apart, the "
+                                     "controllers avoid the beams differently.",
+    "fig20_states_10_11_compared.png": "The balance states of every controller: nearer zero means the room is "
+                                       "shared more evenly between the pairs.",
+    "inputs_compared.png": "The commands, one panel per kind of axis, one colour per controller, one line style "
+                           "per unit.",
+    "topview.gif": "The rig seen from above over the campaign, time-compressed: beams (grey), sliders (orange), "
+                   "units (blue), interfaces (x) and the collision boundary ahead of each beam (red).",
+}
+"""What to look at in each figure (report.html shows them as captions)."""
 
 GIF_FRAMES = 200
 """Frames of the top-view animation over the whole campaign (time-compressed)."""
@@ -65,30 +77,49 @@ def _max_std_rows(rows: list[str], names: list[str], cell: Callable[[str, str], 
     return header, body
 
 
-def verdicts(metrics: dict[str, Metrics]) -> list[str]:
+def _versus(mine: float, theirs: float, noise: float, higher_is_better: bool) -> str:
+    """``win``, ``loss`` or ``tie`` (the difference within ``noise``)."""
+    gain = (mine - theirs) if higher_is_better else (theirs - mine)
+    return "tie" if abs(gain) <= noise else ("win" if gain > 0 else "loss")
+
+
+def verdicts(metrics: dict[str, Metrics], noise_mm: float = 0.0) -> list[str]:
     """Plain statements: every protective stop, then where the MPC (when it ran) wins and where
-    it does not."""
+    it does not. A difference of at most ``noise_mm`` [mm] (the plant's noise,
+    :func:`gravcomp.mpc.report.noise_floor_mm`) is neither a win nor a loss: it is said to be
+    within the noise."""
     lines = [f"PROTECTIVE STOP: {n} stopped at {m.protective_stop.t_s:.2f} s ({m.protective_stop.reason}); "
              f"a run cut short is a failed run and is not ranked." for n, m in metrics.items() if m.protective_stop]
     if "mpc" not in metrics or metrics["mpc"].protective_stop:
         return lines
     mpc = metrics["mpc"]
+    within = f"within the plant's noise ({noise_mm:.4f} mm)"
     for other in (n for n in metrics if n != "mpc" and not metrics[n].protective_stop):
         m = metrics[other]
-        lost = []
-        if mpc.worst_margin_mm <= m.worst_margin_mm:
-            lost.append("worst margin")
-        if mpc.margin_efficiency.share_95 < m.margin_efficiency.share_95:
-            lost.append("margin efficiency (share of samples ≥ 95 % of the best)")
+        outcome: dict[str, list[str]] = {"win": [], "tie": [], "loss": []}
+        outcome[_versus(mpc.worst_margin_mm, m.worst_margin_mm, noise_mm, True)].append("worst margin")
+        share = mpc.margin_efficiency.share_95 >= m.margin_efficiency.share_95   # a share [-], not a length
+        outcome["win" if share else "loss"].append("margin efficiency (share of samples ≥ 95 % of the best)")
         for st in mpc.balance_mm:
             for k in ("max", "std"):
-                if getattr(mpc.balance_mm[st], k) >= getattr(m.balance_mm[st], k):
-                    lost.append(f"balance {st} {k}")
+                outcome[_versus(getattr(mpc.balance_mm[st], k), getattr(m.balance_mm[st], k), noise_mm, False)] \
+                    .append(f"balance {st} {k}")
+        lost = outcome["loss"]
         lines.append(f"The MPC does not beat {other} on: {', '.join(lost)}." if lost else
-                     f"The MPC beats {other} on worst margin, margin efficiency and balance (max and std).")
-        worse = [t for t, v in mpc.tracking_error_mm.items() if v.max >= m.tracking_error_mm[t].max]
+                     f"The MPC beats {other} on worst margin, margin efficiency and balance (max and std)"
+                     + (f", except {', '.join(outcome['tie'])}, {within}." if outcome["tie"] else "."))
+        if lost and outcome["tie"]:
+            lines.append(f"The MPC and {other} are {within} on: {', '.join(outcome['tie'])}.")
+        tracking = {t: _versus(v.max, m.tracking_error_mm[t].max, noise_mm, False)
+                    for t, v in mpc.tracking_error_mm.items()}
+        worse = [t for t, o in tracking.items() if o == "loss"]
+        ties = [t for t, o in tracking.items() if o == "tie"]
         if worse:
             lines.append(f"The MPC does not beat {other} on max tracking error in {', '.join(worse)}.")
+        elif ties:
+            lines.append(f"The MPC beats {other} on max tracking error except in {', '.join(ties)}, {within}."
+                         if len(ties) < len(tracking) else
+                         f"The MPC and {other} track {within} of each other in every trajectory: no win.")
         else:
             lines.append(f"The MPC beats {other} on max tracking error in every trajectory.")
         if mpc.balance_mm:   # two units have no balance states
@@ -107,8 +138,9 @@ def verdicts(metrics: dict[str, Metrics]) -> list[str]:
 INTRO = "Same reference, same plant, same initial state; the baselines keep the safety layer."
 
 
-def comparison_sections(metrics: dict[str, Metrics]) -> list[Section]:
-    """The comparison's tables and verdicts, controller by controller in the given order."""
+def comparison_sections(metrics: dict[str, Metrics], noise_mm: float = 0.0) -> list[Section]:
+    """The comparison's tables and verdicts, controller by controller in the given order
+    (``noise_mm``: :func:`verdicts`)."""
     names = list(metrics)
     first = next(iter(metrics.values()))
     header, rows = _max_std_rows(list(first.tracking_error_mm), names, lambda n, r: metrics[n].tracking_error_mm[r], 4)
@@ -142,7 +174,7 @@ def comparison_sections(metrics: dict[str, Metrics]) -> list[Section]:
         out.append(Section("What the tracking error costs the arm", ("", *names), tuple(cost),
                            ("Ranked by the largest joint torque the tilted cables put on the arm (least first): "
                             + ", ".join(f"{n} {worst[n]:.4f} N·m" for n in ranked) + ".",)))
-    out.append(Section("Verdict", statements=tuple(verdicts(metrics))))
+    out.append(Section("Verdict", statements=tuple(verdicts(metrics, noise_mm))))
     return out
 
 
@@ -155,10 +187,10 @@ def _md_row(cells: tuple[str, ...]) -> str:
     return "|" + "|".join(f" {c.replace('|', ESCAPED_PIPE)} " if c else " " for c in cells) + "|"
 
 
-def comparison_markdown(metrics: dict[str, Metrics], verdict: str) -> str:
-    """``comparison.md``."""
+def comparison_markdown(metrics: dict[str, Metrics], verdict: str, noise_mm: float = 0.0) -> str:
+    """``comparison.md`` (``noise_mm``: :func:`verdicts`)."""
     lines = ["# Comparison of controllers", "", f"Feasibility check: {verdict}", "", INTRO, ""]
-    for section in comparison_sections(metrics):
+    for section in comparison_sections(metrics, noise_mm):
         lines += [f"## {section.title}", ""]
         if section.header:
             lines.append(_md_row(section.header))
@@ -180,11 +212,20 @@ def _figures(results: dict[str, ControllerRun]) -> dict[str, Figure]:
     units, n = lay.units, lay.n_units
     names = lay.offset_state_names
 
+    styles = ("-", "--", ":", "-.")
+    colour = {ctl: f"C{j}" for j, ctl in enumerate(results)}
+    style = {ctl: styles[j % len(styles)] for j, ctl in enumerate(results)}
+
     def grid(name: str, title: str, ylabel: str, series) -> None:
         fig, axes = plt.subplots(n, 1, figsize=(11, 7 * max(1.0, n / 3)), sharex=True)
         for i, ax in enumerate(axes):
+            # the largest first, so that the smaller ones are drawn over it and stay visible
+            curves = sorted(((ctl, series(res, i)) for ctl, res in results.items()),
+                            key=lambda c: -float(np.nanmax(np.abs(c[1]))) if len(c[1]) else 0.0)
+            for ctl, y in curves:
+                ax.plot(results[ctl].log.t_s, y, lw=0.8, color=colour[ctl], ls=style[ctl], label=ctl)
             for ctl, res in results.items():
-                ax.plot(res.log.t_s, series(res, i), lw=0.7, label=ctl)
+                mark_events(ax, res.metrics, colour[ctl], ctl)
             ax.set(ylabel=ylabel.format(u=units[i]))
             ax.legend(fontsize=7, loc="upper right")
         axes[0].set_title(title)
@@ -192,9 +233,9 @@ def _figures(results: dict[str, ControllerRun]) -> dict[str, Figure]:
         fig.tight_layout()
         figs[name] = fig
 
-    grid("fig15_error_x_compared.png", "Tracking error in x (Figs. 15)", "xc{u} error [mm]",
+    grid("fig15_error_x_compared.png", "Tracking error in x (Fig. 15)", "xc{u} error [mm]",
          lambda r, i: 1e3 * r.log.error_x[:, i])
-    grid("fig16_error_z_compared.png", "Tracking error in z (Figs. 16)", "zc{u} error [mm]",
+    grid("fig16_error_z_compared.png", "Tracking error in z (Fig. 16)", "zc{u} error [mm]",
          lambda r, i: 1e3 * r.log.error_z[:, i])
     grid("fig19_states_7_9_compared.png", f"Winch offsets, states {names[0][1:]}–{names[n - 1][1:]} (Fig. 19)",
          "xb{u} [mm]", lambda r, i: 1e3 * r.log.states[:, i])
@@ -213,46 +254,23 @@ def _figures(results: dict[str, ControllerRun]) -> dict[str, Figure]:
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
     figs["fig20_states_10_11_compared.png"] = fig
-    fig, axes = plt.subplots(3, 1, figsize=(11, 7), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
+    unit_styles = ("-", "--", ":", "-.", (0, (5, 1, 1, 1)), (0, (1, 3)))
     for ax, axes_idx, label in zip(axes, (lay.xa, lay.xb, lay.za), ("xa", "xb", "za"), strict=True):
-        for ctl, res in results.items():
-            for a, u in zip(axes_idx, units, strict=True):
-                ax.plot(res.log.t_s, 1e3 * res.log.command[:, a], lw=0.6, label=f"{ctl} {label}{u}")
-        ax.set(ylabel=f"{label} [mm]")
-        ax.legend(fontsize=6, ncol=3, loc="upper right")
-    axes[0].set_title("Inputs compared")
+        for ctl, res in results.items():   # one colour per controller, one line style per unit
+            for j, a in enumerate(axes_idx):
+                ax.plot(res.log.t_s, 1e3 * res.log.command[:, a], lw=0.7, color=colour[ctl],
+                        ls=unit_styles[j % len(unit_styles)], label=ctl if j == 0 else None)
+            mark_events(ax, res.metrics, colour[ctl], ctl)
+        for j, u in enumerate(units):   # the units' line styles, in black
+            ax.plot([], [], color="k", lw=0.7, ls=unit_styles[j % len(unit_styles)], label=f"{label}{u}")
+        ax.set(ylabel=f"{label} command [mm]")
+        ax.legend(fontsize=7, loc="upper right", ncol=2)
+    axes[0].set_title("Inputs compared: one colour per controller, one line style per unit")
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
     figs["inputs_compared.png"] = fig
     return figs
-
-
-def _png(fig: Figure) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    return buf.getvalue()
-
-
-def report_html(metrics: dict[str, Metrics], verdict: str, images: dict[str, bytes]) -> str:
-    """One self-contained page: verdict, tables, every figure as an embedded PNG."""
-    esc = html.escape
-    body = [f"<h1>gravcomp rehearsal</h1><p><b>Feasibility check:</b> {esc(verdict)}</p><p>{esc(INTRO)}</p>"]
-    for section in comparison_sections(metrics):
-        body.append(f"<h2>{esc(section.title)}</h2>")
-        if section.header:
-            body.append("<table><tr>" + "".join(f"<th>{esc(c)}</th>" for c in section.header) + "</tr>"
-                        + "".join("<tr>" + "".join(f"<td>{esc(c)}</td>" for c in row) + "</tr>" for row in section.rows)
-                        + "</table>")
-        body += [f"<p>{esc(v)}</p>" for v in section.statements]
-    body.append("<h2>Figures</h2>")
-    for name, data in images.items():
-        b64 = base64.b64encode(data).decode("ascii")
-        body.append(f'<figure><img alt="{esc(name)}" src="data:image/png;base64,{b64}">'
-                    f"<figcaption>{esc(name)}</figcaption></figure>")
-    style = ("body{font-family:sans-serif;max-width:1200px;margin:auto}table{border-collapse:collapse}"
-             "td,th{border:1px solid #999;padding:2px 6px;text-align:right}img{max-width:100%}")
-    return (f"<!DOCTYPE html><html><head><meta charset=\"utf-8\"><title>gravcomp rehearsal</title>"
-            f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n")
 
 
 def animate(result: ControllerRun, f: np.ndarray, out: Path, frames: int = GIF_FRAMES) -> int:
@@ -298,14 +316,9 @@ def animate(result: ControllerRun, f: np.ndarray, out: Path, frames: int = GIF_F
 
 
 def write_comparison(results: dict[str, ControllerRun], metrics: dict[str, Metrics], out_dir: Path, verdict: str,
-                     controller_figures: dict[str, Path]) -> None:
-    """Write the comparison files (see the module docstring) into ``out_dir``."""
-    figs = _figures(results)
-    images = {name: _png(fig) for name, fig in figs.items()}
-    for ctl, folder in controller_figures.items():
-        for png in sorted(folder.glob("fig*.png")):
-            images[f"{ctl}/{png.name}"] = png.read_bytes()
+                     noise_mm: float = 0.0) -> None:
+    """Write the comparison files (see the module docstring; ``report.html`` is
+    :mod:`gravcomp.mpc.report`'s) into ``out_dir``; ``noise_mm``: :func:`verdicts`."""
     texts = {"comparison.json": json_text(comparison_dict(metrics), out_dir / "comparison.json"),
-             "comparison.md": comparison_markdown(metrics, verdict),
-             "report.html": report_html(metrics, verdict, images)}
-    write_outputs(out_dir, texts, figs, dpi=90)
+             "comparison.md": comparison_markdown(metrics, verdict, noise_mm)}
+    write_outputs(out_dir, texts, _figures(results), dpi=90)

@@ -33,6 +33,10 @@ reference is read between samples where it falls between them):
 4. **Safety layer** — independent of the optimiser, a command whose margins at the time it takes
    effect (k + delay) would be negative is corrected before it leaves (winch offsets moved, the
    units' global x unchanged), and the event is counted.
+5. **Stop guard** — a command after which the supervisor would have to stop the rig (its bound on
+   the margins through a stop, judged at k + delay on the commanded positions and speeds) is
+   replaced by one that brakes every axis, when braking leaves the higher bound
+   (:mod:`gravcomp.mpc.guard`); counted as braked. The next step's correction starts from it.
 
 Constraints over the horizon: inputs within travel, input increments within ``speed · T``, their
 changes within ``accel · T²``, both less :data:`DRIVE_RESERVE` (so the drives never saturate on a
@@ -74,6 +78,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gravcomp.mpc.estimator import Estimator, ResponseEstimate
+from gravcomp.mpc.guard import StopGuard
 from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, clip, rate_limited
 from gravcomp.mpc.model import Prediction, build_prediction, margin_state_matrix, reference_disturbance
 from gravcomp.mpc.safety import BEST_BACKOFF_M, SafetyLayer, braking_allowance
@@ -217,12 +222,14 @@ class MPCController:
         hard_margins: keep the margins as QP constraints (False: the paper's formulation, where
             only the balance weights act on collision avoidance).
         safety_layer: correct commands that would collide (False only to study the optimiser alone).
+        stop_guard: brake instead of sending a command after which the supervisor would have to stop
+            the rig (:mod:`gravcomp.mpc.guard`; False to study the controller without it).
     """
 
     def __init__(self, campaign: Campaign, reference: Reference, preset: str | None = None,
                  q_diag: np.ndarray | None = None, r_diag: np.ndarray | None = None,
                  solver: str | None = None, fast_path: bool = True, eliminate: bool = True,
-                 hard_margins: bool = True, safety_layer: bool = True) -> None:
+                 hard_margins: bool = True, safety_layer: bool = True, stop_guard: bool = True) -> None:
         self.safety_layer = safety_layer
         self.fast_path = fast_path
         self.eliminate = eliminate
@@ -259,6 +266,7 @@ class MPCController:
         self._prepare_reference(reference, rig, settings)
         self._prepare_qp(Q, R)
         self.safety = SafetyLayer(rig, self.f, self.delay_steps, layout=lay)
+        self.guard = StopGuard(rig, campaign.supervisor, self.f, lay, DRIVE_RESERVE) if stop_guard else None
         self.reset(self.u_P[0])
 
     # ------------------------------------------------------------------ set-up
@@ -659,6 +667,21 @@ class MPCController:
                            self.u_min, self.u_max)
         if self.safety_layer:
             command = self.safety.correct(command, k, self.u_prev, self.du_prev, rec, self.estimator.bias)
+        if self.guard is not None:
+            nt, last_k = 2 * self.n_units, len(self.x_P) - 1
+            braked = self.guard.guard(k, command, self.u_prev, self.du_prev,
+                                      0.0 if self.response is None else self.response.extra_periods,
+                                      self.x_P[min(k + self.delay_steps, last_k), :nt],
+                                      self.x_P[min(max(k - 1, 0) + self.delay_steps, last_k), :nt])
+            if braked is not None:
+                command, rec.braked = braked, True
+                if self.M is not None:   # the correction as sent: the next profile starts from it
+                    sent = command - f.uP[0]
+                    self.fb = np.empty_like(self.fb)
+                    self.fb[0::2], self.fb[1::2] = sent[self.XA] + sent[self.XB], sent[self.ZA]
+                    moved = sent - f.u_t_prev
+                    self.fb_rate = np.empty_like(self.fb)
+                    self.fb_rate[0::2], self.fb_rate[1::2] = moved[self.XA] + moved[self.XB], moved[self.ZA]
         self.plan = plan
         self.du_prev = command - self.u_prev
         if self.response is not None:

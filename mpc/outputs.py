@@ -17,7 +17,7 @@
   margin over ``min(m*, plan.margin_target_m)``, m* the best achievable (:mod:`gravcomp.pipeline.plan`);
 - ``negative_margin_samples``;
 - ``solver`` → ``{fast_path_share, qp_solves, failures, fallbacks, safety_corrections,
-  unsafe_commands, relaxed_margin_steps, margins_dropped_steps, correction_yielded_steps}``;
+  unsafe_commands, relaxed_margin_steps, margins_dropped_steps, correction_yielded_steps, braked_steps}``;
 - ``step_time_ms`` → ``{p50, p99, max}`` of the controller step;
 - ``feasibility`` → ``{feasible, min_margin_m}`` of the pre-campaign check;
 - ``faults``: per injected fault ``{name, start_s, end_s, axis, what_happened, worst_margin_mm,
@@ -65,6 +65,27 @@ FIGURES = ("fig10_x.png", "fig11_z.png", "fig12_xz.png", "fig13_error_x.png", "f
            "fig17_states_7_9.png", "fig18_states_10_11.png", "fig21_inputs_xa.png", "fig22_inputs_xb.png",
            "fig23_inputs_za.png")
 DISTURBANCE_FIGURE = "disturbance.png"
+
+CAPTIONS = {
+    "fig10_x.png": "Each unit's global x: the reference solid, the rig dashed in the same colour (they overlap at "
+                   "this scale); the error, on the right axis in mm, is what to look at.",
+    "fig11_z.png": "Each slider's z: the reference solid, the rig dashed; the error on the right axis in mm.",
+    "fig12_xz.png": "The x–z paths of the interfaces (solid) and of the units (dashed), seen from the side.",
+    "fig13_error_x.png": "The units' x tracking error against the true arm [mm]: its peaks come where the arm "
+                         "accelerates; compare the scale with the other controllers'.",
+    "fig14_error_z.png": "The sliders' z tracking error against the true arm [mm].",
+    "fig17_states_7_9.png": "The winch offsets: how far each unit sits off its beam so the beams keep apart; with a "
+                            "plan they follow it.",
+    "fig18_states_10_11.png": "The balance states, the differences of the margins of the two sides (a1 − a2, "
+                              "b1 − b2): zero means both pairs have the same room.",
+    "fig21_inputs_xa.png": "The beams' commands [mm]: look for flat tops (travel) and kinks (speed limits).",
+    "fig22_inputs_xb.png": "The winches' commands [mm]: the offsets the controller asks for; look for one held at "
+                           "its travel.",
+    "fig23_inputs_za.png": "The sliders' commands [mm]: each follows its interface's height; look for jumps.",
+    DISTURBANCE_FIGURE: "What the tracking error costs the arm: the joint torques and the cables' horizontal forces "
+                        "that a weightless arm would not feel.",
+}
+"""What to look at in each figure (report.html shows them as captions)."""
 """The tilted cables' forces and the joints' torques over time (when the reference has tensions)."""
 
 
@@ -164,6 +185,15 @@ def report_markdown(result: ControllerRun, feasibility_line: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def mark_events(ax, metrics: Metrics, color: str = "red", label: str = "") -> None:
+    """Shade each fault window of ``metrics`` and draw its protective stop on a time axis."""
+    for f in metrics.faults:
+        ax.axvspan(f.start_s, f.end_s, color="orange", alpha=0.15, lw=0)
+    stop = metrics.protective_stop
+    if stop is not None:
+        ax.axvline(stop.t_s, color=color, lw=1.0, ls="-.", label=f"{label} protective stop".strip())
+
+
 def _figures(result: ControllerRun) -> dict[str, Figure]:
     import matplotlib
 
@@ -184,22 +214,37 @@ def _figures(result: ControllerRun) -> dict[str, Figure]:
         fig, ax = plt.subplots(figsize=(11, 4))
         for y, label, style in curves:
             ax.plot(t, y, label=label, **style)
+        mark_events(ax, result.metrics)
         ax.set(xlabel="t [s]", ylabel=ylabel, title=title)
         if curves:
             ax.legend(fontsize=8, ncol=3)
         fig.tight_layout()
         figs[name] = fig
 
-    series("fig10_x.png", "Reference and actual x of the units (Fig. 10)", "x [mm]",
-           [c for i, u in enumerate(UNITS) for c in ((1e3 * log.ref_x[:, i], f"xc{u} ref", {"lw": 2, "alpha": 0.4}),
-                                                     (1e3 * X[:, i], f"X{u}", {"lw": 0.8}))])
-    series("fig11_z.png", "Reference and actual z of the units (Fig. 11)", "z [mm]",
-           [c for i, u in enumerate(UNITS) for c in ((1e3 * log.ref_z[:, i], f"zc{u} ref", {"lw": 2, "alpha": 0.4}),
-                                                     (1e3 * Z[:, i], f"Z{u}", {"lw": 0.8}))])
+    def followed(name: str, title: str, label: str, ref: np.ndarray, actual: np.ndarray) -> None:
+        """Reference solid, the rig dashed (same colour), the error on a second axis."""
+        fig, ax = plt.subplots(figsize=(11, 4.5))
+        err_ax = ax.twinx()
+        for i, u in enumerate(UNITS):
+            ax.plot(t, 1e3 * ref[:, i], color=f"C{i}", lw=1.2, label=f"{label}{u} reference")
+            ax.plot(t, 1e3 * actual[:, i], color=f"C{i}", lw=1.0, ls="--", label=f"{label}{u} rig")
+            err_ax.plot(t, 1e3 * (actual[:, i] - ref[:, i]), color=f"C{i}", lw=0.5, ls=":", label=f"{label}{u} error")
+        mark_events(ax, result.metrics)
+        ax.set(xlabel="t [s]", ylabel=f"{label} [mm]", title=title)
+        err_ax.set(ylabel="error, rig − reference [mm] (dotted)")
+        lines, labels = ax.get_legend_handles_labels()
+        more, more_labels = err_ax.get_legend_handles_labels()
+        ax.legend(lines + more, labels + more_labels, fontsize=7, ncol=3, loc="upper center",
+                  bbox_to_anchor=(0.5, -0.14))
+        fig.tight_layout()
+        figs[name] = fig
+
+    followed("fig10_x.png", "Reference and actual x of the units (Fig. 10)", "x", log.ref_x, X)
+    followed("fig11_z.png", "Reference and actual z of the units (Fig. 11)", "z", log.ref_z, Z)
     fig, ax = plt.subplots(figsize=(7, 7))
     for i, u in enumerate(UNITS):
-        ax.plot(1e3 * log.ref_x[:, i], 1e3 * log.ref_z[:, i], lw=2, alpha=0.4, label=f"sp{u} ref")
-        ax.plot(1e3 * X[:, i], 1e3 * Z[:, i], lw=0.8, label=f"unit {u}")
+        ax.plot(1e3 * log.ref_x[:, i], 1e3 * log.ref_z[:, i], color=f"C{i}", lw=1.2, label=f"sp{u} reference")
+        ax.plot(1e3 * X[:, i], 1e3 * Z[:, i], color=f"C{i}", lw=1.0, ls="--", label=f"unit {u}")
     ax.set(xlabel="x [mm]", ylabel="z [mm]", title="x–z paths (Fig. 12)", aspect="equal")
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -212,12 +257,13 @@ def _figures(result: ControllerRun) -> dict[str, Figure]:
            "offset [mm]", [(1e3 * log.states[:, j], f"{names[j]} (xb{u})", {"lw": 0.8}) for j, u in enumerate(UNITS)])
     margin_names = lay.margin_names
     balance = f"Balance states {names[n][1:]}–{names[-1][1:]}" if len(names) > n else "No balance states (two units)"
-    series("fig18_states_10_11.png", f"{balance} (Fig. 18)", "[mm]",
+    series("fig18_states_10_11.png", f"{balance} (Fig. 18)", "margin difference [mm]",
            [(1e3 * log.states[:, n + b], f"{names[n + b]} = {margin_names[i]} − {margin_names[j]}", {"lw": 0.8})
             for b, (i, j) in enumerate(lay.balance_pairs())])
-    for name, axes, label in (("fig21_inputs_xa.png", lay.xa, "xa"), ("fig22_inputs_xb.png", lay.xb, "xb"),
-                              ("fig23_inputs_za.png", lay.za, "za")):
-        series(name, f"Inputs {label} (Figs. 21–23)", f"{label} command [mm]",
+    inputs = (("fig21_inputs_xa.png", lay.xa, "xa", 21), ("fig22_inputs_xb.png", lay.xb, "xb", 22),
+              ("fig23_inputs_za.png", lay.za, "za", 23))
+    for name, axes, label, number in inputs:
+        series(name, f"Inputs {label} (Fig. {number})", f"{label} command [mm]",
                [(1e3 * log.command[:, a], f"{label}{u}", {"lw": 0.8}) for a, u in zip(axes, UNITS, strict=True)])
     dist = result.disturbance
     if dist is not None:

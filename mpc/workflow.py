@@ -99,40 +99,58 @@ class Rehearsal:
         tension windows are the check's verdict, in its report, not the rehearsal's)."""
         return self.feasibility.feasible and not self.stopped
 
-    def write(self, out_dir: str | Path, animate: bool = False) -> Path:
+    def write(self, out_dir: str | Path, animate: bool = False,
+              progress: Callable[[int, int, str], None] | None = None) -> Path:
         """Write every output into ``out_dir`` (created if needed), replacing an earlier run's all
-        together or not at all (other files there are kept); return ``out_dir``."""
+        together or not at all (other files there are kept); return ``out_dir``. ``progress``:
+        :meth:`write_staged`."""
         out = Path(out_dir)
         with StagedFolder(out, stale=output_entries(list(self.runs))) as staged:
-            self.write_staged(staged, animate)
+            self.write_staged(staged, animate, progress)
             staged.commit()
         return out
 
-    def write_staged(self, staged: StagedFolder, animate: bool = False) -> int | None:
+    def write_staged(self, staged: StagedFolder, animate: bool = False,
+                     progress: Callable[[int, int, str], None] | None = None) -> int | None:
         """Write every output into an open :class:`gravcomp.pipeline.files.StagedFolder` (its
-        caller commits it): ``check/``, ``<name>/`` per controller, the comparison beside them and,
-        with ``animate``, ``topview.gif`` of the first controller; return its frame count (None:
-        no animation)."""
+        caller commits it): ``check/``, ``<name>/`` per controller, the comparison beside them,
+        with ``animate`` ``topview.gif`` of the first controller, then ``report.html``
+        (:mod:`gravcomp.mpc.report`, which embeds them all); return the GIF's frame count (None: no
+        animation). ``progress(done, total, what)`` is told each part before it is written."""
+        from gravcomp._version import __version__
         from gravcomp.mpc.comparison import animate as animate_run
         from gravcomp.mpc.comparison import write_comparison
         from gravcomp.mpc.outputs import write_rehearsal
+        from gravcomp.mpc.report import noise_floor_mm, rehearsal_report
         from gravcomp.pipeline.feasibility_report import write_report
+        from gravcomp.pipeline.files import write_outputs
         from gravcomp.pipeline.units_report import write_units_report
 
         names = list(self.runs)
         for name in [*names, "check"]:
             staged.path(name).mkdir()
+        total = len(names) + 3 + bool(animate)
+        tell = progress or (lambda done, total, what: None)
+        tell(0, total, "check/")
         if isinstance(self.feasibility, Feasibility):
             write_report(self.feasibility, self.campaign, staged.path("check"))
         else:
             write_units_report(self.feasibility, self.campaign, staged.path("check"))
-        for name, run in self.runs.items():
+        for i, (name, run) in enumerate(self.runs.items()):
+            tell(1 + i, total, f"{name}/ (log.csv, figures)")
             write_rehearsal(run, staged.path(name), self.verdict)
-        write_comparison(self.runs, self.metrics, staged.path(""), self.verdict, {n: staged.path(n) for n in names})
-        if not animate:
-            return None
-        first = self.runs[names[0]]
-        return animate_run(first, self.feasibility.f_m, staged.path("topview.gif"))
+        noise = noise_floor_mm(self.campaign)
+        tell(1 + len(names), total, "the comparison")
+        write_comparison(self.runs, self.metrics, staged.path(""), self.verdict, noise)
+        frames = None
+        if animate:
+            tell(2 + len(names), total, "topview.gif")
+            frames = animate_run(self.runs[names[0]], self.feasibility.f_m, staged.path("topview.gif"))
+        tell(total - 1, total, "report.html")
+        page = rehearsal_report(self.campaign, self.feasibility, self.verdict, self.runs, self.metrics,
+                                staged.path(""), self.faults, __version__)
+        write_outputs(staged.path(""), {"report.html": page}, {})
+        return frames
 
 
 def check_any(campaign: Campaign, reference: Reference) -> Check:

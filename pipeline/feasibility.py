@@ -49,7 +49,7 @@ from gravcomp.pipeline.axes import AXES_BY_KIND, UNITS
 from gravcomp.pipeline.campaign import AxisLimits, Campaign, PlanSettings, Rig
 from gravcomp.pipeline.collision import Boundaries, boundaries, gaps, margins, pair_boundaries
 from gravcomp.pipeline.errors import InputError, SolverError
-from gravcomp.pipeline.plan import Plan, plan_offsets
+from gravcomp.pipeline.plan import Plan, plan_offsets, within
 from gravcomp.pipeline.qp import Problem, Solution, solve_problem
 
 if TYPE_CHECKING:
@@ -376,7 +376,7 @@ def _generate(fams: list[_Family], free: tuple[int, ...], n: int, rig: Rig, elas
             broken = (fam.values(xb) - fam.rhs > LAZY_TOL_M) & ~mask
             if broken.any():
                 grown = True
-                mask |= np.convolve(broken, np.ones(2 * LAZY_WINDOW + 1), mode="same") > 0
+                mask |= within(broken, LAZY_WINDOW)
         if not grown:
             break
     return sol, xb, masks, soft, A.shape, rounds, iterations, solve_time

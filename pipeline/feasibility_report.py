@@ -51,7 +51,25 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 SCHEMA = "gravcomp.feasibility/1"
+
+PEAK_TOL = 1e-9
+"""A peak counts as beyond its limit when above it by more than this share of it [-] (the
+per-period differences of a schedule at its limit round to it)."""
 FIGURES = ("margins.png", "topview.png", "boundaries.png", "schedule.png")
+
+CAPTIONS = {
+    "margins.png": "The four collision margins along the plan, against the best any offsets allow per sample (black) "
+                   "and the plan's target (dashed); shaded where the reference cannot be followed (red) or the "
+                   "balanced state is out of reach (orange). Look for the plan's curves touching the black one: "
+                   "there the plan holds all the rig allows.",
+    "topview.png": "The interfaces' paths seen from above (frame A); an x marks where two neighbouring interfaces "
+                   "cross in x, where the beams must make room.",
+    "boundaries.png": "f, the least x distance two neighbouring beams must keep at their sliders' heights (top), "
+                      "and the z distances that set it (bottom): f rises where the units are at the same height.",
+    "schedule.png": "The plan: each winch offset within its ±travel (red lines, top) and the beams' x that results "
+                    "(bottom). Look for offsets at their travel: there the plan has used all the room it has.",
+}
+"""What to look at in each figure (the rehearsal's report.html shows them as captions)."""
 """The collision check's figures (the gravity section adds :data:`GRAVITY_FIGURES` when available)."""
 
 GRAVITY_FIGURES = gravity_report.FIGURES
@@ -111,6 +129,12 @@ def report_dict(result: Feasibility, campaign: Campaign, reference_path: Path | 
         "balance_bound_m": None if p is None else p.balance_bound_m,
         "gravity": gravity_report.gravity_dict(result.gravity),
         "gravity_unavailable": None if result.gravity is not None else gravity_report.UNAVAILABLE,
+        "start_t_s": float(result.t_s[0]),
+        "start_spacing_m": {"31": float(result.xc[0, 1] - result.xc[0, 0]),
+                            "53": float(result.xc[0, 2] - result.xc[0, 1])},
+        "start_f_m": {"31": float(result.bounds.f31[0]), "53": float(result.bounds.f53[0])},
+        "collision_distance_m": campaign.rig.collision_distance_m,
+        "slider_travel_m": campaign.rig.slider_travel_m,
         "samples": len(result.t_s),
         "duration_s": float(result.t_s[-1] - result.t_s[0]),
         "period_s": float(result.t_s[1] - result.t_s[0]),
@@ -127,12 +151,82 @@ def _mm(x: float) -> str:
     return f"{1e3 * x:.1f} mm"
 
 
-def _window_rows(windows: list[Window]) -> list[str]:
-    rows = ["| from [s] | to [s] | constraint | shortfall | excess |", "|---|---|---|---|---|"]
+PAIR_MEMBERS = {"a1/b1": ("a1", "b1"), "a2/b2": ("a2", "b2")}
+"""The margins each pair window covers: a window of one of them inside the pair's is the same event."""
+
+PER_S = {"m": ("mm", "short by"), "m/s": ("mm/s", "over by"), "m/s^2": ("mm/s²", "over by")}
+"""How a window's size is shown: its unit in the report and the word before it."""
+
+
+def merged_windows(windows: list[Window]) -> list[Window]:
+    """Each event once: a window of a1, b1 (a2, b2) that overlaps one of the pair ``a1/b1``
+    (``a2/b2``) is merged into it (the union of their times, the larger shortfall)."""
+    pairs = [w for w in windows if w.constraint in PAIR_MEMBERS]
+    out = []
+    merged: dict[int, Window] = {id(w): w for w in pairs}
     for w in windows:
-        excess = _mm(w.excess) if w.excess_unit == "m" else f"{w.excess:.4g} {w.excess_unit}"
-        rows.append(f"| {w.start_s:.2f} | {w.end_s:.2f} | {w.constraint} | {_mm(w.shortfall_m)} | {excess} |")
+        if w.constraint in PAIR_MEMBERS:
+            continue
+        host = next((p for p in pairs if w.constraint in PAIR_MEMBERS[p.constraint]
+                     and w.start_s <= p.end_s and p.start_s <= w.end_s), None)
+        if host is None:
+            out.append(w)
+            continue
+        h = merged[id(host)]
+        merged[id(host)] = _union(h, w)
+    joined: list[Window] = []   # then windows of one constraint that now overlap, joined
+    for w in sorted([*merged.values(), *out], key=lambda w: (w.constraint, w.start_s)):
+        if joined and joined[-1].constraint == w.constraint and w.start_s <= joined[-1].end_s:
+            joined[-1] = _union(joined[-1], w)
+        else:
+            joined.append(w)
+    return sorted(joined, key=lambda w: (w.start_s, w.constraint))
+
+
+def _union(host: Window, w: Window) -> Window:
+    """``host`` over both windows' times, with the larger shortfall and excess."""
+    return Window(min(host.start_s, w.start_s), max(host.end_s, w.end_s), host.constraint,
+                  max(host.shortfall_m, w.shortfall_m), max(host.excess, w.excess), host.excess_unit)
+
+
+def _window_rows(windows: list[Window]) -> list[str]:
+    rows = ["| from [s] | to [s] | constraint | by |", "|---|---|---|---|"]
+    for w in merged_windows(windows):
+        unit, word = PER_S.get(w.excess_unit, (w.excess_unit, "by"))
+        size = 1e3 * (w.shortfall_m if w.excess_unit == "m" else w.excess)
+        rows.append(f"| {w.start_s:.2f} | {w.end_s:.2f} | {w.constraint} | {word} {size:.1f} {unit} |")
     return rows
+
+
+def hints(data: dict) -> list[str]:
+    """What to try when the campaign is NOT FEASIBLE (none when it is)."""
+    if data["feasible"] or not data["windows"]:
+        return []
+    out = []
+    t0 = data["start_t_s"]
+    first = min(data["windows"], key=lambda w: w["start_s"])
+    if first["start_s"] <= t0 + 0.5 * data["period_s"]:
+        spacing = ", ".join(f"{k}: {1e3 * v:.0f} mm" for k, v in data["start_spacing_m"].items())
+        need = ", ".join(f"f{k} {1e3 * v:.0f} mm" for k, v in data["start_f_m"].items())
+        out.append(f"Not feasible from the first sample: the interfaces start {spacing} apart in x where the beams "
+                   f"need {need} (the rig's collision distance G = {1e3 * data['collision_distance_m']:.0f} mm, "
+                   f"less where the sliders' heights differ) with only ±{1e3 * data['slider_travel_m']:.0f} mm of "
+                   "winch travel to make it up: check [rig] collision_distance_m against the arm's interface "
+                   "spacing, or move the mount (`gravcomp place`).")
+    constraints = {w["constraint"] for w in data["windows"]}
+    if any(c.startswith("za") and c.endswith(("_speed", "_accel")) for c in constraints):   # _slider_windows
+        out.append("The reference itself is faster than a slider allows: `--retime toppra` times the keyframes "
+                   "within every limit.")
+    if any(c in PAIR_MEMBERS or c in ("a1", "a2", "b1", "b2") for c in constraints):
+        out.append("Where no offsets within the travel keep the clearance: `gravcomp place` searches the arm's "
+                   "mount (yaw, x, z) for the largest worst margin; a longer rig.slider_travel_m or interfaces "
+                   "further apart on the arm give the beams more room.")
+    return out
+
+
+def _over(peak: float, limit: float) -> str:
+    """The flag of a peak beyond its limit (either side of the rounding shown)."""
+    return f" **over by {1e3 * (peak - limit):.1f}**" if peak > limit * (1.0 + PEAK_TOL) else ""
 
 
 def verdict_of(result: Feasibility, campaign: Campaign) -> str:
@@ -154,14 +248,19 @@ def verdict_line(data: dict) -> str:
                 f"({data['min_margin_constraint']}); the plan keeps every margin ≥ {_mm(plan['min_margin_m'])} "
                 f"(clearance {clear}) within every axis limit, balance max {_mm(plan['balance_max_m'])} "
                 f"(bound {_mm(data['balance_bound_m'])}).")
-    return (f"NOT FEASIBLE: {len(data['windows'])} window(s) where the rig cannot keep the clearance {clear}; "
+    events = len(merged_windows([Window(**w) for w in data["windows"]]))
+    return (f"NOT FEASIBLE: {events} window(s) where the rig cannot keep the clearance {clear}; "
             f"worst achievable margin {_mm(data['min_margin_m'])} at {data['min_margin_t_s']:.2f} s "
             f"({data['min_margin_constraint']}).")
 
 
 def report_markdown(data: dict) -> str:
     """``report.md`` from the ``report.json`` content."""
-    lines = [verdict_line(data), "", "# Feasibility report", ""]
+    lines = [verdict_line(data), ""]
+    tips = hints(data)
+    if tips:
+        lines += ["What to try:", "", *[f"- {t}" for t in tips], ""]
+    lines += ["# Feasibility report", ""]
     lines += [f"- campaign: `{data['campaign']}` (sha256 `{data['campaign_sha256']}`)",
               f"- URDF: `{data['urdf']}` (sha256 `{data['urdf_sha256']}`)"]
     if data["reference"]:
@@ -218,8 +317,10 @@ def report_markdown(data: dict) -> str:
               "| axis | peak speed | limit | peak accel | limit | travel |", "|---|---|---|---|---|---|"]
     for a in AXIS_NAMES:
         lim = data["limits"][a]
-        lines.append(f"| {a} | {1e3 * data['peak_speed_m_s'][a]:.0f} mm/s | {1e3 * lim['speed_max_m_s']:.0f} mm/s | "
-                     f"{1e3 * data['peak_accel_m_s2'][a]:.0f} mm/s² | {1e3 * lim['accel_max_m_s2']:.0f} mm/s² | "
+        v, vmax = data["peak_speed_m_s"][a], lim["speed_max_m_s"]
+        acc, amax = data["peak_accel_m_s2"][a], lim["accel_max_m_s2"]
+        lines.append(f"| {a} | {1e3 * v:.0f} mm/s{_over(v, vmax)} | {1e3 * vmax:.0f} mm/s | "
+                     f"{1e3 * acc:.0f} mm/s²{_over(acc, amax)} | {1e3 * amax:.0f} mm/s² | "
                      f"[{1e3 * lim['travel_min_m']:.0f}, {1e3 * lim['travel_max_m']:.0f}] mm |")
     lines += ["", "Slider travel used: " + ", ".join(f"{k} {_mm(v)}" for k, v in data["slider_travel_used_m"].items())
               + ".", ""]
@@ -245,18 +346,26 @@ def _figures(result: Feasibility) -> dict[str, Figure]:
 
     t = result.t_s
     figs: dict[str, Figure] = {}
-    fig, ax = plt.subplots(figsize=(11, 4.5))
+    fig, ax = plt.subplots(figsize=(11, 5))
+    drawn: list[tuple[np.ndarray, list[str]]] = []   # a margin equal to one drawn is named with it
     for j, name in enumerate(MARGINS):
-        ax.plot(t, 1e3 * result.schedule.margins[:, j], lw=0.8, label=f"{name} (plan)")
+        curve = result.schedule.margins[:, j]
+        same = next((names for c, names in drawn if np.allclose(c, curve, rtol=0, atol=1e-9)), None)
+        if same is not None:
+            same.append(name)
+        else:
+            drawn.append((curve, [name]))
+    for j, (curve, names) in enumerate(drawn):
+        ax.plot(t, 1e3 * curve, lw=0.8, color=f"C{j}", label=" = ".join(names) + " (plan)")
     ax.plot(t, 1e3 * result.point.best_margin_m, "k", lw=1.2, label="best achievable m*")
     if result.plan is not None:
         ax.plot(t, 1e3 * result.plan.target_m, "k--", lw=0.8, label="plan target")
     ax.plot(t, 1e3 * result.point.zero_offset_margins_m.min(axis=1), color="0.6", lw=0.6, label="zero offsets (min)")
-    ax.axhline(0, color="r", lw=0.8)
+    ax.axhline(0, color="k", ls=":", lw=0.8, label="zero (contact)")
     _shade(ax, result.windows, "red", "cannot be followed")
     _shade(ax, result.balance_windows, "orange", "balance out of reach")
     ax.set(xlabel="t [s]", ylabel="margin [mm]", title="Collision margins")
-    ax.legend(fontsize=7, ncol=4, loc="upper right")
+    ax.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.14))   # below, off the data
     figs["margins.png"] = fig
 
     fig, ax = plt.subplots(figsize=(7, 7))
@@ -274,7 +383,7 @@ def _figures(result: Feasibility) -> dict[str, Figure]:
     fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
     axes[0].plot(t, 1e3 * result.bounds.f31, lw=0.8, label="f31")
     axes[0].plot(t, 1e3 * result.bounds.f53, lw=0.8, label="f53")
-    axes[0].set(ylabel="f [mm]", title="Collision boundaries")
+    axes[0].set(ylabel="f [mm]", title="Collision boundaries f: the least x distance neighbouring beams must keep")
     axes[0].legend(fontsize=8)
     axes[1].plot(t, 1e3 * result.bounds.z31, lw=0.8, label="z31 = za3 − za1")
     axes[1].plot(t, 1e3 * result.bounds.z53, lw=0.8, label="z53 = za5 − za3")
@@ -287,8 +396,8 @@ def _figures(result: Feasibility) -> dict[str, Figure]:
         axes[0].plot(t, 1e3 * result.schedule.xb[:, i], lw=0.9, label=f"xb{u}")
         axes[1].plot(t, 1e3 * result.schedule.xa[:, i], lw=0.9, label=f"xa{u}")
     travel = 1e3 * result.limits["xb1"].travel_max_m
-    for y in (travel, -travel):
-        axes[0].axhline(y, color="r", lw=0.6)
+    for y, label in ((travel, "+travel"), (-travel, "−travel")):
+        axes[0].axhline(y, color="r", lw=0.6, ls="--", label=label)
     axes[0].set(ylabel="winch offset [mm]", title="Offset plan")
     axes[1].set(xlabel="t [s]", ylabel="beam x [mm]")
     for ax in axes:

@@ -103,6 +103,14 @@ LAZY_ROUNDS = 12
 """Most constraint-generation rounds."""
 
 
+def within(marked: np.ndarray, reach: int) -> np.ndarray:
+    """(K,) bool: the samples at most ``reach`` samples from a marked one of ``marked`` (K,) (a
+    convolution in ``same`` mode returned the kernel's length for a reference shorter than it)."""
+    count = np.concatenate([[0], np.cumsum(marked, dtype=np.int64)])
+    i = np.arange(len(marked))
+    return count[np.minimum(i + reach + 1, len(marked))] - count[np.maximum(i - reach, 0)] > 0
+
+
 @dataclass(frozen=True)
 class PlanWindow:
     """A window where the plan holds less than the margin target.
@@ -492,7 +500,7 @@ def _solve_lazy(P: sp.spmatrix, q: np.ndarray, families: list[_Rows], nvar: int
             broken = (f.G @ sol.x - f.h > LAZY_TOL_M) & ~a
             if broken.any():
                 grown = True
-                a |= np.convolve(broken, np.ones(2 * LAZY_WINDOW + 1), mode="same") > 0
+                a |= within(broken, LAZY_WINDOW)
         if not grown:
             return sol.x, con.G.shape[0], rounds, iterations, solve_time
     raise SolverError("clarabel", f"NotConvergedIn{LAZY_ROUNDS}Rounds", iterations)

@@ -16,16 +16,17 @@ WIDTH = 30
 
 
 class Progress:
-    """``progress(done, total)`` callable; draws ``label [#####.....]  45%`` on a terminal."""
+    """``progress(done, total)`` callable; draws ``label [#####.....]  45%`` on a terminal (never
+    with ``quiet``)."""
 
-    def __init__(self, label: str, stream: TextIO | None = None) -> None:
+    def __init__(self, label: str, stream: TextIO | None = None, quiet: bool = False) -> None:
         self.label = label
         self.stream = stream if stream is not None else sys.stderr
         self.start = time.monotonic()
         self.last = 0.0
         self.drawn = False
         self.width = 0
-        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.enabled = not quiet and bool(getattr(self.stream, "isatty", lambda: False)())
 
     def __call__(self, done: int, total: int, note: str = "") -> None:
         """Draw ``done`` of ``total``, and ``note`` after the share (what the work counts so far)."""
@@ -34,6 +35,14 @@ class Progress:
         now = time.monotonic()
         if now - self.start < SHOW_AFTER_S or now - self.last < REDRAW_EVERY_S:
             return
+        self._draw(done, total, note, now)
+
+    def stage(self, done: int, total: int, note: str) -> None:
+        """Draw a stage of work at once (``note`` says which), however soon after the last."""
+        if self.enabled and total > 0:
+            self._draw(done, total, note, time.monotonic())
+
+    def _draw(self, done: int, total: int, note: str, now: float) -> None:
         self.last = now
         frac = min(1.0, done / total)
         bar = "#" * int(frac * WIDTH) + "." * (WIDTH - int(frac * WIDTH))

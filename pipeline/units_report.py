@@ -32,6 +32,11 @@ if TYPE_CHECKING:
 
 FIGURES: tuple[str, ...] = ("margins.png",)
 
+CAPTIONS = {"margins.png": "The worst margin per sample: the best any offsets allow, the plan's (dashed) and with "
+                           "every offset at zero (grey), against the clearance (red). Where the plan's curve meets "
+                           "the best one, the plan holds all the rig allows."}
+"""What to look at in the figure (the rehearsal's report.html shows it as its caption)."""
+
 
 def units_report_dict(result: UnitsCheck, campaign: Campaign) -> dict:
     """The ``report.json`` content (module docstring)."""

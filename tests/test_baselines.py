@@ -19,6 +19,7 @@ from gravcomp.mpc.outputs import completed_metrics, write_rehearsal
 from gravcomp.mpc.pid import PIDController, PIDGains, tune
 from gravcomp.mpc.reactive import ReactiveController
 from gravcomp.mpc.rehearsal import rehearse_controller
+from gravcomp.mpc.report import noise_floor_mm, rehearsal_report
 from gravcomp.pipeline.axes import XB
 from gravcomp.pipeline.campaign import PlantSettings
 from gravcomp.pipeline.feasibility import check_feasibility
@@ -103,7 +104,8 @@ def three(campaign, reference, tmp_path_factory):
         metrics[name] = results[name].metrics
         (out / name).mkdir()
         write_rehearsal(results[name], out / name, "FEASIBLE")
-    write_comparison(results, metrics, out, "FEASIBLE", {n: out / n for n in results})
+    write_comparison(results, metrics, out, "FEASIBLE", noise_floor_mm(campaign))
+    (out / "report.html").write_text(rehearsal_report(campaign, chk, "FEASIBLE", results, metrics, out, (), "test"))
     return out, results, chk
 
 
@@ -136,7 +138,7 @@ class _Images(HTMLParser):
 
     def handle_starttag(self, tag, attrs):
         a = dict(attrs)
-        self.links += [v for k, v in a.items() if k in ("src", "href") and v and not v.startswith("data:")]
+        self.links += [v for k, v in a.items() if k in ("src", "href") and v and not v.startswith(("data:", "#"))]
         if tag == "img" and a.get("src", "").startswith("data:image/png;base64,"):
             self.images[a["alt"]] = base64.b64decode(a["src"].split(",", 1)[1])
 
@@ -147,11 +149,11 @@ def test_html_report_is_self_contained_with_every_figure(three) -> None:
     parser = _Images()
     text = (out / "report.html").read_text()
     parser.feed(text)
-    expected = set(FIGURES) | {f"{n}/{p.name}" for n in results for p in (out / n).glob("fig*.png")}
-    assert set(parser.images) == expected and len(expected) == len(FIGURES) + 3 * 10
+    expected = set(FIGURES) | {f"{n}/{p.name}" for n in results for p in (out / n).glob("*.png")}
+    assert set(parser.images) == expected and len(expected) >= len(FIGURES) + 3 * 10
     assert all(data[:8] == b"\x89PNG\r\n\x1a\n" for data in parser.images.values())
     assert parser.links == []   # nothing to fetch: readable offline
-    assert "Feasibility check:" in text and "<table>" in text
+    assert "Check: " in text and "<table>" in text
 
 
 @pytest.mark.slow

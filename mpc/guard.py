@@ -1,0 +1,135 @@
+"""The stop guard: the interlock's own test, applied to a command before it leaves.
+
+The supervisor (:mod:`gravcomp.mpc.supervisor`) stops the rig at sample j when a stop issued at
+j + 1 could take a margin below its floor: its bound depends on where the axes are at j and how
+fast they move, ``(y_j, v_j)``. Those are made by the commands sent D = τ / T periods before, so a
+command that drives axes toward each other faster than the margin left lets them brake makes the
+stop inevitable D periods later, whatever is sent after it. Tracking a reference that jumps, the
+MPC did exactly that: the units chased the step at the drives' speed, the margins' bound fell
+below the floor and the rig was stopped though its margins were still 175 mm.
+
+The guard judges each command ``u_k`` as the supervisor will judge the position it makes: the axes
+at ``y = u_k`` moving at ``v = (u_k − u_{k−1}) / T`` at sample ``k + D``, the supervisor's bound
+(:meth:`gravcomp.mpc.supervisor.Supervisor.worst_margins`, the same limits and lag, without the
+sensors' noise) must be at least ``floor + GUARD_MARGIN_M``. Where it is not, the axes of the
+margins that fail are braked, each axis's increment reduced toward zero by its acceleration limit
+less the drives' reserve,
+
+    Δu_k = sign(Δu_{k−1}) · max(|Δu_{k−1}| − (1 − r) a T², 0),   u_k = clip(u_{k−1} + Δu_k),
+
+the other axes as commanded, and that command is sent when its bound is the higher. A unit the
+brake would leave more than :data:`GUARD_TRACKING_M` from its reference, and further from it than
+it already is, keeps its command: braking trades time, not the arm's support. On an infeasible
+reference that the arm really follows, braking the rig alone would leave the arm behind (a
+crossing the rig cannot avoid: 213 mm of tracking error without this rule, 11 mm with it); there
+the command goes and the supervisor stops the rig and the arm together. (Budgeting the brakes'
+own share of the error instead let that crossing run to 213 mm: a brake's deficit in speed
+outlives it, the controller's next commands accelerating from the braked speed.) One period of
+braking before a stop moves the whole range of an axis's stops back against its motion, by about
+``2 a T L`` (L the lag): the margins the axis was closing gain that, those it was opening lose it,
+which is why the guard compares the two bounds rather than trusting the brake. The supervisor is
+still the guarantee: the guard is a model of it, judged on commands, not on the positions the
+interlock measures.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from gravcomp.mpc.interface import clip
+from gravcomp.mpc.supervisor import Supervisor
+from gravcomp.pipeline.axes import AxisArrays, UnitLayout
+from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL, Rig, SupervisorSettings
+
+GUARD_TRACKING_M = 0.01
+"""The brake may leave a unit at most this far from its reference [m] (x and z each), or no further
+than it already is: braking trades time, not the arm's support. A rig that brakes while the arm
+moves on leaves its cables slanted (a 500 N cable 2 m long pushes the arm sideways by 2.5 N per
+10 mm); where only more would keep the margins, the command goes and the supervisor stops the
+rig and the arm together."""
+
+GUARD_MARGIN_M = 2e-3
+"""The guard keeps each margin's bound this far above the supervisor's floor [m]: what the rig's
+true positions may differ from its commands (the tracking error, 1.6 mm at most over the 200
+runs of the wide box) and the interlock's sensors' allowance."""
+
+
+class StopGuard:
+    """The guard (module docstring).
+
+    Args: rig; settings: ``[supervisor]`` (its floor and lag prior); f: (K, N−1) the reference's
+    boundaries of the pairs [m]; layout: the units; reserve: the share of each axis's acceleration
+    the brake command leaves to the drives [-].
+    """
+
+    def __init__(self, rig: Rig, settings: SupervisorSettings, f: np.ndarray, layout: UnitLayout,
+                 reserve: float = 0.0) -> None:
+        self.T = rig.period_s
+        self.delay_steps = rig.delay_steps
+        self.floor_m = settings.floor_m + GUARD_MARGIN_M
+        self.prior_s = settings.delay_max_s
+        # the supervisor's bound, judged against the guard's floor (its crude bound is taken where
+        # that clears it)
+        settings = dataclasses.replace(settings, floor_m=self.floor_m)
+        lim = AxisArrays.of(rig, layout)
+        self.lower, self.upper = lim.lower, lim.upper
+        self.xa, self.xb, self.za = np.asarray(layout.xa), np.asarray(layout.xb), np.asarray(layout.za)
+        self.decel = (1.0 - reserve) * lim.accel * self.T**2          # [m/period²]
+        self.bound = Supervisor(rig, settings, f, np.zeros(layout.n_axes), layout=layout)
+        self.last = len(self.bound.f) - 1
+
+    def lag_s(self, extra_periods: float = 0.0) -> float:
+        """The lag the bound uses [s]: the supervisor's prior, or the rig's delay plus the periods it
+        has shown itself later than the model (whole periods, as the supervisor counts them)."""
+        lag = max(self.prior_s, self.T * (self.delay_steps + extra_periods), self.T)
+        return self.T * math.ceil(lag / self.T - WHOLE_PERIODS_TOL)
+
+    def worst(self, k: int, command: np.ndarray, last: np.ndarray, lag_s: float) -> float:
+        """The least margin bound [m] the supervisor will find at ``k + D`` with the axes at
+        ``command`` (3N,) [m], moved from ``last`` (3N,) [m] in the period before."""
+        j = min(k + self.delay_steps, self.last)
+        return float(self.bound.worst_margins(command, (command - last) / self.T, j, lag_s).min())
+
+    def brake(self, last: np.ndarray, last_increment: np.ndarray) -> np.ndarray:
+        """(3N,) the brake command [m]: every axis's increment toward zero by its deceleration."""
+        du = np.sign(last_increment) * np.maximum(np.abs(last_increment) - self.decel, 0.0)
+        return clip(last + du, self.lower, self.upper)
+
+    def tracking(self, command: np.ndarray) -> np.ndarray:
+        """(2N,) the units' global x and slider z ``[X1, Z1, X2, …]`` [m] a command (3N,) puts them at."""
+        out = np.empty(2 * len(self.xa))
+        out[0::2], out[1::2] = command[self.xa] + command[self.xb], command[self.za]
+        return out
+
+    def guard(self, k: int, command: np.ndarray, last: np.ndarray, last_increment: np.ndarray,
+              extra_periods: float = 0.0, target: np.ndarray | None = None,
+              last_target: np.ndarray | None = None) -> np.ndarray | None:
+        """``command`` with the axes of its failing margins braked, when it would leave the
+        supervisor a bound below the floor and the braked one leaves a higher bound (module
+        docstring: units the brake would leave behind their reference keep their command); None
+        when ``command`` may go. ``last`` (3N,) the command sent at k − 1, ``last_increment`` (3N,) its
+        increment [m]; ``target``, ``last_target`` (2N,) the units' reference ``[X1, Z1, …]`` where
+        this command and the last take effect [m] (None: tracking is not checked)."""
+        lag = self.lag_s(extra_periods)
+        j = min(k + self.delay_steps, self.last)
+        margins = self.bound.worst_margins(command, (command - last) / self.T, j, lag)
+        wanted = float(margins.min())
+        if wanted >= self.floor_m:
+            return None
+        # brake the axes of the margins whose bound fails, the rest as commanded
+        involved = np.any(self.bound.M[margins < self.floor_m] != 0.0, axis=0)
+        braked = np.where(involved, self.brake(last, last_increment), command)
+        if target is not None and last_target is not None:
+            # a unit the brake would leave beyond the budget from its reference, and further from it
+            # than it already is, keeps its command
+            behind = np.abs(self.tracking(braked) - target).reshape(-1, 2).max(axis=1)
+            already = np.abs(self.tracking(last) - last_target).reshape(-1, 2).max(axis=1)
+            for u in np.flatnonzero(behind > np.maximum(GUARD_TRACKING_M, already)):
+                axes = [self.xa[u], self.xb[u], self.za[u]]
+                braked[axes] = command[axes]
+        if np.array_equal(braked, command) or not self.worst(k, braked, last, lag) > wanted:
+            return None
+        return braked

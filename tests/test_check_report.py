@@ -1,0 +1,76 @@
+"""The check's report.md as a new user reads it: each window once, in one unit each, a peak beyond
+its limit flagged, and what to try when the campaign is NOT FEASIBLE; and a reference shorter than
+the constraint generation's window (it crashed the check)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gravcomp.cli import main
+from gravcomp.pipeline.feasibility import Window
+from gravcomp.pipeline.feasibility_report import _over, _window_rows, merged_windows
+from gravcomp.pipeline.plan import within
+from gravcomp.pipeline.reference import Reference, reference_meta, write_reference
+
+
+def test_a_margin_window_inside_its_pairs_is_listed_once() -> None:
+    """By hand: b2 over 15.86–16.34 s inside a2/b2 over 15.82–16.34 s is one event (the union, the
+    larger shortfall); b1 elsewhere, and a speed window, stay; two a2/b2 windows the merge makes
+    overlap are joined."""
+    windows = [Window(15.82, 16.34, "a2/b2", 0.1321, 0.1321, "m"), Window(15.86, 16.40, "b2", 0.1121, 0.1121, "m"),
+               Window(18.15, 18.81, "b1", 0.2, 0.2, "m"), Window(20.0, 21.0, "za3_speed", 0.003, 0.3, "m/s"),
+               Window(30.0, 40.0, "a2/b2", 0.2, 0.2, "m"), Window(38.0, 45.0, "b2", 0.25, 0.25, "m"),
+               Window(44.0, 50.0, "a2/b2", 0.1, 0.1, "m")]
+    assert merged_windows(windows) == [
+        Window(15.82, 16.40, "a2/b2", 0.1321, 0.1321, "m"), Window(18.15, 18.81, "b1", 0.2, 0.2, "m"),
+        Window(20.0, 21.0, "za3_speed", 0.003, 0.3, "m/s"), Window(30.0, 50.0, "a2/b2", 0.25, 0.25, "m")]
+    assert _window_rows(windows) == [
+        "| from [s] | to [s] | constraint | by |", "|---|---|---|---|",
+        "| 15.82 | 16.40 | a2/b2 | short by 132.1 mm |", "| 18.15 | 18.81 | b1 | short by 200.0 mm |",
+        "| 20.00 | 21.00 | za3_speed | over by 300.0 mm/s |", "| 30.00 | 50.00 | a2/b2 | short by 250.0 mm |"]
+
+
+def test_a_peak_beyond_its_limit_is_flagged_though_it_rounds_to_it() -> None:
+    """1003 mm/s² against 1000 shows as 1003 and is flagged; a peak at the limit is not."""
+    assert _over(1.003, 1.0) == " **over by 3.0**"
+    assert _over(1.0, 1.0) == "" and _over(0.999, 1.0) == ""
+
+
+def test_not_feasible_from_the_first_sample_says_what_to_try(tmp_path: Path, capsys, campaign) -> None:
+    """Three units at one height, 0.1 m apart in x, standing still for 2 s: the beams need f = G =
+    1 m between them and the winches' ±0.7 m cannot make it up, from t = 0. The report names the
+    interfaces' spacing against f there, G and the travel, and points to `gravcomp place`."""
+    n = 200
+    t = np.arange(n) * campaign.rig.period_s
+    position = np.zeros((n, 3, 3))
+    position[:, :, 0] = [0.0, 0.1, 0.2]
+    ref = Reference(t_s=t, q=np.zeros((n, 7)), base=np.zeros((n, 3)), position=position,
+                    velocity=np.zeros_like(position), period_s=campaign.rig.period_s, delay_s=campaign.rig.delay_s,
+                    mode="synthetic")
+    path = tmp_path / "level.csv"
+    write_reference(ref, path, reference_meta(ref, campaign))
+    out = tmp_path / "check"
+    assert main(["check", "--reference", str(path), "--campaign", str(campaign.path), "-o", str(out)]) == 1
+    assert capsys.readouterr().out.startswith("NOT FEASIBLE: 2 window(s)")   # a1/b1 and a2/b2, each once
+    lines = (out / "report.md").read_text().splitlines()
+    assert lines[2:5] == ["What to try:", "", (
+        "- Not feasible from the first sample: the interfaces start 31: 100 mm, 53: 100 mm apart in x where the "
+        "beams need f31 1000 mm, f53 1000 mm (the rig's collision distance G = 1000 mm, less where the sliders' "
+        "heights differ) with only ±700 mm of winch travel to make it up: check [rig] collision_distance_m "
+        "against the arm's interface spacing, or move the mount (`gravcomp place`).")]
+
+
+@settings(max_examples=200, deadline=None)
+@given(marked=st.lists(st.booleans(), min_size=1, max_size=60), reach=st.integers(0, 40))
+def test_the_neighbourhood_of_marked_samples_is_the_brute_force_one(marked: list[bool], reach: int) -> None:
+    """``within`` against a loop over every sample, and against the convolution it replaced where
+    that one was right (a reference at least as long as its kernel)."""
+    m = np.array(marked)
+    brute = np.array([m[max(i - reach, 0):i + reach + 1].any() for i in range(len(m))])
+    np.testing.assert_array_equal(within(m, reach), brute)
+    if len(m) >= 2 * reach + 1:
+        np.testing.assert_array_equal(within(m, reach), np.convolve(m, np.ones(2 * reach + 1), mode="same") > 0)
