@@ -133,7 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
     reh.add_argument("--preset", choices=PRESETS, help=PRESET_HELP)
     reh.add_argument("--controllers", default=",".join(CONTROLLERS),
                      help="comma-separated, of mpc, pid, reactive, spread (default: %(default)s)")
-    reh.add_argument("--animate", action="store_true", help="also write topview.gif (the first controller)")
+    reh.add_argument("--animate", nargs="?", const=True, default=False, metavar="CONTROLLER",
+                     help="also write DIR/<name>/topview.gif, the rig seen from above, for every controller (or "
+                     "only CONTROLLER); embedded in report.html")
     reh.add_argument("--fault", action="append", default=[], metavar="NAME[@START_S[:END_S]]",
                      help="inject a fault (repeatable; times in s, default a 2 s window): dropout, noise-burst, "
                      "stuck-axis, delay-mismatch, "
@@ -465,6 +467,9 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     if not names or unknown or len(set(names)) != len(names):
         raise InputError("command line", "--controllers", f"distinct names from {', '.join(CONTROLLERS)}, "
                          f"got {args.controllers!r}")
+    if isinstance(args.animate, str) and args.animate not in names:
+        raise InputError("command line", "--animate", f"one of the controllers rehearsed ({', '.join(names)}), "
+                         f"got {args.animate!r}")
     faults_given = [parse_fault(spec, ("command line", f"--fault {spec}")) for spec in args.fault]
     campaign = _load_campaign(args.campaign)
     _output_folder(args.output)
@@ -496,8 +501,8 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
                   f"{stop.at_rest_t_s:.2f} s, min margin through the braking "
                   f"{stop.min_margin_through_braking_mm:.1f} mm")
     print(f"comparison: {args.output / 'comparison.md'}, {args.output / 'report.html'}")
-    if args.animate:
-        print(f"animation: {args.output / 'topview.gif'} ({frames} frames)")
+    for name, count in frames.items():
+        print(f"animation: {args.output / name / 'topview.gif'} ({count} frames)")
     if not rehearsal.passed:
         why = [f"protective stop in {', '.join(rehearsal.stopped)}"] if rehearsal.stopped else []
         why += [] if rehearsal.feasibility.feasible else ["the campaign is NOT FEASIBLE"]

@@ -9,7 +9,8 @@ Writes into the rehearsal's directory, next to each controller's own folder:
 - ``fig15_error_x_compared.png``, ``fig16_error_z_compared.png``, ``fig19_states_7_9_compared.png``,
   ``fig20_states_10_11_compared.png``, ``inputs_compared.png``;
 - ``report.html`` is written beside them by :mod:`gravcomp.mpc.report` (every figure embedded);
-- with ``animate``: ``topview.gif``, the rig seen from above over the campaign.
+- with ``animate``: ``<controller>/topview.gif`` for each controller animated, the rig seen from
+  above over the campaign.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 from gravcomp.mpc.metrics import Metrics, Spread
 from gravcomp.mpc.outputs import mark_events
 from gravcomp.mpc.rehearsal import ControllerRun
+from gravcomp.pipeline.envelope import envelope
 from gravcomp.pipeline.files import AtomicBatch, json_text, write_outputs
 
 if TYPE_CHECKING:
@@ -42,8 +44,9 @@ CAPTIONS = {
                                        "shared more evenly between the pairs.",
     "inputs_compared.png": "The commands, one panel per kind of axis, one colour per controller, one line style "
                            "per unit.",
-    "topview.gif": "The rig seen from above over the campaign, time-compressed: beams (grey), sliders (orange), "
-                   "units (blue), interfaces (x) and the collision boundary ahead of each beam (red).",
+    "topview.gif": "The rig seen from above over the campaign, time-compressed, in mm: beams (grey), sliders with "
+                   "their winch travel (orange), units (blue), interfaces (x) and the collision boundary ahead of "
+                   "each beam (red): a unit should stay over its x, and no beam inside a red band.",
 }
 """What to look at in each figure (report.html shows them as captions)."""
 
@@ -223,7 +226,7 @@ def _figures(results: dict[str, ControllerRun]) -> dict[str, Figure]:
             curves = sorted(((ctl, series(res, i)) for ctl, res in results.items()),
                             key=lambda c: -float(np.nanmax(np.abs(c[1]))) if len(c[1]) else 0.0)
             for ctl, y in curves:
-                ax.plot(results[ctl].log.t_s, y, lw=0.8, color=colour[ctl], ls=style[ctl], label=ctl)
+                ax.plot(*envelope(results[ctl].log.t_s, y), lw=0.8, color=colour[ctl], ls=style[ctl], label=ctl)
             for ctl, res in results.items():
                 mark_events(ax, res.metrics, colour[ctl], ctl)
             ax.set(ylabel=ylabel.format(u=units[i]))
@@ -244,7 +247,7 @@ def _figures(results: dict[str, ControllerRun]) -> dict[str, Figure]:
                              squeeze=False)
     for j, ax in enumerate(axes[: len(pairs), 0]):
         for ctl, res in results.items():
-            ax.plot(res.log.t_s, 1e3 * res.log.states[:, n + j], lw=0.7, label=ctl)
+            ax.plot(*envelope(res.log.t_s, 1e3 * res.log.states[:, n + j]), lw=0.7, label=ctl)
         i, k = pairs[j]
         ax.set(ylabel=f"{names[n + j]} = {lay.margin_names[i]} − {lay.margin_names[k]} [mm]")
         ax.legend(fontsize=7, loc="upper right")
@@ -259,7 +262,7 @@ def _figures(results: dict[str, ControllerRun]) -> dict[str, Figure]:
     for ax, axes_idx, label in zip(axes, (lay.xa, lay.xb, lay.za), ("xa", "xb", "za"), strict=True):
         for ctl, res in results.items():   # one colour per controller, one line style per unit
             for j, a in enumerate(axes_idx):
-                ax.plot(res.log.t_s, 1e3 * res.log.command[:, a], lw=0.7, color=colour[ctl],
+                ax.plot(*envelope(res.log.t_s, 1e3 * res.log.command[:, a]), lw=0.7, color=colour[ctl],
                         ls=unit_styles[j % len(unit_styles)], label=ctl if j == 0 else None)
             mark_events(ax, res.metrics, colour[ctl], ctl)
         for j, u in enumerate(units):   # the units' line styles, in black
@@ -273,43 +276,59 @@ def _figures(results: dict[str, ControllerRun]) -> dict[str, Figure]:
     return figs
 
 
-def animate(result: ControllerRun, f: np.ndarray, out: Path, frames: int = GIF_FRAMES) -> int:
-    """A GIF of the top view (beams, sliders, units, interfaces, the boundaries ``f`` (K, n−1) of
-    the pairs, f31 and f53 for three units) over the campaign, ``frames`` frames time-compressed;
-    returns the frame count."""
+def animate(result: ControllerRun, f: np.ndarray, out: Path, frames: int = GIF_FRAMES,
+            travel_m: float | None = None) -> int:
+    """A GIF of the rig seen from above (x–z, frame A, in mm) over the campaign, ``frames`` frames
+    time-compressed: each beam (a grey line along z at its x), its slider (orange, ±``travel_m``
+    [m] of winch travel about the beam; the largest offset of the run without it), its unit (blue
+    dot, numbered), the interface above which the unit should be (black x) and the collision
+    boundary ahead of each beam (red band: the next beam must stay out, ``f`` (K, n−1) of the
+    pairs, f31 and f53 for three units); a legend names them. Returns the frame count."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.animation import PillowWriter
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
     log = result.log
     idx = np.linspace(0, len(log.t_s) - 1, frames).round().astype(int)
     lay = log.layout
-    xa, xb, za = log.position[:, lay.xa], log.position[:, lay.xb], log.position[:, lay.za]
-    f = np.asarray(f, dtype=float)
-    x_all = np.concatenate([xa.ravel(), log.ref_x.ravel()])
-    z_all = np.concatenate([za.ravel(), log.ref_z.ravel()])
-    fig, ax = plt.subplots(figsize=(6, 6))
+    xa, xb, za = (1e3 * log.position[:, a] for a in (lay.xa, lay.xb, lay.za))
+    rx, rz = 1e3 * log.ref_x, 1e3 * log.ref_z
+    f = 1e3 * np.asarray(f, dtype=float)
+    half = 1e3 * travel_m if travel_m is not None else max(float(np.abs(xb).max()), 1.0)
+    pad_x = 0.15 * max(float(np.ptp(np.concatenate([xa.ravel(), rx.ravel()]))), 1e3) + half
+    pad_z = 0.15 * max(float(np.ptp(np.concatenate([za.ravel(), rz.ravel()]))), 1e3)
+    x_lim = (min(xa.min(), rx.min()) - pad_x, max(xa.max(), rx.max()) + pad_x)
+    z_lim = (min(za.min(), rz.min()) - pad_z, max(za.max(), rz.max()) + pad_z)
+    band = 0.02 * (z_lim[1] - z_lim[0])
+    legend = [Line2D([], [], color="0.5", lw=2, label="beam (x = xa)"),
+              Line2D([], [], color="C1", lw=3, label="slider (±travel)"),
+              Line2D([], [], color="C0", marker="o", lw=0, label="unit"),
+              Line2D([], [], color="k", marker="x", lw=0, label="interface"),
+              Patch(color="red", alpha=0.3, label="collision boundary f ahead of a beam")]
+    fig, ax = plt.subplots(figsize=(7, 7))
     writer = PillowWriter(fps=GIF_FPS)
-    pad = 0.8
     with AtomicBatch() as batch:
         tmp = batch.path(out)
         with writer.saving(fig, str(tmp), dpi=70):
             for k in idx:
                 ax.clear()
-                ax.set(xlim=(x_all.min() - pad, x_all.max() + pad), ylim=(z_all.min() - pad, z_all.max() + pad),
-                       xlabel="x [m]", ylabel="z [m]", title=f"{result.name}  t = {log.t_s[k]:6.1f} s", aspect="equal")
-                for i, u in enumerate(lay.units):
-                    ax.axvline(xa[k, i], color="0.5", lw=2)                            # beam
-                    ax.plot([xa[k, i] - 0.7, xa[k, i] + 0.7], [za[k, i]] * 2, color="C1", lw=3)   # slider
-                    ax.plot(xa[k, i] + xb[k, i], za[k, i], "o", color="C0", ms=7)      # unit
-                    ax.plot(log.ref_x[k, i], log.ref_z[k, i], "x", color="k", ms=7)    # interface
-                    ax.annotate(str(u), (xa[k, i] + xb[k, i], za[k, i]), xytext=(4, 4), textcoords="offset points")
+                ax.set(xlim=x_lim, ylim=z_lim, xlabel="x [mm]", ylabel="z [mm]", aspect="equal",
+                       title=f"{result.name}, seen from above: t = {log.t_s[k]:6.1f} s")
                 row = f[min(k, len(f) - 1)]
                 for i, fi in enumerate(row):   # the boundary ahead of beam i: beam i+1 must stay out
-                    ax.fill_betweenx([za[k, i] - 0.05, za[k, i] + 0.05], xa[k, i], xa[k, i] + fi, color="red",
-                                     alpha=0.3)
+                    ax.fill_betweenx([za[k, i] - band, za[k, i] + band], xa[k, i], xa[k, i] + fi, color="red",
+                                     alpha=0.3, lw=0)
+                for i, u in enumerate(lay.units):
+                    ax.axvline(xa[k, i], color="0.5", lw=2)
+                    ax.plot([xa[k, i] - half, xa[k, i] + half], [za[k, i]] * 2, color="C1", lw=3)
+                    ax.plot(xa[k, i] + xb[k, i], za[k, i], "o", color="C0", ms=7)
+                    ax.plot(rx[k, i], rz[k, i], "x", color="k", ms=7)
+                    ax.annotate(str(u), (xa[k, i] + xb[k, i], za[k, i]), xytext=(4, 4), textcoords="offset points")
+                ax.legend(handles=legend, fontsize=7, loc="upper left")
                 writer.grab_frame()
     plt.close(fig)
     return len(idx)

@@ -54,6 +54,7 @@ from gravcomp.mpc.metrics import TRACKING_TRADE_MM, CheckSummary, Metrics
 from gravcomp.mpc.rehearsal import ControllerRun
 from gravcomp.pipeline.axes import AXIS_KINDS, THREE_UNITS, UnitLayout
 from gravcomp.pipeline.campaign import PRESETS
+from gravcomp.pipeline.envelope import envelope
 from gravcomp.pipeline.files import finite_or_raise, json_text, write_outputs
 
 if TYPE_CHECKING:
@@ -213,7 +214,7 @@ def _figures(result: ControllerRun) -> dict[str, Figure]:
     def series(name: str, title: str, ylabel: str, curves: list[tuple[np.ndarray, str, dict]]) -> None:
         fig, ax = plt.subplots(figsize=(11, 4))
         for y, label, style in curves:
-            ax.plot(t, y, label=label, **style)
+            ax.plot(*envelope(t, y), label=label, **style)
         mark_events(ax, result.metrics)
         ax.set(xlabel="t [s]", ylabel=ylabel, title=title)
         if curves:
@@ -226,9 +227,10 @@ def _figures(result: ControllerRun) -> dict[str, Figure]:
         fig, ax = plt.subplots(figsize=(11, 4.5))
         err_ax = ax.twinx()
         for i, u in enumerate(UNITS):
-            ax.plot(t, 1e3 * ref[:, i], color=f"C{i}", lw=1.2, label=f"{label}{u} reference")
-            ax.plot(t, 1e3 * actual[:, i], color=f"C{i}", lw=1.0, ls="--", label=f"{label}{u} rig")
-            err_ax.plot(t, 1e3 * (actual[:, i] - ref[:, i]), color=f"C{i}", lw=0.5, ls=":", label=f"{label}{u} error")
+            ax.plot(*envelope(t, 1e3 * ref[:, i]), color=f"C{i}", lw=1.2, label=f"{label}{u} reference")
+            ax.plot(*envelope(t, 1e3 * actual[:, i]), color=f"C{i}", lw=1.0, ls="--", label=f"{label}{u} rig")
+            err_ax.plot(*envelope(t, 1e3 * (actual[:, i] - ref[:, i])), color=f"C{i}", lw=0.5, ls=":",
+                        label=f"{label}{u} error")
         mark_events(ax, result.metrics)
         ax.set(xlabel="t [s]", ylabel=f"{label} [mm]", title=title)
         err_ax.set(ylabel="error, rig − reference [mm] (dotted)")

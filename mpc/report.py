@@ -300,7 +300,7 @@ def rehearsal_report(campaign: Campaign, check: Check, verdict: str, runs: Mappi
     sections.append(ReportSection("comparison", "Comparison", (INTRO, *statements,
                                   f"Differences of at most {noise:.4f} mm (the plant's noise) are not wins."),
                                   tables, _figures_of(folder, "", comparison_captions)))
-    gif = _figures_of(folder, "", {"topview.gif": CAPTIONS["topview.gif"]})
+    gif = tuple(g for name in runs for g in _figures_of(folder / name, name, {"topview.gif": CAPTIONS["topview.gif"]}))
     if gif:
         sections.append(ReportSection("animation", "Top view, animated", (), (), gif))
     fault_names = [f"{f.name} {f.start_s:g}–{f.end_s:g} s" for f in faults]

@@ -99,24 +99,42 @@ class Rehearsal:
         tension windows are the check's verdict, in its report, not the rehearsal's)."""
         return self.feasibility.feasible and not self.stopped
 
-    def write(self, out_dir: str | Path, animate: bool = False,
+    def write(self, out_dir: str | Path, animate: bool | str | Sequence[str] = False,
               progress: Callable[[int, int, str], None] | None = None) -> Path:
         """Write every output into ``out_dir`` (created if needed), replacing an earlier run's all
-        together or not at all (other files there are kept); return ``out_dir``. ``progress``:
-        :meth:`write_staged`."""
+        together or not at all (other files there are kept); return ``out_dir``. ``animate``,
+        ``progress``: :meth:`write_staged`."""
         out = Path(out_dir)
         with StagedFolder(out, stale=output_entries(list(self.runs))) as staged:
             self.write_staged(staged, animate, progress)
             staged.commit()
         return out
 
-    def write_staged(self, staged: StagedFolder, animate: bool = False,
-                     progress: Callable[[int, int, str], None] | None = None) -> int | None:
+    def animated(self, animate: bool | str | Sequence[str]) -> list[str]:
+        """The controllers ``animate`` asks for: True every one, a name or names those (each must
+        have run), False none.
+
+        Raises:
+            InputError: a name that is not one of the rehearsal's controllers.
+        """
+        if animate is True:
+            return list(self.runs)
+        if not animate:
+            return []
+        names = [animate] if isinstance(animate, str) else list(animate)
+        unknown = [n for n in names if n not in self.runs]
+        if unknown:
+            raise InputError("command line", "--animate", f"one of the controllers rehearsed ({', '.join(self.runs)}), "
+                             f"got {', '.join(unknown)}")
+        return names
+
+    def write_staged(self, staged: StagedFolder, animate: bool | str | Sequence[str] = False,
+                     progress: Callable[[int, int, str], None] | None = None) -> dict[str, int]:
         """Write every output into an open :class:`gravcomp.pipeline.files.StagedFolder` (its
         caller commits it): ``check/``, ``<name>/`` per controller, the comparison beside them,
-        with ``animate`` ``topview.gif`` of the first controller, then ``report.html``
-        (:mod:`gravcomp.mpc.report`, which embeds them all); return the GIF's frame count (None: no
-        animation). ``progress(done, total, what)`` is told each part before it is written."""
+        ``<name>/topview.gif`` for each controller ``animate`` names (:meth:`animated`), then
+        ``report.html`` (:mod:`gravcomp.mpc.report`, which embeds them all); return each GIF's frame
+        count by controller. ``progress(done, total, what)`` is told each part before it is written."""
         from gravcomp._version import __version__
         from gravcomp.mpc.comparison import animate as animate_run
         from gravcomp.mpc.comparison import write_comparison
@@ -127,9 +145,10 @@ class Rehearsal:
         from gravcomp.pipeline.units_report import write_units_report
 
         names = list(self.runs)
+        gifs = self.animated(animate)
         for name in [*names, "check"]:
             staged.path(name).mkdir()
-        total = len(names) + 3 + bool(animate)
+        total = len(names) + 3 + len(gifs)
         tell = progress or (lambda done, total, what: None)
         tell(0, total, "check/")
         if isinstance(self.feasibility, Feasibility):
@@ -142,10 +161,11 @@ class Rehearsal:
         noise = noise_floor_mm(self.campaign)
         tell(1 + len(names), total, "the comparison")
         write_comparison(self.runs, self.metrics, staged.path(""), self.verdict, noise)
-        frames = None
-        if animate:
-            tell(2 + len(names), total, "topview.gif")
-            frames = animate_run(self.runs[names[0]], self.feasibility.f_m, staged.path("topview.gif"))
+        frames = {}
+        for i, name in enumerate(gifs):
+            tell(2 + len(names) + i, total, f"{name}/topview.gif")
+            frames[name] = animate_run(self.runs[name], self.feasibility.f_m, staged.path(name) / "topview.gif",
+                                       travel_m=self.campaign.rig.slider_travel_m)
         tell(total - 1, total, "report.html")
         page = rehearsal_report(self.campaign, self.feasibility, self.verdict, self.runs, self.metrics,
                                 staged.path(""), self.faults, __version__)

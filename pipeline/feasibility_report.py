@@ -44,6 +44,7 @@ import numpy as np
 from gravcomp.pipeline import gravity_report
 from gravcomp.pipeline.axes import AXIS_NAMES, MARGINS, UNITS
 from gravcomp.pipeline.campaign import Campaign
+from gravcomp.pipeline.envelope import envelope
 from gravcomp.pipeline.feasibility import Feasibility, Window
 from gravcomp.pipeline.files import json_text, sha256_file, write_outputs
 
@@ -356,11 +357,12 @@ def _figures(result: Feasibility) -> dict[str, Figure]:
         else:
             drawn.append((curve, [name]))
     for j, (curve, names) in enumerate(drawn):
-        ax.plot(t, 1e3 * curve, lw=0.8, color=f"C{j}", label=" = ".join(names) + " (plan)")
-    ax.plot(t, 1e3 * result.point.best_margin_m, "k", lw=1.2, label="best achievable m*")
+        ax.plot(*envelope(t, 1e3 * curve), lw=0.8, color=f"C{j}", label=" = ".join(names) + " (plan)")
+    ax.plot(*envelope(t, 1e3 * result.point.best_margin_m), "k", lw=1.2, label="best achievable m*")
     if result.plan is not None:
-        ax.plot(t, 1e3 * result.plan.target_m, "k--", lw=0.8, label="plan target")
-    ax.plot(t, 1e3 * result.point.zero_offset_margins_m.min(axis=1), color="0.6", lw=0.6, label="zero offsets (min)")
+        ax.plot(*envelope(t, 1e3 * result.plan.target_m), "k--", lw=0.8, label="plan target")
+    ax.plot(*envelope(t, 1e3 * result.point.zero_offset_margins_m.min(axis=1)), color="0.6", lw=0.6,
+            label="zero offsets (min)")
     ax.axhline(0, color="k", ls=":", lw=0.8, label="zero (contact)")
     _shade(ax, result.windows, "red", "cannot be followed")
     _shade(ax, result.balance_windows, "orange", "balance out of reach")
@@ -381,20 +383,20 @@ def _figures(result: Feasibility) -> dict[str, Figure]:
     figs["topview.png"] = fig
 
     fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
-    axes[0].plot(t, 1e3 * result.bounds.f31, lw=0.8, label="f31")
-    axes[0].plot(t, 1e3 * result.bounds.f53, lw=0.8, label="f53")
+    axes[0].plot(*envelope(t, 1e3 * result.bounds.f31), lw=0.8, label="f31")
+    axes[0].plot(*envelope(t, 1e3 * result.bounds.f53), lw=0.8, label="f53")
     axes[0].set(ylabel="f [mm]", title="Collision boundaries f: the least x distance neighbouring beams must keep")
     axes[0].legend(fontsize=8)
-    axes[1].plot(t, 1e3 * result.bounds.z31, lw=0.8, label="z31 = za3 − za1")
-    axes[1].plot(t, 1e3 * result.bounds.z53, lw=0.8, label="z53 = za5 − za3")
+    axes[1].plot(*envelope(t, 1e3 * result.bounds.z31), lw=0.8, label="z31 = za3 − za1")
+    axes[1].plot(*envelope(t, 1e3 * result.bounds.z53), lw=0.8, label="z53 = za5 − za3")
     axes[1].set(xlabel="t [s]", ylabel="z distance [mm]")
     axes[1].legend(fontsize=8)
     figs["boundaries.png"] = fig
 
     fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
     for i, u in enumerate(UNITS):
-        axes[0].plot(t, 1e3 * result.schedule.xb[:, i], lw=0.9, label=f"xb{u}")
-        axes[1].plot(t, 1e3 * result.schedule.xa[:, i], lw=0.9, label=f"xa{u}")
+        axes[0].plot(*envelope(t, 1e3 * result.schedule.xb[:, i]), lw=0.9, label=f"xb{u}")
+        axes[1].plot(*envelope(t, 1e3 * result.schedule.xa[:, i]), lw=0.9, label=f"xa{u}")
     travel = 1e3 * result.limits["xb1"].travel_max_m
     for y, label in ((travel, "+travel"), (-travel, "−travel")):
         axes[0].axhline(y, color="r", lw=0.6, ls="--", label=label)

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from gravcomp.pipeline.envelope import envelope
 from gravcomp.pipeline.tension import TensionPlan
 
 if TYPE_CHECKING:
@@ -113,8 +114,8 @@ def gravity_figures(plan: TensionPlan | None) -> dict[str, Figure]:
     t = plan.t_s
     fig, ax = plt.subplots(figsize=(11, 4))
     for i, u in enumerate(plan.units):
-        ax.plot(t, plan.tension_N[:, i], lw=0.9, label=f"cable {u}")
-    ax.plot(t, plan.tension_N.sum(axis=1), "k", lw=0.9, label="Σ cables")
+        ax.plot(*envelope(t, plan.tension_N[:, i]), lw=0.9, label=f"cable {u}")
+    ax.plot(*envelope(t, plan.tension_N.sum(axis=1)), "k", lw=0.9, label="Σ cables")
     ax.axhline(plan.weight_N, color="k", ls="--", lw=0.8, label="arm weight")
     ax.axhline(plan.limits.tension_min_N, color="0.5", ls=":", lw=0.8, label="tension_min_N")
     ax.set(xlabel="t [s]", ylabel="tension [N]",
@@ -124,8 +125,8 @@ def gravity_figures(plan: TensionPlan | None) -> dict[str, Figure]:
     figs["tensions.png"] = fig
     fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
     for j, name in enumerate(plan.joint_names):
-        axes[0].plot(t, plan.gravity_Nm[:, j], lw=0.8, label=name)
-        axes[1].plot(t, plan.residual_Nm[:, j], lw=0.8, label=name)
+        axes[0].plot(*envelope(t, plan.gravity_Nm[:, j]), lw=0.8, label=name)
+        axes[1].plot(*envelope(t, plan.residual_Nm[:, j]), lw=0.8, label=name)
     axes[0].set(ylabel="moment [N·m]", title="Joint moments under gravity: without the cables")
     axes[1].set(xlabel="t [s]", ylabel="moment [N·m]", title="with the planned tensions")
     for ax in axes:

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 
 from gravcomp.pipeline import gravity_report
 from gravcomp.pipeline.axes import UnitLayout
+from gravcomp.pipeline.envelope import envelope
 from gravcomp.pipeline.files import json_text, write_outputs
 
 if TYPE_CHECKING:
@@ -115,10 +116,12 @@ def _figures(result: UnitsCheck) -> dict[str, Figure]:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(11, 4))
-    ax.plot(result.t_s, 1e3 * result.best_margin_m, lw=0.8, label="best achievable (per sample)")
+    ax.plot(*envelope(result.t_s, 1e3 * result.best_margin_m), lw=0.8, label="best achievable (per sample)")
     if result.plan is not None:
-        ax.plot(result.t_s, 1e3 * result.plan.margins.min(axis=1), lw=0.8, ls="--", label="plan's worst margin")
-    ax.plot(result.t_s, 1e3 * result.zero_offset_margins_m.min(axis=1), lw=0.6, color="0.6", label="zero offsets")
+        ax.plot(*envelope(result.t_s, 1e3 * result.plan.margins.min(axis=1)), lw=0.8, ls="--",
+                label="plan's worst margin")
+    ax.plot(*envelope(result.t_s, 1e3 * result.zero_offset_margins_m.min(axis=1)), lw=0.6, color="0.6",
+            label="zero offsets")
     ax.axhline(1e3 * result.clearance_m, color="red", lw=0.8, label="clearance")
     ax.set(xlabel="t [s]", ylabel="worst margin [mm]", title=f"Margins, units {', '.join(map(str, result.units))}")
     ax.legend(fontsize=8, loc="upper right")

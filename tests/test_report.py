@@ -70,7 +70,7 @@ class _Page(HTMLParser):
 
 @pytest.fixture(scope="module")
 def written(campaign, reference, tmp_path_factory):
-    """The first 10 s rehearsed by the MPC and the PID, a stuck axis from 4 to 6 s, with the GIF."""
+    """The first 10 s rehearsed by the MPC and the PID, a stuck axis from 4 to 6 s, both animated."""
     result = rehearse(campaign, ["mpc", "pid"], faults=["stuck-axis@4:6"], reference=window(reference, 0.0, 10.0))
     out = tmp_path_factory.mktemp("report")
     told: list[tuple[int, int, str]] = []
@@ -99,7 +99,8 @@ def test_every_figure_is_embedded_with_a_caption_that_says_what_to_look_at(writt
     page.feed((out / "report.html").read_text())
     on_disk = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.suffix in (".png", ".gif")}
     assert set(page.images) == on_disk
-    assert "topview.gif" in page.images and page.images["topview.gif"][0] == "data:image/gif"
+    for name in ("mpc", "pid"):   # every controller animated, each GIF embedded
+        assert page.images[f"{name}/topview.gif"][0] == "data:image/gif"
     for name, (_, data) in page.images.items():
         assert data == (out / name).read_bytes(), name
     assert len(page.captions) == len(page.images)
@@ -112,8 +113,8 @@ def test_writing_tells_each_part_before_it_is_written(written) -> None:
     """The outputs' progress (``rehearse`` draws it as a bar): every part in order, counted."""
     _, _, told = written
     assert [what for _, _, what in told] == ["check/", "mpc/ (log.csv, figures)", "pid/ (log.csv, figures)",
-                                           "the comparison", "topview.gif", "report.html"]
-    assert [done for done, _, _ in told] == list(range(6)) and {total for _, total, _ in told} == {6}
+                                           "the comparison", "mpc/topview.gif", "pid/topview.gif", "report.html"]
+    assert [done for done, _, _ in told] == list(range(7)) and {total for _, total, _ in told} == {7}
 
 
 def test_a_quiet_bar_draws_nothing_and_a_stage_draws_at_once() -> None:
@@ -146,7 +147,7 @@ def test_the_readme_lists_every_figure_with_its_caption() -> None:
     for captions in (outputs.CAPTIONS, comparison.CAPTIONS, feasibility_report.CAPTIONS, gravity_report.CAPTIONS,
                      units_report.CAPTIONS):
         for name, caption in captions.items():
-            assert f"`{name}`" in figures and caption in figures, name
+            assert f"{name}`" in figures and caption in figures, name
 
 
 def test_a_step_beyond_the_period_is_flagged(written) -> None:
@@ -219,3 +220,14 @@ def test_every_command_with_progress_takes_quiet(tmp_path: Path, capsys) -> None
         assert parser.parse_args([command, "--quiet"]).quiet and parser.parse_args([command, "-q"]).quiet
     assert main(["check", "--quiet", "-o", str(tmp_path / "check")]) == 0
     assert capsys.readouterr().out.startswith("FEASIBLE")
+
+
+def test_animate_names_a_controller_that_ran(tmp_path: Path, capsys) -> None:
+    """``--animate pid`` when only the MPC is rehearsed: refused before any work, nothing written."""
+    from gravcomp.cli import main
+
+    out = tmp_path / "out"
+    assert main(["rehearse", "--controllers", "mpc", "--animate", "pid", "-o", str(out)]) == 2
+    assert capsys.readouterr().err.strip() == (
+        "gravcomp: error: command line: --animate: one of the controllers rehearsed (mpc), got 'pid'")
+    assert not out.exists()

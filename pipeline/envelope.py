@@ -1,0 +1,35 @@
+"""Long time series drawn as their min/max envelope: figures of a whole campaign (tens of thousands
+of samples per line) render several times faster and look the same, no peak lost."""
+
+from __future__ import annotations
+
+import numpy as np
+
+ENVELOPE_BINS = 2200
+"""A time series longer than twice this is drawn as its min/max envelope over this many bins
+(about twice the width in pixels of an 11-inch figure at 100 dpi): every bin's least and
+largest sample, in time order, so that no peak disappears."""
+
+
+def envelope(t: np.ndarray, y: np.ndarray, bins: int = ENVELOPE_BINS) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) of a series (K,) reduced to each of ``bins`` consecutive chunks' least and largest
+    sample in time order (the first and last samples kept): the exact extremes of every chunk,
+    at most ``2 bins + 2`` points. A series of at most ``2 bins`` samples is returned as it is."""
+    t, y = np.asarray(t), np.asarray(y)
+    n = len(y)
+    if n <= 2 * bins:
+        return t, y
+    edges = np.linspace(0, n, bins + 1).astype(int)
+    starts = edges[:-1]
+    lo = np.minimum.reduceat(y, starts)
+    hi = np.maximum.reduceat(y, starts)
+    # where in each chunk its extremes are (the first occurrence)
+    chunk = np.repeat(np.arange(bins), np.diff(edges))
+    first = np.full(bins, n)
+    at_lo = np.flatnonzero(y == lo[chunk])
+    at_hi = np.flatnonzero(y == hi[chunk])
+    i_lo, i_hi = first.copy(), first.copy()
+    np.minimum.at(i_lo, chunk[at_lo], at_lo)
+    np.minimum.at(i_hi, chunk[at_hi], at_hi)
+    keep = np.unique(np.concatenate([[0, n - 1], i_lo, i_hi]))
+    return t[keep], y[keep]
