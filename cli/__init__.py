@@ -135,7 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="comma-separated, of mpc, pid, reactive, spread (default: %(default)s)")
     reh.add_argument("--animate", nargs="?", const=True, default=False, metavar="CONTROLLER",
                      help="also write DIR/<name>/topview.gif, the rig seen from above, for every controller (or "
-                     "only CONTROLLER); embedded in report.html")
+                     "only CONTROLLER); embedded in report.html (give the campaign before it)")
     reh.add_argument("--fault", action="append", default=[], metavar="NAME[@START_S[:END_S]]",
                      help="inject a fault (repeatable; times in s, default a 2 s window): dropout, noise-burst, "
                      "stuck-axis, delay-mismatch, "
