@@ -11,10 +11,12 @@ ENVELOPE_BINS = 2200
 largest sample, in time order, so that no peak disappears."""
 
 
-def envelope(t: np.ndarray, y: np.ndarray, bins: int = ENVELOPE_BINS) -> tuple[np.ndarray, np.ndarray]:
-    """(t, y) of a series (K,) reduced to each of ``bins`` consecutive chunks' least and largest
-    sample in time order (the first and last samples kept): the exact extremes of every chunk,
-    at most ``2 bins + 2`` points. A series of at most ``2 bins`` samples is returned as it is."""
+def envelope(t: np.ndarray, y: np.ndarray, bins: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) of a series (K,) reduced to each of ``bins`` (default :data:`ENVELOPE_BINS`, read at
+    the call) consecutive chunks' least and largest sample in time order (the first and last
+    samples kept): the exact extremes of every chunk, at most ``2 bins + 2`` points. A series of at
+    most ``2 bins`` samples is returned as it is."""
+    bins = ENVELOPE_BINS if bins is None else bins
     t, y = np.asarray(t), np.asarray(y)
     n = len(y)
     if n <= 2 * bins:

@@ -4,6 +4,7 @@ the constraint generation's window (it crashed the check)."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -74,3 +75,29 @@ def test_the_neighbourhood_of_marked_samples_is_the_brute_force_one(marked: list
     np.testing.assert_array_equal(within(m, reach), brute)
     if len(m) >= 2 * reach + 1:
         np.testing.assert_array_equal(within(m, reach), np.convolve(m, np.ones(2 * reach + 1), mode="same") > 0)
+
+
+def test_margins_png_draws_equal_margins_once_and_the_travel_lines_are_named(campaign, reference) -> None:
+    """A plan whose middle offset stays at zero has a1 = b1 and a2 = b2 along it: two curves, each
+    named for both (the default plan moves it, up to 137 mm, and draws four); the zero line is
+    black, not a margin's colour; schedule.png names its ±travel lines."""
+    import matplotlib.pyplot as plt
+
+    from gravcomp.pipeline.feasibility import check_campaign
+    from gravcomp.pipeline.feasibility_report import _figures
+
+    result = check_campaign(campaign, reference.head(2000))
+    m = result.schedule.margins.copy()
+    m[:, 2], m[:, 3] = m[:, 0], m[:, 1]                 # [a1, a2, b1, b2] with xb3 = 0
+    figs = _figures(dataclasses.replace(result, schedule=dataclasses.replace(result.schedule, margins=m)))
+    try:
+        labels = [line.get_label() for line in figs["margins.png"].axes[0].get_lines()]
+        assert "a1 = b1 (plan)" in labels and "a2 = b2 (plan)" in labels
+        assert not any(label in ("a1 (plan)", "b1 (plan)") for label in labels)
+        zero = next(line for line in figs["margins.png"].axes[0].get_lines() if line.get_label() == "zero (contact)")
+        assert zero.get_color() == "k"
+        travel = [line.get_label() for line in figs["schedule.png"].axes[0].get_lines()]
+        assert "+travel" in travel and "−travel" in travel
+    finally:
+        for fig in figs.values():
+            plt.close(fig)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -27,7 +29,7 @@ def test_every_chunks_extremes_are_kept_at_their_times(seed: int, n: int, bins: 
     kept = dict(zip(te.tolist(), ye.tolist(), strict=True))
     assert kept[t[0]] == y[0] and kept[t[-1]] == y[-1]
     edges = np.linspace(0, n, bins + 1).astype(int)
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
+    for a, b in itertools.pairwise(edges):
         lo, hi = a + int(np.argmin(y[a:b])), a + int(np.argmax(y[a:b]))
         assert kept[t[lo]] == y[lo] and kept[t[hi]] == y[hi]
     assert ye.max() == y.max() and ye.min() == y.min()

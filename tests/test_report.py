@@ -231,3 +231,62 @@ def test_animate_names_a_controller_that_ran(tmp_path: Path, capsys) -> None:
     assert capsys.readouterr().err.strip() == (
         "gravcomp: error: command line: --animate: one of the controllers rehearsed (mpc), got 'pid'")
     assert not out.exists()
+
+
+def test_every_time_plot_has_one_figure_number_and_marks_the_fault(written) -> None:
+    """Each controller's figures: one "Fig. N" each (none "Figs."), the stuck-axis window shaded on
+    every time plot; Figs. 10–11 draw the reference solid and the rig dashed in its colour, the
+    error on a second axis."""
+    import matplotlib.pyplot as plt
+
+    from gravcomp.mpc.outputs import _figures
+
+    _, result, _ = written
+    figs = _figures(result.runs["mpc"])
+    try:
+        numbers = []
+        for name, fig in figs.items():
+            title = fig.axes[0].get_title()
+            if name.startswith("fig"):
+                found = re.findall(r"Figs?\. (\d+)", title)
+                assert len(found) == 1 and "Figs." not in title, (name, title)
+                numbers.append(int(found[0]))
+            if name != "fig12_xz.png" and name.startswith("fig"):   # time plots: the fault's window shaded
+                assert any(p.get_facecolor()[:3] == (1.0, 0.6470588235294118, 0.0) for p in fig.axes[0].patches), name
+        assert numbers == sorted(set(numbers))
+        for name in ("fig10_x.png", "fig11_z.png"):
+            ax, err = figs[name].axes
+            lines = {line.get_label(): line for line in ax.get_lines()}
+            for label, line in lines.items():
+                if label.endswith(" rig"):
+                    ref = lines[label.replace(" rig", " reference")]
+                    assert line.get_linestyle() == "--" and ref.get_linestyle() == "-"
+                    assert line.get_color() == ref.get_color()
+            assert err.get_ylabel().startswith("error")
+    finally:
+        for fig in figs.values():
+            plt.close(fig)
+
+
+def test_the_compared_inputs_have_one_colour_per_controller(written) -> None:
+    """inputs_compared.png: a panel per kind of axis, every line of a controller in its colour, the
+    units told apart by line style."""
+    import matplotlib.pyplot as plt
+
+    from gravcomp.mpc.comparison import _figures
+
+    _, result, _ = written
+    figs = _figures(result.runs)
+    try:
+        fig = figs["inputs_compared.png"]
+        assert len(fig.axes) == 3
+        for ax in fig.axes:
+            drawn = [line for line in ax.get_lines() if len(line.get_xdata()) > 1]
+            assert len(drawn) == 2 * 3                     # two controllers, three units each
+            colours = {line.get_color() for line in drawn}
+            assert len(colours) == 2
+            for colour in colours:
+                assert len({line.get_linestyle() for line in drawn if line.get_color() == colour}) == 3
+    finally:
+        for fig in figs.values():
+            plt.close(fig)
