@@ -61,7 +61,7 @@ def main() -> None:
             figures = res.metrics.faults[0]
             worst = min(worst, float(res.log.margins.min()) * 1e3)
             collisions += res.metrics.negative_margin_samples > 0
-            braked += res.metrics.solver.braked_steps
+            braked += res.metrics.solver.guard_braked_steps
             if res.metrics.protective_stop is not None:
                 stops += 1
                 stop = res.metrics.protective_stop

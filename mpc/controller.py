@@ -33,10 +33,12 @@ reference is read between samples where it falls between them):
 4. **Safety layer** — independent of the optimiser, a command whose margins at the time it takes
    effect (k + delay) would be negative is corrected before it leaves (winch offsets moved, the
    units' global x unchanged), and the event is counted.
-5. **Stop guard** — a command after which the supervisor would have to stop the rig (its bound on
-   the margins through a stop, judged at k + delay on the commanded positions and speeds) is
-   replaced by one that brakes every axis, when braking leaves the higher bound
-   (:mod:`gravcomp.mpc.guard`); counted as braked. The next step's correction starts from it.
+5. **Stop guard** — where a command would make the supervisor stop the rig (its bound on the
+   margins through a stop, judged at k + delay on the commanded positions plus the input bias and
+   their speeds), the axes of the failing margins brake instead, when that leaves the higher bound,
+   no instantaneous margin lower, and no unit more than 10 mm from its reference and further than
+   it already is (:mod:`gravcomp.mpc.guard`); counted as guard-braked. The next step's correction
+   starts from the command sent.
 
 Constraints over the horizon: inputs within travel, input increments within ``speed · T``, their
 changes within ``accel · T²``, both less :data:`DRIVE_RESERVE` (so the drives never saturate on a
@@ -266,7 +268,8 @@ class MPCController:
         self._prepare_reference(reference, rig, settings)
         self._prepare_qp(Q, R)
         self.safety = SafetyLayer(rig, self.f, self.delay_steps, layout=lay)
-        self.guard = StopGuard(rig, campaign.supervisor, self.f, lay, DRIVE_RESERVE) if stop_guard else None
+        self.guard = (StopGuard(rig, campaign.supervisor, self.f, lay, DRIVE_RESERVE, campaign.plant.noise_std_m,
+                                campaign.plant.encoder_resolution_m) if stop_guard else None)
         self.reset(self.u_P[0])
 
     # ------------------------------------------------------------------ set-up
@@ -668,13 +671,14 @@ class MPCController:
         if self.safety_layer:
             command = self.safety.correct(command, k, self.u_prev, self.du_prev, rec, self.estimator.bias)
         if self.guard is not None:
-            nt, last_k = 2 * self.n_units, len(self.x_P) - 1
-            braked = self.guard.guard(k, command, self.u_prev, self.du_prev,
+            # judged where the axes will be: the commands plus the input bias (as the safety layer does)
+            nt, last_k, bias = 2 * self.n_units, len(self.x_P) - 1, self.estimator.bias
+            braked = self.guard.guard(k, command + bias, self.u_prev + bias, self.du_prev,
                                       0.0 if self.response is None else self.response.extra_periods,
                                       self.x_P[min(k + self.delay_steps, last_k), :nt],
                                       self.x_P[min(max(k - 1, 0) + self.delay_steps, last_k), :nt])
             if braked is not None:
-                command, rec.braked = braked, True
+                command, rec.guard_braked = braked - bias, True
                 if self.M is not None:   # the correction as sent: the next profile starts from it
                     sent = command - f.uP[0]
                     self.fb = np.empty_like(self.fb)

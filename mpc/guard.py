@@ -8,16 +8,19 @@ stop inevitable D periods later, whatever is sent after it. Tracking a reference
 MPC did exactly that: the units chased the step at the drives' speed, the margins' bound fell
 below the floor and the rig was stopped though its margins were still 175 mm.
 
-The guard judges each command ``u_k`` as the supervisor will judge the position it makes: the axes
-at ``y = u_k`` moving at ``v = (u_k − u_{k−1}) / T`` at sample ``k + D``, the supervisor's bound
-(:meth:`gravcomp.mpc.supervisor.Supervisor.worst_margins`, the same limits and lag, without the
-sensors' noise) must be at least ``floor + GUARD_MARGIN_M``. Where it is not, the axes of the
-margins that fail are braked, each axis's increment reduced toward zero by its acceleration limit
-less the drives' reserve,
+The guard judges each command ``u_k`` (plus the controller's input-bias estimate: where the axes
+will really be) as the supervisor will judge the position it makes: the axes at ``y = u_k``
+moving at ``v = (u_k − u_{k−1}) / T`` at sample ``k + D``. The supervisor's bound
+(:meth:`gravcomp.mpc.supervisor.Supervisor.worst_margins`: the same limits, the sensors' noise and
+resolution allowed for as it does; the lag its prior, or the delay the controller has learnt, not
+the lag the supervisor learns) must be at least ``floor + GUARD_MARGIN_M``. Where it is not, the
+axes of the margins that fail are braked, each axis's increment reduced toward zero by its
+acceleration limit less the drives' reserve,
 
     Δu_k = sign(Δu_{k−1}) · max(|Δu_{k−1}| − (1 − r) a T², 0),   u_k = clip(u_{k−1} + Δu_k),
 
-the other axes as commanded, and that command is sent when its bound is the higher. A unit the
+the other axes as commanded, and that command is sent when its bound is the higher and none of its
+margins at ``k + D`` is lower than the command's where that one is below zero. A unit the
 brake would leave more than :data:`GUARD_TRACKING_M` from its reference, and further from it than
 it already is, keeps its command: braking trades time, not the arm's support. On an infeasible
 reference that the arm really follows, braking the rig alone would leave the arm behind (a
@@ -53,8 +56,8 @@ rig and the arm together."""
 
 GUARD_MARGIN_M = 2e-3
 """The guard keeps each margin's bound this far above the supervisor's floor [m]: what the rig's
-true positions may differ from its commands (the tracking error, 1.6 mm at most over the 200
-runs of the wide box) and the interlock's sensors' allowance."""
+true positions may differ from its commands plus the input bias (the tracking error, 1.6 mm at
+most over the 200 runs of the wide box); the sensors' allowance is the supervisor's own."""
 
 
 class StopGuard:
@@ -62,11 +65,12 @@ class StopGuard:
 
     Args: rig; settings: ``[supervisor]`` (its floor and lag prior); f: (K, N−1) the reference's
     boundaries of the pairs [m]; layout: the units; reserve: the share of each axis's acceleration
-    the brake command leaves to the drives [-].
+    the brake command leaves to the drives [-]; sensor_noise_m, sensor_resolution_m: the interlock
+    sensors' (the supervisor's allowance for them, in position and speed) [m].
     """
 
     def __init__(self, rig: Rig, settings: SupervisorSettings, f: np.ndarray, layout: UnitLayout,
-                 reserve: float = 0.0) -> None:
+                 reserve: float = 0.0, sensor_noise_m: float = 0.0, sensor_resolution_m: float = 0.0) -> None:
         self.T = rig.period_s
         self.delay_steps = rig.delay_steps
         self.floor_m = settings.floor_m + GUARD_MARGIN_M
@@ -78,7 +82,8 @@ class StopGuard:
         self.lower, self.upper = lim.lower, lim.upper
         self.xa, self.xb, self.za = np.asarray(layout.xa), np.asarray(layout.xb), np.asarray(layout.za)
         self.decel = (1.0 - reserve) * lim.accel * self.T**2          # [m/period²]
-        self.bound = Supervisor(rig, settings, f, np.zeros(layout.n_axes), layout=layout)
+        self.bound = Supervisor(rig, settings, f, np.zeros(layout.n_axes), sensor_noise_m, sensor_resolution_m,
+                                layout)
         self.last = len(self.bound.f) - 1
 
     def lag_s(self, extra_periods: float = 0.0) -> float:
@@ -132,4 +137,14 @@ class StopGuard:
                 braked[axes] = command[axes]
         if np.array_equal(braked, command) or not self.worst(k, braked, last, lag) > wanted:
             return None
+        # never a margin at k + D lower than the command's, where that one is below zero (the safety
+        # layer had ruled it out): braking takes room from the margins an axis was opening
+        now_braked, now_wanted = self.margins_at(j, braked).min(), self.margins_at(j, command).min()
+        if now_braked < min(0.0, now_wanted):
+            return None
         return braked
+
+    def margins_at(self, j: int, positions: np.ndarray) -> np.ndarray:
+        """(3N−5,) the margins [m] of the axes at ``positions`` (3N,) [m] at sample ``j``."""
+        b = self.bound
+        return b.M @ positions - b.f[min(j, len(b.f) - 1)]

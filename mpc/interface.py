@@ -70,8 +70,8 @@ class StepInfo:
     margins, the QP ran with its margin rows softened (held as closely as the limits allow);
     ``correction_yielded``: not even then, the tracking correction yielded to the drives' limits
     by the least departure from its profile; ``estimated``: some axes did not report, the
-    controller used its estimate for them; ``braked``: the command would have left the supervisor
-    no safe stop, the rig braked instead (:mod:`gravcomp.mpc.guard`).
+    controller used its estimate for them; ``guard_braked``: the command would have left the
+    supervisor no safe stop, the axes of its failing margins braked instead (:mod:`gravcomp.mpc.guard`).
     """
 
     path: str = "fast"
@@ -85,7 +85,7 @@ class StepInfo:
     margins_dropped: bool = False
     correction_yielded: bool = False
     estimated: bool = False
-    braked: bool = False
+    guard_braked: bool = False
 
 
 CONTROLLERS: tuple[str, ...] = ("mpc", "pid", "reactive", "spread")

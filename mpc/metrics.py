@@ -67,8 +67,9 @@ class SolverUse:
     relaxed_margin_steps: int
     margins_dropped_steps: int
     correction_yielded_steps: int
-    braked_steps: int = 0
-    """Steps the stop guard braked instead of sending the controller's command (:mod:`gravcomp.mpc.guard`)."""
+    guard_braked_steps: int = 0
+    """Steps the stop guard braked instead of sending the controller's command (:mod:`gravcomp.mpc.guard`;
+    not ``braking_steps``, the rows after a protective stop)."""
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@
   margin over ``min(m*, plan.margin_target_m)``, m* the best achievable (:mod:`gravcomp.pipeline.plan`);
 - ``negative_margin_samples``;
 - ``solver`` → ``{fast_path_share, qp_solves, failures, fallbacks, safety_corrections,
-  unsafe_commands, relaxed_margin_steps, margins_dropped_steps, correction_yielded_steps, braked_steps}``;
+  unsafe_commands, relaxed_margin_steps, margins_dropped_steps, correction_yielded_steps, guard_braked_steps}``;
 - ``step_time_ms`` → ``{p50, p99, max}`` of the controller step;
 - ``feasibility`` → ``{feasible, min_margin_m}`` of the pre-campaign check;
 - ``faults``: per injected fault ``{name, start_s, end_s, axis, what_happened, worst_margin_mm,
@@ -66,6 +66,7 @@ FIGURES = ("fig10_x.png", "fig11_z.png", "fig12_xz.png", "fig13_error_x.png", "f
            "fig17_states_7_9.png", "fig18_states_10_11.png", "fig21_inputs_xa.png", "fig22_inputs_xb.png",
            "fig23_inputs_za.png")
 DISTURBANCE_FIGURE = "disturbance.png"
+"""The tilted cables' forces and the joints' torques over time (when the reference has tensions)."""
 
 CAPTIONS = {
     "fig10_x.png": "Each unit's global x: the reference solid, the rig dashed in the same colour (they overlap at "
@@ -87,7 +88,6 @@ CAPTIONS = {
                         "that a weightless arm would not feel.",
 }
 """What to look at in each figure (report.html shows them as captions)."""
-"""The tilted cables' forces and the joints' torques over time (when the reference has tensions)."""
 
 
 def log_columns(layout: UnitLayout = THREE_UNITS) -> list[str]:

@@ -62,8 +62,8 @@ class RehearsalLog:
         path, status: (K,) str per step, from the controller's :class:`StepInfo` (``stop`` /
             ``braking`` after a protective stop). step_ms: (K,) controller step time the loop
             measured [ms]. violation [m], iterations, solve_ms [ms]: (K,) the QP's, per step.
-        corrected, unsafe, relaxed, margins_dropped, correction_yielded, estimated, braked: (K,) bool, per step (see
-            :class:`StepInfo`).
+        corrected, unsafe, relaxed, margins_dropped, correction_yielded, estimated, guard_braked: (K,)
+            bool, per step (see :class:`StepInfo`).
         controlled: the rows under the controller; after them the rig was braking to rest.
         layout: the units (their names and indices).
     """
@@ -87,7 +87,7 @@ class RehearsalLog:
     margins_dropped: np.ndarray
     correction_yielded: np.ndarray
     estimated: np.ndarray
-    braked: np.ndarray
+    guard_braked: np.ndarray
     controlled: int
     layout: UnitLayout = THREE_UNITS
 
@@ -116,7 +116,7 @@ class RehearsalLog:
 STEP_FLAGS: tuple[tuple[str, str], ...] = (("corrected", "safety_corrections"), ("unsafe", "unsafe"),
                                            ("relaxed", "relaxed"), ("margins_dropped", "margins_dropped"),
                                            ("correction_yielded", "correction_yielded"), ("estimated", "estimated"),
-                                           ("braked", "braked"))
+                                           ("guard_braked", "guard_braked"))
 """Each :class:`StepInfo` flag (a column of the log) and the count it makes."""
 
 
@@ -423,7 +423,8 @@ def metrics(log: RehearsalLog, wall_time_s: float, description: ControllerDescri
                          failures=counts["failures"], fallbacks=counts["fallback"],
                          safety_corrections=counts["safety_corrections"], unsafe_commands=counts["unsafe"],
                          relaxed_margin_steps=counts["relaxed"], margins_dropped_steps=counts["margins_dropped"],
-                         correction_yielded_steps=counts["correction_yielded"], braked_steps=counts["braked"]),
+                         correction_yielded_steps=counts["correction_yielded"],
+                         guard_braked_steps=counts["guard_braked"]),
         step_time_ms=StepTimes(p50=float(np.percentile(steps, 50)), p99=float(np.percentile(steps, 99)),
                                max=float(steps.max())) if K else StepTimes(p50=0.0, p99=0.0, max=0.0),
         margin_efficiency=efficiency, balance_bound_mm=None if balance_bound_m is None else 1e3 * balance_bound_m,

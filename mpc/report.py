@@ -91,9 +91,10 @@ def overrun_line(name: str, metrics: Metrics, period_s: float, over: int) -> str
 
 
 def headline(check_verdict: str, metrics: Mapping[str, Metrics], wins: Sequence[str],
-             overruns: Sequence[str]) -> tuple[list[str], bool]:
+             overruns: Sequence[str], noise_mm: float = 0.0) -> tuple[list[str], bool]:
     """The verdict's lines and whether all is well: the check, every run complete, any collision,
-    the winner and where it does not win (``wins``: the comparison's statements), step overruns."""
+    the winner (none where the next is within ``noise_mm`` [mm] of it) and where it does not win
+    (``wins``: the comparison's statements), step overruns."""
     lines = [f"Check: {check_verdict}"]
     stopped = {n: m.protective_stop for n, m in metrics.items() if m.protective_stop is not None}
     if stopped:
@@ -112,9 +113,12 @@ def headline(check_verdict: str, metrics: Mapping[str, Metrics], wins: Sequence[
                     key=lambda n: -metrics[n].worst_margin_mm)
     if ranked:
         best = ranked[0]
+        top = metrics[best].worst_margin_mm
+        tied = [n for n in ranked[1:] if top - metrics[n].worst_margin_mm <= noise_mm]
         others = ", ".join(f"{n} {metrics[n].worst_margin_mm:.1f} mm" for n in ranked[1:])
-        lines.append(f"Largest worst margin: {best}, {metrics[best].worst_margin_mm:.1f} mm"
-                     + (f" (against {others})." if others else "."))
+        lines.append(f"Largest worst margin: {best}, {top:.1f} mm" + (f" (against {others})" if others else "")
+                     + (f"; {', '.join(tied)} within the plant's noise ({noise_mm:.4f} mm) of it: no winner."
+                        if tied else "."))
     lines += list(wins)
     lines += list(overruns)
     ok = not stopped and not hit and not overruns and "NOT FEASIBLE" not in check_verdict
@@ -198,6 +202,7 @@ def _figures_of(folder: Path, prefix: str, captions: Mapping[str, str]) -> tuple
 def _check_section(check: Check, verdict: str, folder: Path) -> ReportSection:
     from gravcomp.pipeline import feasibility_report, gravity_report, units_report
     from gravcomp.pipeline.feasibility import Feasibility
+    from gravcomp.pipeline.feasibility_report import merged_windows, window_size
 
     paragraphs = [f"Verdict: {verdict}",
                   f"The best worst margin any offsets within the travel allow over the campaign: "
@@ -210,10 +215,10 @@ def _check_section(check: Check, verdict: str, folder: Path) -> ReportSection:
                           f"The plan's worst margin: {worst:.1f} mm.")
     else:
         paragraphs.append("No plan: the limits admit none over this reference; the controllers avoid on their own.")
-    rows = tuple((f"{w.start_s:.2f}–{w.end_s:.2f}", w.constraint, f"{1e3 * w.shortfall_m:.1f}",
-                  f"{w.excess:.4g} {w.excess_unit}") for w in check.windows)
-    tables = (ReportTable("Where the reference cannot be followed", ("window [s]", "constraint", "short by [mm]",
-                                                                    "excess"), rows),) if rows else ()
+    rows = tuple((f"{w.start_s:.2f}–{w.end_s:.2f}", w.constraint, window_size(w))
+                 for w in merged_windows(list(check.windows)))
+    tables = (ReportTable("Where the reference cannot be followed (each event once)",
+                          ("window [s]", "constraint", "by"), rows),) if rows else ()
     captions = {**(feasibility_report.CAPTIONS if isinstance(check, Feasibility) else units_report.CAPTIONS),
                 **gravity_report.CAPTIONS}
     return ReportSection("check", "Check and plan", tuple(paragraphs), tables, _figures_of(folder, "check", captions))
@@ -244,7 +249,7 @@ def _controller_section(name: str, run: ControllerRun, metrics: Metrics, period_
         (f"QP solves ({metrics.qp_solver})", str(s.qp_solves)),
         ("solver failures / fallbacks", f"{s.failures} / {s.fallbacks}"),
         ("safety-layer corrections (still unsafe)", f"{s.safety_corrections} ({s.unsafe_commands})"),
-        ("steps braked by the stop guard", str(s.braked_steps)),
+        ("steps braked by the stop guard", str(s.guard_braked_steps)),
         ("margin rows relaxed / dropped", f"{s.relaxed_margin_steps} / {s.margins_dropped_steps}"),
         ("correction yielded to the drives", str(s.correction_yielded_steps)),
         ("supervisor lag learnt / used at most [ms]",
@@ -306,6 +311,6 @@ def rehearsal_report(campaign: Campaign, check: Check, verdict: str, runs: Mappi
     fault_names = [f"{f.name} {f.start_s:g}–{f.end_s:g} s" for f in faults]
     sections.append(ReportSection("provenance", "Provenance", (), (
         ReportTable("", ("input", "path or value", "sha256"), provenance_rows(campaign, version, fault_names)),)))
-    lines, ok = headline(verdict, metrics, [w for w in wins if not w.startswith("PROTECTIVE STOP")], overruns)
+    lines, ok = headline(verdict, metrics, [w for w in wins if not w.startswith("PROTECTIVE STOP")], overruns, noise)
     subtitle = f"campaign {campaign.name} · {campaign.path.name} · sha256 {campaign.sha256[:12]} · gravcomp {version}"
     return render(f"Rehearsal: {campaign.name}", subtitle, lines, ok, sections)

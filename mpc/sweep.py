@@ -238,7 +238,7 @@ class Shared:
 ROW_FIELDS: tuple[str, ...] = ("run", "controller", "seed", "complete", "worst_margin_mm", "negative_samples",
                                "tracking_max_mm", "tracking_p95_mm", "protective_stop_t_s", "stop_reason",
                                "qp_solves", "fallbacks", "margins_dropped_steps", "correction_yielded_steps",
-                               "braked_steps", "safety_corrections", "wall_time_s")
+                               "guard_braked_steps", "safety_corrections", "wall_time_s")
 """The columns of ``runs.csv`` after the varied parameters' (``<name>`` each, SI)."""
 
 
@@ -265,7 +265,7 @@ def rehearse_task(task: SweepTask, shared: Shared) -> list[dict[str, Any]]:
                      "qp_solves": m.solver.qp_solves, "fallbacks": m.solver.fallbacks,
                      "margins_dropped_steps": m.solver.margins_dropped_steps,
                      "correction_yielded_steps": m.solver.correction_yielded_steps,
-                     "braked_steps": m.solver.braked_steps,
+                     "guard_braked_steps": m.solver.guard_braked_steps,
                      "safety_corrections": m.solver.safety_corrections, "wall_time_s": m.wall_time_s})
     return rows
 

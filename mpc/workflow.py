@@ -124,8 +124,8 @@ class Rehearsal:
         names = [animate] if isinstance(animate, str) else list(animate)
         unknown = [n for n in names if n not in self.runs]
         if unknown:
-            raise InputError("command line", "--animate", f"one of the controllers rehearsed ({', '.join(self.runs)}), "
-                             f"got {', '.join(unknown)}")
+            raise InputError("Rehearsal.write", "animate", f"one of the controllers rehearsed "
+                             f"({', '.join(self.runs)}), got {', '.join(unknown)}")
         return names
 
     def write_staged(self, staged: StagedFolder, animate: bool | str | Sequence[str] = False,

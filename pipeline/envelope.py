@@ -23,8 +23,8 @@ def envelope(t: np.ndarray, y: np.ndarray, bins: int | None = None) -> tuple[np.
         return t, y
     edges = np.linspace(0, n, bins + 1).astype(int)
     starts = edges[:-1]
-    lo = np.minimum.reduceat(y, starts)
-    hi = np.maximum.reduceat(y, starts)
+    lo = np.fmin.reduceat(y, starts)          # NaN-ignoring: a chunk of NaN keeps its first and last samples
+    hi = np.fmax.reduceat(y, starts)
     # where in each chunk its extremes are (the first occurrence)
     chunk = np.repeat(np.arange(bins), np.diff(edges))
     first = np.full(bins, n)
@@ -33,5 +33,5 @@ def envelope(t: np.ndarray, y: np.ndarray, bins: int | None = None) -> tuple[np.
     i_lo, i_hi = first.copy(), first.copy()
     np.minimum.at(i_lo, chunk[at_lo], at_lo)
     np.minimum.at(i_hi, chunk[at_hi], at_hi)
-    keep = np.unique(np.concatenate([[0, n - 1], i_lo, i_hi]))
+    keep = np.unique(np.concatenate([[0, n - 1], i_lo[i_lo < n], i_hi[i_hi < n]]))
     return t[keep], y[keep]

@@ -57,6 +57,7 @@ PEAK_TOL = 1e-9
 """A peak counts as beyond its limit when above it by more than this share of it [-] (the
 per-period differences of a schedule at its limit round to it)."""
 FIGURES = ("margins.png", "topview.png", "boundaries.png", "schedule.png")
+"""The collision check's figures (the gravity section adds :data:`GRAVITY_FIGURES` when available)."""
 
 CAPTIONS = {
     "margins.png": "The four collision margins along the plan, against the best any offsets allow per sample (black) "
@@ -71,7 +72,6 @@ CAPTIONS = {
                     "(bottom). Look for offsets at their travel: there the plan has used all the room it has.",
 }
 """What to look at in each figure (the rehearsal's report.html shows them as captions)."""
-"""The collision check's figures (the gravity section adds :data:`GRAVITY_FIGURES` when available)."""
 
 GRAVITY_FIGURES = gravity_report.FIGURES
 
@@ -155,6 +155,9 @@ def _mm(x: float) -> str:
 PAIR_MEMBERS = {"a1/b1": ("a1", "b1"), "a2/b2": ("a2", "b2")}
 """The margins each pair window covers: a window of one of them inside the pair's is the same event."""
 
+MARGIN_CONSTRAINTS = (*PAIR_MEMBERS, "a1", "a2", "b1", "b2")
+"""The windows of a margin (no offsets avoid it, or the schedule could not keep it)."""
+
 PER_S = {"m": ("mm", "short by"), "m/s": ("mm/s", "over by"), "m/s^2": ("mm/s²", "over by")}
 """How a window's size is shown: its unit in the report and the word before it."""
 
@@ -190,12 +193,18 @@ def _union(host: Window, w: Window) -> Window:
                   max(host.shortfall_m, w.shortfall_m), max(host.excess, w.excess), host.excess_unit)
 
 
+def window_size(w: Window) -> str:
+    """How far a window misses its constraint, in its report unit: ``short by 132.1 mm``,
+    ``over by 300.0 mm/s``."""
+    unit, word = PER_S.get(w.excess_unit, (w.excess_unit, "by"))
+    size = 1e3 * (w.shortfall_m if w.excess_unit == "m" else w.excess)
+    return f"{word} {size:.1f} {unit}"
+
+
 def _window_rows(windows: list[Window]) -> list[str]:
     rows = ["| from [s] | to [s] | constraint | by |", "|---|---|---|---|"]
-    for w in merged_windows(windows):
-        unit, word = PER_S.get(w.excess_unit, (w.excess_unit, "by"))
-        size = 1e3 * (w.shortfall_m if w.excess_unit == "m" else w.excess)
-        rows.append(f"| {w.start_s:.2f} | {w.end_s:.2f} | {w.constraint} | {word} {size:.1f} {unit} |")
+    rows += [f"| {w.start_s:.2f} | {w.end_s:.2f} | {w.constraint} | {window_size(w)} |"
+             for w in merged_windows(windows)]
     return rows
 
 
@@ -205,8 +214,9 @@ def hints(data: dict) -> list[str]:
         return []
     out = []
     t0 = data["start_t_s"]
-    first = min(data["windows"], key=lambda w: w["start_s"])
-    if first["start_s"] <= t0 + 0.5 * data["period_s"]:
+    margin_windows = [w for w in data["windows"] if w["constraint"] in MARGIN_CONSTRAINTS]
+    first = min(margin_windows, key=lambda w: w["start_s"], default=None)
+    if first is not None and first["start_s"] <= t0 + 0.5 * data["period_s"]:
         spacing = ", ".join(f"{k}: {1e3 * v:.0f} mm" for k, v in data["start_spacing_m"].items())
         need = ", ".join(f"f{k} {1e3 * v:.0f} mm" for k, v in data["start_f_m"].items())
         out.append(f"Not feasible from the first sample: the interfaces start {spacing} apart in x where the beams "
@@ -218,16 +228,17 @@ def hints(data: dict) -> list[str]:
     if any(c.startswith("za") and c.endswith(("_speed", "_accel")) for c in constraints):   # _slider_windows
         out.append("The reference itself is faster than a slider allows: `--retime toppra` times the keyframes "
                    "within every limit.")
-    if any(c in PAIR_MEMBERS or c in ("a1", "a2", "b1", "b2") for c in constraints):
+    if any(c in MARGIN_CONSTRAINTS for c in constraints):
         out.append("Where no offsets within the travel keep the clearance: `gravcomp place` searches the arm's "
                    "mount (yaw, x, z) for the largest worst margin; a longer rig.slider_travel_m or interfaces "
                    "further apart on the arm give the beams more room.")
     return out
 
 
-def _over(peak: float, limit: float) -> str:
-    """The flag of a peak beyond its limit (either side of the rounding shown)."""
-    return f" **over by {1e3 * (peak - limit):.1f}**" if peak > limit * (1.0 + PEAK_TOL) else ""
+def _over(peak: float, limit: float, unit: str) -> str:
+    """The flag of a peak [SI] beyond its limit (either side of the rounding shown), in ``unit``
+    (mm/s, mm/s²: the SI value × 1000)."""
+    return f" **over by {1e3 * (peak - limit):.1f} {unit}**" if peak > limit * (1.0 + PEAK_TOL) else ""
 
 
 def verdict_of(result: Feasibility, campaign: Campaign) -> str:
@@ -320,8 +331,8 @@ def report_markdown(data: dict) -> str:
         lim = data["limits"][a]
         v, vmax = data["peak_speed_m_s"][a], lim["speed_max_m_s"]
         acc, amax = data["peak_accel_m_s2"][a], lim["accel_max_m_s2"]
-        lines.append(f"| {a} | {1e3 * v:.0f} mm/s{_over(v, vmax)} | {1e3 * vmax:.0f} mm/s | "
-                     f"{1e3 * acc:.0f} mm/s²{_over(acc, amax)} | {1e3 * amax:.0f} mm/s² | "
+        lines.append(f"| {a} | {1e3 * v:.0f} mm/s{_over(v, vmax, 'mm/s')} | {1e3 * vmax:.0f} mm/s | "
+                     f"{1e3 * acc:.0f} mm/s²{_over(acc, amax, 'mm/s²')} | {1e3 * amax:.0f} mm/s² | "
                      f"[{1e3 * lim['travel_min_m']:.0f}, {1e3 * lim['travel_max_m']:.0f}] mm |")
     lines += ["", "Slider travel used: " + ", ".join(f"{k} {_mm(v)}" for k, v in data["slider_travel_used_m"].items())
               + ".", ""]

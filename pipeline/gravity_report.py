@@ -28,13 +28,13 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 FIGURES = ("tensions.png", "joint_moments.png")
+"""The section's figures."""
 
 CAPTIONS = {"tensions.png": "Each cable's planned tension and their sum against the arm's weight (dashed) and the "
                             "least tension (dotted): look for a tension at a limit or changing fast.",
             "joint_moments.png": "Each joint's moment under gravity without the cables (top) and with the planned "
                                  "tensions (bottom): what the cables leave to the joints."}
 """What to look at in each figure (the rehearsal's report.html shows them as captions)."""
-"""The section's figures."""
 
 UNAVAILABLE = "the URDF's links have no inertias: there is no weight to compensate"
 """Why the section is empty."""

@@ -37,8 +37,8 @@ def test_a_margin_window_inside_its_pairs_is_listed_once() -> None:
 
 def test_a_peak_beyond_its_limit_is_flagged_though_it_rounds_to_it() -> None:
     """1003 mm/s² against 1000 shows as 1003 and is flagged; a peak at the limit is not."""
-    assert _over(1.003, 1.0) == " **over by 3.0**"
-    assert _over(1.0, 1.0) == "" and _over(0.999, 1.0) == ""
+    assert _over(1.003, 1.0, "mm/s²") == " **over by 3.0 mm/s²**"
+    assert _over(1.0, 1.0, "mm/s²") == "" and _over(0.999, 1.0, "mm/s") == ""
 
 
 def test_not_feasible_from_the_first_sample_says_what_to_try(tmp_path: Path, capsys, campaign) -> None:

@@ -33,3 +33,14 @@ def test_every_chunks_extremes_are_kept_at_their_times(seed: int, n: int, bins: 
         lo, hi = a + int(np.argmin(y[a:b])), a + int(np.argmax(y[a:b]))
         assert kept[t[lo]] == y[lo] and kept[t[hi]] == y[hi]
     assert ye.max() == y.max() and ye.min() == y.min()
+
+
+def test_a_series_with_gaps_keeps_its_finite_extremes() -> None:
+    """NaN samples (a chunk of them, and scattered ones) are not extremes; the finite ones are kept."""
+    t = np.arange(1000.0)
+    y = np.sin(t / 50.0)
+    y[100:300] = np.nan
+    y[::97] = np.nan
+    te, ye = envelope(t, y, 50)
+    assert np.nanmax(ye) == np.nanmax(y) and np.nanmin(ye) == np.nanmin(y)
+    assert np.all(np.diff(te) > 0) and te[0] == 0.0 and te[-1] == 999.0

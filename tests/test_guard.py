@@ -148,6 +148,6 @@ def test_a_reference_jump_is_ridden_out_instead_of_stopped(campaign, reference) 
     assert runs[False].metrics.protective_stop is not None
     run = runs[True]
     assert run.metrics.protective_stop is None
-    assert run.metrics.solver.braked_steps > 0
+    assert run.metrics.solver.guard_braked_steps > 0
     assert run.log.margins.min() >= 0.0
     assert run.metrics.faults[0].recovery_time_s is not None

@@ -26,7 +26,7 @@ SMALL = ["--runs", "3", "--window", "0:3", "--jobs", "2"]
 
 RESULT_COLUMNS = ("run", "controller", "seed", "complete", "worst_margin_mm", "negative_samples", "tracking_max_mm",
                   "tracking_p95_mm", "protective_stop_t_s", "qp_solves", "fallbacks", "margins_dropped_steps",
-                  "correction_yielded_steps", "braked_steps", "safety_corrections")
+                  "correction_yielded_steps", "guard_braked_steps", "safety_corrections")
 """What must be equal whichever engine ran a sweep (the wall time aside)."""
 
 
