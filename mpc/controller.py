@@ -84,7 +84,7 @@ from gravcomp.mpc.guard import StopGuard
 from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, clip, rate_limited
 from gravcomp.mpc.model import Prediction, build_prediction, margin_state_matrix, reference_disturbance
 from gravcomp.mpc.safety import BEST_BACKOFF_M, SafetyLayer, braking_allowance
-from gravcomp.pipeline.axes import AxisArrays
+from gravcomp.pipeline.axes import AxisArrays, tracked
 from gravcomp.pipeline.campaign import PRESETS, Campaign
 from gravcomp.pipeline.collision import pair_boundaries
 from gravcomp.pipeline.errors import InputError
@@ -313,10 +313,7 @@ class MPCController:
         # the first-order lead u_P = x + τ ẋ against the rig's pure delay: the units' x and z commanded
         # at k reach the rig at k + D, where the reference is x_P[k + D] (a few µm on the default arm)
         ahead = np.minimum(np.arange(K + pad) + self.delay_steps, K - 1)
-        commanded = np.empty((K + pad, 2 * nu))
-        commanded[:, 0::2] = self.u_P[:, lay.xa] + self.u_P[:, lay.xb]
-        commanded[:, 1::2] = self.u_P[:, lay.za]
-        self.lead_error = x_P[ahead, : 2 * nu] - commanded
+        self.lead_error = x_P[ahead, : 2 * nu] - tracked(self.u_P)
         self.du_P = np.vstack([np.zeros((1, na)), np.diff(self.u_P, axis=0)])
         self.d = (w @ self.model.Gamma.T)[idx]                     # (K+pad, 5n−4) d_k = Γ (E + F)_k
         self.r_margin = r_margin[idx]
@@ -559,9 +556,7 @@ class MPCController:
             # (after a fallback or a safety correction too), and follows an acceleration-limited
             # profile toward it over the horizon (correction_profile)
             nt = 2 * self.n_units
-            last = np.empty(nt)
-            last[0::2] = u_t_prev[self.XA] + u_t_prev[self.XB]
-            last[1::2] = u_t_prev[self.ZA]
+            last = tracked(u_t_prev)
             wanted = _rows(self.lead_error, k, w, 0, 1)[0] - delta[:nt]
             if measurement.deviation_m is not None:   # the arm where the rig measures it, not the plan
                 # (the deviation is from the reference at measurement.k; the arm is off the
@@ -681,11 +676,7 @@ class MPCController:
                 command, rec.guard_braked = braked - bias, True
                 if self.M is not None:   # the correction as sent: the next profile starts from it
                     sent = command - f.uP[0]
-                    self.fb = np.empty_like(self.fb)
-                    self.fb[0::2], self.fb[1::2] = sent[self.XA] + sent[self.XB], sent[self.ZA]
-                    moved = sent - f.u_t_prev
-                    self.fb_rate = np.empty_like(self.fb)
-                    self.fb_rate[0::2], self.fb_rate[1::2] = moved[self.XA] + moved[self.XB], moved[self.ZA]
+                    self.fb, self.fb_rate = tracked(sent), tracked(sent - f.u_t_prev)
         self.plan = plan
         self.du_prev = command - self.u_prev
         if self.response is not None:

@@ -44,7 +44,7 @@ import numpy as np
 
 from gravcomp.mpc.interface import clip
 from gravcomp.mpc.supervisor import Supervisor
-from gravcomp.pipeline.axes import AxisArrays, UnitLayout
+from gravcomp.pipeline.axes import AxisArrays, UnitLayout, tracked
 from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL, Rig, SupervisorSettings
 
 GUARD_TRACKING_M = 0.01
@@ -80,7 +80,9 @@ class StopGuard:
         settings = dataclasses.replace(settings, floor_m=self.floor_m)
         lim = AxisArrays.of(rig, layout)
         self.lower, self.upper = lim.lower, lim.upper
-        self.xa, self.xb, self.za = np.asarray(layout.xa), np.asarray(layout.xb), np.asarray(layout.za)
+        self.layout = layout
+        self.f = np.asarray(f, dtype=float).reshape(-1, layout.n_units - 1)
+        self.xa, self.xb, self.za = layout.xa, layout.xb, layout.za
         self.decel = (1.0 - reserve) * lim.accel * self.T**2          # [m/period²]
         self.bound = Supervisor(rig, settings, f, np.zeros(layout.n_axes), sensor_noise_m, sensor_resolution_m,
                                 layout)
@@ -103,12 +105,6 @@ class StopGuard:
         du = np.sign(last_increment) * np.maximum(np.abs(last_increment) - self.decel, 0.0)
         return clip(last + du, self.lower, self.upper)
 
-    def tracking(self, command: np.ndarray) -> np.ndarray:
-        """(2N,) the units' global x and slider z ``[X1, Z1, X2, …]`` [m] a command (3N,) puts them at."""
-        out = np.empty(2 * len(self.xa))
-        out[0::2], out[1::2] = command[self.xa] + command[self.xb], command[self.za]
-        return out
-
     def guard(self, k: int, command: np.ndarray, last: np.ndarray, last_increment: np.ndarray,
               extra_periods: float = 0.0, target: np.ndarray | None = None,
               last_target: np.ndarray | None = None) -> np.ndarray | None:
@@ -130,8 +126,8 @@ class StopGuard:
         if target is not None and last_target is not None:
             # a unit the brake would leave beyond the budget from its reference, and further from it
             # than it already is, keeps its command
-            behind = np.abs(self.tracking(braked) - target).reshape(-1, 2).max(axis=1)
-            already = np.abs(self.tracking(last) - last_target).reshape(-1, 2).max(axis=1)
+            behind = np.abs(tracked(braked) - target).reshape(-1, 2).max(axis=1)
+            already = np.abs(tracked(last) - last_target).reshape(-1, 2).max(axis=1)
             for u in np.flatnonzero(behind > np.maximum(GUARD_TRACKING_M, already)):
                 axes = [self.xa[u], self.xb[u], self.za[u]]
                 braked[axes] = command[axes]
@@ -146,5 +142,4 @@ class StopGuard:
 
     def margins_at(self, j: int, positions: np.ndarray) -> np.ndarray:
         """(3N−5,) the margins [m] of the axes at ``positions`` (3N,) [m] at sample ``j``."""
-        b = self.bound
-        return b.M @ positions - b.f[min(j, len(b.f) - 1)]
+        return self.layout.margins(positions[self.xa], positions[self.xb], self.f[j])

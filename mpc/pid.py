@@ -29,7 +29,7 @@ import numpy as np
 from gravcomp.mpc.estimator import Estimator
 from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, rate_limited
 from gravcomp.mpc.safety import SafetyLayer
-from gravcomp.pipeline.axes import AxisArrays
+from gravcomp.pipeline.axes import AxisArrays, tracked
 from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.collision import pair_boundaries
 from gravcomp.pipeline.reference import Reference
@@ -160,9 +160,7 @@ class PIDController:
         k = min(measurement.k, self.K - 1)
         rec = StepInfo(path=self.preset, status=self.preset)
         y, rec.estimated = self.estimator.positions(measurement)
-        cv = np.empty(len(self.integral))
-        cv[0::2] = y[XA] + y[XB]
-        cv[1::2] = y[ZA]
+        cv = tracked(y)
         e = self.r[k] - cv
         if measurement.deviation_m is not None:   # the arm where the rig measures it, not the plan
             e = e + measurement.deviation_m.reshape(-1)

@@ -330,3 +330,14 @@ def global_x(positions: np.ndarray) -> np.ndarray:
     """(…, N) each unit's global x ``xa + xb`` [m] from axis positions (…, 3N) [m] (unit by unit,
     :data:`AXIS_KINDS` within each)."""
     return positions[..., 0::3] + positions[..., 1::3]
+
+
+def tracked(positions: np.ndarray) -> np.ndarray:
+    """(…, 2N) what the rig tracks at axis positions (…, 3N) [m]: each unit's global x ``xa + xb``
+    and its slider's z, unit by unit ``[X1, Z1, X2, Z2, …]`` [m] (the order of the reference's
+    first 2N states)."""
+    p = np.asarray(positions)
+    out = np.empty((*p.shape[:-1], 2 * (p.shape[-1] // 3)))
+    out[..., 0::2] = global_x(p)
+    out[..., 1::2] = p[..., 2::3]
+    return out

@@ -13,7 +13,7 @@ from gravcomp.mpc.rehearsal import make_controller, rehearse_controller
 from gravcomp.mpc.supervisor import Supervisor
 from gravcomp.mpc.sweep import window
 from gravcomp.mpc.workflow import check_any
-from gravcomp.pipeline.axes import THREE_UNITS, AxisArrays
+from gravcomp.pipeline.axes import THREE_UNITS, AxisArrays, tracked
 from gravcomp.pipeline.campaign import Fault
 
 RESERVE = 0.01
@@ -93,10 +93,10 @@ def test_a_beam_rushing_at_its_neighbour_is_braked(campaign, f_short) -> None:
     np.testing.assert_array_equal(braked, np.where(involved, guard.brake(last, inc), command))
     assert guard.worst(k, braked, last, lag) > wanted
     # the same with every unit's reference 20 mm off where the brake would leave it: no brake
-    target = guard.tracking(braked) + 0.02
-    assert guard.guard(k, command, last, inc, 0.0, target, guard.tracking(last)) is None
+    target = tracked(braked) + 0.02
+    assert guard.guard(k, command, last, inc, 0.0, target, tracked(last)) is None
     # unless a unit is that far off already (a reference that jumped): then the brake goes
-    assert guard.guard(k, command, last, inc, 0.0, target, guard.tracking(last) + 0.03) is not None
+    assert guard.guard(k, command, last, inc, 0.0, target, tracked(last) + 0.03) is not None
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -151,3 +151,10 @@ def test_a_reference_jump_is_ridden_out_instead_of_stopped(campaign, reference) 
     assert run.metrics.solver.guard_braked_steps > 0
     assert run.log.margins.min() >= 0.0
     assert run.metrics.faults[0].recovery_time_s is not None
+
+
+def test_what_the_rig_tracks_is_each_units_global_x_and_slider_z() -> None:
+    """By hand, three units [xa, xb, za] each: [X1, Z1, X3, Z3, X5, Z5] = [xa + xb, za, …]; and row by row."""
+    u = np.array([0.4, 0.1, -1.0, 0.9, -0.2, -1.5, 1.4, 0.3, -2.0])
+    np.testing.assert_array_equal(tracked(u), [0.5, -1.0, 0.9 - 0.2, -1.5, 1.4 + 0.3, -2.0])
+    np.testing.assert_array_equal(tracked(np.vstack([u, 2 * u])), np.vstack([tracked(u), tracked(2 * u)]))
