@@ -6,7 +6,9 @@ on the local engine and on a local Dask cluster, the speed-up, and the projectio
 
 Each case is a fresh sweep into a temporary folder (nothing resumed), nominal box, seed 1; the wall
 time includes the engine's start (worker processes, the cluster) and the one reference and check
-of the sweep. The machine has two cores and is shared: quote the figures with that.
+of the sweep. The projection to 200 runs is the time to the first finished run plus the pace
+after it (:func:`timed`); with ``--runs 200`` it is the wall time. The machine has two cores and
+is shared: quote the figures with that.
 """
 
 from __future__ import annotations
@@ -22,20 +24,29 @@ TARGET_S = 600.0
 """… in at most this [s] with two workers."""
 
 
-def timed(engine: str, jobs: int, runs: int, window: tuple[float, float] | None) -> float:
+def timed(engine: str, jobs: int, runs: int, window: tuple[float, float] | None) -> tuple[float, float]:
+    """The sweep's wall time [s], and its projection to :data:`TARGET_RUNS` runs [s]: the time to
+    the first finished run (the engine's start, the reference and the check, one run) plus the
+    pace after it for the rest (a few runs' projection by wall / runs would count the start once a
+    run)."""
     from gravcomp.mpc.sweep import SweepSpec, default_vary, make_engine, run_sweep
     from gravcomp.pipeline.campaign import default_campaign_path, load_campaign
 
     campaign = load_campaign(default_campaign_path())
     spec = SweepSpec(runs=runs, seed=1, vary=default_vary(), window_s=window, controllers=("mpc",),
                      campaign_sha256=campaign.sha256)
+    finished: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        result = run_sweep(campaign, spec, Path(tmp), make_engine(engine, jobs))
+        result = run_sweep(campaign, spec, Path(tmp), make_engine(engine, jobs),
+                           progress=lambda done, total, note: finished.append(time.perf_counter() - start))
         wall = time.perf_counter() - start
-    if result.negative_runs:
-        print(f"  ({engine}, {jobs}): {result.negative_runs} runs with a negative margin")
-    return wall
+    if result.negative_runs or result.stopped_runs:
+        print(f"  ({engine}, {jobs}): {result.negative_runs} runs with a negative margin, "
+              f"{result.stopped_runs} stopped")
+    if runs >= TARGET_RUNS or len(finished) < 2:
+        return wall, TARGET_RUNS * wall / runs
+    return wall, finished[0] + (TARGET_RUNS - 1) * (finished[-1] - finished[0]) / (len(finished) - 1)
 
 
 def main() -> None:
@@ -48,18 +59,20 @@ def main() -> None:
     window = None if args.window is None else tuple(float(v) for v in args.window.split(":"))
     print(f"{'engine':>7} {'jobs':>4} {'runs':>5} {'wall s':>8} {'s/run':>7} {'200 runs s':>10}")
     walls: dict[tuple[str, int], float] = {}
+    projections: dict[tuple[str, int], float] = {}
     for engine in args.engines.split(","):
         for jobs in (int(j) for j in args.jobs.split(",")):
-            wall = timed(engine, jobs, args.runs, window)  # type: ignore[arg-type]
-            walls[engine, jobs] = wall
+            wall, projected = timed(engine, jobs, args.runs, window)
+            walls[engine, jobs], projections[engine, jobs] = wall, projected
             print(f"{engine:>7} {jobs:>4} {args.runs:>5} {wall:>8.1f} {wall / args.runs:>7.2f} "
-                  f"{TARGET_RUNS * wall / args.runs:>10.0f}", flush=True)
+                  f"{projected:>10.0f}", flush=True)
     for engine in args.engines.split(","):
         if (engine, 1) in walls and (engine, 2) in walls:
             print(f"{engine}: speed-up of 2 workers over 1: {walls[engine, 1] / walls[engine, 2]:.2f}x (target 1.7x)")
         if (engine, 2) in walls:
-            projected = TARGET_RUNS * walls[engine, 2] / args.runs
-            print(f"{engine}: {TARGET_RUNS} runs with 2 workers projected at {projected:.0f} s against "
+            projected = projections[engine, 2]
+            what = "took" if args.runs == TARGET_RUNS else "projected at"
+            print(f"{engine}: {TARGET_RUNS} runs with 2 workers {what} {projected:.0f} s against "
                   f"{TARGET_S:.0f} s: {'met' if projected <= TARGET_S else 'NOT met'}")
 
 

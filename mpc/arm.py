@@ -48,6 +48,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from gravcomp.pipeline.campaign import ArmSettings, Rig
 from gravcomp.pipeline.collision import pair_boundaries
@@ -102,7 +103,7 @@ OFFSET_MAX_M = 0.05
 
 def _at(a: np.ndarray, s: np.ndarray | float) -> np.ndarray:
     """``a`` (K, …) at fractional sample(s) ``s``, linearly interpolated, clipped to [0, K − 1]."""
-    if isinstance(s, float) and len(a) > 1:            # one sample, the tracker's every step: the same sums
+    if isinstance(s, float) and len(a) > 1:            # one sample (each measurement): the same sums
         one = min(max(s, 0.0), len(a) - 1.0)
         j = min(int(one), len(a) - 2)
         v = one - j
@@ -144,6 +145,7 @@ class SimulatedArm:
         self.position = _at(reference.position, self.progress) + offset
         self.velocity = _at(reference.velocity, self.progress) * np.where(moving, 1.0 + e, 0.0)[:, None, None]
         self.rng = np.random.default_rng([seed, 3])
+        self._measured = np.ascontiguousarray(self.position[:, :, ::2])   # (samples, n, 2) the x and z measured
 
     def f(self, rig: Rig) -> np.ndarray:
         """(samples, n−1) the boundaries of the pairs along the true arm [m]."""
@@ -154,7 +156,7 @@ class SimulatedArm:
         ones ``measurement_latency_s`` earlier, plus noise."""
         s = self.settings
         late = k - s.measurement_latency_s / self.T
-        y = _at(self.position[:, :, ::2], max(late, 0.0))
+        y = _at(self._measured, max(late, 0.0))
         if s.measurement_noise_m > 0:
             y = y + self.rng.normal(0.0, s.measurement_noise_m, y.shape)
         return y
@@ -211,37 +213,89 @@ class ArmTracker:
 
     def update(self, measured_m: np.ndarray) -> ArmEstimate:
         """Take one measurement (n, 2) [m] of the interfaces; where the arm is now."""
-        s = min(self.s + self.rate, self.K - 1.0)
-        lo = max(0, int(s) - SEARCH_SAMPLES)
-        hi = min(self.K - 1, int(s) + SEARCH_SAMPLES + 1)
-        candidates = self.p[lo:hi + 1]
-        miss = (measured_m - self.offset)[None] - candidates
-        cost = np.einsum("kij,kij->k", miss, miss) * self.inv_var \
-            + ((np.arange(lo, hi + 1) - s) / PROGRESS_PRIOR_SAMPLES) ** 2
-        j = int(np.argmin(cost))
-        fit = float(lo + j)
-        if 0 < j < len(cost) - 1:            # the parabola through the best three
-            curvature = cost[j - 1] - 2.0 * cost[j] + cost[j + 1]
-            if curvature > 0:
-                fit += 0.5 * (cost[j - 1] - cost[j + 1]) / curvature
-        step = fit - s
-        along = _at(self.p, min(s + 1.0, self.K - 1.0)) - _at(self.p, max(s - 1.0, 0.0))
-        speed2 = 0.25 * float(np.sum(along * along))   # Σ |dp/ds|² over the interfaces [m² per sample²]
-        self.s = min(max(s + PROGRESS_GAIN * step, 0.0), self.K - 1.0)
-        if speed2 > PROGRESS_EPS_M**2 and 0.0 < self.s < self.K - 1.0:   # the rate is observable
-            # weighted by what the fit tells: its variance is σ² / Σ|dp/ds|² [samples²]
-            weight = speed2 / (speed2 + self.sigma_m**2)
-            rate = self.rate + RATE_GAIN * weight * min(max(step, -1.0), 1.0)
-            self.rate = min(max(rate, RATE_RANGE[0]), RATE_RANGE[1])
-        residual = measured_m - _at(self.p, self.s) - self.offset
-        miss_m = float(np.sqrt(np.max(np.sum(residual * residual, axis=1))))
+        self.s, self.rate, miss_m, now, k, deviation = _track(
+            self.p, np.asarray(measured_m, dtype=float), self.offset, self.s, self.rate, self.inv_var,
+            self.sigma_m**2, self.lead)
         self.far_periods = self.far_periods + 1 if miss_m > self.lock_loss_m else 0
-        along = _at(self.p, min(self.s + 1.0, self.K - 1.0)) - _at(self.p, max(self.s - 1.0, 0.0))
-        tt = float(np.sum(along * along))
-        if tt > PROGRESS_EPS_M**2:                  # the progress's part of the residual is not an offset
-            residual = residual - float(np.sum(residual * along)) / tt * along
-        self.offset = np.clip(self.offset + OFFSET_GAIN * residual, -OFFSET_MAX_M, OFFSET_MAX_M)
-        now = min(self.s + self.rate * self.lead, self.K - 1.0)
-        k = round(now)
         lost = miss_m if self.far_periods >= LOCK_LOSS_PERIODS else None
-        return ArmEstimate(k, _at(self.p, now) + self.offset - self.p[k], now, lost)
+        return ArmEstimate(k, deviation, now, lost)
+
+
+@njit(cache=True, error_model="numpy")
+def _point(p: np.ndarray, s: float, out: np.ndarray) -> None:
+    """``out`` (n, 2) ← ``p`` (K, n, 2) at the fractional sample s, as :func:`_at` (the same sums)."""
+    K = p.shape[0]
+    one = min(max(s, 0.0), K - 1.0)
+    j = min(int(one), K - 2)
+    v = one - j
+    for i in range(p.shape[1]):
+        for c in range(p.shape[2]):
+            out[i, c] = (1.0 - v) * p[j, i, c] + v * p[j + 1, i, c]
+
+
+@njit(cache=True, error_model="numpy")
+def _track(p: np.ndarray, measured: np.ndarray, offset: np.ndarray, s_prev: float, rate: float, inv_var: float,
+           sigma2: float, lead: float) -> tuple[float, float, float, float, int, np.ndarray]:
+    """One period of :meth:`ArmTracker.update` (compiled, numba; the module docstring's sums):
+    ``p`` (K, n, 2) the reference's interfaces [m], ``measured`` (n, 2) [m]; updates ``offset``
+    (n, 2) [m] in place; returns the progress ŝ and rate ρ, the largest distance of an interface
+    from where the tracker puts it [m], where the arm is now (ŝ + ρ λ / T), the sample k nearest it
+    and the deviation (n, 2) [m] of the arm from the reference there (:attr:`ArmEstimate.deviation_m`)."""
+    K, n = p.shape[0], p.shape[1]
+    s = min(s_prev + rate, K - 1.0)
+    lo = max(0, int(s) - SEARCH_SAMPLES)
+    hi = min(K - 1, int(s) + SEARCH_SAMPLES + 1)
+    cost = np.empty(hi - lo + 1)
+    for q in range(hi - lo + 1):
+        # the squared miss summed as numpy's einsum sums it here (x and z in two accumulators),
+        # so the compiled tracker gives the array version's progress to the bit (measured for three units)
+        miss_x, miss_z = 0.0, 0.0
+        for i in range(n):
+            e = measured[i, 0] - offset[i, 0] - p[lo + q, i, 0]
+            miss_x += e * e
+            e = measured[i, 1] - offset[i, 1] - p[lo + q, i, 1]
+            miss_z += e * e
+        cost[q] = (miss_x + miss_z) * inv_var + ((lo + q - s) / PROGRESS_PRIOR_SAMPLES) ** 2
+    j = int(np.argmin(cost))
+    fit = float(lo + j)
+    if 0 < j < len(cost) - 1:            # the parabola through the best three
+        curvature = cost[j - 1] - 2.0 * cost[j] + cost[j + 1]
+        if curvature > 0:
+            fit += 0.5 * (cost[j - 1] - cost[j + 1]) / curvature
+    step = fit - s
+    ahead, behind = np.empty((n, 2)), np.empty((n, 2))
+    _point(p, min(s + 1.0, K - 1.0), ahead)
+    _point(p, max(s - 1.0, 0.0), behind)
+    speed2 = 0.0                          # Σ |dp/ds|² over the interfaces [m² per sample²]
+    for i in range(n):
+        for c in range(2):
+            speed2 += (ahead[i, c] - behind[i, c]) ** 2
+    speed2 *= 0.25
+    s = min(max(s + PROGRESS_GAIN * step, 0.0), K - 1.0)
+    if speed2 > PROGRESS_EPS_M**2 and 0.0 < s < K - 1.0:   # the rate is observable
+        # weighted by what the fit tells: its variance is σ² / Σ|dp/ds|² [samples²]
+        weight = speed2 / (speed2 + sigma2)
+        rate = min(max(rate + RATE_GAIN * weight * min(max(step, -1.0), 1.0), RATE_RANGE[0]), RATE_RANGE[1])
+    here = np.empty((n, 2))
+    _point(p, s, here)
+    residual = measured - here - offset
+    miss2 = 0.0
+    for i in range(n):
+        miss2 = max(miss2, residual[i, 0] ** 2 + residual[i, 1] ** 2)
+    _point(p, min(s + 1.0, K - 1.0), ahead)
+    _point(p, max(s - 1.0, 0.0), behind)
+    along = ahead - behind
+    tt, across = 0.0, 0.0
+    for i in range(n):
+        for c in range(2):
+            tt += along[i, c] ** 2
+            across += residual[i, c] * along[i, c]
+    if tt > PROGRESS_EPS_M**2:                  # the progress's part of the residual is not an offset
+        residual -= across / tt * along
+    for i in range(n):
+        for c in range(2):
+            offset[i, c] = min(max(offset[i, c] + OFFSET_GAIN * residual[i, c], -OFFSET_MAX_M), OFFSET_MAX_M)
+    now = min(s + rate * lead, K - 1.0)
+    k = int(np.rint(now))
+    _point(p, now, here)
+    return s, rate, math.sqrt(miss2), now, k, here + offset - p[k]

@@ -74,12 +74,15 @@ Presets:
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from gravcomp.mpc.estimator import Estimator, ResponseEstimate
+from gravcomp.mpc.compiled import margin_terms, state_pair
+from gravcomp.mpc.estimator import Estimator, ResponseEstimate, estimator_kernels
 from gravcomp.mpc.guard import StopGuard
 from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, clip, rate_limited
 from gravcomp.mpc.model import Prediction, build_prediction, margin_state_matrix, reference_disturbance
@@ -127,6 +130,7 @@ may use [-]: its rate changes by at most this times ``a T²`` per period, the re
 reference and the offsets."""
 
 
+@njit(cache=True)
 def correction_profile(position: np.ndarray, rate: np.ndarray, target: np.ndarray, rate_max: float,
                        accel: np.ndarray, steps: int) -> np.ndarray:
     """(steps, m) the per-period increments [m] of a correction at ``position`` (m,) [m], last moved
@@ -136,20 +140,24 @@ def correction_profile(position: np.ndarray, rate: np.ndarray, target: np.ndarra
 
     The tracking correction follows this profile over the whole horizon, so the QP's acceleration
     rows see a correction that ramps up and down within its share of the limits rather than one
-    that steps and stops (which an offset's acceleration row could not absorb).
+    that steps and stops (which an offset's acceleration row could not absorb). Compiled (numba):
+    a recursion over the horizon, element by element, by the same sums as
+    ``braking_speed(gap, accel)`` at a period of 1 and ``clip``.
     """
-    out = np.empty((steps, len(position)))
-    p = np.array(position, dtype=float)
-    r = np.array(rate, dtype=float)
-    # braking_speed(gap, accel) at a period of 1, its constants hoisted out of the loop (the same sums)
-    quarter_a2, two_a, half_a = 0.25 * accel ** 2, 2.0 * accel, 0.5 * accel
-    for i in range(steps):
-        gap = target - p
-        wanted = np.sign(gap) * np.minimum(rate_max, np.sqrt(quarter_a2 + two_a * np.abs(gap)) - half_a)
-        r = clip(wanted, r - accel, r + accel)
-        p += r
-        out[i] = r
+    m = position.shape[0]
+    out = np.empty((steps, m))
+    for j in range(m):
+        p, r, a = position[j], rate[j], accel[j]
+        quarter_a2, two_a, half_a = 0.25 * (a * a), 2.0 * a, 0.5 * a
+        for i in range(steps):
+            gap = target[j] - p
+            speed = min(rate_max, math.sqrt(quarter_a2 + two_a * abs(gap)) - half_a)
+            wanted = speed if gap > 0.0 else (-speed if gap < 0.0 else 0.0)
+            r = min(max(wanted, r - a), r + a)
+            p += r
+            out[i, j] = r
     return out
+
 
 @dataclass(frozen=True)
 class Formulation:
@@ -186,15 +194,104 @@ class Formulation:
     b_full: np.ndarray | None = None
 
 
+@njit(cache=True)
 def _rows(a: np.ndarray, k: int, w: float, start: int, n: int) -> np.ndarray:
-    """``a[k + start : k + start + n]`` read ``w`` (in [0, 1)) of the way to the next rows: the
-    reference at a fractional sample (the arm's progress, :mod:`gravcomp.mpc.arm`). Rows before the
-    first are the first."""
+    """(n, m) ``a[k + start : k + start + n]`` of ``a`` (K, m) read ``w`` (in [0, 1)) of the way to
+    the next rows: the reference at a fractional sample (the arm's progress,
+    :mod:`gravcomp.mpc.arm`), ``row + w (next − row)``. Rows before the first are the first; a new
+    array (compiled, numba)."""
     lo = max(k + start, 0)
-    block = a[lo:lo + n]
-    if w == 0.0:
-        return block
-    return block + w * (a[lo + 1:lo + n + 1] - block)
+    if lo + n + (w != 0.0) > a.shape[0]:
+        raise IndexError("the rows read run past the end of the reference")
+    out = a[lo:lo + n].copy()
+    if w != 0.0:
+        for i in range(n):
+            for j in range(a.shape[1]):
+                out[i, j] = out[i, j] + w * (a[lo + i + 1, j] - out[i, j])
+    return out
+
+
+@njit(cache=True)
+def _limit_rhs(out: np.ndarray, u_max: np.ndarray, u_min: np.ndarray, uP: np.ndarray, du_P: np.ndarray,
+               ddu_P: np.ndarray, k: int, w: float, u_t_prev: np.ndarray, du_prev: np.ndarray, du_max: np.ndarray,
+               ddu_max: np.ndarray, brake_gain: np.ndarray) -> None:
+    """The right-hand sides of the limit rows of ``A_full ΔU ≤ b`` (compiled, numba), written into
+    ``out[: 8 N 3n]`` in the rows' order: travel up and down (``u_max − u_P − ũ_{k−1}``, ``−(u_min −
+    u_P) + ũ_{k−1}``), the increments (``Δu_max ∓ Δu_P``), their changes (``Δ²u_max ∓ Δ²u_P``,
+    the first row's ``Δ²u_P`` taken as ``Δu_P,k − clip(Δu_{k−1}, ±Δu_max)``: the last step as the
+    drives could take it, since a safety correction may have jumped) and braking (travel ∓ ``g
+    Δu_P``); step by step, axis by axis. ``uP`` (N, 3n) the feed-forward over the horizon,
+    ``du_P`` and ``ddu_P`` (K, 3n) its first and second differences, read at sample k + w
+    (:func:`_rows`'s sums)."""
+    N, na = uP.shape
+    size = N * na
+    lo = max(k, 0)
+    if lo + N + 1 > du_P.shape[0] or lo + N + 1 > ddu_P.shape[0]:
+        raise IndexError("the limit rows read run past the end of the reference")
+    for i in range(N):
+        for a in range(na):
+            r = i * na + a
+            duP = du_P[lo + i, a]
+            jerk = ddu_P[lo + i, a]
+            if w != 0.0:
+                duP = duP + w * (du_P[lo + i + 1, a] - duP)
+                jerk = jerk + w * (ddu_P[lo + i + 1, a] - jerk)
+            if i == 0:
+                jerk = duP - min(max(du_prev[a], -du_max[a]), du_max[a])
+            upper = u_max[a] - uP[i, a] - u_t_prev[a]
+            lower = -(u_min[a] - uP[i, a]) + u_t_prev[a]
+            out[r] = upper
+            out[size + r] = lower
+            out[2 * size + r] = du_max[a] - duP
+            out[3 * size + r] = du_max[a] + duP
+            out[4 * size + r] = ddu_max[a] - jerk
+            out[5 * size + r] = ddu_max[a] + jerk
+            gain_duP = brake_gain[a] * duP
+            out[6 * size + r] = upper - gain_duP
+            out[7 * size + r] = lower + gain_duP
+
+
+@njit(cache=True)
+def _offsets_plan(z: np.ndarray, c: np.ndarray, u_t_prev: np.ndarray, uP: np.ndarray, XA: np.ndarray,
+                  XB: np.ndarray, ZA: np.ndarray) -> np.ndarray:
+    """(N, 3n) :meth:`MPCController.plan_of` with the tracking equalities eliminated (compiled,
+    numba): step j's increments ``ΔU = M z + c``, each winch's ``z_{j,i}``, its beam's ``c_{x,j,i}
+    − z_{j,i}`` (the unit's global x moves by c), its slider's ``c_{z,j,i}``; the commands ``u_P +
+    ũ_{k−1} + Σ ΔU`` (the same sums as ``M @ z``, whose rows each hold one ±1)."""
+    N, na = uP.shape
+    nu = XA.shape[0]
+    out = np.empty((N, na))
+    dU = np.zeros(na)
+    moved = np.zeros(na)     # Σ ΔU so far (a cumulative sum, then added to ũ_{k−1}: numpy's order)
+    for j in range(N):
+        for i in range(nu):
+            zi = z[nu * j + i]
+            dU[XB[i]] = zi
+            dU[XA[i]] = -zi + c[2 * nu * j + i]
+            dU[ZA[i]] = 0.0 + c[2 * nu * j + nu + i]
+        for a in range(na):
+            moved[a] = dU[a] if j == 0 else moved[a] + dU[a]
+            out[j, a] = (u_t_prev[a] + moved[a]) + uP[j, a]
+    return out
+
+
+@njit(cache=True)
+def _command_sent(sent_prev: np.ndarray, sent_dprev: np.ndarray, increment: np.ndarray, gain: np.ndarray,
+                  du_max: np.ndarray, ddu_max: np.ndarray, centre: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """(3n,) the command to send [m] for the wanted ``increment`` (3n,) [m] on axes of the learnt
+    ``gain`` (compiled, numba): the last sent plus the increment over the gain (``Δc = Δu / ĝ``,
+    :mod:`gravcomp.mpc.estimator`), rate-limited to the drives' speed ``du_max`` and acceleration
+    ``ddu_max`` over the gain (:func:`~gravcomp.mpc.interface.rate_limited`), within the travel
+    over the gain where that is below 1 (``centre ± half / min(g, 1)``)."""
+    out = np.empty(sent_prev.shape[0])
+    for j in range(out.shape[0]):
+        g = gain[j]
+        d, dd = du_max[j] / g, ddu_max[j] / g
+        step = min(max((sent_prev[j] + increment[j] / g) - sent_prev[j], sent_dprev[j] - dd), sent_dprev[j] + dd)
+        sent = sent_prev[j] + min(max(step, -d), d)
+        reach = 1.0 / min(g, 1.0)
+        out[j] = min(max(sent, centre[j] - reach * half[j]), centre[j] + reach * half[j])
+    return out
 
 
 def tracking_gain_is_stable(gain: float, delay_steps: int) -> bool:
@@ -255,6 +352,8 @@ class MPCController:
         self.n_axes, self.n_units = lay.n_axes, lay.n_units
         pairs = np.array(lay.balance_pairs(), dtype=int).reshape(-1, 2)
         self._balance_i, self._balance_j = pairs[:, 0], pairs[:, 1]    # balance b = margin i − margin j
+        XA, XB, *terms = margin_terms(lay)
+        self._state_terms = (XA, XB, self.ZA, *terms, self._balance_i, self._balance_j)   # state_pair's after f
         self.model: Prediction = build_prediction(rig.delay_s, rig.period_s, N, lay)
         self.C_margin = margin_state_matrix(lay)
         q = settings.state_weights(lay) if q_diag is None else np.asarray(q_diag, dtype=float)
@@ -271,6 +370,26 @@ class MPCController:
         self.guard = (StopGuard(rig, campaign.supervisor, self.f, lay, DRIVE_RESERVE, campaign.plant.noise_std_m,
                                 campaign.plant.encoder_resolution_m) if stop_guard else None)
         self.reset(self.u_P[0])
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Load the compiled kernels (numba: from ``__pycache__``, or compiled the first time) with
+        the types the steps will call them with, so the first step is timed as every other (loading
+        them there took 0.2 s, a step-time overrun in every report). Runs the pure parts of a step
+        on the rig at rest at ``u_prev``: no controller state changes."""
+        nu, T = self.n_units, self.T
+        rest = Measurement(k=0, t_s=0.0, positions_m=self.u_prev.copy(), deviation_m=np.zeros((nu, 2)), progress=0.5)
+        f = self.formulate(rest)
+        command = self.plan_of(f, self._unconstrained(f.lam, f.D, f.c_vals))[0]
+        self.safety.correct(command, 0, self.u_prev, self.du_prev, StepInfo(), self.estimator.bias)
+        if self.guard is not None:
+            self.guard.guard(0, command, self.u_prev, self.du_prev, 0.0, self.x_P[0, :2 * nu], self.x_P[0, :2 * nu])
+        one = np.ones(self.n_axes)
+        _command_sent(self.sent_prev, self.sent_dprev, self.du_prev, one, self.drive_du_max, self.drive_ddu_max,
+              self._centre, self._half)
+        estimator_kernels(self.estimator)
+        if self.response is not None:   # a throwaway estimate: the controller's own learns nothing here
+            ResponseEstimate(self.delay_steps, T, self.u_prev, self.drive_du_max / T).observe(self.u_prev)
 
     # ------------------------------------------------------------------ set-up
 
@@ -483,6 +602,7 @@ class MPCController:
                          if offset_free else None)
         self.sent_prev = self.u_prev.copy()
         self.sent_dprev = np.zeros(self.n_axes)
+        self._no_correction = np.zeros(2 * self.n_units)   # fb_rate without a tracking correction
 
     # ------------------------------------------------------------------ one step
 
@@ -500,6 +620,10 @@ class MPCController:
         x[na:] = m[self._balance_i] - m[self._balance_j]
         return x
 
+    def _states(self, positions: np.ndarray, bias: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`state` at ``positions`` (3n,) [m] and at ``positions − bias``, compiled (the same sums)."""
+        return state_pair(positions, bias, self.f[k], *self._state_terms)
+
     def _rhs(self, k: int, w: float, uP: np.ndarray, u_tilde_prev: np.ndarray, lam: np.ndarray,
              D: np.ndarray, delta: np.ndarray, target: np.ndarray) -> np.ndarray:
         """b of ``A_full ΔU ≤ b`` at sample k; ``uP`` (N, 3n) the feed-forward over the horizon;
@@ -507,26 +631,16 @@ class MPCController:
         bounds (of the true margins: the nominal ones plus ``C δ``); the reference at sample k + w
         (:func:`_rows`)."""
         N = self.N
-        upper = (self.u_max - uP - u_tilde_prev).ravel()
-        lower = (-(self.u_min - uP) + u_tilde_prev).ravel()
-        duP = _rows(self.du_P, k, w, 0, N)
-        inc_up = (self.du_max - duP).ravel()
-        inc_lo = (self.du_max + duP).ravel()
-        # Δu_{k+i} − Δu_{k+i−1} within ± a T², with Δu = Δũ + Δu_P and Δu_{k−1} the last step taken
-        jerk = _rows(self.ddu_P, k, w, 0, N).copy()
-        # the last step as the drives could take it (a safety correction may have jumped)
-        jerk[0] = duP[0] - clip(self.du_prev, -self.du_max, self.du_max)
-        acc_up = (self.ddu_max - jerk).ravel()
-        acc_lo = (self.ddu_max + jerk).ravel()
-        # braking rows: ũ + g (Δũ + Δu_P) within [u_min − u_P, u_max − u_P]
-        gain_duP = self.brake_gain * duP
-        brake_up = upper - gain_duP.ravel()
-        brake_lo = lower + gain_duP.ravel()
-        rows = [upper, lower, inc_up, inc_lo, acc_up, acc_lo, brake_up, brake_lo]
+        b = np.empty(self.A_full.shape[0])
+        _limit_rhs(b, self.u_max, self.u_min, uP, self.du_P, self.ddu_P, k, w, u_tilde_prev, self.du_prev,
+                   self.du_max, self.ddu_max, self.brake_gain)
         if self.hard_margins:
-            rows.append((_rows(self.r_margin, k, w, 1, N) - target).ravel() + self._CM_V @ lam + self._CM_Z @ D
-                        + self._margin_delta @ delta)
-        return np.concatenate(rows)
+            m = b[8 * N * self.n_axes:]
+            m[:] = (_rows(self.r_margin, k, w, 1, N) - target).ravel()
+            m += self._CM_V @ lam
+            m += self._CM_Z @ D
+            m += self._margin_delta @ delta
+        return b
 
     def formulate(self, measurement: Measurement, funnel: bool = False) -> Formulation:
         """This step's QP data (no controller state is changed); ``funnel``: bound the margins
@@ -539,16 +653,15 @@ class MPCController:
         w = progress - k
         positions, estimated = self.estimator.positions(measurement)
         positions = positions + self.estimator.in_flight
-        bias = self.estimator.bias
-        x_true = self.state(positions, k)
-        x = self.state(positions - bias, k)         # nominal: where the model puts the axes
+        # the state there, and the nominal one (where the model puts the axes: less the bias)
+        x_true, x = self._states(positions, self.estimator.bias, k)
         delta = x_true - x                          # the bias in state space (linear in it)
         u_t_prev = self.u_prev - _rows(self.u_P, k, w, -1, 1)[0]
         uP = _rows(self.u_P, k, w, 0, self.N)
         x_P = _rows(self.x_P, k, w, 0, 1)[0]
         lam = np.concatenate([x - x_P, u_t_prev])
         D = _rows(self.d, k, w, 0, self.N).ravel()
-        fb, fb_rate = self.fb, np.zeros_like(self.fb)
+        fb, fb_rate = self.fb, self._no_correction
         c_vals = b_eq = None
         if self.M is not None:
             # the correction cancels the input bias of each unit's global x and slider z; bumpless:
@@ -625,8 +738,8 @@ class MPCController:
         z = None
         if self._solver_fault is not None and self._solver_fault(measurement.t_s):
             rec.path, rec.status = "fallback", "InjectedFailure"
-        elif self.fast_path and np.all(self.A @ (z_star := self._unconstrained(f.lam, f.D, f.c_vals))
-                                       <= f.b + FAST_PATH_TOL):
+        elif self.fast_path and (self.A @ (z_star := self._unconstrained(f.lam, f.D, f.c_vals))
+                                 <= f.b + FAST_PATH_TOL).all():
             z = z_star
         else:
             res = self.qp.solve(f.g, f.b, f.b_eq)
@@ -684,11 +797,8 @@ class MPCController:
             # axis of gain ĝ < 1 is sent past its travel to reach its end (the travel over ĝ);
             # never faster nor harder than the drive can follow (a saturated drive overshoots): its
             # limits are on the axis's motion, ĝ times the command's
-            g = self.response.gain
-            sent = rate_limited(self.response.scaled(self.sent_prev, self.du_prev), self.sent_prev, self.sent_dprev,
-                                self.drive_du_max / g, self.drive_ddu_max / g)
-            reach = 1.0 / np.minimum(g, 1.0)
-            sent = clip(sent, self._centre - reach * self._half, self._centre + reach * self._half)
+            sent = _command_sent(self.sent_prev, self.sent_dprev, self.du_prev, self.response.gain, self.drive_du_max,
+                         self.drive_ddu_max, self._centre, self._half)
             self.response.sent(sent)
         else:
             sent = command
@@ -725,6 +835,8 @@ class MPCController:
 
     def plan_of(self, f: Formulation, z: np.ndarray) -> np.ndarray:
         """(N, 3n) absolute commands over the horizon from the QP's variables z."""
+        if self.M is not None and self.A_eq is None and f.c_vals is not None:   # the offsets alone, compiled
+            return _offsets_plan(z, f.c_vals, f.u_t_prev, f.uP, self.XA, self.XB, self.ZA)
         dU = self.M @ z if self.M is not None and self.A_eq is None else z.copy()
         if f.c_vals is not None:
             dU[self._c_cols_all] += f.c_vals

@@ -45,8 +45,9 @@ sent.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from gravcomp.mpc.interface import Measurement, clip
+from gravcomp.mpc.interface import Measurement
 from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL
 
 GAIN_WINDOW_S = 1.0
@@ -133,6 +134,9 @@ class Estimator:
         self._oldest = 0
         self.extra_periods = 0.0
         """The delay the rig shows beyond the model's [periods] (:class:`ResponseEstimate`)."""
+        self._split_of = 0.0                          # the extra delay self._split is of
+        m, phi = whole_and_fraction(float(self.delay_steps))
+        self._split = self._model_split = int(m), float(phi)
         self.bias = np.zeros(self._sent.shape[1])
         """(3n,) the estimated input bias b̂ [m] (module docstring)."""
 
@@ -143,7 +147,16 @@ class Estimator:
 
     def _response(self) -> np.ndarray:
         """(3n,) the nominal response now: the command sent D + :attr:`extra_periods` ago [m]."""
-        return delayed(self._sent, self._oldest, self.delay_steps + self.extra_periods)
+        return _delayed_one(self._sent, self._oldest, *self._split_now())
+
+    def _split_now(self) -> tuple[int, float]:
+        """``(m, φ)`` of the delay D + :attr:`extra_periods` (:func:`whole_and_fraction`), split once
+        for each delay the rig is learnt to show."""
+        if self._split_of != self.extra_periods:
+            self._split_of = self.extra_periods
+            m, phi = whole_and_fraction(self.delay_steps + self.extra_periods)
+            self._split = int(m), float(phi)
+        return self._split
 
     @property
     def estimate(self) -> np.ndarray:
@@ -159,7 +172,7 @@ class Estimator:
         periods later), the positions the MPC predicts from."""
         if self.extra_periods == 0.0:
             return np.zeros(self._sent.shape[1])
-        return delayed(self._sent, self._oldest, float(self.delay_steps)) - self._response()
+        return _in_flight(self._sent, self._oldest, *self._model_split, *self._split_now())
 
     def positions(self, measurement: Measurement) -> tuple[np.ndarray, bool]:
         """(3n,) the positions [m], the axes that did not report replaced by :attr:`estimate`; and
@@ -213,7 +226,8 @@ class ResponseEstimate:
         periods = self.delay_steps + self.candidates
         self._now = whole_and_fraction(periods)             # each candidate's c_{k−d} …
         self._back = whole_and_fraction(periods + self.stride)   # … and a stride before
-        self._before = [whole_and_fraction(d + 1.0) for d in periods]   # a period before, per candidate
+        self._before_m, before_phi = whole_and_fraction(periods + 1.0)   # a period before, per candidate
+        self._before_phi = before_phi[:, 0]
         self.reset(positions_m)
 
     def reset(self, positions_m: np.ndarray) -> None:
@@ -240,49 +254,110 @@ class ResponseEstimate:
 
     def observe(self, positions_m: np.ndarray) -> None:
         """Learn from this period's measured positions (3n,) [m], before its command is recorded."""
-        y = np.asarray(positions_m, dtype=float)
-        W = self.stride
-        now = delayed_at(self._sent, self._oldest, *self._now)         # (c, 3n) each candidate's c_{k−d}
-        dc = (now - delayed_at(self._sent, self._oldest, *self._back)) / W
-        dy = (y - self._y[self._y_oldest]) / W
-        used = dc[self._in_use]
-        # the axis's speed now, as its drive makes it (the commands d ago, times the gain) and measured
-        c0, c1 = now[self._in_use], delayed_at(self._sent, self._oldest, *self._before[self._in_use])
-        y1 = self._y[(self._y_oldest - 1) % W]                 # measured a period ago
-        near = (self.gain * np.abs(c0 - c1) > self._step_max) | (np.abs(y - y1) > self._step_max)
-        self._calm = np.where(near, 0, self._calm + 1)
-        self._y[self._y_oldest] = y
-        self._y_oldest = (self._y_oldest + 1) % W
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = dy / used
-        taught = ((np.abs(used) > GAIN_LEARN_STEP_M) & (ratio > GAIN_RANGE[0]) & (ratio < GAIN_RANGE[1])
-                  & (self._calm > W))                      # no move near a limit over the stride
-        self._s_cc *= self.beta
-        self._s_cy *= self.beta
-        self._s_yy *= self.beta
-        self._s_cc += np.where(taught, dc * dc, 0.0)
-        self._s_cy += np.where(taught, dc * dy, 0.0)
-        self._s_yy += np.where(taught, dy * dy, 0.0)
-        known = self._s_cc[self._in_use] > GAIN_LEARN_STEP_M**2 / (1.0 - self.beta)   # about a window's worth of moves
-        if np.any(known):
-            with np.errstate(divide="ignore", invalid="ignore"):
-                fit = np.where(self._s_cc > 0.0, self._s_cy**2 / self._s_cc, 0.0)
-            residual = np.sum(np.where(known, self._s_yy - fit, 0.0), axis=1)
-            best = int(np.argmin(residual))
-            if residual[best] < (1.0 - DELAY_SWITCH_SHARE) * residual[self._in_use]:
-                self._in_use = best
-                known = self._s_cc[best] > GAIN_LEARN_STEP_M**2 / (1.0 - self.beta)
-        s_cc = self._s_cc[self._in_use]
-        learnt = clip(self._s_cy[self._in_use] / np.where(known, s_cc, 1.0), *GAIN_RANGE)
-        learnt = np.where(np.abs(learnt - 1.0) <= GAIN_DEADBAND, 1.0, learnt)
-        self.gain = np.where(known, learnt, self.gain)
+        self._in_use, self._y_oldest = _learn(
+            np.asarray(positions_m, dtype=float), self._sent, self._oldest, self._y, self._y_oldest,
+            self._s_cc, self._s_cy, self._s_yy, self._calm, self.gain, self._step_max, self.beta,
+            self._now[0], self._now[1][:, 0], self._back[0], self._back[1][:, 0], self._before_m,
+            self._before_phi, self._in_use)
 
     def sent(self, command: np.ndarray) -> None:
         """Record the command (3n,) [m] sent this period."""
         self._sent[self._oldest] = command
         self._oldest = (self._oldest + 1) % len(self._sent)
 
-    def scaled(self, last_sent: np.ndarray, increment: np.ndarray) -> np.ndarray:
-        """(3n,) the command to send [m]: the last one sent plus the wanted ``increment`` (3n,)
-        [m] divided by the gain each axis shows."""
-        return last_sent + increment / self.gain
+
+@njit(cache=True, error_model="numpy")
+def _ring(ring: np.ndarray, oldest: int, m: int, phi: float, j: int) -> float:
+    """Axis j of :func:`delayed_at` for one delay ``m + phi`` (the same sums)."""
+    L = ring.shape[0]
+    return (1.0 - phi) * ring[(oldest - m) % L, j] + phi * ring[(oldest - m - 1) % L, j]
+
+
+@njit(cache=True, error_model="numpy")
+def _learn(y: np.ndarray, sent: np.ndarray, oldest: int, ys: np.ndarray, y_oldest: int, s_cc: np.ndarray,
+           s_cy: np.ndarray, s_yy: np.ndarray, calm: np.ndarray, gain: np.ndarray, step_max: np.ndarray,
+           beta: float, now_m: np.ndarray, now_phi: np.ndarray, back_m: np.ndarray, back_phi: np.ndarray,
+           before_m: np.ndarray, before_phi: np.ndarray, in_use: int) -> tuple[int, int]:
+    """One period of :meth:`ResponseEstimate.observe` (compiled, numba): updates the rings ``ys``
+    (W, 3n), the sums ``s_cc``, ``s_cy`` (c, 3n) and ``s_yy`` (3n,), ``calm`` and ``gain`` (3n,)
+    in place; returns the candidate in use and the measurement ring's oldest row. Element by
+    element by the sums of the class docstring: per candidate i and axis j, ``Δc = (c_{k−d_i} −
+    c_{k−d_i−W}) / W``, ``Δy = (y − y_{k−W}) / W``; an axis teaches when its commanded move (at the
+    delay in use) exceeds :data:`GAIN_LEARN_STEP_M`, its ratio lies within :data:`GAIN_RANGE` and it
+    was calm over the stride; the delay in use switches to the candidate of least residual when
+    that is :data:`DELAY_SWITCH_SHARE` below the one in use's."""
+    W = ys.shape[0]
+    c, n = s_cc.shape
+    lo, hi = GAIN_RANGE
+    known_sum = GAIN_LEARN_STEP_M**2 / (1.0 - beta)   # about a window's worth of moves
+    y_prev = (y_oldest - 1) % W
+    any_known = False
+    for j in range(n):
+        dy = (y[j] - ys[y_oldest, j]) / W
+        c0 = _ring(sent, oldest, now_m[in_use], now_phi[in_use], j)
+        used = (c0 - _ring(sent, oldest, back_m[in_use], back_phi[in_use], j)) / W
+        c1 = _ring(sent, oldest, before_m[in_use], before_phi[in_use], j)
+        # the axis's speed now, as its drive makes it (the commands d ago, times the gain) and measured
+        near = gain[j] * abs(c0 - c1) > step_max[j] or abs(y[j] - ys[y_prev, j]) > step_max[j]
+        calm[j] = 0 if near else calm[j] + 1
+        ratio = dy / used
+        taught = abs(used) > GAIN_LEARN_STEP_M and ratio > lo and ratio < hi and calm[j] > W
+        for i in range(c):
+            s_cc[i, j] *= beta
+            s_cy[i, j] *= beta
+            if taught:
+                dc = (_ring(sent, oldest, now_m[i], now_phi[i], j) - _ring(sent, oldest, back_m[i], back_phi[i], j)) / W
+                s_cc[i, j] += dc * dc
+                s_cy[i, j] += dc * dy
+        s_yy[j] *= beta
+        if taught:
+            s_yy[j] += dy * dy
+        any_known = any_known or s_cc[in_use, j] > known_sum
+    for j in range(n):
+        ys[y_oldest, j] = y[j]
+    y_oldest = (y_oldest + 1) % W
+    if any_known:
+        best, least, own = 0, np.inf, 0.0
+        for i in range(c):
+            residual = 0.0
+            for j in range(n):
+                if s_cc[in_use, j] > known_sum:
+                    fit = s_cy[i, j] ** 2 / s_cc[i, j] if s_cc[i, j] > 0.0 else 0.0
+                    residual += s_yy[j] - fit
+            if residual < least:
+                best, least = i, residual
+            if i == in_use:
+                own = residual
+        if least < (1.0 - DELAY_SWITCH_SHARE) * own:
+            in_use = best
+    for j in range(n):
+        if s_cc[in_use, j] > known_sum:
+            learnt = min(max(s_cy[in_use, j] / s_cc[in_use, j], lo), hi)
+            gain[j] = 1.0 if abs(learnt - 1.0) <= GAIN_DEADBAND else learnt
+    return in_use, y_oldest
+
+
+@njit(cache=True)
+def _delayed_one(ring: np.ndarray, oldest: int, m: int, phi: float) -> np.ndarray:
+    """(3n,) :func:`delayed_at` for one delay ``m + φ`` (compiled, numba; the same sums)."""
+    L, n = ring.shape
+    out = np.empty(n)
+    a, b = (oldest - m) % L, (oldest - m - 1) % L
+    for j in range(n):
+        out[j] = (1.0 - phi) * ring[a, j] + phi * ring[b, j]
+    return out
+
+
+@njit(cache=True)
+def _in_flight(ring: np.ndarray, oldest: int, m_model: int, phi_model: float, m: int, phi: float) -> np.ndarray:
+    """(3n,) :attr:`Estimator.in_flight`: the command sent the model's delay ago less the one sent the
+    delay the rig shows ago (compiled, numba; the same sums)."""
+    return _delayed_one(ring, oldest, m_model, phi_model) - _delayed_one(ring, oldest, m, phi)
+
+
+def estimator_kernels(estimator: Estimator) -> None:
+    """Load :class:`Estimator`'s compiled kernels (the controller's warm-up): each called once on
+    its command history at the delay in use; nothing changes."""
+    split = estimator._split_now()
+    _delayed_one(estimator._sent, estimator._oldest, *split)
+    _in_flight(estimator._sent, estimator._oldest, *split, *split)

@@ -42,6 +42,7 @@ import math
 
 import numpy as np
 
+from gravcomp.mpc.compiled import least
 from gravcomp.mpc.interface import clip
 from gravcomp.mpc.supervisor import Supervisor
 from gravcomp.pipeline.axes import AxisArrays, UnitLayout, tracked
@@ -117,7 +118,7 @@ class StopGuard:
         lag = self.lag_s(extra_periods)
         j = min(k + self.delay_steps, self.last)
         margins = self.bound.worst_margins(command, (command - last) / self.T, j, lag)
-        wanted = float(margins.min())
+        wanted = float(least(margins)[1])     # margins.min(), NaN when any is
         if wanted >= self.floor_m:
             return None
         # brake the axes of the margins whose bound fails, the rest as commanded

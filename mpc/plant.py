@@ -41,8 +41,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from gravcomp.mpc.interface import Measurement, braking_speed, clip
+from gravcomp.mpc.interface import Measurement, clip
 from gravcomp.pipeline.axes import THREE_UNITS, AxisArrays, UnitLayout
 from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL, Campaign, PlantSettings, Rig
 
@@ -102,6 +103,7 @@ class Plant:
         self.t_s = 0.0
         self.k = 0
         self.brake_from: int | None = None           # the first sample the brake acts on
+        self._free = np.zeros(na, dtype=bool)        # no axis stuck
         self.set_health(NOMINAL)
 
     def set_health(self, health: Health) -> None:
@@ -135,7 +137,7 @@ class Plant:
         if s.noise_std_m > 0:
             y = y + rng.normal(0.0, s.noise_std_m * self.noise_scale, self.n_axes)
         if s.encoder_resolution_m > 0:
-            y = np.round(y / s.encoder_resolution_m) * s.encoder_resolution_m
+            y = np.rint(y / s.encoder_resolution_m) * s.encoder_resolution_m   # np.round's sums, without its wrapper
         return y
 
     def measure(self) -> Measurement:
@@ -171,40 +173,64 @@ class Plant:
         else:
             self.sent.append(self.sent[-1])
         del self.sent[: len(self.sent) - (self.m + 1)]
-        if self.brake_from is not None and self.k + 1 >= self.brake_from:
+        if self.brake_from is not None and self.k + 1 >= self.brake_from:   # braking at the limit
             dv = np.minimum(np.abs(self.velocity), lim.accel * T)
-            v = self.velocity - np.sign(self.velocity) * dv
-            new = self.position + v * T
-        else:
-            setpoint = (1.0 - self.phi) * self.sent[-self.m] + self.phi * self.sent[-self.m - 1]
-            # a drive holds no target beyond its travel (a gain error's would wind up on the hard stop)
-            self.target = setpoint if self.unit_gain else clip(self.target + self.gain * (setpoint - self.setpoint),
-                                                               lim.lower, lim.upper)
-            self.setpoint = setpoint
-            target = self.target if self.stuck is None else np.where(self.stuck, self.position, self.target)
-            new = target.copy() if self.alpha == 1.0 else self.position + self.alpha * (target - self.position)
-            if self.settings.saturate:
-                v = (new - self.position) / T
-                # the drive closes a gap to its moving target no faster than it can brake for it
-                # (a position loop with an acceleration limit that did not would overshoot and ring)
-                moved = (target - self.last_target) / T
-                gap = self.last_target - self.position      # beyond the target's own motion
-                a = lim.accel
-                approach = braking_speed(gap, a, T)
-                far = np.abs(gap) > BRAKING_GAP_PERIODS * a * T**2       # tracking within it is the position loop's
-                v = np.where(far & (gap > 0), np.minimum(v, moved + approach),
-                             np.where(far & (gap < 0), np.maximum(v, moved - approach), v))
-                # a lowered speed limit (a fault) is reached at the acceleration limit, not at once
-                vmax = np.maximum(lim.speed * self.speed_scale, np.abs(self.velocity) - lim.accel * T)
-                v = clip(v, np.maximum(-vmax, self.velocity - lim.accel * T),
-                         np.minimum(vmax, self.velocity + lim.accel * T))
-                new = self.position + v * T
-            self.last_target = target
-        clipped = clip(new, lim.lower, lim.upper)
-        self.velocity = (clipped - self.position) / T
-        if self.brake_from is not None:
+            new = self.position + (self.velocity - np.sign(self.velocity) * dv) * T
+            clipped = clip(new, lim.lower, lim.upper)
+            self.velocity = (clipped - self.position) / T
             self.velocity[clipped != new] = 0.0       # an axis on its hard stop is at rest
-        self.position = clipped
+            self.position = clipped
+        else:
+            stuck = self._free if self.stuck is None else self.stuck
+            self.position, self.velocity = _drive(
+                self.sent[-self.m], self.sent[-self.m - 1], self.phi, self.setpoint, self.target, self.last_target,
+                self.position, self.velocity, self.gain, self.unit_gain, stuck, self.alpha, self.settings.saturate,
+                lim.lower, lim.upper, lim.accel, lim.speed, self.speed_scale, T, self.brake_from is not None)
         self.k += 1
         self.t_s = self.k * T
         return self.measure()
+
+@njit(cache=True, error_model="numpy")
+def _drive(sent_m: np.ndarray, sent_m1: np.ndarray, phi: float, setpoint: np.ndarray, target: np.ndarray,
+           last_target: np.ndarray, position: np.ndarray, velocity: np.ndarray, gain: np.ndarray, unit_gain: bool,
+           stuck: np.ndarray, alpha: float, saturate: bool, lower: np.ndarray, upper: np.ndarray,
+           accel: np.ndarray, speed: np.ndarray, speed_scale: np.ndarray, T: float,
+           stop_issued: bool) -> tuple[np.ndarray, np.ndarray]:
+    """One period of every drive before a stop acts (compiled, numba; the module docstring's model, by
+    the array version's sums axis by axis): the setpoint interpolated between the commands sent m
+    and m + 1 periods ago (``sent_m``, ``sent_m1``, (3n,) [m]), the gain-affected target (within
+    travel), the servo lag, the saturation and the hard stops. Updates ``setpoint``, ``target``
+    and ``last_target`` (3n,) [m] in place; returns the new positions [m] and velocities [m/s]
+    (new arrays: a measurement may hold the old ones). ``stop_issued``: a protective stop was
+    issued and has not yet reached the drives (an axis that meets its hard stop is then at rest)."""
+    n = position.shape[0]
+    new_position, new_velocity = np.empty(n), np.empty(n)
+    for j in range(n):
+        sp = (1.0 - phi) * sent_m[j] + phi * sent_m1[j]
+        # a drive holds no target beyond its travel (a gain error's would wind up on the hard stop)
+        tgt = sp if unit_gain else min(max(target[j] + gain[j] * (sp - setpoint[j]), lower[j]), upper[j])
+        target[j], setpoint[j] = tgt, sp
+        aim = position[j] if stuck[j] else tgt
+        new = aim if alpha == 1.0 else position[j] + alpha * (aim - position[j])
+        if saturate:
+            v = (new - position[j]) / T
+            # the drive closes a gap to its moving target no faster than it can brake for it
+            # (a position loop with an acceleration limit that did not would overshoot and ring)
+            moved = (aim - last_target[j]) / T
+            gap = last_target[j] - position[j]      # beyond the target's own motion
+            a = accel[j]
+            approach = math.sqrt(0.25 * (a * T) ** 2 + 2.0 * a * abs(gap)) - 0.5 * a * T   # braking_speed(gap, a, T)
+            if abs(gap) > BRAKING_GAP_PERIODS * a * T**2:       # tracking within it is the position loop's
+                if gap > 0:
+                    v = min(v, moved + approach)
+                elif gap < 0:
+                    v = max(v, moved - approach)
+            # a lowered speed limit (a fault) is reached at the acceleration limit, not at once
+            vmax = max(speed[j] * speed_scale[j], abs(velocity[j]) - a * T)
+            v = min(max(v, max(-vmax, velocity[j] - a * T)), min(vmax, velocity[j] + a * T))
+            new = position[j] + v * T
+        last_target[j] = aim
+        clipped = min(max(new, lower[j]), upper[j])
+        new_velocity[j] = 0.0 if stop_issued and clipped != new else (clipped - position[j]) / T
+        new_position[j] = clipped
+    return new_position, new_velocity

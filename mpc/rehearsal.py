@@ -23,6 +23,7 @@ from gravcomp.mpc.interface import (
     Controller,
     ControllerDescription,
     Describes,
+    Measurement,
     PlantProtocol,
     StepInfo,
     as_command,
@@ -292,8 +293,8 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
         interlock = plant.interlock()
         if arm is not None and tracker is not None:   # where the rig sees the arm
             seen = tracker.update(arm.measure(k))
-            measurement = dataclasses.replace(measurement, k=seen.k, deviation_m=seen.deviation_m,
-                                              progress=seen.progress)
+            measurement = Measurement(k=seen.k, t_s=measurement.t_s, positions_m=measurement.positions_m,
+                                      valid=measurement.valid, deviation_m=seen.deviation_m, progress=seen.progress)
             if seen.lost_m is not None:   # the rig would follow an arm that is not there
                 decision = supervisor.failed(k, interlock, f"the arm is lost: an interface measured "
                                              f"{1e3 * seen.lost_m:.1f} mm from where the tracker puts it for "

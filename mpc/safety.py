@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from gravcomp.mpc.compiled import clear_of, margin_terms
 from gravcomp.mpc.interface import StepInfo, rate_limited
 from gravcomp.pipeline.axes import THREE_UNITS, UnitLayout
 from gravcomp.pipeline.campaign import Rig
@@ -147,8 +148,14 @@ class SafetyLayer:
         self.delay_steps = delay_steps
         self.du_max = rig.winch.speed_max_m_s * rig.period_s
         self.ddu_max = rig.winch.accel_max_m_s2 * rig.period_s**2
+        self._terms = margin_terms(layout)
+        self._no_bias = np.zeros(layout.n_axes)
+        # load the compiled check now, so a controller's first step is timed as every other
+        clear_of(self._no_bias, self._no_bias, self.f[0], *self._terms, -np.inf, np.inf)
         self.need_first: np.ndarray | None = None
         self.need_last: np.ndarray | None = None
+        self._floor_first: np.ndarray | None = None
+        self._floor_last: np.ndarray | None = None
         if xc is not None:
             K = len(xc)
             f = self.f[:K]
@@ -164,6 +171,7 @@ class SafetyLayer:
             a = REACH_ACCEL_SHARE * rig.winch.accel_max_m_s2
             v = rig.winch.speed_max_m_s
             self.reach = np.where(t <= v / a, 0.5 * a * t**2, v * t - v * v / (2 * a))
+            self._floor_first, self._floor_last = self._floors_from(self.need_first, self.need_last)
             if layout.n_units > 3:   # inner units with inner neighbours: every offset has its floors
                 self.envelope = OffsetEnvelope(layout, xc, f, allow, clearance_m, self.travel, self.reach)
 
@@ -207,12 +215,21 @@ class SafetyLayer:
     def floors(self, k: int) -> tuple[float, float]:
         """The least first offset and the largest last offset [m] from which the next second's
         needs stay reachable."""
-        if self.need_first is None or self.need_last is None:      # no look-ahead (both are set together)
+        if self._floor_first is None or self._floor_last is None:      # no look-ahead (both are set together)
             return -np.inf, np.inf
-        j0 = min(k + self.delay_steps, len(self.need_first) - 1)
-        j1 = min(j0 + len(self.reach), len(self.need_first))
-        reach = self.reach[: j1 - j0]
-        return float(np.max(self.need_first[j0:j1] - reach)), float(np.min(self.need_last[j0:j1] + reach))
+        j0 = min(k + self.delay_steps, len(self._floor_first) - 1)
+        return float(self._floor_first[j0]), float(self._floor_last[j0])
+
+    def _floors_from(self, need_first: np.ndarray, need_last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(K,), (K,) :meth:`floors` from each sample j0: ``max_i (need_first[j0 + i] − reach[i])`` and
+        ``min_i (need_last[j0 + i] + reach[i])`` over the look-ahead's i (within the reference),
+        for every j0 at once (the same differences, so the same floors)."""
+        K = len(need_first)
+        first, last = np.full(K, -np.inf), np.full(K, np.inf)
+        for i, r in enumerate(self.reach[:K]):
+            np.maximum(first[: K - i], need_first[i:] - r, out=first[: K - i])
+            np.minimum(last[: K - i], need_last[i:] + r, out=last[: K - i])
+        return first, last
 
     def correct(self, command: np.ndarray, k: int, u_prev: np.ndarray, du_prev: np.ndarray,
                 rec: StepInfo, bias: np.ndarray | None = None) -> np.ndarray:
@@ -221,6 +238,12 @@ class SafetyLayer:
         ``bias`` (3N,) [m]: where the axes sit from their commands (the MPC's input-bias estimate,
         :mod:`gravcomp.mpc.estimator`): the margins are judged on ``command + bias``, and the
         corrected offsets are commanded less it."""
+        if self.envelope is None:   # the common case first, compiled: every margin ≥ 0 and the floors held
+            low_first, high_last = self.floors(k)
+            B = self.travel
+            if clear_of(command, self._no_bias if bias is None else bias, self.f[self.effective(k)],
+                        *self._terms, min(low_first, B), max(high_last, -B)):
+                return command
         if bias is not None and np.any(bias):
             out = self.correct(command + bias, k, u_prev + bias, du_prev, rec)
             return out - bias if rec.corrected else command

@@ -63,7 +63,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
+from gravcomp.mpc.compiled import all_finite, least
 from gravcomp.mpc.interface import Measurement
 from gravcomp.pipeline.axes import THREE_UNITS, AxisArrays, UnitLayout
 from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL, Rig, SupervisorSettings
@@ -178,7 +180,6 @@ class Supervisor:
         self.prev_v = np.zeros(layout.n_axes)
         self.beta = float(np.exp(-self.T / LAG_WINDOW_S))
         self.sums = np.zeros((9, layout.n_axes))
-        self._terms = np.empty_like(self.sums)      # this step's terms of the sums (filled in place)
         self.learnt = 0
         self.lag_shown_s = 0.0
         # the interlock sensors' noise and resolution: position and speed uncertainty [m], [m/s]
@@ -198,50 +199,23 @@ class Supervisor:
         """Update the lag the rig has shown from the residual ``r = c_{k−1} − y_k``, the measured
         speed ``v`` [m/s] and position ``y`` [m] of each free, moving axis: the coefficient of v in
         a windowed least-squares fit ``r ≈ α + β v + γ y`` is ``L − T`` (module docstring)."""
-        r = last_command - y
-        accel = (v - self.prev_v) / self.T
+        _lag_sums(y, v, last_command, self.prev_v, self.sums, self.beta, self.limits.speed, self.limits.accel, self.T)
         self.prev_v = v
-        # an axis at its speed or acceleration limit trails its commands because it saturates (a
-        # stuck axis catching up), not because it is late: it teaches nothing
-        free = (np.abs(v) < SATURATED_SHARE * self.limits.speed) & (np.abs(accel) < SATURATED_SHARE * self.limits.accel)
-        w = ((np.abs(v) > LEARN_SPEED_M_S) & free).astype(float)
-        self.sums *= self.beta              # windowed sums of w · [1, v, y, r, v², v y, y², v r, y r]
-        wv, wy = w * v, w * y
-        terms = self._terms
-        terms[0], terms[1], terms[2], terms[3], terms[4] = w, wv, wy, w * r, wv * v
-        terms[5], terms[6], terms[7], terms[8] = wv * y, wy * y, wv * r, wy * r
-        self.sums += terms
         self.learnt += 1
         if self.learnt % LEARN_EVERY:
             return
-        s_w, s_v, s_y, s_r, s_vv, s_vy, s_yy, s_vr, s_yr = self.sums
-        n = np.where(s_w > 0, s_w, 1.0)
-        mv, my, mr = s_v / n, s_y / n, s_r / n
-        c_vv, c_vy, c_yy = s_vv / n - mv * mv, s_vy / n - mv * my, s_yy / n - my * my
-        c_vr, c_yr = s_vr / n - mv * mr, s_yr / n - my * mr
-        det = c_vv * c_yy - c_vy * c_vy
-        # an axis teaches the lag once its window holds enough samples spread over enough speeds,
-        # with speed and position not collinear (else the fit cannot tell lag from gain)
-        spread = (s_w * self.T > LAG_WINDOW_S / 2) & (c_vv > LEARN_SPEED_M_S**2) & (c_yy > 0)
-        taught = spread & (det > (1.0 - LAG_COLLINEAR**2) * c_vv * np.where(c_yy > 0, c_yy, 0.0))
-        if taught.any():
-            beta = (c_vr * c_yy - c_yr * c_vy)[taught] / det[taught]
-            lag = self.T + float(np.max(beta))
-            self.lag_shown_s = max(self.lag_shown_s, lag)
+        beta = _lag_fit(self.sums, self.T)
+        if beta > -np.inf:   # an axis taught it
+            self.lag_shown_s = max(self.lag_shown_s, self.T + beta)
 
     def worst_margins(self, y: np.ndarray, v: np.ndarray, k: int, lag_s: float) -> np.ndarray:
         """(3N−5,) each margin's worst value [m] at any time of a stop whose brake starts ``lag_s``
         [s] after the measurement ``y`` at sample ``k``."""
         j = min(k + 1, len(self.f) - 1)
-        f = np.maximum(self.f[min(k, len(self.f) - 1)], self.f[j]) + self.noise_margin
-        v = np.sign(v) * (np.abs(v) + self.dv)          # the measured speed, less favourable by its noise
         # first the crude bound: every axis as far as it can get either way, all at once
-        a = self.limits.accel
-        fastest = np.abs(v) + a * lag_s
-        reach = np.abs(v) * lag_s + a * lag_s**2 + fastest**2 / (2 * a) \
-            + 0.5 * a * self.T * (lag_s + fastest / a + 2 * self.T)
-        crude = self.M @ y - self.M_abs @ reach - f
-        if crude.min() >= self.settings.floor_m:
+        crude, lowest, f, v = _crude_bound(y, v, self.f[min(k, len(self.f) - 1)], self.f[j], self.noise_margin,
+                                           self.dv, self.limits.accel, lag_s, self.T, self.M, self.M_abs)
+        if lowest >= self.settings.floor_m:
             return crude
         lo, hi = stop_paths(y, v, lag_s, self.limits, self.T)
         return (lo @ self.M_pos + hi @ self.M_neg).min(axis=0) - f
@@ -260,7 +234,7 @@ class Supervisor:
         lag = self.lag_s
         if measurement.valid is not None and not np.all(measurement.valid):
             return StopDecision(k, t, "the interlock's sensors stopped reporting", "", float("nan"), lag)
-        if not np.all(np.isfinite(y)):
+        if not all_finite(y):
             return StopDecision(k, t, "the interlock's sensors report a value that is not finite", "",
                                 float("nan"), lag)
         v = (y - self.prev) / self.T
@@ -272,14 +246,95 @@ class Supervisor:
         if controller_unsafe:
             return StopDecision(k, t, "the controller has no safe command (its safety layer could not keep every "
                                 "margin ≥ 0)", "", float("nan"), lag)
-        if not np.all(np.isfinite(command)):
+        if not all_finite(command):
             return StopDecision(k, t, "the controller's command is not finite", "", float("nan"), lag)
         # the plant acts on whole periods: a stop issued at k + 1 brakes from the sample after k + 1 + ⌈D/T⌉ − 1
         worst = self.worst_margins(y, v, k, self.T * math.ceil(lag / self.T - WHOLE_PERIODS_TOL))
-        i = int(np.argmin(np.where(np.isfinite(worst), worst, -np.inf)))
+        i, _ = least(worst)
         if not worst[i] >= self.settings.floor_m:
             name = self.layout.margin_names[i]
             return StopDecision(k, t, f"{name} could fall to {1e3 * worst[i]:.1f} mm within the braking "
                                 f"distance (floor {1e3 * self.settings.floor_m:g} mm, lag {1e3 * lag:.0f} ms)",
                                 name, float(worst[i]), lag)
         return None
+
+
+@njit(cache=True)
+def _lag_sums(y: np.ndarray, v: np.ndarray, last_command: np.ndarray, prev_v: np.ndarray, sums: np.ndarray,
+              beta: float, speed: np.ndarray, accel: np.ndarray, T: float) -> None:
+    """One period of :meth:`Supervisor._learn`'s windowed sums (compiled, numba), ``sums`` (9, 3N)
+    in place: ``sums ← β sums + w · [1, v, y, r, v², v y, y², v r, y r]`` per axis, ``r = c_{k−1} −
+    y_k`` [m], ``v`` [m/s], ``w`` 1 for a moving axis below :data:`SATURATED_SHARE` of its speed and
+    acceleration limits (an axis at a limit trails its commands because it saturates, not because
+    it is late: it teaches nothing), else 0."""
+    for j in range(y.shape[0]):
+        r = last_command[j] - y[j]
+        a = (v[j] - prev_v[j]) / T
+        free = abs(v[j]) < SATURATED_SHARE * speed[j] and abs(a) < SATURATED_SHARE * accel[j]
+        w = 1.0 if abs(v[j]) > LEARN_SPEED_M_S and free else 0.0
+        wv, wy = w * v[j], w * y[j]
+        terms = (w, wv, wy, w * r, wv * v[j], wv * y[j], wy * y[j], wv * r, wy * r)
+        for i in range(9):
+            sums[i, j] = sums[i, j] * beta + terms[i]
+
+
+@njit(cache=True)
+def _crude_bound(y: np.ndarray, v: np.ndarray, f_now: np.ndarray, f_next: np.ndarray, noise_margin: np.ndarray,
+                 dv: float, a: np.ndarray, lag_s: float, T: float, M: np.ndarray,
+                 M_abs: np.ndarray) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+    """:meth:`Supervisor.worst_margins`' crude bound (compiled, numba): every axis at ``y`` (3N,)
+    [m] moving at ``v`` [m/s] as far as it can get either way within the lag and its braking, all at
+    once: ``M y − |M| reach − f`` (3N−5,) [m], with ``f`` the margins' boundaries now or next
+    (whichever is larger) plus the sensors' allowance, and the speed made less favourable by its
+    noise ``dv``. Returns the bound, its least entry (NaN when any is), ``f`` and that speed (the
+    exact paths' inputs)."""
+    n, nm = y.shape[0], M.shape[0]
+    speed = np.empty(n)
+    reach = np.empty(n)
+    for j in range(n):
+        s = abs(v[j]) + dv
+        speed[j] = s if v[j] > 0.0 else (-s if v[j] < 0.0 else 0.0)   # as np.sign: none at exactly 0
+        s = abs(speed[j])
+        fastest = s + a[j] * lag_s
+        reach[j] = s * lag_s + a[j] * lag_s**2 + fastest**2 / (2 * a[j]) \
+            + 0.5 * a[j] * T * (lag_s + fastest / a[j] + 2 * T)
+    f = np.empty(nm)
+    crude = np.empty(nm)
+    for i in range(nm):
+        f[i] = max(f_now[i], f_next[i]) + noise_margin[i]
+        total = 0.0
+        for j in range(n):
+            total += M[i, j] * y[j]
+        away = 0.0
+        for j in range(n):
+            away += M_abs[i, j] * reach[j]
+        crude[i] = total - away - f[i]
+    lowest = np.inf                                   # its least entry, NaN when any is (as compiled.least)
+    for i in range(nm):
+        if np.isnan(crude[i]) or crude[i] < lowest:
+            lowest = crude[i]
+            if np.isnan(lowest):
+                break
+    return crude, lowest, f, speed
+
+
+@njit(cache=True)
+def _lag_fit(sums: np.ndarray, T: float) -> float:
+    """The largest coefficient of v [s] over the axes that teach the lag, from the windowed sums
+    (9, 3N) of :func:`_lag_sums` (−∞ when none does; compiled, numba): per axis the means and
+    covariances of v, y and r, and ``β = (c_vr c_yy − c_yr c_vy) / det``. An axis teaches it once
+    its window holds enough samples spread over enough speeds, with speed and position not
+    collinear (else the fit cannot tell lag from gain)."""
+    best = -np.inf
+    for j in range(sums.shape[1]):
+        s_w, s_v, s_y, s_r, s_vv = sums[0, j], sums[1, j], sums[2, j], sums[3, j], sums[4, j]
+        s_vy, s_yy, s_vr, s_yr = sums[5, j], sums[6, j], sums[7, j], sums[8, j]
+        n = s_w if s_w > 0 else 1.0
+        mv, my, mr = s_v / n, s_y / n, s_r / n
+        c_vv, c_vy, c_yy = s_vv / n - mv * mv, s_vy / n - mv * my, s_yy / n - my * my
+        c_vr, c_yr = s_vr / n - mv * mr, s_yr / n - my * mr
+        det = c_vv * c_yy - c_vy * c_vy
+        spread = s_w * T > LAG_WINDOW_S / 2 and c_vv > LEARN_SPEED_M_S**2 and c_yy > 0
+        if spread and det > (1.0 - LAG_COLLINEAR**2) * c_vv * (c_yy if c_yy > 0 else 0.0):
+            best = max(best, (c_vr * c_yy - c_yr * c_vy) / det)
+    return best

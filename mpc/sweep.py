@@ -325,8 +325,13 @@ class DaskEngine:
             raise InputError("command line", "--engine", "the Dask engine needs `distributed` (pip install "
                              "'gravcomp[dask]')") from None
         if address is None:
-            self._cluster: Any = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
-                                              dashboard_address=None)
+            import dask
+
+            # no statistical profiler in the workers: it samples the task's stack every 10 ms under the
+            # GIL (a single worker ran a full-campaign run 30 % slower than a local process with it)
+            with dask.config.set({"distributed.worker.profile.enabled": False}):
+                self._cluster: Any = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
+                                                  dashboard_address=None)
             self.client = Client(self._cluster)
         else:
             self._cluster = None

@@ -1,0 +1,583 @@
+"""The compiled kernels of the control step against their array versions.
+
+Each kernel (numba) replaced numpy code that sat in the same place; that code is kept here as the
+oracle, verbatim but for its object's attribute names. The kernels do the same sums in the same
+order, so the results are compared for equality, bit for bit, except where the array version
+summed through BLAS or numpy's pairwise sums (the crude stop bound's ``M y``; the response
+estimate's residuals, which only choose the delay in use): there, to :data:`ULP_TOL_M`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gravcomp.mpc.arm import (
+    OFFSET_GAIN,
+    OFFSET_MAX_M,
+    PROGRESS_EPS_M,
+    PROGRESS_GAIN,
+    PROGRESS_PRIOR_SAMPLES,
+    RATE_GAIN,
+    RATE_RANGE,
+    SEARCH_SAMPLES,
+    ArmTracker,
+    _at,
+)
+from gravcomp.mpc.compiled import all_finite, least, margin_terms, sample_margins
+from gravcomp.mpc.controller import MPCController, _rows, correction_profile
+from gravcomp.mpc.estimator import (
+    DELAY_SWITCH_SHARE,
+    GAIN_DEADBAND,
+    GAIN_LEARN_STEP_M,
+    GAIN_RANGE,
+    ResponseEstimate,
+    delayed_at,
+    whole_and_fraction,
+)
+from gravcomp.mpc.interface import braking_speed, clip, rate_limited
+from gravcomp.mpc.plant import BRAKING_GAP_PERIODS, Health, Plant
+from gravcomp.mpc.supervisor import Supervisor
+from gravcomp.pipeline.axes import UnitLayout
+from gravcomp.pipeline.campaign import PlantSettings, SupervisorSettings
+
+ULP_TOL_M = 1e-15
+"""Agreement where the array version summed in another order [m] (a few ulp of 1 m)."""
+
+FAST = settings(max_examples=40, deadline=None)
+
+
+# ---------------------------------------------------------------- the array versions (oracles)
+
+def array_profile(position, rate, target, rate_max, accel, steps):
+    out = np.empty((steps, len(position)))
+    p = np.array(position, dtype=float)
+    r = np.array(rate, dtype=float)
+    quarter_a2, two_a, half_a = 0.25 * accel ** 2, 2.0 * accel, 0.5 * accel
+    for i in range(steps):
+        gap = target - p
+        wanted = np.sign(gap) * np.minimum(rate_max, np.sqrt(quarter_a2 + two_a * np.abs(gap)) - half_a)
+        r = clip(wanted, r - accel, r + accel)
+        p += r
+        out[i] = r
+    return out
+
+
+def array_rows(a, k, w, start, n):
+    lo = max(k + start, 0)
+    block = a[lo:lo + n]
+    if w == 0.0:
+        return block
+    return block + w * (a[lo + 1:lo + n + 1] - block)
+
+
+class ArrayResponse(ResponseEstimate):
+    """:class:`ResponseEstimate` with its observe as it was before it was compiled."""
+
+    def observe(self, positions_m):
+        before = [whole_and_fraction(d + 1.0) for d in self.delay_steps + self.candidates]
+        y = np.asarray(positions_m, dtype=float)
+        W = self.stride
+        now = delayed_at(self._sent, self._oldest, *self._now)
+        dc = (now - delayed_at(self._sent, self._oldest, *self._back)) / W
+        dy = (y - self._y[self._y_oldest]) / W
+        used = dc[self._in_use]
+        c0, c1 = now[self._in_use], delayed_at(self._sent, self._oldest, *before[self._in_use])
+        y1 = self._y[(self._y_oldest - 1) % W]
+        near = (self.gain * np.abs(c0 - c1) > self._step_max) | (np.abs(y - y1) > self._step_max)
+        self._calm = np.where(near, 0, self._calm + 1)
+        self._y[self._y_oldest] = y
+        self._y_oldest = (self._y_oldest + 1) % W
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = dy / used
+        taught = ((np.abs(used) > GAIN_LEARN_STEP_M) & (ratio > GAIN_RANGE[0]) & (ratio < GAIN_RANGE[1])
+                  & (self._calm > W))
+        self._s_cc *= self.beta
+        self._s_cy *= self.beta
+        self._s_yy *= self.beta
+        self._s_cc += np.where(taught, dc * dc, 0.0)
+        self._s_cy += np.where(taught, dc * dy, 0.0)
+        self._s_yy += np.where(taught, dy * dy, 0.0)
+        known = self._s_cc[self._in_use] > GAIN_LEARN_STEP_M**2 / (1.0 - self.beta)
+        if np.any(known):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                fit = np.where(self._s_cc > 0.0, self._s_cy**2 / self._s_cc, 0.0)
+            residual = np.sum(np.where(known, self._s_yy - fit, 0.0), axis=1)
+            best = int(np.argmin(residual))
+            if residual[best] < (1.0 - DELAY_SWITCH_SHARE) * residual[self._in_use]:
+                self._in_use = best
+                known = self._s_cc[best] > GAIN_LEARN_STEP_M**2 / (1.0 - self.beta)
+        s_cc = self._s_cc[self._in_use]
+        learnt = clip(self._s_cy[self._in_use] / np.where(known, s_cc, 1.0), *GAIN_RANGE)
+        learnt = np.where(np.abs(learnt - 1.0) <= GAIN_DEADBAND, 1.0, learnt)
+        self.gain = np.where(known, learnt, self.gain)
+
+
+class ArrayTracker(ArmTracker):
+    """:class:`ArmTracker` with its update as it was before it was compiled."""
+
+    def update(self, measured_m):
+        s = min(self.s + self.rate, self.K - 1.0)
+        lo = max(0, int(s) - SEARCH_SAMPLES)
+        hi = min(self.K - 1, int(s) + SEARCH_SAMPLES + 1)
+        candidates = self.p[lo:hi + 1]
+        miss = (measured_m - self.offset)[None] - candidates
+        cost = np.einsum("kij,kij->k", miss, miss) * self.inv_var \
+            + ((np.arange(lo, hi + 1) - s) / PROGRESS_PRIOR_SAMPLES) ** 2
+        j = int(np.argmin(cost))
+        fit = float(lo + j)
+        if 0 < j < len(cost) - 1:
+            curvature = cost[j - 1] - 2.0 * cost[j] + cost[j + 1]
+            if curvature > 0:
+                fit += 0.5 * (cost[j - 1] - cost[j + 1]) / curvature
+        step = fit - s
+        along = _at(self.p, min(s + 1.0, self.K - 1.0)) - _at(self.p, max(s - 1.0, 0.0))
+        speed2 = 0.25 * float(np.sum(along * along))
+        self.s = min(max(s + PROGRESS_GAIN * step, 0.0), self.K - 1.0)
+        if speed2 > PROGRESS_EPS_M**2 and 0.0 < self.s < self.K - 1.0:
+            weight = speed2 / (speed2 + self.sigma_m**2)
+            rate = self.rate + RATE_GAIN * weight * min(max(step, -1.0), 1.0)
+            self.rate = min(max(rate, RATE_RANGE[0]), RATE_RANGE[1])
+        residual = measured_m - _at(self.p, self.s) - self.offset
+        miss_m = float(np.sqrt(np.max(np.sum(residual * residual, axis=1))))
+        along = _at(self.p, min(self.s + 1.0, self.K - 1.0)) - _at(self.p, max(self.s - 1.0, 0.0))
+        tt = float(np.sum(along * along))
+        if tt > PROGRESS_EPS_M**2:
+            residual = residual - float(np.sum(residual * along)) / tt * along
+        self.offset = np.clip(self.offset + OFFSET_GAIN * residual, -OFFSET_MAX_M, OFFSET_MAX_M)
+        now = min(self.s + self.rate * self.lead, self.K - 1.0)
+        k = round(now)
+        return k, _at(self.p, now) + self.offset - self.p[k], now, miss_m
+
+
+class ArrayPlant(Plant):
+    """:class:`Plant` with its step as it was before its drives were compiled."""
+
+    def step(self, command):
+        T = self.T
+        lim = self.limits
+        if self.brake_from is None:
+            self.sent.append(np.asarray(command, dtype=float).copy())
+        else:
+            self.sent.append(self.sent[-1])
+        del self.sent[: len(self.sent) - (self.m + 1)]
+        if self.brake_from is not None and self.k + 1 >= self.brake_from:
+            dv = np.minimum(np.abs(self.velocity), lim.accel * T)
+            v = self.velocity - np.sign(self.velocity) * dv
+            new = self.position + v * T
+        else:
+            setpoint = (1.0 - self.phi) * self.sent[-self.m] + self.phi * self.sent[-self.m - 1]
+            self.target = setpoint if self.unit_gain else clip(self.target + self.gain * (setpoint - self.setpoint),
+                                                               lim.lower, lim.upper)
+            self.setpoint = setpoint
+            target = self.target if self.stuck is None else np.where(self.stuck, self.position, self.target)
+            new = target.copy() if self.alpha == 1.0 else self.position + self.alpha * (target - self.position)
+            if self.settings.saturate:
+                v = (new - self.position) / T
+                moved = (target - self.last_target) / T
+                gap = self.last_target - self.position
+                a = lim.accel
+                approach = braking_speed(gap, a, T)
+                far = np.abs(gap) > BRAKING_GAP_PERIODS * a * T**2
+                v = np.where(far & (gap > 0), np.minimum(v, moved + approach),
+                             np.where(far & (gap < 0), np.maximum(v, moved - approach), v))
+                vmax = np.maximum(lim.speed * self.speed_scale, np.abs(self.velocity) - lim.accel * T)
+                v = clip(v, np.maximum(-vmax, self.velocity - lim.accel * T),
+                         np.minimum(vmax, self.velocity + lim.accel * T))
+                new = self.position + v * T
+            self.last_target = target
+        clipped = clip(new, lim.lower, lim.upper)
+        self.velocity = (clipped - self.position) / T
+        if self.brake_from is not None:
+            self.velocity[clipped != new] = 0.0
+        self.position = clipped
+        self.k += 1
+        self.t_s = self.k * T
+        return self.measure()
+
+
+def array_crude(sup: Supervisor, y, v, k, lag_s):
+    j = min(k + 1, len(sup.f) - 1)
+    f = np.maximum(sup.f[min(k, len(sup.f) - 1)], sup.f[j]) + sup.noise_margin
+    v = np.sign(v) * (np.abs(v) + sup.dv)
+    a = sup.limits.accel
+    fastest = np.abs(v) + a * lag_s
+    reach = np.abs(v) * lag_s + a * lag_s**2 + fastest**2 / (2 * a) \
+        + 0.5 * a * sup.T * (lag_s + fastest / a + 2 * sup.T)
+    return sup.M @ y - sup.M_abs @ reach - f
+
+
+# ---------------------------------------------------------------- the kernels against them
+
+@FAST
+@given(st.integers(0, 2**32 - 1), st.integers(1, 12))
+def test_correction_profile_is_the_array_versions(seed: int, steps: int) -> None:
+    rng = np.random.default_rng(seed)
+    m = 6
+    position, rate = rng.normal(0, 1e-3, m), rng.normal(0, 1e-4, m)
+    target = np.where(rng.random(m) < 0.2, position, rng.normal(0, 5e-3, m))   # some already there
+    accel = rng.uniform(1e-6, 1e-4, m)
+    got = correction_profile(position, rate, target, 2e-4, accel, steps)
+    np.testing.assert_array_equal(got, array_profile(position, rate, target, 2e-4, accel, steps))
+
+
+@FAST
+@given(st.integers(0, 2**32 - 1), st.integers(0, 40), st.sampled_from([0.0, 0.25, 0.7]), st.integers(-1, 1),
+       st.integers(1, 12))
+def test_rows_are_the_array_versions(seed: int, k: int, w: float, start: int, n: int) -> None:
+    a = np.random.default_rng(seed).normal(size=(60, 5))
+    np.testing.assert_array_equal(_rows(a, k, w, start, n), array_rows(a, k, w, start, n))
+
+
+def test_rows_past_the_end_are_refused() -> None:
+    a = np.zeros((10, 2))
+    assert _rows(a, 0, 0.0, 0, 10).shape == (10, 2)
+    with pytest.raises(IndexError, match="past the end"):
+        _rows(a, 0, 0.5, 0, 10)         # the interpolation would read row 10
+
+
+@pytest.mark.parametrize("sites", [(1, 3, 5), (1, 2, 3, 5), (1, 2, 3, 4, 5, 6)])
+def test_sample_margins_are_the_layouts(sites: tuple[int, ...]) -> None:
+    lay = UnitLayout(sites)
+    rng = np.random.default_rng(len(sites))
+    for _ in range(50):
+        q = rng.normal(0, 0.5, lay.n_axes)
+        f = rng.normal(0, 0.3, lay.n_units - 1)
+        np.testing.assert_array_equal(sample_margins(q, f, *margin_terms(lay)), lay.margins(q[lay.xa], q[lay.xb], f))
+
+
+def test_states_and_limit_rows_are_the_array_versions(campaign, reference) -> None:
+    from gravcomp.mpc.sweep import window
+
+    ref = window(reference, 0.0, 40.0)    # the arm at rest at both ends
+    ctl = MPCController(campaign, ref)
+    rng = np.random.default_rng(3)
+    for k, w in [(0, 0.0), (100, 0.3), (250, 0.0), (400, 0.9)]:
+        p = ctl.u_P[k] + rng.normal(0, 1e-3, 9)
+        bias = rng.normal(0, 1e-4, 9)
+        x_true, x = ctl._states(p, bias, k)
+        np.testing.assert_array_equal(x_true, ctl.state(p, k))
+        np.testing.assert_array_equal(x, ctl.state(p - bias, k))
+        # b of the rows, as _rhs concatenated them
+        ctl.du_prev = rng.normal(0, 1e-3, 9)
+        N = ctl.N
+        uP, utp = array_rows(ctl.u_P, k, w, 0, N), rng.normal(0, 1e-3, 9)
+        lam, D, delta = rng.normal(size=20), rng.normal(size=11 * N), rng.normal(0, 1e-4, 11)
+        target = array_rows(ctl.clearance, k, w, 1, N)
+        upper = (ctl.u_max - uP - utp).ravel()
+        lower = (-(ctl.u_min - uP) + utp).ravel()
+        duP = array_rows(ctl.du_P, k, w, 0, N)
+        jerk = array_rows(ctl.ddu_P, k, w, 0, N).copy()
+        jerk[0] = duP[0] - clip(ctl.du_prev, -ctl.du_max, ctl.du_max)
+        gain_duP = (ctl.brake_gain * duP).ravel()
+        rows = [upper, lower, (ctl.du_max - duP).ravel(), (ctl.du_max + duP).ravel(), (ctl.ddu_max - jerk).ravel(),
+                (ctl.ddu_max + jerk).ravel(), upper - gain_duP, lower + gain_duP,
+                (array_rows(ctl.r_margin, k, w, 1, N) - target).ravel() + ctl._CM_V @ lam + ctl._CM_Z @ D
+                + ctl._margin_delta @ delta]
+        np.testing.assert_array_equal(ctl._rhs(k, w, uP, utp, lam, D, delta, target), np.concatenate(rows))
+
+
+def test_response_estimate_is_the_array_versions(campaign) -> None:
+    """A rig of gain 1.1 on one axis and 0.95 on another, 2.5 periods later than the model, under
+    moves that start and stop: both learn the same gains and delay, to the bit."""
+    T, n = campaign.rig.period_s, 9
+    speed = np.full(n, 0.5)
+    compiled, array = (cls(1, T, np.zeros(n), speed) for cls in (ResponseEstimate, ArrayResponse))
+    gain = np.ones(n)
+    gain[0], gain[4] = 1.1, 0.95
+    rng = np.random.default_rng(5)
+    t = T * np.arange(1500)
+    commands = 0.05 * np.sin(2 * np.pi * t[:, None] * rng.uniform(0.2, 1.0, n)) * (t[:, None] % 3.0 < 2.0)
+    late = 3.5   # periods: the model's 1 plus 2.5
+    for k in range(len(t)):
+        j = max(k - late, 0.0)
+        i = int(j)
+        y = gain * ((1 - (j - i)) * commands[i] + (j - i) * commands[min(i + 1, len(t) - 1)])
+        for r in (compiled, array):
+            r.observe(y)
+            r.sent(commands[k])
+        np.testing.assert_array_equal(compiled.gain, array.gain)
+        assert compiled._in_use == array._in_use
+        np.testing.assert_array_equal(compiled._s_cc, array._s_cc)
+        np.testing.assert_array_equal(compiled._calm, array._calm)
+    assert compiled.extra_periods == 2.5 and compiled.gain[0] == pytest.approx(1.1, abs=0.01)
+
+
+@pytest.mark.parametrize("noise_m, latency_s", [(0.0, 0.0), (5e-4, 0.03)])
+def test_arm_tracker_is_the_array_versions(reference, noise_m: float, latency_s: float) -> None:
+    T = 0.01
+    compiled, array = (cls(reference, latency_s, T, noise_m) for cls in (ArmTracker, ArrayTracker))
+    rng = np.random.default_rng(11)
+    p = reference.position[:, :, ::2]
+    start = p[0] + 2e-3
+    compiled.start(start)
+    array.start(start)
+    for k in range(3000):   # an arm 1.5 % fast, 3 mm off its path, measured with noise
+        y = _at(p, 1.015 * k) + 3e-3 + rng.normal(0, noise_m, p.shape[1:]) if noise_m else _at(p, 1.015 * k) + 3e-3
+        got = compiled.update(y)
+        k_a, deviation, now, _ = array.update(y)
+        assert (got.k, got.progress) == (k_a, now)
+        np.testing.assert_array_equal(got.deviation_m, deviation)
+        assert (compiled.s, compiled.rate) == (array.s, array.rate)
+        np.testing.assert_array_equal(compiled.offset, array.offset)
+
+
+@pytest.mark.parametrize("plant", [
+    dict(servo_lag_s=0.0, saturate=False, gain=1.0, spread=0.0, delay=0.01),
+    dict(servo_lag_s=0.004, saturate=True, gain=1.08, spread=0.01, delay=0.025),
+    dict(servo_lag_s=0.0, saturate=True, gain=0.9, spread=0.01, delay=0.013, stuck=2, slow=True, brake_at=150),
+    # commanded beyond the winch's travel while a stop is in flight (its drive not yet braking)
+    dict(servo_lag_s=0.0, saturate=False, gain=1.0, spread=0.0, delay=0.025, brake_at=150, slam=True),
+])
+def test_the_drives_are_the_array_versions(campaign, plant: dict) -> None:
+    settings = PlantSettings(servo_lag_s=plant["servo_lag_s"], saturate=plant["saturate"], encoder_resolution_m=1e-6,
+                             noise_std_m=2e-6, gain=tuple(plant["gain"] + plant["spread"] * np.arange(9)),
+                             seed=4)
+    start = np.zeros(9)
+    compiled, array = (cls(campaign.rig, settings, plant["delay"], start) for cls in (Plant, ArrayPlant))
+    rng = np.random.default_rng(8)
+    command = start.copy()
+    for k in range(300):
+        if k == 60 and "stuck" in plant:
+            stuck = np.zeros(9, dtype=bool)
+            stuck[plant["stuck"]] = True
+            for p in (compiled, array):
+                p.set_health(Health(stuck=stuck, speed_scale=np.full(9, 0.3) if plant.get("slow") else None))
+        if k == plant.get("brake_at"):
+            compiled.brake()
+            array.brake()
+        command = command + rng.normal(0, 2e-3, 9) * (rng.random(9) < 0.7)   # jumps a drive must brake for
+        if plant.get("slam") and 140 <= k <= plant["brake_at"]:
+            command[1] = 10.0
+        a, b = compiled.step(command), array.step(command)
+        np.testing.assert_array_equal(a.positions_m, b.positions_m)
+        np.testing.assert_array_equal(compiled.position, array.position)
+        np.testing.assert_array_equal(compiled.velocity, array.velocity)
+        if plant.get("slam") and k == plant["brake_at"]:   # the stop issued, not yet acting: on its hard stop, at rest
+            assert array.k < array.brake_from
+            assert compiled.position[1] == compiled.limits.upper[1] and compiled.velocity[1] == 0.0
+
+
+@FAST
+@given(st.integers(0, 2**32 - 1), st.sampled_from([0.01, 0.03, 0.1]))
+def test_crude_stop_bound_is_the_array_versions(campaign, seed: int, lag_s: float) -> None:
+    rng = np.random.default_rng(seed)
+    f = rng.normal(0.3, 0.05, (50, 2))
+    sup = Supervisor(campaign.rig, SupervisorSettings(), f, np.zeros(9), 2e-6, 1e-6)
+    y = rng.normal(0, 0.3, 9)
+    v = np.where(rng.random(9) < 0.2, 0.0, rng.normal(0, 0.2, 9))     # some axes at rest
+    k = int(rng.integers(0, 60))
+    crude, lowest, _, speed = _crude_bound_of(sup, y, v, k, lag_s)
+    np.testing.assert_allclose(crude, array_crude(sup, y, v, k, lag_s), rtol=0, atol=ULP_TOL_M)
+    assert lowest == crude.min()
+    np.testing.assert_array_equal(speed, np.sign(v) * (np.abs(v) + sup.dv))
+
+
+def _crude_bound_of(sup: Supervisor, y, v, k, lag_s):
+    from gravcomp.mpc.supervisor import _crude_bound
+
+    j = min(k + 1, len(sup.f) - 1)
+    return _crude_bound(y, v, sup.f[min(k, len(sup.f) - 1)], sup.f[j], sup.noise_margin, sup.dv, sup.limits.accel,
+                        lag_s, sup.T, sup.M, sup.M_abs)
+
+
+def test_lag_sums_are_the_array_versions(campaign) -> None:
+    from gravcomp.mpc.supervisor import LEARN_SPEED_M_S, SATURATED_SHARE, _lag_sums
+
+    sup = Supervisor(campaign.rig, SupervisorSettings(), np.zeros((10, 2)), np.zeros(9))
+    rng = np.random.default_rng(2)
+    sums, prev_v = np.zeros((9, 9)), np.zeros(9)
+    for _ in range(200):
+        y, c = rng.normal(0, 0.3, 9), rng.normal(0, 0.3, 9)
+        v = np.where(rng.random(9) < 0.3, 0.0, rng.normal(0, 0.4, 9))
+        expected = sums.copy()
+        r = c - y
+        accel = (v - prev_v) / sup.T
+        free = (np.abs(v) < SATURATED_SHARE * sup.limits.speed) & (np.abs(accel) < SATURATED_SHARE * sup.limits.accel)
+        w = ((np.abs(v) > LEARN_SPEED_M_S) & free).astype(float)
+        expected *= sup.beta
+        wv, wy = w * v, w * y
+        expected += np.array([w, wv, wy, w * r, wv * v, wv * y, wy * y, wv * r, wy * r])
+        _lag_sums(y, v, c, prev_v, sums, sup.beta, sup.limits.speed, sup.limits.accel, sup.T)
+        np.testing.assert_array_equal(sums, expected)
+        prev_v = v
+
+
+@FAST
+@given(st.integers(0, 2**32 - 1))
+def test_the_command_sent_is_the_array_versions(seed: int) -> None:
+    from gravcomp.mpc.controller import _command_sent as _sent
+
+    rng = np.random.default_rng(seed)
+    n = 9
+    prev, dprev, du = rng.normal(0, 0.3, n), rng.normal(0, 2e-3, n), rng.normal(0, 4e-3, n)
+    g = np.where(rng.random(n) < 0.3, 1.0, rng.uniform(0.7, 1.4, n))
+    d, dd = rng.uniform(1e-3, 5e-3, n), rng.uniform(1e-5, 1e-4, n)
+    centre, half = rng.normal(0, 0.1, n), rng.uniform(0.2, 0.5, n)
+    sent = rate_limited(prev + du / g, prev, dprev, d / g, dd / g)
+    reach = 1.0 / np.minimum(g, 1.0)
+    np.testing.assert_array_equal(_sent(prev, dprev, du, g, d, dd, centre, half),
+                                  clip(sent, centre - reach * half, centre + reach * half))
+
+
+@FAST
+@given(st.lists(st.one_of(st.floats(-1e3, 1e3), st.sampled_from([math.inf, -math.inf, math.nan])),
+                min_size=1, max_size=12))
+def test_least_and_all_finite(values: list[float]) -> None:
+    a = np.array(values)
+    assert all_finite(a) == bool(np.all(np.isfinite(a)))
+    i, value = least(a)
+    if np.isnan(a).any():
+        assert i == int(np.flatnonzero(np.isnan(a))[0]) and math.isnan(value)
+    else:
+        assert i == int(np.argmin(a)) and value == a.min()
+
+
+
+def test_the_plan_and_the_delayed_commands_are_the_array_versions(campaign, reference) -> None:
+    from gravcomp.mpc.controller import Formulation
+    from gravcomp.mpc.estimator import _delayed_one, _in_flight, delayed
+    from gravcomp.mpc.sweep import window
+
+    ctl = MPCController(campaign, window(reference, 0.0, 40.0))
+    rng = np.random.default_rng(9)
+    N, na = ctl.N, ctl.n_axes
+    for _ in range(20):
+        z, c = rng.normal(0, 1e-3, ctl.H.shape[0]), rng.normal(0, 1e-3, 2 * ctl.n_units * N)
+        u_t_prev, uP = rng.normal(0, 1e-2, na), rng.normal(0, 0.3, (N, na))
+        f = Formulation(k=0, w=0.0, uP=uP, lam=np.zeros(1), delta=np.zeros(1), D=np.zeros(1), fb=np.zeros(1),
+                        fb_rate=np.zeros(1), c_vals=c, g=np.zeros(1), b=np.zeros(1), b_eq=None, u_t_prev=u_t_prev)
+        dU = ctl.M @ z
+        dU[ctl._c_cols_all] += c
+        np.testing.assert_array_equal(ctl.plan_of(f, z), u_t_prev + np.cumsum(dU.reshape(N, na), axis=0) + uP)
+    ring = rng.normal(size=(8, 9))
+    for oldest in range(8):
+        for periods in (1.0, 2.25, 3.5, 4.0):
+            m, phi = whole_and_fraction(periods)
+            one = _delayed_one(ring, oldest, int(m), float(phi))
+            np.testing.assert_array_equal(one, delayed(ring, oldest, periods))
+            m1, phi1 = whole_and_fraction(1.0)
+            np.testing.assert_array_equal(_in_flight(ring, oldest, int(m1), float(phi1), int(m), float(phi)),
+                                          delayed(ring, oldest, 1.0) - delayed(ring, oldest, periods))
+
+
+def test_the_look_ahead_floors_are_the_window_maxima(campaign, reference) -> None:
+    """:meth:`SafetyLayer.floors`, tabulated once, against its window over the look-ahead at every k."""
+    from gravcomp.mpc.safety import SafetyLayer
+    from gravcomp.pipeline.collision import pair_boundaries
+
+    f = pair_boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], campaign.rig)
+    xc = reference.position[:, :, 0]
+    layer = SafetyLayer(campaign.rig, f, campaign.rig.delay_steps, xc, 0.05, 0.1)
+    need_first, need_last, reach = layer.need_first, layer.need_last, layer.reach
+    K = len(need_first)
+    for k in [*range(0, K, 997), K - 120, K - 3, K - 1, K + 5]:
+        j0 = min(k + layer.delay_steps, K - 1)
+        j1 = min(j0 + len(reach), K)
+        r = reach[: j1 - j0]
+        assert layer.floors(k) == (float(np.max(need_first[j0:j1] - r)), float(np.min(need_last[j0:j1] + r)))
+
+
+def _snapshot(obj: object) -> dict[str, object]:
+    """Every attribute of ``obj`` and of its estimators, arrays copied (what a step could change)."""
+    out: dict[str, object] = {}
+    for owner, prefix in ((obj, ""), (getattr(obj, "estimator", None), "estimator."),
+                          (getattr(obj, "response", None), "response.")):
+        for key, value in (vars(owner) if owner is not None else {}).items():
+            if isinstance(value, np.ndarray):
+                out[prefix + key] = value.copy()
+            elif isinstance(value, (int, float, bool, tuple, str)) or value is None:
+                out[prefix + key] = value
+    return out
+
+
+def test_the_warm_up_loads_the_step_kernels_and_changes_nothing(campaign, reference) -> None:
+    """After a controller is built every kernel its step calls is loaded (a first step timed as the
+    rest), and warming it up again changes none of its state, nor its estimators'."""
+    from gravcomp.mpc.compiled import clear_of, state_pair
+    from gravcomp.mpc.controller import _command_sent, _limit_rhs, _offsets_plan
+    from gravcomp.mpc.estimator import _in_flight, _learn
+    from gravcomp.mpc.supervisor import _crude_bound
+    from gravcomp.mpc.sweep import window
+
+    ctl = MPCController(campaign, window(reference, 0.0, 40.0))
+    for kernel in (correction_profile, _rows, _limit_rhs, state_pair, _offsets_plan, _command_sent, _in_flight, _learn,
+                   clear_of, _crude_bound):
+        assert kernel.signatures, kernel
+    ctl.estimator.bias[:] = 2e-5                    # a rig with a bias, later than the model
+    ctl.estimator.extra_periods = 0.75
+    memo = ("estimator._split_of", "estimator._split")      # the delay's split, kept for the delay in use
+    before = {k: v for k, v in _snapshot(ctl).items() if k not in memo}
+    ctl._warm_up()
+    after = {k: v for k, v in _snapshot(ctl).items() if k not in memo}
+    assert before.keys() == after.keys()
+    for key, value in before.items():
+        if isinstance(value, np.ndarray):
+            np.testing.assert_array_equal(after[key], value, err_msg=key)
+        else:
+            assert after[key] == value, key
+
+
+@FAST
+@given(st.integers(0, 2**32 - 1))
+def test_the_lag_fit_is_the_array_versions(seed: int) -> None:
+    """The lag the supervisor learns from its windowed sums, against the array version, on sums of
+    a rig whose residual is ``L v`` plus noise on some axes and of idle axes on others."""
+    from gravcomp.mpc.supervisor import LAG_COLLINEAR, LAG_WINDOW_S, LEARN_SPEED_M_S, _lag_fit
+
+    rng = np.random.default_rng(seed)
+    T, n, samples = 0.01, 9, 80
+    v, y = rng.normal(0, 0.2, (samples, n)), rng.normal(0, 0.3, (samples, n))
+    r = 0.03 * v + 0.01 * y + rng.normal(0, 1e-4, (samples, n))
+    w = (rng.random((samples, n)) < rng.uniform(0.0, 1.0, n)).astype(float)   # each axis its own share
+    sums = np.array([(w * t).sum(axis=0) for t in (np.ones_like(v), v, y, r, v * v, v * y, y * y, v * r, y * r)])
+    s_w, s_v, s_y, s_r, s_vv, s_vy, s_yy, s_vr, s_yr = sums
+    m = np.where(s_w > 0, s_w, 1.0)
+    mv, my, mr = s_v / m, s_y / m, s_r / m
+    c_vv, c_vy, c_yy = s_vv / m - mv * mv, s_vy / m - mv * my, s_yy / m - my * my
+    c_vr, c_yr = s_vr / m - mv * mr, s_yr / m - my * mr
+    det = c_vv * c_yy - c_vy * c_vy
+    spread = (s_w * T > LAG_WINDOW_S / 2) & (c_vv > LEARN_SPEED_M_S**2) & (c_yy > 0)
+    taught = spread & (det > (1.0 - LAG_COLLINEAR**2) * c_vv * np.where(c_yy > 0, c_yy, 0.0))
+    expected = float(np.max((c_vr * c_yy - c_yr * c_vy)[taught] / det[taught])) if taught.any() else -np.inf
+    assert _lag_fit(sums, T) == expected
+
+
+def test_the_safety_layers_compiled_check_is_the_array_versions(campaign, reference) -> None:
+    """:meth:`SafetyLayer.correct` lets a command through unchanged exactly where the array check
+    it replaced did (every margin of ``command + bias`` ≥ 0 and the outer winches within their
+    look-ahead floors), and corrects it everywhere else; with and without a bias and a look-ahead."""
+    from gravcomp.mpc.interface import StepInfo
+    from gravcomp.mpc.safety import SafetyLayer
+    from gravcomp.pipeline.collision import pair_boundaries
+
+    f = pair_boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], campaign.rig)
+    xc = reference.position[:, :, 0]
+    rng = np.random.default_rng(6)
+    for look_ahead in (None, xc):
+        layer = SafetyLayer(campaign.rig, f, campaign.rig.delay_steps, look_ahead, 0.05, 0.1)
+        lay, B = layer.layout, layer.travel
+        corrected = 0
+        for _ in range(300):
+            k = int(rng.integers(0, len(f) - 10))
+            command = np.zeros(9)
+            command[lay.xa] = xc[k] + rng.normal(0, 0.15, 3)     # beams near their pairs' boundaries
+            command[lay.xb] = rng.uniform(-0.4, 0.4, 3)
+            u_prev, du_prev = command + rng.normal(0, 1e-3, 9), rng.normal(0, 1e-3, 9)
+            bias = None if rng.random() < 0.3 else rng.normal(0, 2e-3, 9)
+            seen = command if bias is None else command + bias
+            low_first, high_last = layer.floors(k)
+            xb = seen[lay.xb]
+            clear = (lay.margins(seen[lay.xa], xb, layer.f[layer.effective(k)]).min() >= 0.0
+                     and xb[0] >= min(low_first, B) and xb[-1] <= max(high_last, -B))
+            rec = StepInfo()
+            out = layer.correct(command, k, u_prev, du_prev, rec, bias)
+            assert rec.corrected == (not clear)
+            if clear:
+                assert out is command
+            corrected += rec.corrected
+        assert 0 < corrected < 300      # both paths taken
