@@ -52,32 +52,6 @@ def clear_of(q: np.ndarray, bias: np.ndarray, f: np.ndarray, XA: np.ndarray, XB:
 
 
 @njit(cache=True)
-def all_finite(a: np.ndarray) -> bool:
-    """Whether every entry of the vector ``a`` is finite (``np.all(np.isfinite(a))``, without its
-    two array passes on a few entries)."""
-    for x in a:  # noqa: SIM110 - numba compiles no generator into all()
-        if not np.isfinite(x):
-            return False
-    return True
-
-
-@njit(cache=True)
-def least(a: np.ndarray) -> tuple[int, float]:
-    """The index and value of the least entry of the vector ``a`` (the first of equals), a NaN
-    counting as the least (the first NaN): a margin that is not a number is never taken for a safe one."""
-    if a.shape[0] == 0:
-        raise ValueError("the least entry of an empty vector")
-    best, value = 0, np.inf
-    for i in range(a.shape[0]):
-        x = a[i]
-        if np.isnan(x):
-            return i, x
-        if x < value:
-            best, value = i, x
-    return best, a[best]
-
-
-@njit(cache=True)
 def state(q: np.ndarray, f: np.ndarray, XA: np.ndarray, XB: np.ndarray, ZA: np.ndarray, plus: np.ndarray,
           minus: np.ndarray, pair: np.ndarray, inner: np.ndarray, adds: np.ndarray, takes: np.ndarray,
           bal_i: np.ndarray, bal_j: np.ndarray) -> np.ndarray:

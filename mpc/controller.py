@@ -82,7 +82,8 @@ import numpy as np
 from numba import njit
 
 from gravcomp.mpc.compiled import margin_terms, state_pair
-from gravcomp.mpc.estimator import Estimator, ResponseEstimate, estimator_kernels
+from gravcomp.mpc.compiled import state as sample_state
+from gravcomp.mpc.estimator import Estimator, ResponseEstimate
 from gravcomp.mpc.guard import StopGuard
 from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, clip, rate_limited
 from gravcomp.mpc.model import Prediction, build_prediction, margin_state_matrix, reference_disturbance
@@ -225,17 +226,11 @@ def _limit_rhs(out: np.ndarray, u_max: np.ndarray, u_min: np.ndarray, uP: np.nda
     (:func:`_rows`'s sums)."""
     N, na = uP.shape
     size = N * na
-    lo = max(k, 0)
-    if lo + N + 1 > du_P.shape[0] or lo + N + 1 > ddu_P.shape[0]:
-        raise IndexError("the limit rows read run past the end of the reference")
+    du, ddu = _rows(du_P, k, w, 0, N), _rows(ddu_P, k, w, 0, N)
     for i in range(N):
         for a in range(na):
             r = i * na + a
-            duP = du_P[lo + i, a]
-            jerk = ddu_P[lo + i, a]
-            if w != 0.0:
-                duP = duP + w * (du_P[lo + i + 1, a] - duP)
-                jerk = jerk + w * (ddu_P[lo + i + 1, a] - jerk)
+            duP, jerk = du[i, a], ddu[i, a]
             if i == 0:
                 jerk = duP - min(max(du_prev[a], -du_max[a]), du_max[a])
             upper = u_max[a] - uP[i, a] - u_t_prev[a]
@@ -386,8 +381,8 @@ class MPCController:
             self.guard.guard(0, command, self.u_prev, self.du_prev, 0.0, self.x_P[0, :2 * nu], self.x_P[0, :2 * nu])
         one = np.ones(self.n_axes)
         _command_sent(self.sent_prev, self.sent_dprev, self.du_prev, one, self.drive_du_max, self.drive_ddu_max,
-              self._centre, self._half)
-        estimator_kernels(self.estimator)
+                      self._centre, self._half)
+        self.estimator.warm_up()
         if self.response is not None:   # a throwaway estimate: the controller's own learns nothing here
             ResponseEstimate(self.delay_steps, T, self.u_prev, self.drive_du_max / T).observe(self.u_prev)
 
@@ -609,16 +604,7 @@ class MPCController:
     def state(self, positions: np.ndarray, k: int) -> np.ndarray:
         """(5n−4,) extended state from measured axis positions (3n,) at sample k: the units' global
         x and z, the offsets, and the balance states (differences of margins, f at k)."""
-        p = positions
-        lay, nu, na = self.layout, self.n_units, self.n_axes
-        XA, XB, ZA = self.XA, self.XB, self.ZA
-        x = np.empty(lay.n_states)
-        x[0:2 * nu:2] = p[XA] + p[XB]
-        x[1:2 * nu:2] = p[ZA]
-        x[2 * nu:na] = p[XB]
-        m = lay.margins(p[XA], p[XB], self.f[k])
-        x[na:] = m[self._balance_i] - m[self._balance_j]
-        return x
+        return sample_state(np.asarray(positions, dtype=float), self.f[k], *self._state_terms)
 
     def _states(self, positions: np.ndarray, bias: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`state` at ``positions`` (3n,) [m] and at ``positions − bias``, compiled (the same sums)."""
@@ -797,8 +783,8 @@ class MPCController:
             # axis of gain ĝ < 1 is sent past its travel to reach its end (the travel over ĝ);
             # never faster nor harder than the drive can follow (a saturated drive overshoots): its
             # limits are on the axis's motion, ĝ times the command's
-            sent = _command_sent(self.sent_prev, self.sent_dprev, self.du_prev, self.response.gain, self.drive_du_max,
-                         self.drive_ddu_max, self._centre, self._half)
+            sent = _command_sent(self.sent_prev, self.sent_dprev, self.du_prev, self.response.gain,
+                                 self.drive_du_max, self.drive_ddu_max, self._centre, self._half)
             self.response.sent(sent)
         else:
             sent = command

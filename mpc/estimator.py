@@ -174,6 +174,12 @@ class Estimator:
             return np.zeros(self._sent.shape[1])
         return _in_flight(self._sent, self._oldest, *self._model_split, *self._split_now())
 
+    def warm_up(self) -> None:
+        """Load the compiled kernels (the controller's warm-up): each called once on the command
+        history at the delay in use; nothing changes."""
+        _delayed_one(self._sent, self._oldest, *self._split_now())
+        _in_flight(self._sent, self._oldest, *self._model_split, *self._split_now())
+
     def positions(self, measurement: Measurement) -> tuple[np.ndarray, bool]:
         """(3n,) the positions [m], the axes that did not report replaced by :attr:`estimate`; and
         whether any was (the controller then runs on its estimate and says so)."""
@@ -267,13 +273,6 @@ class ResponseEstimate:
 
 
 @njit(cache=True, error_model="numpy")
-def _ring(ring: np.ndarray, oldest: int, m: int, phi: float, j: int) -> float:
-    """Axis j of :func:`delayed_at` for one delay ``m + phi`` (the same sums)."""
-    L = ring.shape[0]
-    return (1.0 - phi) * ring[(oldest - m) % L, j] + phi * ring[(oldest - m - 1) % L, j]
-
-
-@njit(cache=True, error_model="numpy")
 def _learn(y: np.ndarray, sent: np.ndarray, oldest: int, ys: np.ndarray, y_oldest: int, s_cc: np.ndarray,
            s_cy: np.ndarray, s_yy: np.ndarray, calm: np.ndarray, gain: np.ndarray, step_max: np.ndarray,
            beta: float, now_m: np.ndarray, now_phi: np.ndarray, back_m: np.ndarray, back_phi: np.ndarray,
@@ -291,14 +290,18 @@ def _learn(y: np.ndarray, sent: np.ndarray, oldest: int, ys: np.ndarray, y_oldes
     lo, hi = GAIN_RANGE
     known_sum = GAIN_LEARN_STEP_M**2 / (1.0 - beta)   # about a window's worth of moves
     y_prev = (y_oldest - 1) % W
+    now, back = np.empty((c, n)), np.empty((c, n))     # each candidate's c_{k−d} and a stride before
+    for i in range(c):
+        now[i] = _delayed_one(sent, oldest, now_m[i], now_phi[i])
+        back[i] = _delayed_one(sent, oldest, back_m[i], back_phi[i])
+    before = _delayed_one(sent, oldest, before_m[in_use], before_phi[in_use])   # a period before, in use
     any_known = False
     for j in range(n):
         dy = (y[j] - ys[y_oldest, j]) / W
-        c0 = _ring(sent, oldest, now_m[in_use], now_phi[in_use], j)
-        used = (c0 - _ring(sent, oldest, back_m[in_use], back_phi[in_use], j)) / W
-        c1 = _ring(sent, oldest, before_m[in_use], before_phi[in_use], j)
+        c0 = now[in_use, j]
+        used = (c0 - back[in_use, j]) / W
         # the axis's speed now, as its drive makes it (the commands d ago, times the gain) and measured
-        near = gain[j] * abs(c0 - c1) > step_max[j] or abs(y[j] - ys[y_prev, j]) > step_max[j]
+        near = gain[j] * abs(c0 - before[j]) > step_max[j] or abs(y[j] - ys[y_prev, j]) > step_max[j]
         calm[j] = 0 if near else calm[j] + 1
         ratio = dy / used
         taught = abs(used) > GAIN_LEARN_STEP_M and ratio > lo and ratio < hi and calm[j] > W
@@ -306,7 +309,7 @@ def _learn(y: np.ndarray, sent: np.ndarray, oldest: int, ys: np.ndarray, y_oldes
             s_cc[i, j] *= beta
             s_cy[i, j] *= beta
             if taught:
-                dc = (_ring(sent, oldest, now_m[i], now_phi[i], j) - _ring(sent, oldest, back_m[i], back_phi[i], j)) / W
+                dc = (now[i, j] - back[i, j]) / W
                 s_cc[i, j] += dc * dc
                 s_cy[i, j] += dc * dy
         s_yy[j] *= beta
@@ -354,10 +357,3 @@ def _in_flight(ring: np.ndarray, oldest: int, m_model: int, phi_model: float, m:
     delay the rig shows ago (compiled, numba; the same sums)."""
     return _delayed_one(ring, oldest, m_model, phi_model) - _delayed_one(ring, oldest, m, phi)
 
-
-def estimator_kernels(estimator: Estimator) -> None:
-    """Load :class:`Estimator`'s compiled kernels (the controller's warm-up): each called once on
-    its command history at the delay in use; nothing changes."""
-    split = estimator._split_now()
-    _delayed_one(estimator._sent, estimator._oldest, *split)
-    _in_flight(estimator._sent, estimator._oldest, *split, *split)

@@ -42,9 +42,8 @@ import math
 
 import numpy as np
 
-from gravcomp.mpc.compiled import least
 from gravcomp.mpc.interface import clip
-from gravcomp.mpc.supervisor import Supervisor
+from gravcomp.mpc.supervisor import Supervisor, least
 from gravcomp.pipeline.axes import AxisArrays, UnitLayout, tracked
 from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL, Rig, SupervisorSettings
 

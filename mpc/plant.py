@@ -190,6 +190,7 @@ class Plant:
         self.t_s = self.k * T
         return self.measure()
 
+
 @njit(cache=True, error_model="numpy")
 def _drive(sent_m: np.ndarray, sent_m1: np.ndarray, phi: float, setpoint: np.ndarray, target: np.ndarray,
            last_target: np.ndarray, position: np.ndarray, velocity: np.ndarray, gain: np.ndarray, unit_gain: bool,

@@ -264,10 +264,8 @@ class SafetyLayer:
                 return command
             rec.corrected = True
             return self._move(command, X, self.target(k, xb), u_prev, du_prev, f, rec)
-        low_first, high_last = self.floors(k)
+        low_first, high_last = self.floors(k)     # the compiled check above failed: correct
         low_first, high_last = min(low_first, B), max(high_last, -B)
-        if lay.margins(xa, xb, f).min() >= 0.0 and xb[0] >= low_first and xb[-1] <= high_last:
-            return command
         rec.corrected = True
         D = lay.gaps(X, f)
         d_first, d_last = float(D[0]), float(D[-1])

@@ -65,7 +65,6 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from gravcomp.mpc.compiled import all_finite, least
 from gravcomp.mpc.interface import Measurement
 from gravcomp.pipeline.axes import THREE_UNITS, AxisArrays, UnitLayout
 from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL, Rig, SupervisorSettings
@@ -309,13 +308,7 @@ def _crude_bound(y: np.ndarray, v: np.ndarray, f_now: np.ndarray, f_next: np.nda
         for j in range(n):
             away += M_abs[i, j] * reach[j]
         crude[i] = total - away - f[i]
-    lowest = np.inf                                   # its least entry, NaN when any is (as compiled.least)
-    for i in range(nm):
-        if np.isnan(crude[i]) or crude[i] < lowest:
-            lowest = crude[i]
-            if np.isnan(lowest):
-                break
-    return crude, lowest, f, speed
+    return crude, least(crude)[1], f, speed
 
 
 @njit(cache=True)
@@ -338,3 +331,29 @@ def _lag_fit(sums: np.ndarray, T: float) -> float:
         if spread and det > (1.0 - LAG_COLLINEAR**2) * c_vv * (c_yy if c_yy > 0 else 0.0):
             best = max(best, (c_vr * c_yy - c_yr * c_vy) / det)
     return best
+
+
+@njit(cache=True)
+def all_finite(a: np.ndarray) -> bool:
+    """Whether every entry of the vector ``a`` is finite (``np.all(np.isfinite(a))``, without its
+    two array passes on a few entries)."""
+    for x in a:  # noqa: SIM110 - numba compiles no generator into all()
+        if not np.isfinite(x):
+            return False
+    return True
+
+
+@njit(cache=True)
+def least(a: np.ndarray) -> tuple[int, float]:
+    """The index and value of the least entry of the vector ``a`` (the first of equals), a NaN
+    counting as the least (the first NaN): a margin that is not a number is never taken for a safe one."""
+    if a.shape[0] == 0:
+        raise ValueError("the least entry of an empty vector")
+    best, value = 0, np.inf
+    for i in range(a.shape[0]):
+        x = a[i]
+        if np.isnan(x):
+            return i, x
+        if x < value:
+            best, value = i, x
+    return best, a[best]

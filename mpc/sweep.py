@@ -328,7 +328,8 @@ class DaskEngine:
             import dask
 
             # no statistical profiler in the workers: it samples the task's stack every 10 ms under the
-            # GIL (a single worker ran a full-campaign run 30 % slower than a local process with it)
+            # GIL (one worker's full-campaign runs took 7.6–8.0 s with it, 6.5–7.3 s without, in one
+            # measurement; bench/sweep.py's noise hides the difference)
             with dask.config.set({"distributed.worker.profile.enabled": False}):
                 self._cluster: Any = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
                                                   dashboard_address=None)

@@ -28,7 +28,7 @@ from gravcomp.mpc.arm import (
     ArmTracker,
     _at,
 )
-from gravcomp.mpc.compiled import all_finite, least, margin_terms, sample_margins
+from gravcomp.mpc.compiled import margin_terms, sample_margins
 from gravcomp.mpc.controller import MPCController, _rows, correction_profile
 from gravcomp.mpc.estimator import (
     DELAY_SWITCH_SHARE,
@@ -41,7 +41,7 @@ from gravcomp.mpc.estimator import (
 )
 from gravcomp.mpc.interface import braking_speed, clip, rate_limited
 from gravcomp.mpc.plant import BRAKING_GAP_PERIODS, Health, Plant
-from gravcomp.mpc.supervisor import Supervisor
+from gravcomp.mpc.supervisor import Supervisor, all_finite, least
 from gravcomp.pipeline.axes import UnitLayout
 from gravcomp.pipeline.campaign import PlantSettings, SupervisorSettings
 
@@ -65,6 +65,18 @@ def array_profile(position, rate, target, rate_max, accel, steps):
         p += r
         out[i] = r
     return out
+
+
+def array_state(ctl: MPCController, positions, k):
+    """:meth:`MPCController.state` as it was before it was compiled."""
+    p, lay, nu, na = positions, ctl.layout, ctl.n_units, ctl.n_axes
+    x = np.empty(lay.n_states)
+    x[0:2 * nu:2] = p[ctl.XA] + p[ctl.XB]
+    x[1:2 * nu:2] = p[ctl.ZA]
+    x[2 * nu:na] = p[ctl.XB]
+    m = lay.margins(p[ctl.XA], p[ctl.XB], ctl.f[k])
+    x[na:] = m[ctl._balance_i] - m[ctl._balance_j]
+    return x
 
 
 def array_rows(a, k, w, start, n):
@@ -260,8 +272,9 @@ def test_states_and_limit_rows_are_the_array_versions(campaign, reference) -> No
         p = ctl.u_P[k] + rng.normal(0, 1e-3, 9)
         bias = rng.normal(0, 1e-4, 9)
         x_true, x = ctl._states(p, bias, k)
-        np.testing.assert_array_equal(x_true, ctl.state(p, k))
-        np.testing.assert_array_equal(x, ctl.state(p - bias, k))
+        np.testing.assert_array_equal(x_true, array_state(ctl, p, k))
+        np.testing.assert_array_equal(x, array_state(ctl, p - bias, k))
+        np.testing.assert_array_equal(ctl.state(p, k), x_true)
         # b of the rows, as _rhs concatenated them
         ctl.du_prev = rng.normal(0, 1e-3, 9)
         N = ctl.N
