@@ -7,8 +7,10 @@ on the local engine and on a local Dask cluster, the speed-up, and the projectio
 Each case is a fresh sweep into a temporary folder (nothing resumed), nominal box, seed 1; the wall
 time includes the engine's start (worker processes, the cluster) and the one reference and check
 of the sweep. The projection to 200 runs is the time to the first finished run plus the pace
-after it (:func:`timed`); with ``--runs 200`` it is the wall time. The machine has two cores and
-is shared: quote the figures with that.
+after it (:func:`timed`); with ``--runs 200`` it is the wall time. The speed-up is printed on the
+wall times and on the projections to 200 runs (the sweep the target is for: the start, the same
+on 1 worker and 2, weighs on a few runs' ratio). The machine has two cores and is shared: quote
+the figures with that.
 """
 
 from __future__ import annotations
@@ -68,7 +70,9 @@ def main() -> None:
                   f"{projected:>10.0f}", flush=True)
     for engine in args.engines.split(","):
         if (engine, 1) in walls and (engine, 2) in walls:
-            print(f"{engine}: speed-up of 2 workers over 1: {walls[engine, 1] / walls[engine, 2]:.2f}x (target 1.7x)")
+            ratio = projections[engine, 1] / projections[engine, 2]
+            print(f"{engine}: speed-up of 2 workers over 1: {walls[engine, 1] / walls[engine, 2]:.2f}x in wall time "
+                  f"(the sweep's start, about 5 s, counted in both), {ratio:.2f}x for {TARGET_RUNS} runs (target 1.7x)")
         if (engine, 2) in walls:
             projected = projections[engine, 2]
             what = "took" if args.runs == TARGET_RUNS else "projected at"

@@ -12,6 +12,7 @@ reference is read between samples where it falls between them):
 
 1. **Fast path** — the unconstrained minimiser ``z* = −H⁻¹ g`` (one matrix–vector product with a
    precomputed inverse) is taken when it satisfies every constraint: it is then the QP's optimum.
+   It is computed and checked with the step's QP data in one compiled call (:func:`_formulate`).
 2. **QP** — otherwise DAQP or Clarabel (campaign setting) on the same H and A; if it is
    infeasible because the rig starts below the clearance, once more with the margin bounds
    funnelled up from the measured margins, and if no plan keeps the margins, once more with the
@@ -174,7 +175,10 @@ class Formulation:
     Z…]``; tracking-priority) or None; ``b_full``: (with c_vals) b of every row before c's
     elimination; ``u_t_prev``: ũ_{k−1} (9,); ``relaxed``: a margin bound is below
     the clearance (the reference allows less, or the rig starts below it); ``estimated``: some axes
-    did not report and the controller's estimate stands in for them.
+    did not report and the controller's estimate stands in for them; ``z_free``: (with the fast
+    path) the unconstrained minimiser ``−H⁻¹ g`` (:meth:`MPCController._unconstrained`'s sums) and
+    ``free_feasible`` whether it meets every row ``A z ≤ b`` within :data:`FAST_PATH_TOL` (it is
+    then the QP's optimum).
     """
 
     k: int
@@ -193,6 +197,8 @@ class Formulation:
     relaxed: bool = False
     estimated: bool = False
     b_full: np.ndarray | None = None
+    z_free: np.ndarray | None = None
+    free_feasible: bool = False
 
 
 @njit(cache=True)
@@ -247,6 +253,108 @@ def _limit_rhs(out: np.ndarray, u_max: np.ndarray, u_min: np.ndarray, uP: np.nda
 
 
 @njit(cache=True)
+def _formulate(k: int, w: float, N: int, x_true: np.ndarray, x: np.ndarray, u_prev: np.ndarray,
+               fb_rate_prev: np.ndarray, has_dev: bool, dev: np.ndarray, at: int, arm: float, target: np.ndarray,
+               u_P: np.ndarray, x_P: np.ndarray, d: np.ndarray, lead_error: np.ndarray, clearance: np.ndarray,
+               r_margin: np.ndarray, du_P: np.ndarray, ddu_P: np.ndarray, u_max: np.ndarray, u_min: np.ndarray,
+               du_prev: np.ndarray, du_max: np.ndarray, ddu_max: np.ndarray, brake_gain: np.ndarray,
+               CM_V: np.ndarray, CM_Z: np.ndarray, margin_delta: np.ndarray, g_lam: np.ndarray, g_D: np.ndarray,
+               g_c: np.ndarray, c_ptr: np.ndarray, c_col: np.ndarray, c_val: np.ndarray, keep: np.ndarray,
+               accel: np.ndarray, XA: np.ndarray, XB: np.ndarray, ZA: np.ndarray, n_rows: int, tracking: bool,
+               eliminate: bool, hard_margins: bool, fast: bool, K_lam: np.ndarray, K_D: np.ndarray,
+               K_c: np.ndarray, a_ptr: np.ndarray, a_col: np.ndarray, a_val: np.ndarray, tol: float):
+    """One step's QP data and its unconstrained minimiser: :meth:`MPCController.formulate`'s sums
+    in one compiled call (numba; each call of a kernel costs its arguments and results, about
+    0.06 µs and 0.35 µs each). The reference is read at sample ``k + w`` (:func:`_rows`); the
+    state ``x_true`` (5n−4,) and the nominal ``x`` come from
+    :func:`gravcomp.mpc.compiled.state_pair`.
+
+    ``has_dev``: the arm is measured off its reference by ``dev`` (2n,) ``[X1, Z1, …]`` [m] at
+    sample ``at`` while its progress is ``arm`` [samples] (the correction's target moves by
+    ``dev + x_P[at] − x_P(arm)``); ``target`` (N, 3n−5) [m] the margins' lower bounds, or
+    (0, 3n−5) for the clearance's rows; ``c_ptr, c_col, c_val``: the rows ``keep`` of
+    ``A_full[:, c_cols]`` in CSR (``b = (b_full − A_c c)[keep]``); ``accel`` (2n,) the
+    correction's acceleration share [m/period²]; ``n_rows``: the rows of ``A_full``;
+    ``tracking``: the tracking-priority correction (else ``fb_rate`` is zero and ``c`` empty);
+    ``eliminate``: c eliminated from the QP (b and g carry it; else b is b_full, c left for the
+    equalities); ``fast``: also the unconstrained minimiser ``z* = K_λ λ + K_D D (+ K_c c)``
+    and whether ``A z* ≤ b + tol`` (A in CSR: ``a_ptr, a_col, a_val``), else z* empty.
+
+    Returns ``(delta, lam, D, uP, u_t_prev, fb, fb_rate, c, b_full, b, g, z_free, free_feasible)``
+    in the shapes of :class:`Formulation`'s fields (c (2nN,) step by step ``[X…, Z…]``, or
+    empty)."""
+    na, nu = u_P.shape[1], XA.shape[0]
+    nt = 2 * nu
+    delta = x_true - x
+    u_t_prev = u_prev - _rows(u_P, k, w, -1, 1)[0]
+    uP = _rows(u_P, k, w, 0, N)
+    x_now = _rows(x_P, k, w, 0, 1)[0]
+    ns = x.shape[0]
+    lam = np.empty(ns + na)
+    lam[:ns] = x - x_now
+    lam[ns:] = u_t_prev
+    D = _rows(d, k, w, 0, N).ravel()
+    fb = np.empty(nt)
+    fb_rate = np.zeros(nt)
+    c = np.empty(nt * N if tracking else 0)
+    if tracking:
+        # the correction starts from where the last command was relative to the feed-forward and
+        # heads for the lead less the bias (and the arm as measured) along correction_profile
+        last = np.empty(nt)
+        for u in range(nu):
+            last[2 * u] = u_t_prev[XA[u]] + u_t_prev[XB[u]]
+            last[2 * u + 1] = u_t_prev[ZA[u]]
+        wanted = _rows(lead_error, k, w, 0, 1)[0] - delta[:nt]
+        if has_dev:
+            x_arm = _rows(x_P, int(arm), arm - int(arm), 0, 1)[0]
+            for j in range(nt):
+                wanted[j] = ((wanted[j] + dev[j]) + x_P[at, j]) - x_arm[j]
+        rates = correction_profile(last, fb_rate_prev, wanted, TRACKING_STEP_LIMIT_M, accel, N)
+        for j in range(nt):
+            fb_rate[j] = rates[0, j]
+            fb[j] = last[j] + fb_rate[j]
+        for i in range(N):
+            for u in range(nu):
+                c[nt * i + u] = rates[i, 2 * u]
+                c[nt * i + nu + u] = rates[i, 2 * u + 1]
+    b_full = np.empty(n_rows)
+    _limit_rhs(b_full, u_max, u_min, uP, du_P, ddu_P, k, w, u_t_prev, du_prev, du_max, ddu_max, brake_gain)
+    if hard_margins:
+        low = _rows(clearance, k, w, 1, N) if target.shape[0] == 0 else target
+        m = (_rows(r_margin, k, w, 1, N) - low).ravel()
+        m += CM_V @ lam
+        m += CM_Z @ D
+        m += margin_delta @ delta
+        b_full[8 * N * na:] = m
+    if eliminate:
+        b = np.empty(keep.shape[0])
+        for r in range(keep.shape[0]):
+            s = 0.0
+            for p in range(c_ptr[r], c_ptr[r + 1]):
+                s += c_val[p] * c[c_col[p]]
+            b[r] = b_full[keep[r]] - s
+        g = (g_lam @ lam + g_D @ D) + g_c @ c
+    else:
+        b = b_full
+        g = g_lam @ lam + g_D @ D
+    z_free = np.empty(0)
+    free_feasible = False
+    if fast:
+        z_free = K_lam @ lam + K_D @ D
+        if eliminate:
+            z_free += K_c @ c
+        free_feasible = True
+        for r in range(a_ptr.shape[0] - 1):
+            s = 0.0
+            for p in range(a_ptr[r], a_ptr[r + 1]):
+                s += a_val[p] * z_free[a_col[p]]
+            if s > b[r] + tol:
+                free_feasible = False
+                break
+    return delta, lam, D, uP, u_t_prev, fb, fb_rate, c, b_full, b, g, z_free, free_feasible
+
+
+@njit(cache=True)
 def _offsets_plan(z: np.ndarray, c: np.ndarray, u_t_prev: np.ndarray, uP: np.ndarray, XA: np.ndarray,
                   XB: np.ndarray, ZA: np.ndarray) -> np.ndarray:
     """(N, 3n) :meth:`MPCController.plan_of` with the tracking equalities eliminated (compiled,
@@ -287,6 +395,13 @@ def _command_sent(sent_prev: np.ndarray, sent_dprev: np.ndarray, increment: np.n
         reach = 1.0 / min(g, 1.0)
         out[j] = min(max(sent, centre[j] - reach * half[j]), centre[j] + reach * half[j])
     return out
+
+
+def _csr(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(ptr, col, val)`` of A (m, n): row r's entries that are not zero are ``val[ptr[r] :
+    ptr[r + 1]]`` in the columns ``col[…]`` (the compressed rows :func:`_formulate` reads)."""
+    rows, cols = np.nonzero(A)
+    return np.searchsorted(rows, np.arange(A.shape[0] + 1)).astype(np.int64), cols.astype(np.int64), A[rows, cols]
 
 
 def tracking_gain_is_stable(gain: float, delay_steps: int) -> bool:
@@ -523,6 +638,17 @@ class MPCController:
         self.K_lam = self.H_inv_neg @ self._g_lam        # z* = K_lam λ + K_D D (+ K_c c)
         self.K_D = self.H_inv_neg @ self._g_D
         self.K_c = self.H_inv_neg @ self._g_c if self.M is not None and self.eliminate else None
+        # what _formulate takes: the kept rows, and their dependence on the eliminated correction
+        # (A_full[:, c_cols][keep], in CSR: 1 to 2 in 10 of its entries are not zero)
+        self._eliminated = self.M is not None and self.A_eq is None
+        self._keep_rows = np.flatnonzero(self._keep)
+        A_c = self._A_c[self._keep] if self._eliminated else np.zeros((len(self._keep_rows), 0))
+        self._c_csr = _csr(A_c)
+        self._g_c_k = np.ascontiguousarray(self._g_c) if self._eliminated else np.zeros((self.H.shape[0], 0))
+        self._K_c_k = self.K_c if self.K_c is not None else np.zeros((self.H.shape[0], 0))
+        self._A_csr = _csr(self.A)
+        self._no_target = np.zeros((0, self.layout.n_margins))        # _formulate: the clearance's rows
+        self._no_deviation = np.zeros(2 * nu)                          # _formulate: the arm on its reference
         self.qp = ParametricQP(self.H, self.A, self.A_eq, solver=self.solver_name)
         n_margin = self.layout.n_margins * N if self.hard_margins else 0
         self._n_margin_rows = n_margin
@@ -580,7 +706,8 @@ class MPCController:
         fb_rate[1::2] += e[nu:2 * nu]
         g = self._linear_term(f.lam, f.D, c)
         b = (f.b_full - self._A_c @ c)[self._keep]
-        return dataclasses.replace(f, c_vals=c, g=g, b=b, fb_rate=fb_rate, fb=f.fb - f.fb_rate + fb_rate), e
+        return dataclasses.replace(f, c_vals=c, g=g, b=b, fb_rate=fb_rate, fb=f.fb - f.fb_rate + fb_rate, z_free=None,
+                                   free_feasible=False), e
 
     def reset(self, command: np.ndarray) -> None:
         """Start from a known previous command (3n,) (the rig's initial positions)."""
@@ -610,24 +737,6 @@ class MPCController:
         """:meth:`state` at ``positions`` (3n,) [m] and at ``positions − bias``, compiled (the same sums)."""
         return state_pair(positions, bias, self.f[k], *self._state_terms)
 
-    def _rhs(self, k: int, w: float, uP: np.ndarray, u_tilde_prev: np.ndarray, lam: np.ndarray,
-             D: np.ndarray, delta: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """b of ``A_full ΔU ≤ b`` at sample k; ``uP`` (N, 3n) the feed-forward over the horizon;
-        ``delta`` the input bias in state space (5n−4,); ``target`` (N, 3n−5) the margins' lower
-        bounds (of the true margins: the nominal ones plus ``C δ``); the reference at sample k + w
-        (:func:`_rows`)."""
-        N = self.N
-        b = np.empty(self.A_full.shape[0])
-        _limit_rhs(b, self.u_max, self.u_min, uP, self.du_P, self.ddu_P, k, w, u_tilde_prev, self.du_prev,
-                   self.du_max, self.ddu_max, self.brake_gain)
-        if self.hard_margins:
-            m = b[8 * N * self.n_axes:]
-            m[:] = (_rows(self.r_margin, k, w, 1, N) - target).ravel()
-            m += self._CM_V @ lam
-            m += self._CM_Z @ D
-            m += self._margin_delta @ delta
-        return b
-
     def formulate(self, measurement: Measurement, funnel: bool = False) -> Formulation:
         """This step's QP data (no controller state is changed); ``funnel``: bound the margins
         from the measured ones up to the clearance (the retry after an infeasible QP)."""
@@ -641,49 +750,32 @@ class MPCController:
         positions = positions + self.estimator.in_flight
         # the state there, and the nominal one (where the model puts the axes: less the bias)
         x_true, x = self._states(positions, self.estimator.bias, k)
-        delta = x_true - x                          # the bias in state space (linear in it)
-        u_t_prev = self.u_prev - _rows(self.u_P, k, w, -1, 1)[0]
-        uP = _rows(self.u_P, k, w, 0, self.N)
-        x_P = _rows(self.x_P, k, w, 0, 1)[0]
-        lam = np.concatenate([x - x_P, u_t_prev])
-        D = _rows(self.d, k, w, 0, self.N).ravel()
-        fb, fb_rate = self.fb, self._no_correction
-        c_vals = b_eq = None
-        if self.M is not None:
-            # the correction cancels the input bias of each unit's global x and slider z; bumpless:
-            # it starts from where the last command actually was relative to the feed-forward
-            # (after a fallback or a safety correction too), and follows an acceleration-limited
-            # profile toward it over the horizon (correction_profile)
-            nt = 2 * self.n_units
-            last = tracked(u_t_prev)
-            wanted = _rows(self.lead_error, k, w, 0, 1)[0] - delta[:nt]
-            if measurement.deviation_m is not None:   # the arm where the rig measures it, not the plan
-                # (the deviation is from the reference at measurement.k; the arm is off the
-                # reference at its own progress by this)
-                at = min(measurement.k, self.K - 1)
-                arm = min(max(arm, 0.0), self.K - 1.0)
-                x_arm = _rows(self.x_P, int(arm), arm - int(arm), 0, 1)[0]
-                wanted = wanted + measurement.deviation_m.reshape(-1) + self.x_P[at, :nt] - x_arm[:nt]
-            rates = correction_profile(last, self.fb_rate, wanted, TRACKING_STEP_LIMIT_M,
-                                       self._correction_accel, self.N)
-            fb_rate = rates[0]
-            fb = last + fb_rate
-            c_vals = np.concatenate([rates[:, 0::2], rates[:, 1::2]], axis=1).ravel()
-        if funnel:
-            target, funnel = self.margin_target(x_true, k, w)
+        dev, at, has_dev = self._no_deviation, 0, False
+        if self.M is not None and measurement.deviation_m is not None:
+            # the arm where the rig measures it, not the plan: the deviation is from the reference at
+            # measurement.k, and the arm is off the reference at its own progress by x_P[at] − x_P(arm)
+            dev, at, has_dev = measurement.deviation_m.reshape(-1), min(measurement.k, self.K - 1), True
+            arm = min(max(arm, 0.0), self.K - 1.0)
+        target, funnel = self.margin_target(x_true, k, w) if funnel else (self._no_target, False)
+        delta, lam, D, uP, u_t_prev, fb, fb_rate, c_vals, b_full, b, g, z_free, free_feasible = _formulate(
+            k, w, self.N, x_true, x, self.u_prev, self.fb_rate, has_dev, dev, at, arm, target, self.u_P, self.x_P,
+            self.d, self.lead_error, self.clearance, self.r_margin, self.du_P, self.ddu_P, self.u_max, self.u_min,
+            self.du_prev, self.du_max, self.ddu_max, self.brake_gain, self._CM_V, self._CM_Z, self._margin_delta,
+            self._g_lam, self._g_D, self._g_c_k, *self._c_csr, self._keep_rows, self._correction_accel, self.XA,
+            self.XB, self.ZA, self.A_full.shape[0], self.M is not None, self._eliminated, self.hard_margins,
+            self.fast_path, self.K_lam, self.K_D, self._K_c_k, *self._A_csr, FAST_PATH_TOL)
+        if self.M is None:
+            fb, c = self.fb, None
         else:
-            target = _rows(self.clearance, k, w, 1, self.N)
-        b = b_full = self._rhs(k, w, uP, u_t_prev, lam, D, delta, target)
+            c = c_vals
+        b_eq = None
         if self.A_eq is not None:
-            b_eq = c_vals                       # the tracking equalities, step by step
-            c_vals = None  # the solver returns the full ΔU
-        elif c_vals is not None:
-            b = (b - self._A_c @ c_vals)[self._keep]
-        g = self._linear_term(lam, D, c_vals)
-        return Formulation(k=k, w=w, uP=uP, lam=lam, delta=delta, D=D, fb=fb,
-                           fb_rate=fb_rate, c_vals=c_vals, g=g, b=b, b_eq=b_eq, u_t_prev=u_t_prev, estimated=estimated,
-                           b_full=b_full if c_vals is not None else None,
-                           relaxed=funnel or bool(self.relaxed[min(k + 1, len(self.relaxed) - 1)]))
+            b_eq, c = c, None                   # the tracking equalities, step by step; the solver returns ΔU
+        return Formulation(k=k, w=w, uP=uP, lam=lam, delta=delta, D=D, fb=fb, fb_rate=fb_rate, c_vals=c, g=g, b=b,
+                           b_eq=b_eq, u_t_prev=u_t_prev, estimated=estimated,
+                           b_full=b_full if c is not None else None,
+                           relaxed=funnel or bool(self.relaxed[min(k + 1, len(self.relaxed) - 1)]),
+                           z_free=z_free if self.fast_path else None, free_feasible=free_feasible)
 
     def margin_target(self, x: np.ndarray, k: int, w: float = 0.0) -> tuple[np.ndarray, bool]:
         """(N, 3n−5) lower bounds of the margins over the horizon, and whether any is below the
@@ -724,9 +816,8 @@ class MPCController:
         z = None
         if self._solver_fault is not None and self._solver_fault(measurement.t_s):
             rec.path, rec.status = "fallback", "InjectedFailure"
-        elif self.fast_path and (self.A @ (z_star := self._unconstrained(f.lam, f.D, f.c_vals))
-                                 <= f.b + FAST_PATH_TOL).all():
-            z = z_star
+        elif f.free_feasible:
+            z = f.z_free
         else:
             res = self.qp.solve(f.g, f.b, f.b_eq)
             if not res.found and self.hard_margins:

@@ -29,7 +29,14 @@ from gravcomp.mpc.arm import (
     _at,
 )
 from gravcomp.mpc.compiled import margin_terms, sample_margins
-from gravcomp.mpc.controller import MPCController, _rows, correction_profile
+from gravcomp.mpc.controller import (
+    FAST_PATH_TOL,
+    TRACKING_STEP_LIMIT_M,
+    MPCController,
+    _limit_rhs,
+    _rows,
+    correction_profile,
+)
 from gravcomp.mpc.estimator import (
     DELAY_SWITCH_SHARE,
     GAIN_DEADBAND,
@@ -39,10 +46,10 @@ from gravcomp.mpc.estimator import (
     delayed_at,
     whole_and_fraction,
 )
-from gravcomp.mpc.interface import braking_speed, clip, rate_limited
+from gravcomp.mpc.interface import Measurement, braking_speed, clip, rate_limited
 from gravcomp.mpc.plant import BRAKING_GAP_PERIODS, Health, Plant
 from gravcomp.mpc.supervisor import Supervisor, all_finite, least
-from gravcomp.pipeline.axes import UnitLayout
+from gravcomp.pipeline.axes import UnitLayout, tracked
 from gravcomp.pipeline.campaign import PlantSettings, SupervisorSettings
 
 ULP_TOL_M = 1e-15
@@ -77,6 +84,73 @@ def array_state(ctl: MPCController, positions, k):
     m = lay.margins(p[ctl.XA], p[ctl.XB], ctl.f[k])
     x[na:] = m[ctl._balance_i] - m[ctl._balance_j]
     return x
+
+
+def array_formulate(ctl: MPCController, measurement, funnel: bool = False) -> dict[str, object]:
+    """:meth:`MPCController.formulate` as it was before it was compiled, its fast path's
+    unconstrained minimiser and check included (the fields by name)."""
+    arm = float(measurement.k) if measurement.progress is None else measurement.progress
+    progress = min(max(arm + ctl.estimator.extra_periods, 0.0), ctl.K - 1.0)
+    k = int(progress)
+    w = progress - k
+    positions, estimated = ctl.estimator.positions(measurement)
+    positions = positions + ctl.estimator.in_flight
+    x_true, x = array_state(ctl, positions, k), array_state(ctl, positions - ctl.estimator.bias, k)
+    delta = x_true - x
+    u_t_prev = ctl.u_prev - array_rows(ctl.u_P, k, w, -1, 1)[0]
+    uP = array_rows(ctl.u_P, k, w, 0, ctl.N)
+    lam = np.concatenate([x - array_rows(ctl.x_P, k, w, 0, 1)[0], u_t_prev])
+    D = array_rows(ctl.d, k, w, 0, ctl.N).ravel()
+    fb, fb_rate = ctl.fb, np.zeros(2 * ctl.n_units)
+    c_vals = b_eq = None
+    if ctl.M is not None:
+        nt = 2 * ctl.n_units
+        last = tracked(u_t_prev)
+        wanted = array_rows(ctl.lead_error, k, w, 0, 1)[0] - delta[:nt]
+        if measurement.deviation_m is not None:
+            at = min(measurement.k, ctl.K - 1)
+            arm = min(max(arm, 0.0), ctl.K - 1.0)
+            x_arm = array_rows(ctl.x_P, int(arm), arm - int(arm), 0, 1)[0]
+            wanted = wanted + measurement.deviation_m.reshape(-1) + ctl.x_P[at, :nt] - x_arm[:nt]
+        rates = array_profile(last, ctl.fb_rate, wanted, TRACKING_STEP_LIMIT_M, ctl._correction_accel, ctl.N)
+        fb_rate = rates[0]
+        fb = last + fb_rate
+        c_vals = np.concatenate([rates[:, 0::2], rates[:, 1::2]], axis=1).ravel()
+    if funnel:
+        target, funnel = ctl.margin_target(x_true, k, w)
+    else:
+        target = array_rows(ctl.clearance, k, w, 1, ctl.N)
+    b = b_full = np.concatenate([array_limit_rows(ctl, k, w, uP, u_t_prev),
+                                 (array_rows(ctl.r_margin, k, w, 1, ctl.N) - target).ravel() + ctl._CM_V @ lam
+                                 + ctl._CM_Z @ D + ctl._margin_delta @ delta])
+    if ctl.A_eq is not None:
+        b_eq, c_vals = c_vals, None
+    elif c_vals is not None:
+        b = (b - ctl._A_c @ c_vals)[ctl._keep]
+    g = ctl._g_lam @ lam + ctl._g_D @ D
+    z = ctl.K_lam @ lam + ctl.K_D @ D
+    if c_vals is not None:
+        g, z = g + ctl._g_c @ c_vals, z + ctl.K_c @ c_vals
+    return {"k": k, "w": w, "uP": uP, "lam": lam, "delta": delta, "D": D, "fb": fb, "fb_rate": fb_rate,
+            "c_vals": c_vals, "g": g, "b": b, "b_eq": b_eq, "u_t_prev": u_t_prev, "estimated": estimated,
+            "b_full": b_full if c_vals is not None else None,
+            "relaxed": funnel or bool(ctl.relaxed[min(k + 1, len(ctl.relaxed) - 1)]),
+            "z_free": z if ctl.fast_path else None,
+            "free_feasible": bool(ctl.fast_path and (ctl.A @ z <= b + FAST_PATH_TOL).all())}
+
+
+def array_limit_rows(ctl: MPCController, k, w, uP, u_t_prev):
+    """The limit rows' right-hand sides (the first 8 N 3n of b) as the array version concatenated them."""
+    N = ctl.N
+    upper = (ctl.u_max - uP - u_t_prev).ravel()
+    lower = (-(ctl.u_min - uP) + u_t_prev).ravel()
+    duP = array_rows(ctl.du_P, k, w, 0, N)
+    jerk = array_rows(ctl.ddu_P, k, w, 0, N).copy()
+    jerk[0] = duP[0] - clip(ctl.du_prev, -ctl.du_max, ctl.du_max)
+    gain_duP = (ctl.brake_gain * duP).ravel()
+    return np.concatenate([upper, lower, (ctl.du_max - duP).ravel(), (ctl.du_max + duP).ravel(),
+                           (ctl.ddu_max - jerk).ravel(), (ctl.ddu_max + jerk).ravel(), upper - gain_duP,
+                           lower + gain_duP])
 
 
 def array_rows(a, k, w, start, n):
@@ -275,23 +349,67 @@ def test_states_and_limit_rows_are_the_array_versions(campaign, reference) -> No
         np.testing.assert_array_equal(x_true, array_state(ctl, p, k))
         np.testing.assert_array_equal(x, array_state(ctl, p - bias, k))
         np.testing.assert_array_equal(ctl.state(p, k), x_true)
-        # b of the rows, as _rhs concatenated them
+        # the limit rows' right-hand sides, as the array version concatenated them
         ctl.du_prev = rng.normal(0, 1e-3, 9)
-        N = ctl.N
-        uP, utp = array_rows(ctl.u_P, k, w, 0, N), rng.normal(0, 1e-3, 9)
-        lam, D, delta = rng.normal(size=20), rng.normal(size=11 * N), rng.normal(0, 1e-4, 11)
-        target = array_rows(ctl.clearance, k, w, 1, N)
-        upper = (ctl.u_max - uP - utp).ravel()
-        lower = (-(ctl.u_min - uP) + utp).ravel()
-        duP = array_rows(ctl.du_P, k, w, 0, N)
-        jerk = array_rows(ctl.ddu_P, k, w, 0, N).copy()
-        jerk[0] = duP[0] - clip(ctl.du_prev, -ctl.du_max, ctl.du_max)
-        gain_duP = (ctl.brake_gain * duP).ravel()
-        rows = [upper, lower, (ctl.du_max - duP).ravel(), (ctl.du_max + duP).ravel(), (ctl.ddu_max - jerk).ravel(),
-                (ctl.ddu_max + jerk).ravel(), upper - gain_duP, lower + gain_duP,
-                (array_rows(ctl.r_margin, k, w, 1, N) - target).ravel() + ctl._CM_V @ lam + ctl._CM_Z @ D
-                + ctl._margin_delta @ delta]
-        np.testing.assert_array_equal(ctl._rhs(k, w, uP, utp, lam, D, delta, target), np.concatenate(rows))
+        uP, utp = array_rows(ctl.u_P, k, w, 0, ctl.N), rng.normal(0, 1e-3, 9)
+        b = np.full(ctl.A_full.shape[0], np.nan)
+        _limit_rhs(b, ctl.u_max, ctl.u_min, uP, ctl.du_P, ctl.ddu_P, k, w, utp, ctl.du_prev, ctl.du_max,
+                   ctl.ddu_max, ctl.brake_gain)
+        rows = array_limit_rows(ctl, k, w, uP, utp)
+        np.testing.assert_array_equal(b[: len(rows)], rows)
+
+
+SUM_ORDER_TOL = 1e-13
+"""Agreement of b, g and z* with the array version [their units, relative to the vector's largest
+entry]: the compiled formulation sums the correction's columns of A and the gains' products in
+other orders (compressed rows, BLAS called from numba), a few ulps apart."""
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"preset": "paper"}, {"eliminate": False, "solver": "clarabel"}])
+def test_formulate_is_the_array_version(campaign, reference, kwargs: dict) -> None:
+    """:meth:`MPCController.formulate` against the numpy version it replaced, along a closed loop on
+    a rig with a bias, the arm off its reference and between samples, and every 7th step funnelled:
+    the state, the feed-forward and the correction to the bit, b, g and z* to the sums' order, the
+    fast path's choice the same."""
+    from gravcomp.mpc.rehearsal import initial_positions
+    from gravcomp.mpc.sweep import window
+    from gravcomp.pipeline.feasibility import check_feasibility
+
+    ref = window(reference, 0.0, 40.0)
+    ctl = MPCController(campaign, ref, **kwargs)
+    check = check_feasibility(ref.t_s, ref.position, ref.velocity, campaign.rig)
+    start = initial_positions(ref, check)
+    ctl.reset(start)
+    plant = Plant.for_campaign(campaign, start)
+    rng = np.random.default_rng(11)
+    meas = plant.measure()
+    exact = ("k", "w", "uP", "lam", "delta", "D", "fb", "fb_rate", "c_vals", "b_eq", "u_t_prev", "estimated",
+             "relaxed", "free_feasible")
+    paths = {True: 0, False: 0}
+    for k in range(0, 1200):
+        dev = rng.normal(0.0, 5e-4, (ctl.n_units, 2))
+        meas = Measurement(k=k, t_s=meas.t_s, positions_m=meas.positions_m + 3e-5, deviation_m=dev,
+                           progress=k + float(rng.uniform(0.0, 0.99)))
+        for funnel in (False, True) if k % 7 == 0 else (False,):
+            got, want = ctl.formulate(meas, funnel=funnel), array_formulate(ctl, meas, funnel=funnel)
+            for name in exact:
+                value, expected = getattr(got, name), want[name]
+                if isinstance(expected, np.ndarray):
+                    np.testing.assert_array_equal(value, expected, err_msg=name)
+                else:
+                    assert value == expected, name
+            for name in ("b", "g", "b_full", "z_free"):
+                value, expected = getattr(got, name), want[name]
+                if expected is None:
+                    assert value is None, name
+                    continue
+                np.testing.assert_allclose(value, expected, rtol=0.0, atol=SUM_ORDER_TOL * np.abs(expected).max(),
+                                           err_msg=name)
+            if not funnel:
+                paths[got.free_feasible] += 1
+        meas = plant.step(ctl.step(meas).positions_m)
+    assert (paths[True] > 0 and paths[False] > 0) or not ctl.fast_path, paths   # the fast path taken, and refused
+
 
 
 def test_response_estimate_is_the_array_versions(campaign) -> None:
@@ -512,14 +630,15 @@ def test_the_warm_up_loads_the_step_kernels_and_changes_nothing(campaign, refere
     """After a controller is built every kernel its step calls is loaded (a first step timed as the
     rest), and warming it up again changes none of its state, nor its estimators'."""
     from gravcomp.mpc.compiled import clear_of, state_pair
-    from gravcomp.mpc.controller import _command_sent, _limit_rhs, _offsets_plan
+    from gravcomp.mpc.controller import _command_sent, _formulate, _offsets_plan
     from gravcomp.mpc.estimator import _in_flight, _learn
     from gravcomp.mpc.supervisor import _crude_bound
     from gravcomp.mpc.sweep import window
+    from gravcomp.pipeline.qp.two_sided import _bounds, _multipliers
 
     ctl = MPCController(campaign, window(reference, 0.0, 40.0))
-    for kernel in (correction_profile, _rows, _limit_rhs, state_pair, _offsets_plan, _command_sent, _in_flight, _learn,
-                   clear_of, _crude_bound):
+    for kernel in (correction_profile, _rows, _limit_rhs, _formulate, state_pair, _offsets_plan, _command_sent,
+                   _in_flight, _learn, clear_of, _crude_bound, _bounds, _multipliers):
         assert kernel.signatures, kernel
     ctl.estimator.bias[:] = 2e-5                    # a rig with a bias, later than the model
     ctl.estimator.extra_periods = 0.75

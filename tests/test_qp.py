@@ -128,7 +128,7 @@ def test_problem_and_solution_are_frozen_and_parametric_checks_shapes() -> None:
 
 
 def test_importing_the_layer_imports_no_solver() -> None:
-    code = "import sys, gravcomp.pipeline.qp; print([m for m in ('clarabel', 'daqp') if m in sys.modules])"
+    code = "import sys, gravcomp.pipeline.qp; print([m for m in ('clarabel', 'daqp', 'numba') if m in sys.modules])"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]"
