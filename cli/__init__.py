@@ -140,6 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="inject a fault (repeatable; times in s, default a 2 s window): dropout, noise-burst, "
                      "stuck-axis, delay-mismatch, "
                      "slow-axis, solver-fail, reference-jump; also [[faults]] in the campaign")
+    reh.add_argument("--jobs", type=int, default=None,
+                     help="processes the controllers and the outputs run in side by side (default: the cores; "
+                     "1: one after the other; the same results either way)")
     _retime_arg(reh)
     _quiet_arg(reh)
     reh.set_defaults(func=_cmd_rehearse)
@@ -454,7 +457,10 @@ def _campaign_inputs(campaign) -> list[Path]:
 
 
 def _cmd_rehearse(args: argparse.Namespace) -> int:
+    import os
+
     from gravcomp.mpc.faults import jumped_reference
+    from gravcomp.mpc.sweep import check_jobs
     from gravcomp.mpc.workflow import check_any, check_fault_windows, output_entries, rehearse, verdict_of_check
     from gravcomp.pipeline.campaign import parse_fault
     from gravcomp.pipeline.errors import InputError
@@ -470,6 +476,8 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     if isinstance(args.animate, str) and args.animate not in names:
         raise InputError("command line", "--animate", f"one of the controllers rehearsed ({', '.join(names)}), "
                          f"got {args.animate!r}")
+    if args.jobs is not None:
+        check_jobs(args.jobs)
     faults_given = [parse_fault(spec, ("command line", f"--fault {spec}")) for spec in args.fault]
     campaign = _load_campaign(args.campaign)
     _output_folder(args.output)
@@ -483,10 +491,11 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
             bar.stage(0, 1, "the plan and the tensions")
             feasibility = check_any(campaign, jumped_reference(reference, (*campaign.faults, *faults_given)))
         print(f"check: {verdict_of_check(feasibility, campaign)}")
+        jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
         rehearsal = rehearse(campaign, names, faults_given, reference=reference, feasibility=feasibility,
-                             progress=not args.quiet, preset=args.preset)
+                             progress=not args.quiet, preset=args.preset, jobs=jobs)
         with Progress("outputs", quiet=args.quiet) as bar:
-            frames = rehearsal.write_staged(out, animate=args.animate, progress=bar.stage)
+            frames = rehearsal.write_staged(out, animate=args.animate, progress=bar.stage, jobs=jobs)
         out.commit()
     for name, metrics in rehearsal.metrics.items():
         print(summarise_rehearsal(metrics, args.output / name, name))

@@ -360,10 +360,20 @@ CONNECT_TIMEOUT_S = 10.0
 """How long a sweep waits for a Dask scheduler given by address [s]."""
 
 
+JOBS_MAX = 256
+"""The most worker processes ``--jobs`` may ask for (``sweep`` and ``rehearse``)."""
+
+
+def check_jobs(jobs: int) -> int:
+    """``jobs``, a number of worker processes in [1, :data:`JOBS_MAX`], else InputError (``--jobs``)."""
+    if not 1 <= jobs <= JOBS_MAX:
+        raise InputError("command line", "--jobs", f"a number of workers in [1, {JOBS_MAX}], got {jobs}")
+    return jobs
+
+
 def make_engine(engine: str, jobs: int) -> Engine:
     """``local``, ``dask`` (a local cluster) or ``dask://HOST:PORT``."""
-    if not 1 <= jobs <= 256:
-        raise InputError("command line", "--jobs", f"a number of workers in [1, 256], got {jobs}")
+    check_jobs(jobs)
     if engine == "local":
         return LocalEngine(jobs)
     if engine == "dask":

@@ -2,7 +2,9 @@
 plant under the supervisor, their metrics and the comparison; written all together or not at all.
 
 ``rehearse(campaign)`` is what ``gravcomp rehearse`` runs; :meth:`Rehearsal.write` writes the files
-the command writes (``check/``, one folder per controller, the comparison, ``report.html``).
+the command writes (``check/``, one folder per controller, the comparison, ``report.html``). With
+``jobs`` > 1 both work side by side in spawned processes (the command: the cores), with the same
+results; the sweeps' workers run each rehearsal in one process.
 Controllers are the shipped ones by name (:data:`gravcomp.mpc.rehearsal.CONTROLLERS`) or any
 objects with ``reset`` and ``step`` (:class:`gravcomp.mpc.interface.Controller`), by name.
 """
@@ -15,6 +17,7 @@ from collections.abc import Callable, Mapping, Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar, cast
 
 from gravcomp.mpc.interface import Controller
 from gravcomp.mpc.metrics import Metrics
@@ -100,13 +103,13 @@ class Rehearsal:
         return self.feasibility.feasible and not self.stopped
 
     def write(self, out_dir: str | Path, animate: bool | str | Sequence[str] = False,
-              progress: Callable[[int, int, str], None] | None = None) -> Path:
+              progress: Callable[[int, int, str], None] | None = None, jobs: int = 1) -> Path:
         """Write every output into ``out_dir`` (created if needed), replacing an earlier run's all
         together or not at all (other files there are kept); return ``out_dir``. ``animate``,
-        ``progress``: :meth:`write_staged`."""
+        ``progress``, ``jobs``: :meth:`write_staged`."""
         out = Path(out_dir)
         with StagedFolder(out, stale=output_entries(list(self.runs))) as staged:
-            self.write_staged(staged, animate, progress)
+            self.write_staged(staged, animate, progress, jobs)
             staged.commit()
         return out
 
@@ -129,15 +132,18 @@ class Rehearsal:
         return names
 
     def write_staged(self, staged: StagedFolder, animate: bool | str | Sequence[str] = False,
-                     progress: Callable[[int, int, str], None] | None = None) -> dict[str, int]:
+                     progress: Callable[[int, int, str], None] | None = None, jobs: int = 1) -> dict[str, int]:
         """Write every output into an open :class:`gravcomp.pipeline.files.StagedFolder` (its
         caller commits it): ``check/``, ``<name>/`` per controller, the comparison beside them,
         ``<name>/topview.gif`` for each controller ``animate`` names (:meth:`animated`), then
         ``report.html`` (:mod:`gravcomp.mpc.report`, which embeds them all); return each GIF's frame
-        count by controller. ``progress(done, total, what)`` is told each part before it is written."""
+        count by controller. ``progress(done, total, what)`` is told each part before it is written
+        (with ``jobs`` > 1, as it is finished). ``jobs`` > 1: the parts before ``report.html`` are
+        written side by side in that many spawned processes (the same files; never inside a process
+        that cannot have children, such as a Dask worker)."""
         from gravcomp._version import __version__
+        from gravcomp.mpc.comparison import GIF_FRAMES, write_comparison
         from gravcomp.mpc.comparison import animate as animate_run
-        from gravcomp.mpc.comparison import write_comparison
         from gravcomp.mpc.outputs import write_rehearsal
         from gravcomp.mpc.report import noise_floor_mm, rehearsal_report
         from gravcomp.pipeline.feasibility_report import write_report
@@ -148,24 +154,34 @@ class Rehearsal:
         gifs = self.animated(animate)
         for name in [*names, "check"]:
             staged.path(name).mkdir()
-        total = len(names) + 3 + len(gifs)
+        check_report: Callable[..., object] = (write_report if isinstance(self.feasibility, Feasibility)
+                                               else write_units_report)
+        parts: list[tuple[str, Callable[..., object], tuple[object, ...]]] = [
+            ("check/", check_report, (self.feasibility, self.campaign, staged.path("check"))),
+            *((f"{name}/ (log.csv, figures)", write_rehearsal, (run, staged.path(name), self.verdict))
+              for name, run in self.runs.items()),
+            ("the comparison", write_comparison, (self.runs, self.metrics, staged.path(""), self.verdict,
+                                                  noise_floor_mm(self.campaign))),
+            *((f"{name}/topview.gif", animate_run, (self.runs[name], self.feasibility.f_m,
+                                                    staged.path(name) / "topview.gif",
+                                                    GIF_FRAMES, self.campaign.rig.slider_travel_m))
+              for name in gifs)]
+        total = len(parts) + 1
         tell = progress or (lambda done, total, what: None)
-        tell(0, total, "check/")
-        if isinstance(self.feasibility, Feasibility):
-            write_report(self.feasibility, self.campaign, staged.path("check"))
+        if jobs > 1 and len(parts) > 1:
+            finished: list[int] = []
+
+            def count(i: int) -> None:
+                finished.append(i)
+                tell(len(finished), total, f"{parts[i][0]} written")
+
+            results = _in_pool(jobs, [(function, args) for _, function, args in parts], count)
         else:
-            write_units_report(self.feasibility, self.campaign, staged.path("check"))
-        for i, (name, run) in enumerate(self.runs.items()):
-            tell(1 + i, total, f"{name}/ (log.csv, figures)")
-            write_rehearsal(run, staged.path(name), self.verdict)
-        noise = noise_floor_mm(self.campaign)
-        tell(1 + len(names), total, "the comparison")
-        write_comparison(self.runs, self.metrics, staged.path(""), self.verdict, noise)
-        frames = {}
-        for i, name in enumerate(gifs):
-            tell(2 + len(names) + i, total, f"{name}/topview.gif")
-            frames[name] = animate_run(self.runs[name], self.feasibility.f_m, staged.path(name) / "topview.gif",
-                                       travel_m=self.campaign.rig.slider_travel_m)
+            results = []
+            for i, (what, function, args) in enumerate(parts):
+                tell(i, total, what)
+                results.append(function(*args))
+        frames = {name: cast(int, results[len(parts) - len(gifs) + i]) for i, name in enumerate(gifs)}
         tell(total - 1, total, "report.html")
         page = rehearsal_report(self.campaign, self.feasibility, self.verdict, self.runs, self.metrics,
                                 staged.path(""), self.faults, __version__)
@@ -192,6 +208,17 @@ def verdict_of_check(check: Check, campaign: Campaign) -> str:
     return verdict_of(check, campaign) if isinstance(check, Feasibility) else units_verdict(check)
 
 
+def _names(controllers: Sequence[str]) -> list[str]:
+    """The shipped controllers' names, distinct and known (:data:`CONTROLLERS`), else InputError."""
+    names = list(controllers)
+    if len(set(names)) != len(names):
+        raise InputError("controllers", "", f"distinct names, got {', '.join(names)}")
+    unknown = [n for n in names if n not in CONTROLLERS]
+    if unknown:
+        raise InputError("controllers", unknown[0], f"one of {', '.join(CONTROLLERS)}")
+    return names
+
+
 def _controllers(controllers: Sequence[str] | Mapping[str, Controller], campaign: Campaign, reference: Reference,
                  feasibility: Check, preset: str | None) -> dict[str, Controller]:
     if isinstance(controllers, str):
@@ -199,10 +226,7 @@ def _controllers(controllers: Sequence[str] | Mapping[str, Controller], campaign
     if isinstance(controllers, Mapping):
         given = dict(controllers)
     else:
-        names = list(controllers)
-        if len(set(names)) != len(names):
-            raise InputError("controllers", "", f"distinct names, got {', '.join(names)}")
-        given = {n: make_controller(n, campaign, reference, feasibility, preset) for n in names}
+        given = {n: make_controller(n, campaign, reference, feasibility, preset) for n in _names(controllers)}
     if not given:
         raise InputError("controllers", "", "at least one controller")
     for name, controller in given.items():
@@ -215,11 +239,45 @@ def _controllers(controllers: Sequence[str] | Mapping[str, Controller], campaign
     return given
 
 
+def _rehearse_named(name: str, campaign: Campaign, reference: Reference, feasibility: Check,
+                    faults: tuple[Fault, ...], preset: str | None) -> ControllerRun:
+    """A shipped controller built and rehearsed in this process (a worker of :func:`rehearse`'s
+    pool: the controller is made here, from its name, not sent; its run is sent back)."""
+    controller = make_controller(name, campaign, reference, feasibility, preset)
+    return rehearse_controller(name, controller, campaign, reference, feasibility, faults)
+
+
+R = TypeVar("R")
+
+
+def _in_pool(jobs: int, work: Sequence[tuple[Callable[..., R], tuple[object, ...]]],
+             done: Callable[[int], None] | None = None) -> list[R]:
+    """Each ``(function, args)`` of ``work`` run in a pool of ``jobs`` spawned processes; the results
+    in ``work``'s order. ``done(i)`` is told as each finishes. An exception in one is raised here
+    (the others are cancelled or run out: a staged output is not committed)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    results: dict[int, R] = {}
+    with ProcessPoolExecutor(max_workers=max(1, min(jobs, len(work))),
+                             mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(function, *args): i for i, (function, args) in enumerate(work)}
+        try:
+            for future in as_completed(futures):
+                results[futures[future]] = future.result()
+                if done is not None:
+                    done(futures[future])
+        except BaseException:
+            pool.shutdown(cancel_futures=True)
+            raise
+    return [results[i] for i in range(len(work))]
+
+
 def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Controller] = CONTROLLERS,
              faults: Sequence[Fault | str] = (), reference: Reference | None = None,
              feasibility: Check | None = None, plant: PlantFactory | None = None,
              progress: bool | Callable[[str], Callable[[int, int], None]] = False,
-             preset: str | None = None, retime: str | None = None) -> Rehearsal:
+             preset: str | None = None, retime: str | None = None, jobs: int = 1) -> Rehearsal:
     """Rehearse a campaign: the check, then every controller closed-loop on its own plant under
     the supervisor, over the whole reference.
 
@@ -239,10 +297,17 @@ def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Contr
         progress: True draws a progress bar per controller on stderr (when it is a terminal); a
             callable ``progress(label)`` returns a ``(done, total)`` callback instead.
         preset: the MPC's preset (default: the campaign's).
+        jobs: with more than one, and shipped controllers by name on the default plant, the
+            controllers run side by side in ``jobs`` spawned processes, each built in its own
+            (the same runs as one by one: the same seeds and sums; only the wall and step times
+            differ). Never inside a process that cannot have children (a Dask worker is a daemon):
+            the sweeps run each rehearsal with one. A progress bar then counts the controllers.
 
     Raises:
         InputError: a controller name or object that cannot be rehearsed, a fault window beyond
-            the campaign, or any invalid setting (before any controller runs).
+            the campaign, or any invalid setting (before any controller runs; with ``jobs`` > 1 a
+            controller's own settings are checked as it is built, in its process, and nothing is
+            returned).
     """
     from gravcomp.mpc.faults import jumped_reference
     from gravcomp.mpc.outputs import completed_metrics
@@ -258,16 +323,30 @@ def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Contr
     reference = jumped_reference(reference, every_fault)
     if feasibility is None:
         feasibility = check_any(campaign, reference)
-    chosen = _controllers(controllers, campaign, reference, feasibility, preset)
     verdict = verdict_of_check(feasibility, campaign)
     bars: Callable[[str], Callable[[int, int], None]] | None
     bars = Progress if progress is True else (progress or None)
-    runs: dict[str, ControllerRun] = {}
-    for name, controller in chosen.items():
-        bar = bars(f"rehearse {name}") if bars is not None else None
+    done: dict[str, ControllerRun] = {}
+    if jobs > 1 and plant is None and not isinstance(controllers, (str, Mapping)) and len(controllers) > 1:
+        names = _names(controllers)      # each built in its own process
+        bar = bars(f"rehearse {', '.join(names)}") if bars is not None else None
+        finished: list[int] = []
+
+        def count(i: int) -> None:
+            finished.append(i)
+            if bar is not None:
+                bar(len(finished), len(names))
+
+        work = [(_rehearse_named, (n, campaign, reference, feasibility, every_fault, preset)) for n in names]
         with bar if isinstance(bar, Progress) else nullcontext():
-            run = rehearse_controller(name, controller, campaign, reference, feasibility, every_fault,
-                                      progress=bar, plant=plant or simulated_plant)
-        runs[name] = dataclasses.replace(run, metrics=completed_metrics(run.metrics, feasibility))
+            done = dict(zip(names, _in_pool(jobs, work, count), strict=True))
+    else:
+        for name, controller in _controllers(controllers, campaign, reference, feasibility, preset).items():
+            bar = bars(f"rehearse {name}") if bars is not None else None
+            with bar if isinstance(bar, Progress) else nullcontext():
+                done[name] = rehearse_controller(name, controller, campaign, reference, feasibility, every_fault,
+                                                 progress=bar, plant=plant or simulated_plant)
+    runs = {name: dataclasses.replace(run, metrics=completed_metrics(run.metrics, feasibility))
+            for name, run in done.items()}
     return Rehearsal(campaign=campaign, reference=reference, feasibility=feasibility, faults=every_fault,
                      verdict=verdict, runs=runs)

@@ -71,6 +71,38 @@ def test_the_differences_of_metrics_are_found() -> None:
     assert len(_differences(a, {"x": {"y": 1.0, "z": [1]}, "s": "pid"})) == 2
 
 
+def test_controllers_and_outputs_side_by_side_are_the_serial_ones(campaign, reference, tmp_path: Path) -> None:
+    """``jobs=2``: the controllers run in two processes, each built there, and the outputs written
+    in two: the same logs to the bit, the same metrics but the machine's timings, the same files
+    (the logs' step times aside)."""
+    import csv
+
+    from gravcomp.mpc.sweep import window
+
+    ref = window(reference, 0.0, 40.0)     # the arm at rest at both ends
+    names = ["mpc", "pid"]
+    serial = gravcomp.rehearse(campaign, names, reference=ref)
+    side = gravcomp.rehearse(campaign, names, reference=ref, jobs=2)
+    assert list(side.runs) == names
+    for name in names:
+        a, b = serial.runs[name].log, side.runs[name].log
+        for column in ("t_s", "command", "position", "states", "margins", "path", "status", "violation",
+                       "iterations", "corrected", "guard_braked"):
+            np.testing.assert_array_equal(getattr(a, column), getattr(b, column), err_msg=f"{name} {column}")
+        untimed = [{k: v for k, v in r.runs[name].metrics.to_dict().items() if k not in TIMING_KEYS}
+                   for r in (serial, side)]
+        assert _differences(*untimed) == [] and untimed[0] == untimed[1]
+    one, two = serial.write(tmp_path / "one"), side.write(tmp_path / "two", jobs=2)
+    files = sorted(p.relative_to(one) for p in one.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(two) for p in two.rglob("*") if p.is_file())
+    assert len(files) > 20
+    for name in names:
+        rows = [list(csv.DictReader((folder / name / "log.csv").open())) for folder in (one, two)]
+        assert len(rows[0]) == len(rows[1]) == len(ref.t_s)
+        for a, b in zip(*rows, strict=True):
+            assert {k: v for k, v in a.items() if k != "step_ms"} == {k: v for k, v in b.items() if k != "step_ms"}
+
+
 def test_readme_python_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys) -> None:
     text = (REPO / "README.md").read_text()
     block = re.search(r"<!-- python-api-example[^>]*-->\n```python\n(.*?)```", text, re.S)

@@ -101,6 +101,14 @@ def test_rehearse_bad_controllers_option(tmp_path: Path, capsys) -> None:
     assert "--controllers" in capsys.readouterr().err and not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("jobs", ["0", "257"])
+def test_rehearse_bad_jobs_option(tmp_path: Path, capsys, jobs: str) -> None:
+    assert main(["rehearse", "--jobs", jobs, "-o", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--jobs: a number of workers in [1, 256]" in err[0], err
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.slow
 def test_the_mpc_tracks_the_optimal_avoidance_plan(rehearsal) -> None:
     """Issue 9's figures on the default campaign: margins near the best achievable, balance near

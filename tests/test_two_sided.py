@@ -35,6 +35,14 @@ def _rows(rng: np.random.Generator, n: int) -> np.ndarray:
     return G[rng.permutation(len(G))]
 
 
+def _problem(seed: int, n: int) -> tuple[np.random.Generator, np.ndarray, np.ndarray]:
+    """The random stream of ``seed``, a G (m, n) of :func:`_rows` and a positive definite P (n, n)."""
+    rng = np.random.default_rng(seed)
+    G = _rows(rng, n)
+    L = rng.normal(size=(n, n))
+    return rng, G, L @ L.T + n * np.eye(n)
+
+
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_the_two_sided_rows_keep_exactly_the_one_sided_feasible_set(seed: int) -> None:
@@ -70,11 +78,8 @@ def _crossing(G: np.ndarray, h: np.ndarray, j: int) -> np.ndarray:
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_daqp_on_the_two_sided_rows_meets_the_one_sided_kkt_conditions(seed: int) -> None:
-    rng = np.random.default_rng(seed)
     n = 4
-    G = _rows(rng, n)
-    L = rng.normal(size=(n, n))
-    P = L @ L.T + n * np.eye(n)
+    rng, G, P = _problem(seed, n)
     qp = ParametricQP(P, G, solver="daqp")
     for _ in range(5):   # warm-started solves on new vectors
         q = rng.normal(size=n) * 5.0
@@ -104,11 +109,8 @@ def test_crossed_bounds_are_infeasible_and_the_next_solve_is_the_cold_solve() ->
     # 2000 such QPs here), and in the controller's QPs then broke rows of feasible ones by up to
     # 16 mm: crossed bounds never reach it
     for seed in range(40):
-        rng = np.random.default_rng(seed)
         n = 5
-        G = _rows(rng, n)
-        L = rng.normal(size=(n, n))
-        P = L @ L.T + n * np.eye(n)
+        rng, G, P = _problem(seed, n)
         warm = ParametricQP(P, G, solver="daqp")
         rows = TwoSidedRows.of(G)
         general = [v for v in rows.rows if np.count_nonzero(v) > 1]
