@@ -106,8 +106,8 @@ def _crossing_row(G: np.ndarray, h: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def test_crossed_bounds_are_infeasible_and_the_next_solve_is_the_cold_solve() -> None:
     # DAQP 0.11 handed crossed two-sided rows, warm-started, reports some of them solved (in 36 of
-    # 2000 such QPs here), and in the controller's QPs then broke rows of feasible ones by up to
-    # 16 mm: crossed bounds never reach it
+    # 2000 such QPs here), and in the controller's QPs then broke rows of feasible ones (by 7 to
+    # 18 mm in the five looked at): crossed bounds never reach it
     for seed in range(40):
         n = 5
         rng, G, P = _problem(seed, n)

@@ -15,7 +15,8 @@ with both bounds:
 
 ``l > u`` beyond the solver's tolerance is an infeasible QP the solver must not be handed: DAQP
 0.11, warm-started, returned "solved" points on such rows (and after them, on feasible QPs, points
-that broke rows by up to 16 mm), so :meth:`TwoSidedRows.bounds` reports them and the caller does
+that broke rows: 91 of the 1124 feasible QPs of a 60 s sweep run, by 7–18 mm in the five looked
+at), so :meth:`TwoSidedRows.bounds` reports them and the caller does
 not solve. The multipliers map back to the one-sided rows: a two-sided row's multiplier ``μ``
 (positive where its upper bound is active, negative at its lower one, DAQP's sign) goes to the
 member that set that bound, ``|μ| / |σ|`` (``μ (v x − h/σ) = (μ/σ)(σ v x − h)``), every other
