@@ -1,6 +1,7 @@
 """The MPC step alone, as shipped (issue 16's measure): the thread CPU time of each
 ``MPCController.step`` call (plant, supervisor and loop excluded) along a closed-loop rehearsal of
-the default campaign on its simulated rig, for horizons of 10, 40 and 80 steps.
+the default campaign on its simulated rig, for horizons of 10, 40 and 80 steps (the MPC as
+``gravcomp rehearse`` builds it: tracking the check's plan of the window).
 
     python bench/step.py [--horizons 10,40,80] [--seconds 60]   (--seconds 0: the whole campaign)
 
@@ -29,8 +30,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=60.0)
     args = parser.parse_args()
 
-    from gravcomp.mpc.controller import MPCController
-    from gravcomp.mpc.rehearsal import rehearse_controller
+    from gravcomp.mpc.rehearsal import make_controller, rehearse_controller
     from gravcomp.mpc.sweep import window
     from gravcomp.mpc.workflow import check_any
     from gravcomp.pipeline.campaign import default_campaign_path, load_campaign
@@ -42,7 +42,8 @@ def main() -> None:
         reference = window(reference, 0.0, args.seconds)
     for horizon in (int(h) for h in args.horizons.split(",")):
         campaign = dataclasses.replace(base, controller=dataclasses.replace(base.controller, horizon_steps=horizon))
-        ctl = MPCController(campaign, reference)
+        check = check_any(campaign, reference)
+        ctl = make_controller("mpc", campaign, reference, check)     # as shipped: tracking the check's plan
         spent: list[int] = []
         inner = ctl.step
 
@@ -53,7 +54,7 @@ def main() -> None:
             return out
 
         ctl.step = timed    # type: ignore[method-assign]
-        run = rehearse_controller("mpc", ctl, campaign, reference, check_any(campaign, reference))
+        run = rehearse_controller("mpc", ctl, campaign, reference, check)
         us = np.array(spent) / 1e3
         p50, p99 = np.percentile(us, 50), np.percentile(us, 99)
         fast, qp = run.counts["fast"] / len(us), run.counts["qp"] / len(us)
