@@ -138,13 +138,19 @@ class AtomicBatch:
         refuse_special(dest)
         if dest.is_dir():   # a file's rename would move the folder aside and delete it
             raise InputError(dest, "", "a file to write, not an existing directory (it is left as it is)")
+        # signals held from the temporary file's creation until it is listed: one that came in
+        # between would leave a file no one deletes
+        with held_signals():
+            try:
+                fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=suffix, dir=directory)
+            except OSError as exc:
+                raise InputError(dest, "", f"cannot write to directory {directory} ({exc.strerror})") from exc
+            fh = os.fdopen(fd, mode, newline="" if "b" not in mode else None)
+            self._pending.append((tmp, dest, fh))
         try:
-            fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=suffix, dir=directory)
             os.chmod(tmp, 0o666 & ~_umask())
         except OSError as exc:
             raise InputError(dest, "", f"cannot write to directory {directory} ({exc.strerror})") from exc
-        fh = os.fdopen(fd, mode, newline="" if "b" not in mode else None)
-        self._pending.append((tmp, dest, fh))
         return fh
 
     def path(self, path: str | Path) -> Path:
@@ -390,13 +396,17 @@ class StagedFolder:
             self._lock = None
             raise OutputError(self.folder, "another gravcomp run is writing into this folder (its lock "
                               f"{self.LOCK} is held); nothing written") from None
-        for stale in self.folder.glob(".gravcomp-stage-*"):   # a run killed outright (SIGKILL) left it
-            shutil.rmtree(stale, ignore_errors=True)
         try:
-            self.stage = Path(tempfile.mkdtemp(prefix=".gravcomp-stage-", dir=self.folder))
+            for stale in self.folder.glob(".gravcomp-stage-*"):   # a run killed outright (SIGKILL) left it
+                shutil.rmtree(stale, ignore_errors=True)
+            with held_signals():   # the stage recorded as it is made: a signal then cannot orphan it
+                self.stage = Path(tempfile.mkdtemp(prefix=".gravcomp-stage-", dir=self.folder))
         except OSError as err:
             self.__exit__(None, None, None)
             raise OutputError(self.folder, f"cannot be written ({err.strerror})") from None
+        except BaseException:      # a signal before the block began: the lock and the stage go with it
+            self.__exit__(None, None, None)
+            raise
         return self
 
     def path(self, name: str) -> Path:

@@ -216,3 +216,42 @@ def test_an_error_without_a_signal_stays_itself() -> None:
     with pytest.raises(ValueError, match="a real bug"):
         run_interruptible(broken, None)
     assert run_interruptible(lambda _args: 3.0, None) == 3
+
+
+def test_a_signal_as_a_temporary_file_or_the_stage_is_made_leaves_neither(tmp_path: Path,
+                                                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    """SIGTERM delivered the instant ``mkstemp`` or ``mkdtemp`` returns (the CLI's handler raises
+    :class:`Interrupted`): the batch still deletes the file, the staged folder its stage and its
+    lock. Before they held the signals there, a ``check`` interrupted in CI left a
+    ``.schedule.png.*.tmp``."""
+    import tempfile
+
+    from gravcomp.pipeline.files import AtomicBatch
+
+    made_file, made_dir = tempfile.mkstemp, tempfile.mkdtemp
+
+    def mkstemp(*args, **kwargs):
+        out = made_file(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGTERM)     # pending now; delivered as soon as it is not held
+        return out
+
+    def mkdtemp(*args, **kwargs):
+        out = made_dir(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGTERM)
+        return out
+
+    old = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        monkeypatch.setattr(tempfile, "mkstemp", mkstemp)
+        with pytest.raises(Interrupted), AtomicBatch() as batch:
+            batch.open(tmp_path / "report.md").write("never\n")
+        assert list(tmp_path.iterdir()) == []
+        monkeypatch.setattr(tempfile, "mkstemp", made_file)
+        monkeypatch.setattr(tempfile, "mkdtemp", mkdtemp)
+        out = tmp_path / "out"
+        with pytest.raises(Interrupted), StagedFolder(out):
+            pass
+        assert list(out.iterdir()) == []            # neither the stage nor the lock
+    finally:
+        signal.signal(signal.SIGTERM, old)
+        reset_interrupts()
