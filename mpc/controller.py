@@ -724,7 +724,6 @@ class MPCController:
                          if offset_free else None)
         self.sent_prev = self.u_prev.copy()
         self.sent_dprev = np.zeros(self.n_axes)
-        self._no_correction = np.zeros(2 * self.n_units)   # fb_rate without a tracking correction
 
     # ------------------------------------------------------------------ one step
 

@@ -169,13 +169,8 @@ class Rehearsal:
         total = len(parts) + 1
         tell = progress or (lambda done, total, what: None)
         if jobs > 1 and len(parts) > 1:
-            finished: list[int] = []
-
-            def count(i: int) -> None:
-                finished.append(i)
-                tell(len(finished), total, f"{parts[i][0]} written")
-
-            results = _in_pool(jobs, [(function, args) for _, function, args in parts], count)
+            results = _in_pool(jobs, [(function, args) for _, function, args in parts],
+                               lambda i, finished: tell(finished, total, f"{parts[i][0]} written"))
         else:
             results = []
             for i, (what, function, args) in enumerate(parts):
@@ -251,10 +246,11 @@ R = TypeVar("R")
 
 
 def _in_pool(jobs: int, work: Sequence[tuple[Callable[..., R], tuple[object, ...]]],
-             done: Callable[[int], None] | None = None) -> list[R]:
+             done: Callable[[int, int], None] | None = None) -> list[R]:
     """Each ``(function, args)`` of ``work`` run in a pool of ``jobs`` spawned processes; the results
-    in ``work``'s order. ``done(i)`` is told as each finishes. An exception in one is raised here
-    (the others are cancelled or run out: a staged output is not committed)."""
+    in ``work``'s order. ``done(i, finished)`` is told as item i finishes, the ``finished``-th. An
+    exception in one is raised here (the others are cancelled or run out: a staged output is not
+    committed)."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -266,7 +262,7 @@ def _in_pool(jobs: int, work: Sequence[tuple[Callable[..., R], tuple[object, ...
             for future in as_completed(futures):
                 results[futures[future]] = future.result()
                 if done is not None:
-                    done(futures[future])
+                    done(futures[future], len(results))
         except BaseException:
             pool.shutdown(cancel_futures=True)
             raise
@@ -330,16 +326,10 @@ def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Contr
     if jobs > 1 and plant is None and not isinstance(controllers, (str, Mapping)) and len(controllers) > 1:
         names = _names(controllers)      # each built in its own process
         bar = bars(f"rehearse {', '.join(names)}") if bars is not None else None
-        finished: list[int] = []
-
-        def count(i: int) -> None:
-            finished.append(i)
-            if bar is not None:
-                bar(len(finished), len(names))
-
         work = [(_rehearse_named, (n, campaign, reference, feasibility, every_fault, preset)) for n in names]
         with bar if isinstance(bar, Progress) else nullcontext():
-            done = dict(zip(names, _in_pool(jobs, work, count), strict=True))
+            tick = None if bar is None else (lambda i, finished, show=bar: show(finished, len(names)))
+            done = dict(zip(names, _in_pool(jobs, work, tick), strict=True))
     else:
         for name, controller in _controllers(controllers, campaign, reference, feasibility, preset).items():
             bar = bars(f"rehearse {name}") if bars is not None else None
