@@ -11,7 +11,8 @@
 - ``solver-fail`` — the optimisation reports failure for the window (the controller falls back);
 - ``reference-jump`` — unit 3's reference (the second unit's from the left, for any number of
   units) steps by ``jump_m`` (0.3 m) in x for the window, an
-  infeasible segment.
+  infeasible segment: the arm jumps, the check plans along the reference as the rig can follow it
+  (:mod:`gravcomp.pipeline.followable`) and the controllers track that.
 
 :func:`fault_figures` says, for each fault, what happened, the worst margin, whether any margin
 went negative over the whole run (and the worst during the window), the tracking error during and

@@ -44,6 +44,7 @@ from gravcomp.pipeline.axes import THREE_UNITS, UnitLayout, global_x
 from gravcomp.pipeline.campaign import Campaign, Fault
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.feasibility import Check
+from gravcomp.pipeline.followable import followed_reference
 from gravcomp.pipeline.plan import MarginEfficiency, margin_efficiency
 from gravcomp.pipeline.reference import Reference, campaign_model
 
@@ -176,10 +177,19 @@ class ControllerRun:
     None when the reference has no tensions)."""
 
 
+def rig_reference(reference: Reference, feasibility: Check) -> Reference:
+    """The reference the rig follows: as the check found the rig can follow it, at its limits where
+    the reference's own motion breaks them (:mod:`gravcomp.pipeline.followable`); the reference
+    itself elsewhere and on every reference the rig can follow."""
+    return followed_reference(reference, feasibility.followed)
+
+
 def planned_reference(reference: Reference, feasibility: Check) -> Reference:
-    """The reference the MPC tracks: with the check's plan of the offsets when there is one."""
+    """The reference the MPC tracks: the rig's (:func:`rig_reference`), with the check's plan of
+    the offsets when there is one."""
+    rig = rig_reference(reference, feasibility)
     plan = feasibility.plan
-    return reference if plan is None else reference.with_offsets(plan.xb, plan.xb_rate)
+    return rig if plan is None else rig.with_offsets(plan.xb, plan.xb_rate)
 
 
 def initial_positions(reference: Reference, feasibility: Check | None,
@@ -443,12 +453,13 @@ def make_controller(name: str, campaign: Campaign, reference: Reference, feasibi
 
     if name == "mpc":
         return MPCController(campaign, planned_reference(reference, feasibility), preset=preset)
+    rig = rig_reference(reference, feasibility)
     if name == "pid":
-        return PIDController(campaign, reference)
+        return PIDController(campaign, rig)
     if name == "reactive":
-        return ReactiveController(campaign, reference)
+        return ReactiveController(campaign, rig)
     if name == "spread":
-        return SpreadController(campaign, reference)
+        return SpreadController(campaign, rig)
     raise InputError("controllers", name, f"one of {', '.join(CONTROLLERS)}")
 
 

@@ -46,9 +46,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from gravcomp.pipeline.axes import AXES_BY_KIND, UNITS
-from gravcomp.pipeline.campaign import AxisLimits, Campaign, PlanSettings, Rig
+from gravcomp.pipeline.campaign import AxisLimits, Campaign, PlanSettings, Rig, SupervisorSettings
 from gravcomp.pipeline.collision import Boundaries, boundaries, gaps, margins, pair_boundaries
 from gravcomp.pipeline.errors import InputError, SolverError
+from gravcomp.pipeline.followable import RATE_TOL, Followed, follow
 from gravcomp.pipeline.plan import Plan, plan_offsets, within
 from gravcomp.pipeline.qp import Problem, Solution, solve_problem
 
@@ -81,8 +82,6 @@ ELASTIC_PENALTY = 1e3
 WINDOW_TOL_M = 1e-6
 """Slack or shortfall below this does not open a window [m]."""
 
-RATE_TOL = 1e-9
-"""Relative allowance on a rate limit for rounding when checking the reference [-]."""
 
 LIMIT_BACKOFF = 1e-6
 """The schedule QP uses every travel, speed and acceleration limit reduced by this fraction, so
@@ -472,6 +471,9 @@ class Feasibility:
         gravity: the cables' tension plan (:mod:`gravcomp.pipeline.tension`; None: not computed,
             or the URDF has no inertias). ``feasible`` is the collision check's; the report is NOT
             FEASIBLE too where a tension leaves its limits (:attr:`gravity_feasible`).
+        followed: the reference as the rig can follow it, where its own motion breaks a beam's or
+            a slider's limit (:mod:`gravcomp.pipeline.followable`; None: as given). The plan, the
+            schedule and the peaks are along it; the margins and windows are the reference's.
     """
 
     feasible: bool
@@ -492,6 +494,7 @@ class Feasibility:
     clearance_m: float = 0.0
     wall_time_s: float = field(default=0.0)
     gravity: TensionPlan | None = None
+    followed: Followed | None = None
 
     @property
     def gravity_feasible(self) -> bool:
@@ -540,19 +543,34 @@ def axis_positions(xc: np.ndarray, zc: np.ndarray, xb: np.ndarray) -> dict[str, 
     return {name: out[name] for name in AXES_BY_KIND}
 
 
+def _rate_windows(t_s: np.ndarray, r: np.ndarray, lim: AxisLimits, name: str, T: float) -> list[Window]:
+    """Windows where one coordinate of the reference (N,) [m] breaks an axis's speed or
+    acceleration limit by itself (``name_speed``, ``name_accel``)."""
+    speed = np.abs(np.diff(r)) - lim.speed_max_m_s * T * (1 + RATE_TOL)
+    out = windows_of(t_s[1:], speed, f"{name}_speed", T, "m/s")
+    accel = np.abs(np.diff(r, 2)) - lim.accel_max_m_s2 * T * T * (1 + RATE_TOL)
+    return out + windows_of(t_s[1:-1], accel, f"{name}_accel", T * T, "m/s^2")
+
+
 def _slider_windows(t_s: np.ndarray, zc: np.ndarray, rig: Rig, units: tuple[int, ...] = UNITS) -> list[Window]:
     """Windows where the reference's own slider motion breaks a slider limit."""
-    T = rig.period_s
     lim = rig.slider
     out: list[Window] = []
     for i, u in enumerate(units):
         z = zc[:, i]
         travel = np.maximum(z - lim.travel_max_m, lim.travel_min_m - z)
         out += windows_of(t_s, travel, f"za{u}_travel")
-        speed = np.abs(np.diff(z)) - lim.speed_max_m_s * T * (1 + RATE_TOL)
-        out += windows_of(t_s[1:], speed, f"za{u}_speed", T, "m/s")
-        accel = np.abs(np.diff(z, 2)) - lim.accel_max_m_s2 * T * T * (1 + RATE_TOL)
-        out += windows_of(t_s[1:-1], accel, f"za{u}_accel", T * T, "m/s^2")
+        out += _rate_windows(t_s, z, lim, f"za{u}", rig.period_s)
+    return out
+
+
+def _unit_windows(t_s: np.ndarray, xc: np.ndarray, rig: Rig, units: tuple[int, ...] = UNITS) -> list[Window]:
+    """Windows where a unit's own x motion breaks its beam's speed or acceleration limit
+    (``xc3_speed``, ``xc3_accel``): the rig follows it at its limits there
+    (:mod:`gravcomp.pipeline.followable`)."""
+    out: list[Window] = []
+    for i, u in enumerate(units):
+        out += _rate_windows(t_s, xc[:, i], rig.beam, f"xc{u}", rig.period_s)
     return out
 
 
@@ -564,7 +582,8 @@ def _plan_schedule(plan: Plan) -> Schedule:
 
 
 def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarray, rig: Rig,
-                      plan: PlanSettings | None = None, clearance_m: float = 0.0) -> Feasibility:
+                      plan: PlanSettings | None = None, clearance_m: float = 0.0,
+                      stop: SupervisorSettings | None = None) -> Feasibility:
     """Feasibility of a reference: closed form per sample, the plan, axis limits.
 
     Args:
@@ -573,16 +592,25 @@ def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarra
             (units 1, 3, 5; x, y, z). The sliders follow z exactly, the units follow x exactly.
         plan: the campaign's ``[plan]`` (None: the defaults).
         clearance_m: every margin must be ≥ this for FEASIBLE (the controller's clearance) [m].
+        stop: the interlock's ``[supervisor]`` (the plan's winches slow near a small margin,
+            :func:`gravcomp.pipeline.plan.plan_offsets`; None: not).
     """
     start = time.perf_counter()
     xc = position[:, :, 0]
     zc = position[:, :, 2]
     bounds = boundaries(zc, velocity[:, :, 2], rig)
     point = pointwise(xc, bounds, rig.slider_travel_m)
+    settings = plan or PlanSettings()
+    followed = follow(t_s, position, velocity, rig, settings.limit_reserve, UNITS)
+    if followed is None:
+        x_rig, z_rig, bounds_rig = xc, zc, bounds
+    else:   # the plan is the rig's: along the reference as the rig can follow it
+        x_rig, z_rig = followed.position[:, :, 0], followed.position[:, :, 2]
+        bounds_rig = boundaries(z_rig, followed.velocity[:, :, 2], rig)
     plan_status = "Solved"
     try:
-        planned: Plan | None = plan_offsets(t_s, xc, np.column_stack([bounds.f31, bounds.f53]), rig,
-                                            plan or PlanSettings(), clearance_m)
+        planned: Plan | None = plan_offsets(t_s, x_rig, np.column_stack([bounds_rig.f31, bounds_rig.f53]), rig,
+                                            settings, clearance_m, stop=stop)
     except SolverError as exc:   # no plan: the elastic schedule locates the windows
         planned, plan_status = None, exc.status
     schedule = _plan_schedule(planned) if planned is not None else offset_schedule(t_s, xc, point, rig)
@@ -590,12 +618,12 @@ def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarra
     for pair, name in ((0, "a1/b1"), (1, "a2/b2")):
         short = np.where(point.limiting_pair == pair, clearance_m - point.best_margin_m, 0.0)
         windows += windows_of(t_s, short, name)
-    windows += schedule.windows + _slider_windows(t_s, zc, rig)
+    windows += schedule.windows + _slider_windows(t_s, zc, rig) + _unit_windows(t_s, xc, rig)
     if planned is None and not windows:   # the solver failed short of a reason: never FEASIBLE without a plan
         windows.append(Window(float(t_s[0]), float(t_s[-1]), f"plan ({plan_status})", 0.0, 0.0, "m"))
     windows.sort(key=lambda w: (w.start_s, w.constraint))
     zero_short = np.maximum(0.0, -point.zero_offset_margins_m.min(axis=1))
-    positions = axis_positions(xc, zc, schedule.xb)
+    positions = axis_positions(x_rig if planned is not None else xc, z_rig, schedule.xb)
     T = rig.period_s
     peak_speed = {a: float(np.abs(np.diff(p)).max() / T) for a, p in positions.items()}
     peak_accel = {a: float(np.abs(np.diff(p, 2)).max() / T**2) for a, p in positions.items()}
@@ -606,7 +634,7 @@ def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarra
         peak_speed_m_s=peak_speed, peak_accel_m_s2=peak_accel,
         limits={a: _axis_limits(rig, a) for a in AXES_BY_KIND},
         travel_used_m={f"xb{u}": float(np.abs(schedule.xb[:, i]).max()) for i, u in enumerate(UNITS)},
-        plan=planned, clearance_m=clearance_m, wall_time_s=time.perf_counter() - start)
+        plan=planned, clearance_m=clearance_m, wall_time_s=time.perf_counter() - start, followed=followed)
 
 
 def check_campaign(campaign: Campaign, reference: Reference) -> Feasibility:
@@ -619,7 +647,7 @@ def check_campaign(campaign: Campaign, reference: Reference) -> Feasibility:
     campaign.require_three_units("the feasibility check")
     try:
         result = check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig,
-                                   campaign.plan, campaign.controller.clearance_m)
+                                   campaign.plan, campaign.controller.clearance_m, campaign.supervisor)
     except SolverError as exc:
         raise InputError(campaign.path, "[plan], [rig]", f"limits under which the offset schedule can be "
                          f"solved ({exc})") from None
@@ -650,6 +678,8 @@ class UnitsCheck:
             feasible: a plan exists and there is no window.
         min_margin_m, min_margin_t_s: the least best margin and when.
         gravity: the cables' tension plan (as :attr:`Feasibility.gravity`).
+        followed: the reference as the rig can follow it (as :attr:`Feasibility.followed`): the
+            plan is along it.
     """
 
     units: tuple[int, ...]
@@ -666,6 +696,7 @@ class UnitsCheck:
     min_margin_m: float
     min_margin_t_s: float
     gravity: TensionPlan | None = None
+    followed: Followed | None = None
 
     @property
     def gravity_feasible(self) -> bool:
@@ -689,39 +720,49 @@ class UnitsCheck:
 
 
 def check_units(reference: Reference, rig: Rig, settings: PlanSettings | None = None, clearance_m: float = 0.0,
-                plan: bool = True) -> UnitsCheck:
+                plan: bool = True, stop: SupervisorSettings | None = None) -> UnitsCheck:
     """Per sample, the best worst margin over the winch offsets for the reference's units
     (:meth:`gravcomp.pipeline.axes.UnitLayout.best_offsets`), the offsets that reach it and the
-    margins with every offset at zero; then (``plan``) the offset plan over the campaign."""
+    margins with every offset at zero; then (``plan``) the offset plan over the campaign, along the
+    reference as the rig can follow it (``stop``: as :func:`check_feasibility`'s)."""
     lay = reference.layout
     xc = reference.position[:, :, 0]
     f = pair_boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], rig)
     best, offsets = lay.best_offsets(xc, f, rig.slider_travel_m)
     zero = lay.margins(xc, np.zeros_like(xc), f)
     k = int(np.argmin(best))
+    settings = settings or PlanSettings()
+    followed = follow(reference.t_s, reference.position, reference.velocity, rig, settings.limit_reserve, lay.units)
+    if followed is None:
+        x_rig, f_rig = xc, f
+    else:   # the plan is the rig's: along the reference as the rig can follow it
+        x_rig = followed.position[:, :, 0]
+        f_rig = pair_boundaries(followed.position[:, :, 2], followed.velocity[:, :, 2], rig)
     planned, status = None, "not asked for"
     if plan:
         try:
-            planned, status = plan_offsets(reference.t_s, xc, f, rig, settings or PlanSettings(), clearance_m,
-                                           bound=False, units=lay), "Solved"
+            planned, status = plan_offsets(reference.t_s, x_rig, f_rig, rig, settings, clearance_m,
+                                           bound=False, units=lay, stop=stop), "Solved"
         except SolverError as exc:
             status = exc.status
     windows = windows_of(reference.t_s, clearance_m - best, "best margin")
     windows += _slider_windows(reference.t_s, reference.position[:, :, 2], rig, lay.units)
+    windows += _unit_windows(reference.t_s, xc, rig, lay.units)
     if planned is None and not windows:   # never FEASIBLE without a plan
         windows.append(Window(float(reference.t_s[0]), float(reference.t_s[-1]), f"plan ({status})", 0.0, 0.0, "m"))
     return UnitsCheck(units=lay.units, t_s=reference.t_s, f_m=f, best_margin_m=best, best_offsets_m=offsets,
                       zero_offset_margins_m=zero, clearance_m=clearance_m, plan=planned, plan_status=status,
                       windows=tuple(sorted(windows, key=lambda w: w.start_s)),
                       feasible=bool(planned is not None and not windows), min_margin_m=float(best[k]),
-                      min_margin_t_s=float(reference.t_s[k]))
+                      min_margin_t_s=float(reference.t_s[k]), followed=followed)
 
 
 def check_campaign_units(campaign: Campaign, reference: Reference) -> UnitsCheck:
     """:func:`check_units` of a campaign's reference with its ``[plan]``, clearance and tension plan."""
     from gravcomp.pipeline.reference import tension_plan
 
-    result = check_units(reference, campaign.rig, campaign.plan, campaign.controller.clearance_m)
+    result = check_units(reference, campaign.rig, campaign.plan, campaign.controller.clearance_m,
+                         stop=campaign.supervisor)
     return dataclasses.replace(result, gravity=tension_plan(reference, campaign))
 
 

@@ -11,6 +11,10 @@
   schedule_median_m, zero_offset_min_m, zero_offset_negative_share}``;
 - ``windows``: list of ``{start_s, end_s, constraint, shortfall_m, excess, excess_unit}`` where the
   reference cannot be followed (empty when feasible);
+- ``followed``: list of ``{coordinate, start_s, end_s, max_m, rejoined}`` where a unit's own motion
+  breaks its beam's or slider's limits (windows ``xc3_speed`` …) and the rig follows it at its limits
+  instead, ``max_m`` from it (:mod:`gravcomp.pipeline.followable`; the plan is along that; empty
+  where the rig follows the reference as given);
 - ``balance_deficit_max_m``, ``balance_windows`` (same fields, constraint ``"balance"``);
 - ``zero_offset_windows``: where offsets held at zero would collide (same fields);
 - ``crossings``: per pair ``31``/``53`` → ``{count, crossed_share}`` (units reordered in x);
@@ -47,6 +51,7 @@ from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.envelope import envelope
 from gravcomp.pipeline.feasibility import Feasibility, Window
 from gravcomp.pipeline.files import json_text, sha256_file, write_outputs
+from gravcomp.pipeline.followable import departures_of
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -114,6 +119,7 @@ def report_dict(result: Feasibility, campaign: Campaign, reference_path: Path | 
         "schedule_min_margin_m": result.schedule_min_margin_m,
         "margins": margins,
         "windows": [w.as_dict() for w in result.windows],
+        "followed": departures_of(result.followed),
         "balance_deficit_max_m": float(result.point.balance_deficit_m.max()),
         "balance_windows": [w.as_dict() for w in result.balance_windows],
         "zero_offset_windows": [w.as_dict() for w in result.zero_offset_windows],
@@ -227,6 +233,13 @@ def hints(data: dict) -> list[str]:
     constraints = {w["constraint"] for w in data["windows"]}
     if any(c.startswith("za") and c.endswith(("_speed", "_accel")) for c in constraints):   # _slider_windows
         out.append("The reference itself is faster than a slider allows: `--retime toppra` times the keyframes "
+                   "within every limit.")
+    for d in data["followed"]:
+        rejoin = "rejoins it" if d["rejoined"] else "has not rejoined it by the end"
+        out.append(f"{d['coordinate']} moves faster than its axis allows from {d['start_s']:.2f} to {d['end_s']:.2f} s "
+                   f"(a step or a jump in the reference): the rig follows it at its limits, up to "
+                   f"{1e3 * d['max_m']:.1f} mm from it, and {rejoin}; the plan is along what the rig follows. "
+                   "A jump the arm does not make is an error in the reference; `--retime toppra` times keyframes "
                    "within every limit.")
     if any(c in MARGIN_CONSTRAINTS for c in constraints):
         out.append("Where no offsets within the travel keep the clearance: `gravcomp place` searches the arm's "

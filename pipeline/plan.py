@@ -34,6 +34,22 @@ when ``d31 − d53`` is large, and safety must come first.
   inside the MPC's braking envelope (:func:`_braking_rows`), so that the MPC can follow it;
 - minimising ``balance_weight · mean(s10² + s11²) + motion_weight · mean((dxb/dt)²)`` [m²].
 
+**Slow near a small margin.** The interlock (:mod:`gravcomp.mpc.supervisor`) stops the rig when a
+margin could fall below its floor within a stop: every axis free for its lag ``L``, then braking.
+A winch moving at ``v`` travels ``v L + v² / (2a)`` in a stop, and two winches can close one margin
+(``a1 = d31 + xb1 − xb3``). So where m* is small (a reference that crosses close, or one the rig
+follows at its limits, :mod:`gravcomp.pipeline.followable`), each winch is held to the speed whose
+stop fits in half the room above the interlock's floor,
+
+    v_near(t) = −a L + √((a L)² + a (m*(t) − floor)),    at least SLOW_SPEED_SHARE of the limit,
+
+(a and the limit reserved; ``L`` and ``floor`` the ``[supervisor]``'s prior and floor): the balance
+gives way there, not the margins' stop. Where m* is large ``v_near`` is above the winch's limit and
+the rows are the limit's, to the bit (the default campaign: m* ≥ 325.6 mm, ``v_near`` ≥ 0.50 m/s
+against 0.475). Without it, balancing the pairs while a jumped unit closed on its neighbour drove
+winch 1 at its full speed into a margin of 37 mm and the interlock stopped the rig. A plan the
+caps leave infeasible is planned without them.
+
 The offsets are a uniform quadratic B-spline with a knot every ``knot_step_s`` (continuous speed,
 piecewise-constant acceleration). The margins are held at every control sample; the winches'
 travel, speed and acceleration exactly (on the control points, the knot derivatives and the
@@ -58,7 +74,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from gravcomp.pipeline.axes import THREE_UNITS, UNITS, UnitLayout
-from gravcomp.pipeline.campaign import AxisLimits, PlanSettings, Rig
+from gravcomp.pipeline.campaign import AxisLimits, PlanSettings, Rig, SupervisorSettings
 from gravcomp.pipeline.errors import SolverError
 from gravcomp.pipeline.qp import Problem, Solution, solve_problem
 
@@ -91,6 +107,10 @@ BRAKE_ACCEL_SHARE = 0.95
 plan's default ``limit_reserve`` leaves. The plan keeps its winches inside the same envelope, so
 that the MPC can follow it up to the travel limits (with 0.8 the MPC could not follow the plan in
 1,483 steps of the default campaign, and the plan's balance rose from 635 to 680 mm)."""
+
+SLOW_SPEED_SHARE = 0.1
+"""Near a small margin a winch keeps at least this share of its (reserved) speed limit [-]: where m*
+leaves no room above the interlock's floor the plan must still reach the layout that holds m*."""
 
 LAZY_TOL_M = 1e-7
 """A row left out of a QP is added when the solution breaks it by more than this (in the row's
@@ -384,7 +404,8 @@ def _braking_rows(lay: _Layout, grid: _Grid, rig: Rig, full: Rig) -> list[_Rows]
     return [_Rows(lay.unit(i, sign * M), room) for i in range(lay.units) for sign in (1.0, -1.0)]
 
 
-def _limit_rows(lay: _Layout, grid: _Grid, xc: np.ndarray, rig: Rig) -> list[_Rows]:
+def _limit_rows(lay: _Layout, grid: _Grid, xc: np.ndarray, rig: Rig, near: np.ndarray | None = None
+                ) -> list[_Rows]:
     """The winches' and the beams' travel, speed and acceleration (``rig`` already reserved), as
     bounds on the spline's control points ``c_j``, knot derivatives ``(c_{j+1} − c_j)/h`` and
     segment second derivatives ``(c_{j+2} − 2c_{j+1} + c_j)/h²``.
@@ -395,7 +416,9 @@ def _limit_rows(lay: _Layout, grid: _Grid, xc: np.ndarray, rig: Rig) -> list[_Ro
     second difference over T² of the spline is a convex combination of the control points, knot
     derivatives or segment second derivatives whose support it touches, so bounding each of those by
     the beam's limit against the reference's extreme over its neighbourhood keeps the beam within its
-    limits at every sample (conservative by the reference's variation over about two knots)."""
+    limits at every sample (conservative by the reference's variation over about two knots).
+    ``near`` (N,): the winches' speed near a small margin [m/s] (module docstring; None: the limit),
+    the least over each knot's segments."""
     T = rig.period_s
     nk, step = grid.nk, grid.step
     w: AxisLimits = rig.winch
@@ -409,16 +432,27 @@ def _limit_rows(lay: _Layout, grid: _Grid, xc: np.ndarray, rig: Rig) -> list[_Ro
         lo_x, hi_x = _window(x, (j - 2) * step + (3 * step) // 2, (3 * step) // 2 + 1)
         lo_v, hi_v = _window(v, j[:-1] * step, step + 1)                  # knot j: segments j−1, j
         lo_a, hi_a = _window(a, j[:-2] * step + step // 2, step // 2 + 2)  # segment j and its edges
+        cap = w.speed_max_m_s if near is None else np.minimum(w.speed_max_m_s,
+                                                              _window(near, j[:-1] * step, step + 1)[0])
         for G, upper, lower in ((sp.identity(nk, format="csr"),
                                  np.minimum(w.travel_max_m, lo_x - beam.travel_min_m),
                                  np.maximum(w.travel_min_m, hi_x - beam.travel_max_m)),
-                                (grid.speed, np.minimum(w.speed_max_m_s, lo_v + beam.speed_max_m_s),
-                                 np.maximum(-w.speed_max_m_s, hi_v - beam.speed_max_m_s)),
+                                (grid.speed, np.minimum(cap, lo_v + beam.speed_max_m_s),
+                                 np.maximum(-cap, hi_v - beam.speed_max_m_s)),
                                 (grid.accel, np.minimum(w.accel_max_m_s2, lo_a + beam.accel_max_m_s2),
                                  np.maximum(-w.accel_max_m_s2, hi_a - beam.accel_max_m_s2))):
             out.append(_Rows(lay.unit(i, G), upper))
             out.append(_Rows(lay.unit(i, -G), -lower))
     return out
+
+
+def near_speed(best_m: np.ndarray, rig: Rig, stop: SupervisorSettings) -> np.ndarray:
+    """(N,) v_near: the winches' speed near a small margin (module docstring) [m/s], for m* (N,)
+    [m] on the reserved ``rig`` and the interlock's ``stop`` settings."""
+    a, L = rig.winch.accel_max_m_s2, stop.delay_max_s
+    room = np.maximum(best_m - stop.floor_m, 0.0)
+    v = -a * L + np.sqrt((a * L) ** 2 + a * room)
+    return np.maximum(v, SLOW_SPEED_SHARE * rig.winch.speed_max_m_s)
 
 
 def _margin_rows(lay: _Layout, grid: _Grid, d: np.ndarray, bound: np.ndarray, B: float, first: np.ndarray,
@@ -519,8 +553,8 @@ def _windows(t_s: np.ndarray, short: np.ndarray) -> tuple[PlanWindow, ...]:
 
 
 def _plan_qp(grid: _Grid, xc: np.ndarray, d: np.ndarray, target: np.ndarray, floor: np.ndarray,
-             tight: np.ndarray, rig: Rig, full: Rig, settings: PlanSettings, soft: bool, units: UnitLayout
-             ) -> tuple[np.ndarray, int, int, int, float]:
+             tight: np.ndarray, rig: Rig, full: Rig, settings: PlanSettings, soft: bool, units: UnitLayout,
+             near: np.ndarray | None = None) -> tuple[np.ndarray, int, int, int, float]:
     """The plan's QP; ``soft``: the margin target may fall short (down to the floor), at a price.
 
     Soft: a shortfall ``e_pair ≥ 0`` on the same spline (``J e`` at the samples), each control point
@@ -532,7 +566,7 @@ def _plan_qp(grid: _Grid, xc: np.ndarray, d: np.ndarray, target: np.ndarray, flo
     B = rig.slider_travel_m
     pairs = units.n_units - 1
     lay = _Layout(nk, extra=pairs * nk if soft else 0, units=units.n_units)
-    families = _limit_rows(lay, grid, xc, rig) + _braking_rows(lay, grid, rig, full)
+    families = _limit_rows(lay, grid, xc, rig, near) + _braking_rows(lay, grid, rig, full)
     q_extra = np.zeros(0)
     if soft:
         cap = np.full(nk, np.inf)
@@ -560,8 +594,21 @@ def _plan_qp(grid: _Grid, xc: np.ndarray, d: np.ndarray, target: np.ndarray, flo
     return _solve_lazy(P, q, families, lay.n)
 
 
+def _plan_targets(grid: _Grid, xc: np.ndarray, d: np.ndarray, target: np.ndarray, floor: np.ndarray,
+                  tight: np.ndarray, rr: Rig, rig: Rig, settings: PlanSettings, units: UnitLayout,
+                  near: np.ndarray | None) -> tuple[np.ndarray, int, int, int, float]:
+    """The plan's QP with the target held hard (the usual case, and the smaller QP), else soft."""
+    try:
+        return _plan_qp(grid, xc, d, target, floor, tight, rr, rig, settings, soft=False, units=units, near=near)
+    except SolverError as exc:
+        if exc.status not in INFEASIBLE:
+            raise
+        return _plan_qp(grid, xc, d, target, floor, tight, rr, rig, settings, soft=True, units=units, near=near)
+
+
 def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, settings: PlanSettings,
-                 clearance_m: float, bound: bool = True, units: UnitLayout = THREE_UNITS) -> Plan:
+                 clearance_m: float, bound: bool = True, units: UnitLayout = THREE_UNITS,
+                 stop: SupervisorSettings | None = None) -> Plan:
     """The offset plan (see the module docstring), for any number of units.
 
     Args:
@@ -572,6 +619,8 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, setti
         bound: also solve the balance-bound LP (three units; False or other units: ``balance_bound_m``
             is −inf, no bound).
         units: the units (:class:`gravcomp.pipeline.axes.UnitLayout`).
+        stop: the interlock's ``[supervisor]``: the winches slow near a small margin (module
+            docstring; None: not).
 
     Raises:
         SolverError: no schedule keeps the hard floor within the reserved limits
@@ -589,14 +638,17 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, setti
     floor = np.minimum(clearance_m + FLOOR_TOL_M, best - FLOOR_TOL_M)
     target = np.maximum(floor, np.minimum(best - settings.backoff_m, settings.margin_target_m))
     tight = target < settings.margin_target_m   # the target is m* − backoff there: those rows bind
-    try:   # the target held hard: the usual case, and the smaller QP
-        v, rows, rounds, iterations, solve_time = _plan_qp(grid, xc, d, target, floor, tight, rr, rig, settings,
-                                                           soft=False, units=units)
+    near = None if stop is None else near_speed(best, rr, stop)
+    if near is not None and near.min() >= rr.winch.speed_max_m_s:
+        near = None   # no margin small enough: the limit's rows, to the bit
+    try:
+        v, rows, rounds, iterations, solve_time = _plan_targets(grid, xc, d, target, floor, tight, rr, rig, settings,
+                                                                units, near)
     except SolverError as exc:
-        if exc.status not in INFEASIBLE:
+        if near is None or exc.status not in INFEASIBLE:
             raise
-        v, rows, rounds, iterations, solve_time = _plan_qp(grid, xc, d, target, floor, tight, rr, rig, settings,
-                                                           soft=True, units=units)
+        v, rows, rounds, iterations, solve_time = _plan_targets(grid, xc, d, target, floor, tight, rr, rig, settings,
+                                                                units, None)
     U = units.n_units
     xb_k = v[:U * nk].reshape(U, nk).T
     xb = np.asarray(J @ xb_k)

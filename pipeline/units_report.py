@@ -6,7 +6,9 @@ schedule, balance bound and crossings, is :mod:`gravcomp.pipeline.feasibility_re
 (the least best worst margin per sample, the bound every schedule is measured against);
 ``needs_avoidance`` and ``zero_offset_min_margin_m``; ``margins`` (the margin names, by the
 documented scheme of :class:`gravcomp.pipeline.axes.UnitLayout`); ``windows`` (``start_s, end_s,
-constraint, shortfall_m, excess, excess_unit``); ``zero_offset_windows``; ``plan`` (null, or
+constraint, shortfall_m, excess, excess_unit``); ``followed`` (``coordinate, start_s, end_s, max_m,
+rejoined``: where the rig follows a unit at its limits, :mod:`gravcomp.pipeline.followable`);
+``zero_offset_windows``; ``plan`` (null, or
 ``min_margin_m``, ``bound_gap_m`` = the least best margin less the plan's worst, ``balance_max_m``,
 ``travel_used_m`` by unit, ``shortfall_windows``, ``variables``, ``rows``, ``solve_time_s``) and
 ``plan_status``; ``campaign`` (path, SHA-256); ``gravity`` and ``gravity_unavailable`` as in the
@@ -24,6 +26,7 @@ from gravcomp.pipeline import gravity_report
 from gravcomp.pipeline.axes import UnitLayout
 from gravcomp.pipeline.envelope import envelope
 from gravcomp.pipeline.files import json_text, write_outputs
+from gravcomp.pipeline.followable import departures_of
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -53,6 +56,7 @@ def units_report_dict(result: UnitsCheck, campaign: Campaign) -> dict:
         "zero_offset_min_margin_m": float(result.zero_offset_margins_m.min()),
         "margins": list(UnitLayout(result.units).margin_names),
         "windows": [w.as_dict() for w in result.windows],
+        "followed": departures_of(result.followed),
         "zero_offset_windows": [w.as_dict() for w in result.zero_offset_windows],
         "plan": None if plan is None else {
             "min_margin_m": plan.min_margin_m, "bound_gap_m": result.min_margin_m - plan.min_margin_m,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -131,14 +133,16 @@ def test_the_guard_passes_a_command_or_returns_a_better_brake(campaign, f_short,
 
 
 def test_a_reference_jump_is_ridden_out_instead_of_stopped(campaign, reference) -> None:
-    """Unit 3's reference steps 0.3 m for 2 s, 5 s into the window 172.2–194.2 s (the check has no
-    plan: the jump is infeasible). Without the guard the MPC chased it and the supervisor stopped
-    the rig at the jump (b2's bound at 2.4 mm); with it the rig brakes where its margins' bound
-    would fall below the floor and is never stopped, no margin negative."""
+    """Unit 3's reference steps 0.3 m for 2 s, 5 s into the window 172.2–194.2 s, and the MPC is
+    made to chase it as given: the check's plan and the reference the rig can follow taken away (the
+    check has both: :mod:`gravcomp.pipeline.followable`). Without the guard the MPC chased it and
+    the supervisor stopped the rig at the jump (b2's bound at 2.4 mm); with it the rig brakes where
+    its margins' bound would fall below the floor and is never stopped, no margin negative."""
     fault = Fault(name="reference-jump", start_s=5.0, end_s=7.0)
     jumped = jumped_reference(window(reference, 172.222, 194.222), (fault,))
     check = check_any(campaign, jumped)
-    assert check.plan is None
+    assert check.plan is not None and check.followed is not None
+    check = dataclasses.replace(check, plan=None, followed=None)
     runs = {}
     for guarded in (False, True):
         controller = make_controller("mpc", campaign, jumped, check)

@@ -364,18 +364,18 @@ def test_margins_no_plan_keeps_are_held_as_closely_as_the_limits_allow(campaign,
 
 
 def test_a_check_without_a_plan_starts_the_rig_on_the_best_offsets(campaign, reference) -> None:
-    """A reference the check cannot plan (a 0.3 m jump of unit 3 five seconds into a window at
-    34.4 s): the rig used to start on the check's schedule, every margin at 0.0 mm, and was stopped
-    at once; it starts on the first sample's best offsets (374 mm here, from the layout's closed
-    form) and no margin is ever negative."""
+    """A check without a plan (a 0.3 m jump of unit 3 five seconds into a window at 34.4 s, the plan
+    and the reference the rig can follow taken from its check): the rig used to start on the
+    check's schedule, every margin at 0.0 mm, and was stopped at once; it starts on the first
+    sample's best offsets (374 mm here, from the layout's closed form) and no margin is ever
+    negative."""
     from gravcomp.mpc.faults import jumped_reference
     from gravcomp.mpc.workflow import check_any
     from gravcomp.pipeline.campaign import Fault
 
     fault = Fault(name="reference-jump", start_s=5.0, end_s=7.0)
     jumped = jumped_reference(window(reference, 34.4, 56.4), (fault,))
-    chk = check_any(campaign, jumped)
-    assert chk.plan is None
+    chk = dataclasses.replace(check_any(campaign, jumped), plan=None, followed=None)
     best = campaign.layout.best_margin(jumped.position[0, :, 0], chk.f_m[0], campaign.rig.slider_travel_m)
     run = rehearse_controller("mpc", make_controller("mpc", campaign, jumped, chk), campaign, jumped, chk, (fault,))
     assert run.log.margins[0].min() == pytest.approx(float(best), abs=1e-9)
