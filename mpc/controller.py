@@ -433,12 +433,15 @@ class MPCController:
         safety_layer: correct commands that would collide (False only to study the optimiser alone).
         stop_guard: brake instead of sending a command after which the supervisor would have to stop
             the rig (:mod:`gravcomp.mpc.guard`; False to study the controller without it).
+        warm_up: load the compiled kernels now, so that the first step is timed as every other
+            (False: at the first step; the design review, which never steps, saves their loading).
     """
 
     def __init__(self, campaign: Campaign, reference: Reference, preset: str | None = None,
                  q_diag: np.ndarray | None = None, r_diag: np.ndarray | None = None,
                  solver: str | None = None, fast_path: bool = True, eliminate: bool = True,
-                 hard_margins: bool = True, safety_layer: bool = True, stop_guard: bool = True) -> None:
+                 hard_margins: bool = True, safety_layer: bool = True, stop_guard: bool = True,
+                 warm_up: bool = True) -> None:
         self.safety_layer = safety_layer
         self.fast_path = fast_path
         self.eliminate = eliminate
@@ -476,11 +479,12 @@ class MPCController:
         self.start_offsets_m = None if reference.offsets is None else reference.offsets[0].copy()
         self._prepare_reference(reference, rig, settings)
         self._prepare_qp(Q, R)
-        self.safety = SafetyLayer(rig, self.f, self.delay_steps, layout=lay)
+        self.safety = SafetyLayer(rig, self.f, self.delay_steps, layout=lay, warm_up=warm_up)
         self.guard = (StopGuard(rig, campaign.supervisor, self.f, lay, DRIVE_RESERVE, campaign.plant.noise_std_m,
                                 campaign.plant.encoder_resolution_m) if stop_guard else None)
         self.reset(self.u_P[0])
-        self._warm_up()
+        if warm_up:
+            self._warm_up()
 
     def _warm_up(self) -> None:
         """Load the compiled kernels (numba: from ``__pycache__``, or compiled the first time) with

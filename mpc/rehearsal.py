@@ -187,9 +187,9 @@ def rig_reference(reference: Reference, feasibility: Check) -> Reference:
 def planned_reference(reference: Reference, feasibility: Check) -> Reference:
     """The reference the MPC tracks: the rig's (:func:`rig_reference`), with the check's plan of
     the offsets when there is one."""
-    rig = rig_reference(reference, feasibility)
+    followed = rig_reference(reference, feasibility)
     plan = feasibility.plan
-    return rig if plan is None else rig.with_offsets(plan.xb, plan.xb_rate)
+    return followed if plan is None else followed.with_offsets(plan.xb, plan.xb_rate)
 
 
 def initial_positions(reference: Reference, feasibility: Check | None,
@@ -453,13 +453,13 @@ def make_controller(name: str, campaign: Campaign, reference: Reference, feasibi
 
     if name == "mpc":
         return MPCController(campaign, planned_reference(reference, feasibility), preset=preset)
-    rig = rig_reference(reference, feasibility)
+    followed = rig_reference(reference, feasibility)
     if name == "pid":
-        return PIDController(campaign, rig)
+        return PIDController(campaign, followed)
     if name == "reactive":
-        return ReactiveController(campaign, rig)
+        return ReactiveController(campaign, followed)
     if name == "spread":
-        return SpreadController(campaign, rig)
+        return SpreadController(campaign, followed)
     raise InputError("controllers", name, f"one of {', '.join(CONTROLLERS)}")
 
 

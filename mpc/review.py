@@ -7,7 +7,11 @@ import numpy as np
 from gravcomp.mpc.controller import MPCController
 from gravcomp.mpc.model import controllability_ranks
 from gravcomp.pipeline.campaign import Campaign
-from gravcomp.pipeline.reference import build_reference
+from gravcomp.pipeline.reference import Reference
+
+REVIEW_SOLVER = "clarabel"
+"""The solver the review's controller is set up with: it never solves, and Clarabel's setup loads
+no compiled kernels (DAQP's two-sided rows do); the rows and variables are the same."""
 
 
 def _m(a: np.ndarray) -> list:
@@ -42,11 +46,28 @@ def closed_loop_matrix(ctl: MPCController) -> np.ndarray:
     return ctl.model.At + ctl.model.Bt @ G
 
 
-def design_review(campaign: Campaign, preset: str | None = None) -> dict:
+def rest_reference(campaign: Campaign, samples: int) -> Reference:
+    """The campaign's units at rest at the origin of frame A for ``samples`` periods: every matrix
+    the review reports depends on the rig, the units and the controller's settings, not on where
+    the arm is (``tests/test_mpc_model.py`` compares it with the whole reference's), so the review
+    needs neither the URDF's kinematics nor the keyframes."""
+    units = campaign.layout.units
+    T = campaign.rig.period_s
+    zeros = np.zeros((samples, len(units), 3))
+    return Reference(t_s=T * np.arange(samples), q=np.zeros((samples, 0)), base=np.zeros((samples, 3)),
+                     position=zeros, velocity=zeros.copy(), period_s=T, delay_s=campaign.rig.delay_s,
+                     mode="rest", units=units)
+
+
+def design_review(campaign: Campaign, preset: str | None = None, reference: Reference | None = None) -> dict:
     """Matrices, ranks and closed-loop eigenvalues for a campaign of any number of units
-    (JSON-ready)."""
-    ref = build_reference(campaign)
-    ctl = MPCController(campaign, ref, preset=preset)
+    (JSON-ready), of the MPC on ``reference`` (None: the units at rest, :func:`rest_reference`;
+    the same figures, without the kinematics, the keyframes or the kernels' loading)."""
+    if reference is None:
+        ctl = MPCController(campaign, rest_reference(campaign, campaign.controller.horizon_steps + 2),
+                            preset=preset, solver=REVIEW_SOLVER, warm_up=False)
+    else:
+        ctl = MPCController(campaign, reference, preset=preset)
     m = ctl.model
     lay = ctl.layout
     ranks = controllability_ranks(m.delay_s, lay)

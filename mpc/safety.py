@@ -138,10 +138,13 @@ class SafetyLayer:
     """Args: rig; f: (K, N−1) boundaries of the reference's pairs [m]; delay_steps: τ / T;
     xc: (K, N) the units' reference x [m] (for the look-ahead; None: check k + delay only);
     clearance_m: what the look-ahead floors keep the margins above [m], plus the braking allowance
-    of a stop with the supervisor's lag ``stop_lag_s`` [s]; layout: the units (N from it)."""
+    of a stop with the supervisor's lag ``stop_lag_s`` [s]; layout: the units (N from it); warm_up:
+    load the compiled check now, so that a controller's first step is timed as every other (False:
+    at the first correction)."""
 
     def __init__(self, rig: Rig, f: np.ndarray, delay_steps: int, xc: np.ndarray | None = None,
-                 clearance_m: float = 0.0, stop_lag_s: float = 0.0, layout: UnitLayout = THREE_UNITS) -> None:
+                 clearance_m: float = 0.0, stop_lag_s: float = 0.0, layout: UnitLayout = THREE_UNITS,
+                 warm_up: bool = True) -> None:
         self.layout = layout
         self.travel = rig.slider_travel_m
         self.f = np.asarray(f, dtype=float)
@@ -150,8 +153,8 @@ class SafetyLayer:
         self.ddu_max = rig.winch.accel_max_m_s2 * rig.period_s**2
         self._terms = margin_terms(layout)
         self._no_bias = np.zeros(layout.n_axes)
-        # load the compiled check now, so a controller's first step is timed as every other
-        clear_of(self._no_bias, self._no_bias, self.f[0], *self._terms, -np.inf, np.inf)
+        if warm_up:
+            clear_of(self._no_bias, self._no_bias, self.f[0], *self._terms, -np.inf, np.inf)
         self.need_first: np.ndarray | None = None
         self.need_last: np.ndarray | None = None
         self._floor_first: np.ndarray | None = None

@@ -481,8 +481,9 @@ def run_sweep(campaign: Campaign, spec: SweepSpec, out_dir: Path, engine: Engine
     if spec.window_s is not None:
         reference = window(reference, *spec.window_s)
     check_fault_windows(campaign.faults, reference, campaign.path)
-    reference = jumped_reference(reference, campaign.faults)   # as the rehearsal does, then its check
-    check = check_any(campaign, reference)
+    # the check of the reference with the campaign's jumps, as the rehearsal checks it; each run's
+    # rehearsal applies them to the reference itself (handed the jumped one, it jumped it twice)
+    check = check_any(campaign, jumped_reference(reference, campaign.faults))
     out_dir.mkdir(parents=True, exist_ok=True)
     lock = _lock(out_dir)
     try:

@@ -471,8 +471,8 @@ class Feasibility:
         gravity: the cables' tension plan (:mod:`gravcomp.pipeline.tension`; None: not computed,
             or the URDF has no inertias). ``feasible`` is the collision check's; the report is NOT
             FEASIBLE too where a tension leaves its limits (:attr:`gravity_feasible`).
-        followed: the reference as the rig can follow it, where its own motion breaks a beam's or
-            a slider's limit (:mod:`gravcomp.pipeline.followable`; None: as given). The plan, the
+        followed: the reference as the rig can follow it, where a unit's own x motion breaks its
+            beam's limits (:mod:`gravcomp.pipeline.followable`; None: as given). The plan, its
             schedule and the peaks are along it; the margins and windows are the reference's.
     """
 
@@ -583,7 +583,7 @@ def _plan_schedule(plan: Plan) -> Schedule:
 
 def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarray, rig: Rig,
                       plan: PlanSettings | None = None, clearance_m: float = 0.0,
-                      stop: SupervisorSettings | None = None) -> Feasibility:
+                      supervisor: SupervisorSettings | None = None) -> Feasibility:
     """Feasibility of a reference: closed form per sample, the plan, axis limits.
 
     Args:
@@ -592,7 +592,7 @@ def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarra
             (units 1, 3, 5; x, y, z). The sliders follow z exactly, the units follow x exactly.
         plan: the campaign's ``[plan]`` (None: the defaults).
         clearance_m: every margin must be ≥ this for FEASIBLE (the controller's clearance) [m].
-        stop: the interlock's ``[supervisor]`` (the plan's winches slow near a small margin,
+        supervisor: the interlock's ``[supervisor]`` (the plan's winches slow near a small margin,
             :func:`gravcomp.pipeline.plan.plan_offsets`; None: not).
     """
     start = time.perf_counter()
@@ -602,15 +602,12 @@ def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarra
     point = pointwise(xc, bounds, rig.slider_travel_m)
     settings = plan or PlanSettings()
     followed = follow(t_s, position, velocity, rig, settings.limit_reserve, UNITS)
-    if followed is None:
-        x_rig, z_rig, bounds_rig = xc, zc, bounds
-    else:   # the plan is the rig's: along the reference as the rig can follow it
-        x_rig, z_rig = followed.position[:, :, 0], followed.position[:, :, 2]
-        bounds_rig = boundaries(z_rig, followed.velocity[:, :, 2], rig)
+    # the plan is the rig's: along the reference as the rig can follow it (x; z as given)
+    x_rig = xc if followed is None else followed.position[:, :, 0]
     plan_status = "Solved"
     try:
-        planned: Plan | None = plan_offsets(t_s, x_rig, np.column_stack([bounds_rig.f31, bounds_rig.f53]), rig,
-                                            settings, clearance_m, stop=stop)
+        planned: Plan | None = plan_offsets(t_s, x_rig, np.column_stack([bounds.f31, bounds.f53]), rig,
+                                            settings, clearance_m, supervisor=supervisor)
     except SolverError as exc:   # no plan: the elastic schedule locates the windows
         planned, plan_status = None, exc.status
     schedule = _plan_schedule(planned) if planned is not None else offset_schedule(t_s, xc, point, rig)
@@ -623,7 +620,7 @@ def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarra
         windows.append(Window(float(t_s[0]), float(t_s[-1]), f"plan ({plan_status})", 0.0, 0.0, "m"))
     windows.sort(key=lambda w: (w.start_s, w.constraint))
     zero_short = np.maximum(0.0, -point.zero_offset_margins_m.min(axis=1))
-    positions = axis_positions(x_rig if planned is not None else xc, z_rig, schedule.xb)
+    positions = axis_positions(x_rig if planned is not None else xc, zc, schedule.xb)
     T = rig.period_s
     peak_speed = {a: float(np.abs(np.diff(p)).max() / T) for a, p in positions.items()}
     peak_accel = {a: float(np.abs(np.diff(p, 2)).max() / T**2) for a, p in positions.items()}
@@ -720,11 +717,11 @@ class UnitsCheck:
 
 
 def check_units(reference: Reference, rig: Rig, settings: PlanSettings | None = None, clearance_m: float = 0.0,
-                plan: bool = True, stop: SupervisorSettings | None = None) -> UnitsCheck:
+                plan: bool = True, supervisor: SupervisorSettings | None = None) -> UnitsCheck:
     """Per sample, the best worst margin over the winch offsets for the reference's units
     (:meth:`gravcomp.pipeline.axes.UnitLayout.best_offsets`), the offsets that reach it and the
     margins with every offset at zero; then (``plan``) the offset plan over the campaign, along the
-    reference as the rig can follow it (``stop``: as :func:`check_feasibility`'s)."""
+    reference as the rig can follow it (``supervisor``: as :func:`check_feasibility`'s)."""
     lay = reference.layout
     xc = reference.position[:, :, 0]
     f = pair_boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], rig)
@@ -733,16 +730,13 @@ def check_units(reference: Reference, rig: Rig, settings: PlanSettings | None = 
     k = int(np.argmin(best))
     settings = settings or PlanSettings()
     followed = follow(reference.t_s, reference.position, reference.velocity, rig, settings.limit_reserve, lay.units)
-    if followed is None:
-        x_rig, f_rig = xc, f
-    else:   # the plan is the rig's: along the reference as the rig can follow it
-        x_rig = followed.position[:, :, 0]
-        f_rig = pair_boundaries(followed.position[:, :, 2], followed.velocity[:, :, 2], rig)
+    # the plan is the rig's: along the reference as the rig can follow it (x; z as given)
+    x_rig = xc if followed is None else followed.position[:, :, 0]
     planned, status = None, "not asked for"
     if plan:
         try:
-            planned, status = plan_offsets(reference.t_s, x_rig, f_rig, rig, settings, clearance_m,
-                                           bound=False, units=lay, stop=stop), "Solved"
+            planned, status = plan_offsets(reference.t_s, x_rig, f, rig, settings, clearance_m,
+                                           bound=False, units=lay, supervisor=supervisor), "Solved"
         except SolverError as exc:
             status = exc.status
     windows = windows_of(reference.t_s, clearance_m - best, "best margin")
@@ -762,7 +756,7 @@ def check_campaign_units(campaign: Campaign, reference: Reference) -> UnitsCheck
     from gravcomp.pipeline.reference import tension_plan
 
     result = check_units(reference, campaign.rig, campaign.plan, campaign.controller.clearance_m,
-                         stop=campaign.supervisor)
+                         supervisor=campaign.supervisor)
     return dataclasses.replace(result, gravity=tension_plan(reference, campaign))
 
 

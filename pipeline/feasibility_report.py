@@ -236,7 +236,8 @@ def hints(data: dict) -> list[str]:
                    "within every limit.")
     for d in data["followed"]:
         rejoin = "rejoins it" if d["rejoined"] else "has not rejoined it by the end"
-        out.append(f"{d['coordinate']} moves faster than its axis allows from {d['start_s']:.2f} to {d['end_s']:.2f} s "
+        out.append(f"{d['coordinate']} moves faster, or changes speed harder, than its beam allows from "
+                   f"{d['start_s']:.2f} to {d['end_s']:.2f} s "
                    f"(a step or a jump in the reference): the rig follows it at its limits, up to "
                    f"{1e3 * d['max_m']:.1f} mm from it, and {rejoin}; the plan is along what the rig follows. "
                    "A jump the arm does not make is an error in the reference; `--retime toppra` times keyframes "

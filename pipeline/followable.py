@@ -1,38 +1,39 @@
-"""The reference as the rig can follow it: where the interfaces' own motion breaks the limits of
-the axes that must carry it, the rig follows at its limits and rejoins the reference as soon as it
-can.
+"""The reference as the rig can follow it: where a unit's own x motion breaks the limits of the
+beam that must carry it, the rig follows at its limits and rejoins the reference as soon as it can.
 
 Each unit's global x ``xc = xa + xb`` is the beam's to carry (the winch offset is the plan's, and a
-plan that must hold margins cannot be asked to make up a beam that cannot keep up), and its z is
-the slider's (``za = zc``). A reference whose per-period motion breaks the beam's or the slider's
-own speed or acceleration limit (``|Δr| > v T`` or ``|Δ²r| > a T²``, within ``RATE_TOL``) cannot be
-followed as given: a step, a ``reference-jump`` fault, a retimed segment too fast for the rig. There
-the rig cannot be where the reference is; what it can do is reach it as fast as its limits allow,
-and so that is what the plan is planned on and the MPC tracks, and it holds the margins the plan
-holds. The tracking error is still measured against the reference (the arm as it moves).
+plan that must hold margins cannot be asked to make up a beam that cannot keep up). A reference
+whose x motion breaks the beam's own speed or acceleration limit (``|Δr| > v T`` or
+``|Δ²r| > a T²``, within ``RATE_TOL``) cannot be followed as given: a step, a ``reference-jump``
+fault, a retimed segment too fast for the rig. There the rig cannot be where the reference is;
+what it can do is reach it as fast as its limits allow, and so that is what the plan is planned on
+and the controllers track, and it holds the margins the plan holds. The tracking error is still
+measured against the reference (the arm as it moves).
 
-**The follower.** From the last sample before the break, each coordinate moves by increments
-``d_k`` with ``|d_k| ≤ V = v' T`` and ``|d_k − d_{k−1}| ≤ A = a' T²``, where ``v', a'`` are the
-axis's limits less the plan's ``limit_reserve`` share, times :data:`FOLLOW_SHARE` (headroom for the
-plan's offsets and the MPC's correction, which move on the same beam). With the error ``ε = r_{k−1}
-− y_{k−1}`` and the reference's own increment ``δ_k = r_k − r_{k−1}``, the follower asks for the
-relative increment ``u`` that it can still brake from without passing the reference,
+**The follower.** From the last sample before the break (the rig at rest where that is the
+first), the coordinate moves by increments ``d_k`` with ``|d_k − d_{k−1}| ≤ A = a' T²`` and
+``|d_k| ≤ V = v' T`` (or slowing toward V by A a period, where the reference had the rig faster
+when it broke), ``v', a'`` the beam's limits less the plan's ``limit_reserve`` share, times
+:data:`FOLLOW_SHARE` (headroom for the plan's offsets and the MPC's correction, which move on the
+same beam). With the error ``ε = r_{k−1} − y_{k−1}`` and the reference's own increment
+``δ_k = r_k − r_{k−1}``, the follower asks for the relative increment ``u`` that it can still brake
+from without passing the reference,
 
     u(ε) = sign(ε) · min(|ε|, A (√(1/4 + 2|ε|/A) − 1/2))      (u + (u − A) + … ≤ |ε|),
 
     d_k = clip(δ_k + u(ε), d_{k−1} − A, d_{k−1} + A, −V, V),   y_k = y_{k−1} + d_k,
 
-and rejoins the reference at the first ``k`` where ``y_k = r_k`` keeps both limits from ``d_{k−1}``
-(``|r_k − y_{k−1}| ≤ V``, ``|r_k − y_{k−1} − d_{k−1}| ≤ A``) and the reference's next increment is
-within the axis's full acceleration of it; from there it is the reference again, to the bit, until
-the next break. It passes the reference by at most ``A`` (the braking curve above is the continuous
-one: 8.5 µm on a 0.3 m step, A = 76 µm at the default rig). The follower is causal: the rig does not leave the arm before the arm leaves the
-rig's reach. Its velocity is the central difference of its positions (the reference's own outside
-the departures).
+and rejoins the reference at the first ``k`` where ``y_k = r_k`` is within the beam's speed and
+``A`` of ``d_{k−1}``, and the reference's next increment within the beam's speed and acceleration
+of it; from there it is the reference again, to the bit, until the next break. It passes the
+reference by at most ``A`` (the braking curve above is the continuous one: 8.5 µm on a 0.3 m step,
+A = 76 µm at the default rig). The follower is causal: the rig does not leave the arm before the
+arm leaves the rig's reach. Its velocity is the central difference of its positions (the
+reference's own outside the departures and their edges).
 
 A reference the rig can follow is returned as it is (:func:`follow` gives None), so nothing
 changes on one: the default campaign's interfaces move at ≤ 0.30 m/s and 0.11 m/s² against the
-1 m/s and 1 m/s² of the beams and sliders.
+1 m/s and 1 m/s² of the beams.
 """
 
 from __future__ import annotations
@@ -56,15 +57,18 @@ the plan's, to move the winch offsets on the same beam, and the MPC's correction
 RATE_TOL = 1e-9
 """Relative allowance on a rate limit for rounding (the check's own) [-]."""
 
-COORDINATES = (("x", 0), ("z", 2))
-"""The coordinates the follower limits, with their index in a reference's (N, U, 3) positions."""
+COORDINATES = (("x", 0),)
+"""The coordinates the follower limits, with their index in a reference's (N, U, 3) positions: x
+only. A z the slider cannot follow is reported (windows ``za3_speed`` …) and not followed: the
+interlock judges the boundaries ``f`` of the arm's z, so a followed z would give the plan and the
+MPC another f than the interlock's."""
 
 
 @dataclass(frozen=True)
 class Departure:
     """Where the rig's reference leaves the given one.
 
-    Attributes: ``coordinate``: ``xc3``, ``zc1``, … (the unit's x or z); ``start_s``, ``end_s``: the
+    Attributes: ``coordinate``: ``xc3``, … (the unit's x); ``start_s``, ``end_s``: the
     first and last sample where they differ [s]; ``max_m``: the largest distance [m];
     ``rejoined``: whether the follower rejoined the reference before its end.
     """
@@ -85,7 +89,7 @@ class Followed:
 
     Attributes:
         position: (N, U, 3) the interfaces the rig follows, in frame A [m]: the given ones where
-            the rig can follow them; y unchanged.
+            the rig can follow them; y and z unchanged.
         velocity: (N, U, 3) their velocities [m/s].
         departures: where they differ from the given ones, by coordinate in time order.
     """
@@ -113,15 +117,14 @@ def _limits(lim: AxisLimits, reserve: float, T: float) -> tuple[float, float]:
 
 def _breaks(r: np.ndarray, lim: AxisLimits, T: float) -> np.ndarray:
     """(N,) bool: the samples whose increment from the one before breaks the axis's speed, or
-    whose change of increment breaks its acceleration (the first two samples never: the rig starts
-    on the reference)."""
+    whose change of increment breaks its acceleration (sample 0 never: the rig starts on it; sample
+    1's acceleration is not judged: the reference's speed before it is not known)."""
     bad = np.zeros(len(r), dtype=bool)
     if len(r) < 2:
         return bad
     inc = np.diff(r)
     bad[1:] = np.abs(inc) > lim.speed_max_m_s * T * (1 + RATE_TOL)
     bad[2:] |= np.abs(np.diff(inc)) > lim.accel_max_m_s2 * T * T * (1 + RATE_TOL)
-    bad[1] = False
     return bad
 
 
@@ -145,33 +148,38 @@ def follow_coordinate(r: np.ndarray, lim: AxisLimits, reserve: float, T: float
     if not bad.any():
         return r, []
     V, A = _limits(lim, reserve, T)
-    join_accel = lim.accel_max_m_s2 * T * T * (1 + RATE_TOL)
+    speed = lim.speed_max_m_s * T * (1 + RATE_TOL)
+    accel = lim.accel_max_m_s2 * T * T * (1 + RATE_TOL)
     y = r.astype(float, copy=True)
     n = len(r)
     out: list[tuple[int, int, bool]] = []
     k = int(np.argmax(bad))
     while True:
         first = k
-        d_prev = y[k - 1] - y[k - 2] if k >= 2 else 0.0
+        d_prev = y[k - 1] - y[k - 2] if k >= 2 else 0.0   # the rig starts at rest
         joined = False
         while k < n:
             e = r[k] - y[k - 1]
-            nxt_ok = k + 1 >= n or abs((r[k + 1] - r[k]) - e) <= join_accel
-            if abs(e) <= V and abs(e - d_prev) <= A * (1 + RATE_TOL) and nxt_ok and k > first:
-                joined = True
-                break
+            if k > first and abs(e) <= speed and abs(e - d_prev) <= A * (1 + RATE_TOL):
+                nxt = r[k + 1] - r[k] if k + 1 < n else e
+                if abs(nxt) <= speed and abs(nxt - e) <= accel:   # the reference from here is the rig's
+                    joined = True
+                    break
             d = (r[k] - r[k - 1]) + _step_toward(r[k - 1] - y[k - 1], A)
-            d = min(max(d, d_prev - A, -V), d_prev + A, V)
+            # within A of the last increment first; then within V, or slowing toward it by A a period
+            # where the reference had the rig faster than V when it broke
+            cap = max(V, abs(d_prev) - A)
+            d = min(max(d, d_prev - A, -cap), d_prev + A, cap)
             y[k] = y[k - 1] + d
             d_prev = d
             k += 1
         out.append((first, k, joined))
         if not joined:
             return y, out
-        later = np.flatnonzero(bad[k + 1:])
+        later = np.flatnonzero(bad[k + 2:])   # k + 1 was judged from the joined increment
         if not len(later):
             return y, out
-        k = k + 1 + int(later[0])
+        k = k + 2 + int(later[0])
 
 
 def follow(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarray, rig: Rig, reserve: float,
@@ -185,7 +193,7 @@ def follow(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarray, rig: Rig
     pos, vel = position, velocity
     departures: list[Departure] = []
     for name, j in COORDINATES:
-        lim = rig.beam if name == "x" else rig.slider
+        lim = rig.beam
         for i, u in enumerate(units):
             r = position[:, i, j]
             y, spans = follow_coordinate(r, lim, reserve, T)
@@ -194,11 +202,15 @@ def follow(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarray, rig: Rig
             if pos is position:
                 pos, vel = position.astype(float, copy=True), velocity.astype(float, copy=True)
             pos[:, i, j] = y
+            n = len(y)
             for first, end, rejoined in spans:
-                lo, hi = first, min(end + 1, len(y) - 1)   # the central differences the departure changes
+                # the central differences the departure [first, end) changes: first − 1 … end
+                lo, hi = max(first - 1, 1), min(end + 1, n - 1)
                 vel[lo:hi, i, j] = (y[lo + 1:hi + 1] - y[lo - 1:hi - 1]) / (2 * T)
-                if end >= len(y) - 1 and not rejoined:
+                if end >= n - 1:   # the last sample's, backward
                     vel[-1, i, j] = (y[-1] - y[-2]) / T
+                if first == 1:     # the first's, forward: the rig starts there
+                    vel[0, i, j] = (y[1] - y[0]) / T
                 gap = np.abs(y[first:end] - r[first:end])
                 departures.append(Departure(f"{name}c{u}", float(t_s[first]), float(t_s[end - 1]),
                                             float(gap.max()), rejoined))
@@ -214,7 +226,15 @@ def departures_of(followed: Followed | None) -> list[dict]:
 
 
 def followed_reference(reference: Reference, followed: Followed | None) -> Reference:
-    """``reference`` with the followed interfaces (itself where ``followed`` is None)."""
+    """``reference`` with the followed interfaces (itself where ``followed`` is None).
+
+    Raises:
+        ValueError: ``followed`` is not of this reference (another shape, or other y or z).
+    """
     if followed is None:
         return reference
+    if (np.shape(followed.position) != np.shape(reference.position)
+            or not np.array_equal(followed.position[:, :, 1:], reference.position[:, :, 1:])):
+        raise ValueError("followed_reference: the followed interfaces are not this reference's (another shape, "
+                         "or another y or z)")
     return dataclasses.replace(reference, position=followed.position, velocity=followed.velocity)

@@ -47,8 +47,9 @@ stop fits in half the room above the interlock's floor,
 gives way there, not the margins' stop. Where m* is large ``v_near`` is above the winch's limit and
 the rows are the limit's, to the bit (the default campaign: m* ≥ 325.6 mm, ``v_near`` ≥ 0.50 m/s
 against 0.475). Without it, balancing the pairs while a jumped unit closed on its neighbour drove
-winch 1 at its full speed into a margin of 37 mm and the interlock stopped the rig. A plan the
-caps leave infeasible is planned without them.
+winch 1 at its full speed into a margin of 37 mm and the interlock stopped the rig. Where the caps
+make the margin target unreachable the plan falls short of it (the soft plan, as anywhere); where
+they leave no plan at all it is planned without them.
 
 The offsets are a uniform quadratic B-spline with a knot every ``knot_step_s`` (continuous speed,
 piecewise-constant acceleration). The margins are held at every control sample; the winches'
@@ -446,11 +447,11 @@ def _limit_rows(lay: _Layout, grid: _Grid, xc: np.ndarray, rig: Rig, near: np.nd
     return out
 
 
-def near_speed(best_m: np.ndarray, rig: Rig, stop: SupervisorSettings) -> np.ndarray:
+def near_speed(best_m: np.ndarray, rig: Rig, supervisor: SupervisorSettings) -> np.ndarray:
     """(N,) v_near: the winches' speed near a small margin (module docstring) [m/s], for m* (N,)
-    [m] on the reserved ``rig`` and the interlock's ``stop`` settings."""
-    a, L = rig.winch.accel_max_m_s2, stop.delay_max_s
-    room = np.maximum(best_m - stop.floor_m, 0.0)
+    [m] on the reserved ``rig`` and the interlock's ``[supervisor]`` settings."""
+    a, L = rig.winch.accel_max_m_s2, supervisor.delay_max_s
+    room = np.maximum(best_m - supervisor.floor_m, 0.0)
     v = -a * L + np.sqrt((a * L) ** 2 + a * room)
     return np.maximum(v, SLOW_SPEED_SHARE * rig.winch.speed_max_m_s)
 
@@ -608,7 +609,7 @@ def _plan_targets(grid: _Grid, xc: np.ndarray, d: np.ndarray, target: np.ndarray
 
 def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, settings: PlanSettings,
                  clearance_m: float, bound: bool = True, units: UnitLayout = THREE_UNITS,
-                 stop: SupervisorSettings | None = None) -> Plan:
+                 supervisor: SupervisorSettings | None = None) -> Plan:
     """The offset plan (see the module docstring), for any number of units.
 
     Args:
@@ -619,7 +620,7 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, setti
         bound: also solve the balance-bound LP (three units; False or other units: ``balance_bound_m``
             is −inf, no bound).
         units: the units (:class:`gravcomp.pipeline.axes.UnitLayout`).
-        stop: the interlock's ``[supervisor]``: the winches slow near a small margin (module
+        supervisor: the interlock's ``[supervisor]``: the winches slow near a small margin (module
             docstring; None: not).
 
     Raises:
@@ -638,7 +639,7 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, setti
     floor = np.minimum(clearance_m + FLOOR_TOL_M, best - FLOOR_TOL_M)
     target = np.maximum(floor, np.minimum(best - settings.backoff_m, settings.margin_target_m))
     tight = target < settings.margin_target_m   # the target is m* − backoff there: those rows bind
-    near = None if stop is None else near_speed(best, rr, stop)
+    near = None if supervisor is None else near_speed(best, rr, supervisor)
     if near is not None and near.min() >= rr.winch.speed_max_m_s:
         near = None   # no margin small enough: the limit's rows, to the bit
     try:

@@ -110,8 +110,13 @@ def _edit(camp: Path, target: str, old: str | None, new: str) -> None:
         replace_in(path, old, new)
 
 
-@pytest.mark.parametrize("case", sorted(CASES))
-@pytest.mark.parametrize("command", sorted(COMMANDS))
+ARM_FREE = {"model"}
+"""Commands that read neither the keyframes nor the URDF (``model`` reviews the rig's model and the
+MPC, which the arm does not change: ``mpc/review.py``)."""
+
+
+@pytest.mark.parametrize(("command", "case"), [(c, k) for c in sorted(COMMANDS) for k in sorted(CASES)
+                                               if not (c in ARM_FREE and CASES[k][0] in (CSV, URDF))])
 def test_bad_input(command: str, case: str, campaign_copy: Path, tmp_path: Path, capsys) -> None:
     target, old, new, needle = CASES[case]
     _edit(campaign_copy, target, old, new)
@@ -126,6 +131,17 @@ def test_bad_input(command: str, case: str, campaign_copy: Path, tmp_path: Path,
     assert re.search(needle, lines[0]), lines[0]
     assert sorted(p.name for p in out.iterdir()) == ["previous.txt"]
     assert (out / "previous.txt").read_text() == "an earlier run"
+
+
+def test_model_reads_neither_the_keyframes_nor_the_urdf(campaign_copy: Path, capsys) -> None:
+    """``gravcomp model`` on a campaign whose keyframes and URDF are unreadable prints the review of
+    the intact campaign, to the character."""
+    assert main(["model", str(campaign_copy), "--json"]) == 0
+    intact = capsys.readouterr().out
+    _edit(campaign_copy, CSV, None, "not, a, keyframe\n")
+    _edit(campaign_copy, URDF, None, "<robot")
+    assert main(["model", str(campaign_copy), "--json"]) == 0
+    assert capsys.readouterr().out == intact
 
 
 @pytest.mark.parametrize("command", ["reference", "place"])

@@ -16,7 +16,7 @@ from gravcomp.mpc.rehearsal import make_controller, planned_reference, rehearse_
 from gravcomp.mpc.sweep import window
 from gravcomp.mpc.workflow import check_any
 from gravcomp.pipeline.campaign import AxisLimits, Fault
-from gravcomp.pipeline.followable import FOLLOW_SHARE, follow, follow_coordinate
+from gravcomp.pipeline.followable import FOLLOW_SHARE, RATE_TOL, follow, follow_coordinate
 from gravcomp.pipeline.plan import SLOW_SPEED_SHARE, near_speed, plan_offsets, reserved_rig
 
 T = 0.01
@@ -67,15 +67,17 @@ def test_a_step_from_rest_is_reached_in_the_bang_bang_time_without_passing_it() 
     np.testing.assert_array_equal(y[spans[0][1]:], h)
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.lists(st.tuples(st.integers(20, 1800), st.floats(-0.5, 0.5)), min_size=1, max_size=4),
-       st.floats(0.0, 0.5), st.floats(0.05, 1.0))
-def test_the_follower_keeps_its_limits_and_is_the_reference_wherever_it_has_rejoined(jumps, amp, w) -> None:
-    """Random smooth references with random steps: wherever the follower departs, its increments are
-    within V and change by at most A; outside the departures it is the reference to the bit; and a
-    departure ends on the reference (or at the end, not rejoined)."""
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.tuples(st.integers(1, 1800), st.floats(-0.5, 0.5)), min_size=1, max_size=4),
+       st.floats(0.0, 0.5), st.floats(0.05, 1.0), st.floats(-0.99, 0.99))
+def test_the_follower_keeps_its_limits_and_is_the_reference_wherever_it_has_rejoined(jumps, amp, w, drift) -> None:
+    """Random references (a sine, a drift up to 0.99 m/s, faster than the follower's own 0.76) with
+    random steps, from sample 1 on: wherever the follower departs, its increments change by at most
+    A and never grow beyond V (a drift faster than V is slowed toward it); outside the departures it
+    is the reference to the bit; a departure ends on the reference, or at the end not rejoined; no
+    break of the beam's limits is left where the follower is the reference."""
     t = np.arange(0, 20, T)
-    r = amp * np.sin(w * t)
+    r = amp * np.sin(w * t) + drift * 0.5 * t * (t < 10) + drift * 5.0 * (t >= 10)
     for at, size in jumps:
         r[at:] += size
     y, spans = follow_coordinate(r, BEAM, RESERVE, T)
@@ -83,11 +85,71 @@ def test_the_follower_keeps_its_limits_and_is_the_reference_wherever_it_has_rejo
     inside = np.zeros(len(r), dtype=bool)
     for first, end, rejoined in spans:
         inside[first:end] = True
-        d = np.diff(y[first - 2:end])
-        assert np.abs(d[1:]).max() <= V + ROUNDING_M
-        assert np.abs(np.diff(d)).max() <= A * (1 + 1e-9) + ROUNDING_M
+        d = np.diff(y[max(first - 2, 0):end])
+        if first < 2:
+            d = np.concatenate([[0.0], d])    # the rig starts at rest
+        assert np.all(np.abs(np.diff(d)) <= A * (1 + RATE_TOL) + ROUNDING_M)
+        assert np.all(np.abs(d[1:]) <= np.maximum(V, np.abs(d[:-1])) + ROUNDING_M)
         assert rejoined == (end < len(r))
     np.testing.assert_array_equal(y[~inside], r[~inside])
+    inc = np.diff(y)
+    followed = ~inside[1:]
+    assert np.all(np.abs(inc[followed]) <= BEAM.speed_max_m_s * T * (1 + RATE_TOL))
+
+
+def test_a_step_at_the_second_sample_is_followed_from_rest() -> None:
+    """The reference jumps between samples 0 and 1: the follower leaves from rest at sample 1 and
+    its velocity is its own differences (forward at 0), not the jump's 30 m/s."""
+    t = np.arange(0, 3, T)
+    pos = np.zeros((len(t), 3, 3))
+    pos[1:, 1, 0] = 0.3
+    out = follow(t, pos, np.zeros_like(pos), _rig(), RESERVE, (1, 3, 5))
+    assert out is not None and [d.coordinate for d in out.departures] == ["xc3"]
+    y = out.position[:, 1, 0]
+    assert y[0] == 0.0 and 0.0 < y[1] < 1e-3 and out.departures[0].rejoined
+    assert abs(out.velocity[0, 1, 0] - (y[1] - y[0]) / T) <= ROUNDING_M
+
+
+def test_the_velocity_is_the_followed_positions_central_difference() -> None:
+    """On a 0.3 m step and back, every sample whose central difference the departure changed
+    (first − 1 … end) carries the followed positions' own; elsewhere the given velocity stays."""
+    t = np.arange(0, 6, T)
+    pos = np.zeros((len(t), 3, 3))
+    pos[200:400, 1, 0] = 0.3
+    vel = np.zeros_like(pos)
+    out = follow(t, pos, vel, _rig(), RESERVE, (1, 3, 5))
+    assert out is not None and len(out.departures) == 2
+    y, v = out.position[:, 1, 0], out.velocity[:, 1, 0]
+    central = np.zeros_like(y)
+    central[1:-1] = (y[2:] - y[:-2]) / (2 * T)
+    np.testing.assert_allclose(v[1:-1], central[1:-1], atol=ROUNDING_M / T)
+    assert np.abs(v).max() <= (1 - RESERVE) * FOLLOW_SHARE * 1.0 + 1e-9
+    np.testing.assert_array_equal(np.delete(out.velocity, 1, axis=1), np.delete(vel, 1, axis=1))
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4])
+def test_references_of_a_few_samples_are_followed(n) -> None:
+    """A jump in a reference of one to four samples: no index leaves the array."""
+    r = np.zeros(n)
+    r[n // 2:] = 0.3
+    y, spans = follow_coordinate(r, BEAM, RESERVE, T)
+    assert len(y) == n and (n < 2 or spans)
+    assert all(not rejoined for _, _, rejoined in spans)
+
+
+def test_a_drift_faster_than_the_follower_is_slowed_within_the_acceleration() -> None:
+    """A unit drifting at 0.95 m/s (within the beam's 1 m/s, above the follower's 0.76) steps 0.3 m:
+    the follower slows toward 0.76 m/s by A a period, never faster, and cannot catch a reference
+    that stays faster than it: not rejoined by the end."""
+    t = np.arange(0, 4, T)
+    r = 0.95 * t
+    r[100:] += 0.3
+    y, spans = follow_coordinate(r, BEAM, RESERVE, T)
+    V, A = _limits()
+    assert len(spans) == 1 and not spans[0][2] and spans[0][0] == 100
+    d = np.diff(y)
+    assert np.all(np.abs(np.diff(d)) <= A * (1 + RATE_TOL) + ROUNDING_M)
+    assert d[-1] == pytest.approx(V, abs=ROUNDING_M)
 
 
 @pytest.fixture(scope="module")
@@ -107,7 +169,7 @@ def test_the_check_of_a_jump_plans_along_what_the_rig_can_follow(campaign, jump)
     assert {w.constraint for w in chk.windows} >= {"xc3_speed", "xc3_accel"}
     deps = chk.followed.departures
     assert [(d.coordinate, round(d.start_s, 2)) for d in deps] == [("xc3", 5.0), ("xc3", 7.0)]
-    assert all(d.rejoined and 0.29 <= d.max_m <= 0.3 + 1e-9 and d.end_s - d.start_s < 1.5 for d in deps)
+    assert all(d.rejoined and 0.29 <= d.max_m <= 0.3 + ROUNDING_M and d.end_s - d.start_s < 1.5 for d in deps)
     np.testing.assert_array_equal(np.delete(chk.followed.position, 1, axis=1), np.delete(jumped.position, 1, axis=1))
     tracked = planned_reference(jumped, chk)
     np.testing.assert_array_equal(tracked.position, chk.followed.position)
@@ -120,11 +182,11 @@ def test_near_speed_stops_within_half_the_room() -> None:
     from gravcomp.pipeline.campaign import SupervisorSettings
 
     rig = _rig()
-    stop = SupervisorSettings()
+    supervisor = SupervisorSettings()
     best = np.array([0.0, 0.02, 0.05, 0.2, 0.4])
-    v = near_speed(best, rig, stop)
-    a, L = rig.winch.accel_max_m_s2, stop.delay_max_s
-    room = (best - stop.floor_m) / 2
+    v = near_speed(best, rig, supervisor)
+    a, L = rig.winch.accel_max_m_s2, supervisor.delay_max_s
+    room = (best - supervisor.floor_m) / 2
     free = v > SLOW_SPEED_SHARE * rig.winch.speed_max_m_s
     np.testing.assert_allclose((v * L + v**2 / (2 * a))[free], room[free], rtol=1e-12)
     assert v[0] == SLOW_SPEED_SHARE * rig.winch.speed_max_m_s and free[2:].all()

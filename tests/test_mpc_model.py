@@ -130,3 +130,24 @@ def test_with_the_plan_f_rows_1_to_9_still_vanish_and_the_plan_is_a_model_trajec
     np.testing.assert_allclose(F[:, 10], f31_rate - f53_rate, atol=1e-9)
     w = reference_disturbance(xd_P, np.column_stack([f31_rate, f53_rate]))   # E + F
     assert np.abs(w).max() <= 1e-9 and n == len(w)
+
+
+@pytest.mark.parametrize("preset", ["tracking-priority", "paper"])
+def test_the_design_review_at_rest_is_the_one_on_the_whole_reference(campaign, reference, preset) -> None:
+    """``gravcomp model`` reviews the MPC on the units at rest (no kinematics, no keyframes, no
+    kernels loaded): every matrix, rank and eigenvalue is the one of the MPC on the whole reference
+    with its own solver, to the bit."""
+    from gravcomp.mpc.review import design_review
+
+    assert design_review(campaign, preset) == design_review(campaign, preset, reference)
+
+
+def test_the_design_review_of_four_units_at_rest_is_the_one_on_their_reference() -> None:
+    """The same for four units (examples/four_point), whose reference is built from its URDF."""
+    from gravcomp.mpc.review import design_review
+    from gravcomp.pipeline.campaign import load_campaign
+    from gravcomp.pipeline.reference import build_reference
+    from tests.conftest import REPO
+
+    four = load_campaign(REPO / "examples" / "four_point" / "campaign.toml")
+    assert design_review(four) == design_review(four, reference=build_reference(four).head(400))

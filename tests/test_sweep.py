@@ -192,3 +192,23 @@ def test_a_window_that_ends_with_the_arm_moving_is_named_with_the_rests(referenc
         warnings.simplefilter("error")
         assert window(reference, 0.0, 40.0).samples == 4000
         assert window(reference, 310.0, 332.0).samples == 2200    # 2.5 µm/s at its last sample: no warning
+
+
+JUMP_MM = 300.0
+"""A ``reference-jump``'s default step [mm]."""
+
+
+def test_a_campaign_jump_is_applied_once_in_a_sweep(campaign_copy: Path, tmp_path: Path, capsys) -> None:
+    """A campaign's ``reference-jump`` (0.3 m at 2–3 s): the sweep's runs see the arm jump 0.3 m,
+    once. The sweep used to hand its rehearsals the jumped reference, which they jumped again: a
+    tracking error of 600.0 mm. Now it is the jump's, plus what the run's arm, started up to 0.2 s
+    off its plan (the nominal box), moves while the rig follows the planned jump (319.6 mm)."""
+    with open(campaign_copy, "a") as fh:
+        fh.write('\n[[faults]]\nname = "reference-jump"\nstart_s = 2.0\nend_s = 3.0\n')
+    out = tmp_path / "sweep"
+    assert main(["sweep", str(campaign_copy), "--runs", "1", "--window", "0:6", "--jobs", "1",
+                 "--controllers", "mpc", "-o", str(out)]) in (0, 1)
+    capsys.readouterr()
+    (row,) = _rows(out)
+    assert row["complete"] == "True" and row["protective_stop_t_s"] == ""
+    assert 0.9 * JUMP_MM <= float(row["tracking_max_mm"]) < 1.5 * JUMP_MM
