@@ -49,7 +49,7 @@ from gravcomp.pipeline.axes import AXES_BY_KIND, UNITS
 from gravcomp.pipeline.campaign import AxisLimits, Campaign, PlanSettings, Rig, SupervisorSettings
 from gravcomp.pipeline.collision import Boundaries, boundaries, gaps, margins, pair_boundaries
 from gravcomp.pipeline.errors import InputError, SolverError
-from gravcomp.pipeline.followable import RATE_TOL, Followed, follow
+from gravcomp.pipeline.followable import Followed, follow, rate_excess
 from gravcomp.pipeline.plan import Plan, plan_offsets, within
 from gravcomp.pipeline.qp import Problem, Solution, solve_problem
 
@@ -81,7 +81,6 @@ ELASTIC_PENALTY = 1e3
 
 WINDOW_TOL_M = 1e-6
 """Slack or shortfall below this does not open a window [m]."""
-
 
 LIMIT_BACKOFF = 1e-6
 """The schedule QP uses every travel, speed and acceleration limit reduced by this fraction, so
@@ -545,11 +544,10 @@ def axis_positions(xc: np.ndarray, zc: np.ndarray, xb: np.ndarray) -> dict[str, 
 
 def _rate_windows(t_s: np.ndarray, r: np.ndarray, lim: AxisLimits, name: str, T: float) -> list[Window]:
     """Windows where one coordinate of the reference (N,) [m] breaks an axis's speed or
-    acceleration limit by itself (``name_speed``, ``name_accel``)."""
-    speed = np.abs(np.diff(r)) - lim.speed_max_m_s * T * (1 + RATE_TOL)
-    out = windows_of(t_s[1:], speed, f"{name}_speed", T, "m/s")
-    accel = np.abs(np.diff(r, 2)) - lim.accel_max_m_s2 * T * T * (1 + RATE_TOL)
-    return out + windows_of(t_s[1:-1], accel, f"{name}_accel", T * T, "m/s^2")
+    acceleration limit by itself (``name_speed``, ``name_accel``; :func:`rate_excess`)."""
+    speed, accel = rate_excess(r, lim, T)
+    return (windows_of(t_s[1:], speed, f"{name}_speed", T, "m/s")
+            + windows_of(t_s[1:-1], accel, f"{name}_accel", T * T, "m/s^2"))
 
 
 def _slider_windows(t_s: np.ndarray, zc: np.ndarray, rig: Rig, units: tuple[int, ...] = UNITS) -> list[Window]:

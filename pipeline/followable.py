@@ -57,11 +57,11 @@ the plan's, to move the winch offsets on the same beam, and the MPC's correction
 RATE_TOL = 1e-9
 """Relative allowance on a rate limit for rounding (the check's own) [-]."""
 
-COORDINATES = (("x", 0),)
-"""The coordinates the follower limits, with their index in a reference's (N, U, 3) positions: x
-only. A z the slider cannot follow is reported (windows ``za3_speed`` …) and not followed: the
-interlock judges the boundaries ``f`` of the arm's z, so a followed z would give the plan and the
-MPC another f than the interlock's."""
+X = 0
+"""The coordinate the follower limits, x, in a reference's (N, U, 3) positions. A z the slider
+cannot follow is reported (windows ``za3_speed`` …) and not followed: the interlock judges the
+boundaries ``f`` of the arm's z, so a followed z would give the plan and the MPC another f than the
+interlock's."""
 
 
 @dataclass(frozen=True)
@@ -103,16 +103,20 @@ class Followed:
             raise ValueError(f"followed: position and velocity (N, U, 3), got {np.shape(self.position)} and "
                              f"{np.shape(self.velocity)}")
 
-    @property
-    def max_departure_m(self) -> float:
-        """The largest distance from the given reference [m]."""
-        return max(d.max_m for d in self.departures)
-
 
 def _limits(lim: AxisLimits, reserve: float, T: float) -> tuple[float, float]:
     """(V, A): the follower's increment and its change per period [m]."""
     keep = (1.0 - reserve) * FOLLOW_SHARE
     return lim.speed_max_m_s * keep * T, lim.accel_max_m_s2 * keep * T * T
+
+
+def rate_excess(r: np.ndarray, lim: AxisLimits, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """How far one coordinate of a reference (N,) [m] breaks an axis's limits by itself: (N−1,) its
+    increments beyond ``v T`` and (N−2,) their changes beyond ``a T²`` [m], each within
+    ``RATE_TOL`` (≤ 0 where it keeps them)."""
+    inc = np.diff(r)
+    return (np.abs(inc) - lim.speed_max_m_s * T * (1 + RATE_TOL),
+            np.abs(np.diff(inc)) - lim.accel_max_m_s2 * T * T * (1 + RATE_TOL))
 
 
 def _breaks(r: np.ndarray, lim: AxisLimits, T: float) -> np.ndarray:
@@ -122,9 +126,9 @@ def _breaks(r: np.ndarray, lim: AxisLimits, T: float) -> np.ndarray:
     bad = np.zeros(len(r), dtype=bool)
     if len(r) < 2:
         return bad
-    inc = np.diff(r)
-    bad[1:] = np.abs(inc) > lim.speed_max_m_s * T * (1 + RATE_TOL)
-    bad[2:] |= np.abs(np.diff(inc)) > lim.accel_max_m_s2 * T * T * (1 + RATE_TOL)
+    speed, accel = rate_excess(r, lim, T)
+    bad[1:] = speed > 0
+    bad[2:] |= accel > 0
     return bad
 
 
@@ -192,28 +196,26 @@ def follow(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarray, rig: Rig
     T = rig.period_s
     pos, vel = position, velocity
     departures: list[Departure] = []
-    for name, j in COORDINATES:
-        lim = rig.beam
-        for i, u in enumerate(units):
-            r = position[:, i, j]
-            y, spans = follow_coordinate(r, lim, reserve, T)
-            if not spans:
-                continue
-            if pos is position:
-                pos, vel = position.astype(float, copy=True), velocity.astype(float, copy=True)
-            pos[:, i, j] = y
-            n = len(y)
-            for first, end, rejoined in spans:
-                # the central differences the departure [first, end) changes: first − 1 … end
-                lo, hi = max(first - 1, 1), min(end + 1, n - 1)
-                vel[lo:hi, i, j] = (y[lo + 1:hi + 1] - y[lo - 1:hi - 1]) / (2 * T)
-                if end >= n - 1:   # the last sample's, backward
-                    vel[-1, i, j] = (y[-1] - y[-2]) / T
-                if first == 1:     # the first's, forward: the rig starts there
-                    vel[0, i, j] = (y[1] - y[0]) / T
-                gap = np.abs(y[first:end] - r[first:end])
-                departures.append(Departure(f"{name}c{u}", float(t_s[first]), float(t_s[end - 1]),
-                                            float(gap.max()), rejoined))
+    for i, u in enumerate(units):
+        r = position[:, i, X]
+        y, spans = follow_coordinate(r, rig.beam, reserve, T)
+        if not spans:
+            continue
+        if pos is position:
+            pos, vel = position.astype(float, copy=True), velocity.astype(float, copy=True)
+        pos[:, i, X] = y
+        n = len(y)
+        for first, end, rejoined in spans:
+            # the central differences the departure [first, end) changes: first − 1 … end
+            lo, hi = max(first - 1, 1), min(end + 1, n - 1)
+            vel[lo:hi, i, X] = (y[lo + 1:hi + 1] - y[lo - 1:hi - 1]) / (2 * T)
+            if end >= n - 1:   # the last sample's, backward
+                vel[-1, i, X] = (y[-1] - y[-2]) / T
+            if first == 1:     # the first's, forward: the rig starts there
+                vel[0, i, X] = (y[1] - y[0]) / T
+            gap = np.abs(y[first:end] - r[first:end])
+            departures.append(Departure(f"xc{u}", float(t_s[first]), float(t_s[end - 1]), float(gap.max()),
+                                        rejoined))
     if not departures:
         return None
     departures.sort(key=lambda d: (d.start_s, d.coordinate))
