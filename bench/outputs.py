@@ -1,6 +1,7 @@
 """Wall time of writing a whole default rehearsal's outputs (check/, each controller's log.csv,
 report.md and figures, the comparison, report.html), with every long time series drawn as its
-min/max envelope (``pipeline/envelope.py``) and, in the same run, with every sample drawn.
+min/max envelope and every x–z path at its arc-length samples (``pipeline/envelope.py``) and, in the
+same run, with every sample drawn.
 
     python bench/outputs.py [--repeat 3] [--controllers mpc,pid,reactive,spread]
 
@@ -34,12 +35,13 @@ def main() -> None:
             return time.perf_counter() - start
 
     enveloped = [write() for _ in range(args.repeat)]
-    bins = envelope.ENVELOPE_BINS
-    envelope.ENVELOPE_BINS = len(result.reference.t_s)   # every series shorter than twice it: drawn whole
+    bins, path_bins = envelope.ENVELOPE_BINS, envelope.PATH_BINS
+    # every series and path shorter than twice these: drawn whole
+    envelope.ENVELOPE_BINS = envelope.PATH_BINS = len(result.reference.t_s)
     try:
         every = [write() for _ in range(args.repeat)]
     finally:
-        envelope.ENVELOPE_BINS = bins
+        envelope.ENVELOPE_BINS, envelope.PATH_BINS = bins, path_bins
     a, b = statistics.median(enveloped), statistics.median(every)
     print(f"outputs of {args.controllers} ({len(result.reference.t_s)} samples): enveloped {a:.2f} s, every sample "
           f"{b:.2f} s (median of {args.repeat}); {b / a:.2f}x")

@@ -54,7 +54,7 @@ from gravcomp.mpc.metrics import TRACKING_TRADE_MM, CheckSummary, Metrics
 from gravcomp.mpc.rehearsal import ControllerRun
 from gravcomp.pipeline.axes import AXIS_KINDS, THREE_UNITS, UnitLayout
 from gravcomp.pipeline.campaign import PRESETS
-from gravcomp.pipeline.envelope import envelope
+from gravcomp.pipeline.envelope import envelope, path_envelope
 from gravcomp.pipeline.files import finite_or_raise, json_text, write_outputs
 
 if TYPE_CHECKING:
@@ -245,8 +245,9 @@ def _figures(result: ControllerRun) -> dict[str, Figure]:
     followed("fig11_z.png", "Reference and actual z of the units (Fig. 11)", "z", log.ref_z, Z)
     fig, ax = plt.subplots(figsize=(7, 7))
     for i, u in enumerate(UNITS):
-        ax.plot(1e3 * log.ref_x[:, i], 1e3 * log.ref_z[:, i], color=f"C{i}", lw=1.2, label=f"sp{u} reference")
-        ax.plot(1e3 * X[:, i], 1e3 * Z[:, i], color=f"C{i}", lw=1.0, ls="--", label=f"unit {u}")
+        ax.plot(*path_envelope(1e3 * log.ref_x[:, i], 1e3 * log.ref_z[:, i]), color=f"C{i}", lw=1.2,
+                label=f"sp{u} reference")
+        ax.plot(*path_envelope(1e3 * X[:, i], 1e3 * Z[:, i]), color=f"C{i}", lw=1.0, ls="--", label=f"unit {u}")
     ax.set(xlabel="x [mm]", ylabel="z [mm]", title="x–z paths (Fig. 12)", aspect="equal")
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -271,9 +272,9 @@ def _figures(result: ControllerRun) -> dict[str, Figure]:
     if dist is not None:
         fig, axes2 = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
         for j, joint in enumerate(dist.joint_names):
-            axes2[0].plot(dist.t_s, dist.torque_Nm[:, j], lw=0.8, label=joint)
+            axes2[0].plot(*envelope(dist.t_s, dist.torque_Nm[:, j]), lw=0.8, label=joint)
         for i, u in enumerate(dist.units):
-            axes2[1].plot(dist.t_s, np.linalg.norm(dist.force_N[:, i], axis=1), lw=0.8, label=f"sp{u}")
+            axes2[1].plot(*envelope(dist.t_s, np.linalg.norm(dist.force_N[:, i], axis=1)), lw=0.8, label=f"sp{u}")
         axes2[0].set(ylabel="torque [N·m]", title="What the tracking error costs the arm: joint torques (Jᵀ f)")
         axes2[1].set(xlabel="t [s]", ylabel="|force| [N]", title="Horizontal force of each tilted cable (F e / L)")
         for ax in axes2:

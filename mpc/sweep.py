@@ -676,7 +676,7 @@ def write_report(result: SweepResult, out_dir: Path) -> dict[str, Any]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from gravcomp.pipeline.files import json_text, write_outputs
+    from gravcomp.pipeline.files import json_text, png_bytes, write_outputs
 
     data = summary(result)
     vary = result.spec.vary
@@ -695,10 +695,12 @@ def write_report(result: SweepResult, out_dir: Path) -> dict[str, Any]:
     axes[0][0].legend(fontsize=7)
     fig.suptitle("Worst margin of each run (red x: ended by a protective stop)")
     fig.tight_layout()
-    png = io.BytesIO()
-    fig.savefig(png, format="png", dpi=100)
+    try:
+        png = png_bytes(fig)      # drawn once, for the file and the HTML
+    finally:
+        plt.close(fig)
     write_outputs(out_dir, {"report.md": report_markdown(data), "sweep.json": json_text(data, out_dir / "sweep.json"),
-                            "report.html": report_html(data, png.getvalue())}, {"worst_margin.png": fig})
+                            "report.html": report_html(data, png)}, {}, images={"worst_margin.png": png})
     return data
 
 

@@ -48,7 +48,7 @@ import numpy as np
 from gravcomp.pipeline import gravity_report
 from gravcomp.pipeline.axes import AXIS_NAMES, MARGINS, UNITS
 from gravcomp.pipeline.campaign import Campaign
-from gravcomp.pipeline.envelope import envelope
+from gravcomp.pipeline.envelope import envelope, path_envelope
 from gravcomp.pipeline.feasibility import Feasibility, Window
 from gravcomp.pipeline.files import json_text, sha256_file, write_outputs
 from gravcomp.pipeline.followable import departures_of
@@ -397,7 +397,7 @@ def _figures(result: Feasibility) -> dict[str, Figure]:
 
     fig, ax = plt.subplots(figsize=(7, 7))
     for i, u in enumerate(UNITS):
-        ax.plot(1e3 * result.xc[:, i], 1e3 * result.zc[:, i], lw=0.9, label=f"sp{u}")
+        ax.plot(*path_envelope(1e3 * result.xc[:, i], 1e3 * result.zc[:, i]), lw=0.9, label=f"sp{u}")
     for name, (i, j) in (("31", (0, 1)), ("53", (1, 2))):
         crossed = result.xc[:, i] > result.xc[:, j]
         k = np.flatnonzero(np.diff(crossed.astype(np.int8))) + 1

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import hashlib
+import io
 import json
 import math
 import os
@@ -445,9 +446,22 @@ class StagedFolder:
             self._lock = None
 
 
-def write_outputs(out_dir: Path, texts: dict[str, str], figures: Mapping[str, Figure], dpi: int = 100) -> None:
-    """Write text files and matplotlib figures (as PNG) into ``out_dir``, all or none; the
-    figures are closed afterwards either way."""
+def png_bytes(fig: Figure, dpi: int = 100) -> bytes:
+    """``fig`` as PNG bytes at ``dpi``, drawn once.
+
+    A figure laid out by ``tight_layout()`` keeps a placeholder layout engine, and ``savefig``
+    draws a figure with any engine twice (the first draw only lays it out, which the placeholder
+    does not do): without the engine the same bytes come out in about 60 % of the time."""
+    fig.set_layout_engine(None)
+    out = io.BytesIO()
+    fig.savefig(out, format="png", dpi=dpi)
+    return out.getvalue()
+
+
+def write_outputs(out_dir: Path, texts: dict[str, str], figures: Mapping[str, Figure], dpi: int = 100,
+                  images: Mapping[str, bytes] | None = None) -> None:
+    """Write text files, matplotlib figures (as PNG, :func:`png_bytes`) and already rendered
+    ``images`` (bytes) into ``out_dir``, all or none; the figures are closed afterwards either way."""
     import matplotlib.pyplot as plt
 
     try:
@@ -455,7 +469,9 @@ def write_outputs(out_dir: Path, texts: dict[str, str], figures: Mapping[str, Fi
             for name, text in texts.items():
                 batch.open(out_dir / name).write(text)
             for name, fig in figures.items():
-                fig.savefig(batch.open(out_dir / name, "wb"), format="png", dpi=dpi)
+                batch.open(out_dir / name, "wb").write(png_bytes(fig, dpi))
+            for name, data in (images or {}).items():
+                batch.open(out_dir / name, "wb").write(data)
     finally:
         for fig in figures.values():
             plt.close(fig)

@@ -336,7 +336,9 @@ class ArmModel:
             v_full: (N, 3 + n) their time derivatives (base rates in A, then joint rates).
             progress: optional callable ``progress(done, total)``.
 
-        Velocities are ``J(q) v`` with ``J`` from ``getFrameJacobian(..., LOCAL_WORLD_ALIGNED)``.
+        Velocities are the frames' velocities ``J(q) v`` (``getFrameVelocity(..., LOCAL_WORLD_ALIGNED)``
+        after ``forwardKinematics(q, v)``: the same as ``getFrameJacobian(...)[:3] @ v`` to 3e-16 m/s
+        on the default campaign, in half the time, since no Jacobian is formed).
         """
         model, data = self.model, self.data
         n_samples = q_full.shape[0]
@@ -344,13 +346,12 @@ class ArmModel:
         position = np.empty((n_samples, len(fids), 3))
         velocity = np.empty((n_samples, len(fids), 3))
         step = max(1, n_samples // 100)
+        kinematics, placement, frame_velocity = pin.forwardKinematics, pin.updateFramePlacement, pin.getFrameVelocity
         for k in range(n_samples):
-            pin.computeJointJacobians(model, data, q_full[k])
-            pin.updateFramePlacements(model, data)
-            v = v_full[k]
+            kinematics(model, data, q_full[k], v_full[k])
             for i, fid in enumerate(fids):
-                position[k, i] = data.oMf[fid].translation
-                velocity[k, i] = pin.getFrameJacobian(model, data, fid, _LWA)[:3] @ v
+                position[k, i] = placement(model, data, fid).translation
+                velocity[k, i] = frame_velocity(model, data, fid, _LWA).linear
             if progress is not None and k % step == 0:
                 progress(k, n_samples)
         return InterfaceStates(position=position, velocity=velocity)

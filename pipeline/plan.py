@@ -62,13 +62,15 @@ row the solution breaks is added and the QP solved again, so the result holds at
 **The bound.** :func:`balance_bound` is an LP: the least ``max_t max(|s10|, |s11|)`` any schedule
 can hold within the winches' limits (reserved as the plan's). Margins and beam limits are left out,
 which can only lower it, so it bounds every schedule the plan could choose; it is what the plan's
-and a controller's balance are measured against.
+and a controller's balance are measured against. It is solved in a thread beside the plan's QP
+(Clarabel releases the GIL), so on two cores it adds no wall time.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -380,12 +382,13 @@ class _Grid:
 
 
 def _window(values: np.ndarray, centre: np.ndarray, half: int) -> tuple[np.ndarray, np.ndarray]:
-    """Min and max of ``values`` over ``[centre − half, centre + half]`` (clipped to the samples)."""
-    from scipy.ndimage import maximum_filter1d, minimum_filter1d
-
+    """Min and max of ``values`` (N,) over ``[centre − half, centre + half]`` (clipped to the samples),
+    for each of ``centre`` (M,) (the edge samples repeated: scipy.ndimage's ``mode="nearest"``
+    filters, without importing scipy.ndimage, which took 0.45 s)."""
     c = np.clip(centre, 0, len(values) - 1)
-    size = 2 * half + 1
-    return minimum_filter1d(values, size, mode="nearest")[c], maximum_filter1d(values, size, mode="nearest")[c]
+    padded = np.concatenate([np.full(half, values[0]), values, np.full(half, values[-1])])
+    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)[c]
+    return windows.min(axis=1), windows.max(axis=1)
 
 
 def _braking_rows(lay: _Layout, grid: _Grid, rig: Rig, full: Rig) -> list[_Rows]:
@@ -642,14 +645,19 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, setti
     near = None if supervisor is None else near_speed(best, rr, supervisor)
     if near is not None and near.min() >= rr.winch.speed_max_m_s:
         near = None   # no margin small enough: the limit's rows, to the bit
-    try:
-        v, rows, rounds, iterations, solve_time = _plan_targets(grid, xc, d, target, floor, tight, rr, rig, settings,
-                                                                units, near)
-    except SolverError as exc:
-        if near is None or exc.status not in INFEASIBLE:
-            raise
-        v, rows, rounds, iterations, solve_time = _plan_targets(grid, xc, d, target, floor, tight, rr, rig, settings,
-                                                                units, None)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        # the bound's LP beside the QP (Clarabel releases the GIL): its own problem, the same result
+        lp = pool.submit(balance_bound, d[:, 0] - d[:, 1], grid, rr) if bound and units == THREE_UNITS else None
+        try:
+            v, rows, rounds, iterations, solve_time = _plan_targets(grid, xc, d, target, floor, tight, rr, rig,
+                                                                    settings, units, near)
+        except SolverError as exc:
+            if near is None or exc.status not in INFEASIBLE:
+                raise
+            v, rows, rounds, iterations, solve_time = _plan_targets(grid, xc, d, target, floor, tight, rr, rig,
+                                                                    settings, units, None)
+        wall = time.perf_counter() - start
+        least, bound_time = (-np.inf, 0.0) if lp is None else lp.result()
     U = units.n_units
     xb_k = v[:U * nk].reshape(U, nk).T
     xb = np.asarray(J @ xb_k)
@@ -658,10 +666,6 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, setti
     m = units.margins(xa, xb, f)
     balance = np.column_stack([m[:, a] - m[:, b] for a, b in units.balance_pairs()]) if U > 2 \
         else np.zeros((n, 0))
-    wall = time.perf_counter() - start
-    least, bound_time = -np.inf, 0.0
-    if bound and units == THREE_UNITS:
-        least, bound_time = balance_bound(d[:, 0] - d[:, 1], grid, rr)
     return Plan(t_s=t_s, xb=xb, xb_rate=rate, xa=xa, margins=m, best_m=best, target_m=target, floor_m=floor,
                 balance=balance, shortfall_windows=_windows(t_s, target - m.min(axis=1)), balance_bound_m=least,
                 margin_target_m=settings.margin_target_m, knot_step_s=grid.h, variables=U * nk,

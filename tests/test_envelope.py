@@ -8,7 +8,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gravcomp.pipeline.envelope import envelope
+from gravcomp.pipeline.envelope import envelope, path_envelope, path_samples
 
 
 @settings(max_examples=100, deadline=None)
@@ -44,3 +44,75 @@ def test_a_series_with_gaps_keeps_its_finite_extremes() -> None:
     te, ye = envelope(t, y, 50)
     assert np.nanmax(ye) == np.nanmax(y) and np.nanmin(ye) == np.nanmin(y)
     assert np.all(np.diff(te) > 0) and te[0] == 0.0 and te[-1] == 999.0
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 4000), bins=st.integers(1, 300),
+       still=st.floats(0.0, 0.9))
+def test_every_path_sample_is_within_a_step_of_the_last_one_kept(seed: int, n: int, bins: int,
+                                                                 still: float) -> None:
+    """Brute force over a random walk that stands still at a share of its samples: every sample is
+    within δ = span / bins of the last kept sample at or before it, the kept samples are the path's
+    own in order with its first, last and extreme samples; a path of at most 2 bins samples unchanged."""
+    rng = np.random.default_rng(seed)
+    steps = rng.normal(0.0, 1e-3, (n, 2)) * (rng.uniform(size=(n, 1)) >= still)
+    x, y = np.cumsum(steps[:, 0]), np.cumsum(steps[:, 1])
+    at = path_samples(x, y, bins)
+    xe, ye = path_envelope(x, y, bins)
+    if n <= 2 * bins:
+        assert xe is x and ye is y and np.array_equal(at, np.arange(n))
+        return
+    span = max(np.ptp(x), np.ptp(y))
+    assert np.all(np.diff(at) > 0) and at[0] == 0 and at[-1] == n - 1
+    assert np.array_equal(xe, x[at]) and np.array_equal(ye, y[at])
+    assert xe.min() == x.min() and xe.max() == x.max() and ye.min() == y.min() and ye.max() == y.max()
+    kept = np.zeros(n, dtype=bool)
+    kept[at] = True
+    last = np.maximum.accumulate(np.where(kept, np.arange(n), 0))   # the last kept at or before each
+    gap = np.hypot(x - x[last], y - y[last])
+    assert gap.max() <= span / bins * (1 + 1e-12) + 1e-15
+
+
+def test_a_path_with_a_gap_or_standing_still() -> None:
+    """A non-finite sample: the path is drawn as it is; a path that never moves: its two ends."""
+    x = np.linspace(0.0, 1.0, 5000)
+    y = x.copy()
+    y[10] = np.nan
+    xe, ye = path_envelope(x, y, 100)
+    assert xe is x and ye is y
+    xe, ye = path_envelope(np.ones(5000), np.zeros(5000), 100)
+    assert len(xe) == 2
+
+
+def test_a_figure_is_drawn_once_and_gives_the_same_png() -> None:
+    """``png_bytes`` (the layout engine tight_layout leaves dropped) writes the very bytes a plain
+    ``savefig`` does, and draws the figure once where savefig draws it twice."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from gravcomp.pipeline.files import png_bytes
+
+    def figure() -> tuple[object, list[int]]:
+        fig, ax = plt.subplots(figsize=(6, 3))
+        t = np.linspace(0.0, 10.0, 500)
+        ax.plot(t, np.sin(t), label="sin")
+        ax.legend()
+        ax.set(xlabel="t [s]", title="a figure")
+        fig.tight_layout()
+        draws: list[int] = []
+        fig.canvas.mpl_connect("draw_event", lambda _: draws.append(1))
+        return fig, draws
+
+    fig, plain_draws = figure()
+    plain = io.BytesIO()
+    fig.savefig(plain, format="png", dpi=80)
+    plt.close(fig)
+    fig, once_draws = figure()
+    once = png_bytes(fig, dpi=80)
+    plt.close(fig)
+    assert once == plain.getvalue()
+    assert len(once_draws) == 1 and len(plain_draws) == 2

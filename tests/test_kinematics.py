@@ -174,7 +174,8 @@ def test_a_z_up_arm_stands_upright_and_tilts_as_its_mount_says() -> None:
 
 
 @pytest.mark.parametrize("arm", ["default", "panda"])
-def test_jacobian_velocity_matches_central_differences(arm: str, model: ArmModel, panda: ArmModel) -> None:
+def test_interface_velocity_matches_central_differences_and_jacobians(arm: str, model: ArmModel,
+                                                                     panda: ArmModel) -> None:
     m = model if arm == "default" else panda
     rng = np.random.default_rng(11)
     for _ in range(10):
@@ -187,6 +188,8 @@ def test_jacobian_velocity_matches_central_differences(arm: str, model: ArmModel
         # the accelerations path of Pinocchio agrees with the Jacobian path on velocity
         vel, _ = m.interface_rates(q0[None], v[None], np.zeros((1, q0.size)))
         np.testing.assert_allclose(vel[0], states.velocity[1], atol=POSITION_TOL_M)
+        # and the frame Jacobians' J(q) v (interface_states takes the frames' velocities instead)
+        np.testing.assert_allclose(m.interface_jacobians(q0) @ v, states.velocity[1], atol=POSITION_TOL_M)
 
 
 def test_missing_interface_link_is_bad_input(campaign) -> None:

@@ -8,13 +8,23 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gravcomp.mpc.controller import MPCController
 from gravcomp.mpc.rehearsal import rehearse_controller
 from gravcomp.pipeline.campaign import PlanSettings
 from gravcomp.pipeline.collision import boundaries
 from gravcomp.pipeline.feasibility import check_feasibility
-from gravcomp.pipeline.plan import _Grid, balance_bound, margin_efficiency, plan_offsets, reserved_rig, spline_basis
+from gravcomp.pipeline.plan import (
+    _Grid,
+    _window,
+    balance_bound,
+    margin_efficiency,
+    plan_offsets,
+    reserved_rig,
+    spline_basis,
+)
 from gravcomp.pipeline.reference import Reference
 from tests.test_feasibility import _crossing, synthetic
 
@@ -225,3 +235,19 @@ def test_a_second_arm_that_checks_feasible_rehearses_without_a_stop(tmp_path) ->
     assert mpc["solver"]["margins_dropped_steps"] == 0
     # the MPC holds the plan's worst margin less its back-off
     assert min(mpc["min_margin_mm"].values()) >= 1e3 * (check["plan"]["min_margin_m"] - 0.005) - 1.0
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 300), half=st.integers(0, 40), m=st.integers(1, 50))
+def test_the_sliding_extremes_are_scipy_ndimage_filters_at_the_centres(seed: int, n: int, half: int, m: int) -> None:
+    """The limit rows' window min and max equal scipy.ndimage's nearest-mode filters, to the bit,
+    for centres anywhere (also off the samples: clipped)."""
+    from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
+    rng = np.random.default_rng(seed)
+    values = rng.normal(size=n)
+    centre = rng.integers(-half - 5, n + half + 5, m)
+    lo, hi = _window(values, centre, half)
+    c = np.clip(centre, 0, n - 1)
+    np.testing.assert_array_equal(lo, minimum_filter1d(values, 2 * half + 1, mode="nearest")[c])
+    np.testing.assert_array_equal(hi, maximum_filter1d(values, 2 * half + 1, mode="nearest")[c])
