@@ -6,9 +6,10 @@ Stages (in this process, imports and the kernels' compilation done before timing
 - reference: keyframes → timed motion → Pinocchio FK, without the tension plan (≤ 0.5 s);
 - tension plan: the cables' tensions over the reference (≤ 0.5 s more);
 - collision check: the check of the reference without its plan (closed form, windows, peaks: the
-  check's wall time less the plan's and the balance bound's) (≤ 1.5 s);
+  check's wall time less the plan's, the balance bound's LP running beside the plan's QP) (≤ 1.5 s);
 - plan: the optimal-avoidance plan (``plan.wall_time_s``, its QP and assembly) (≤ 2 s);
-- the balance bound's LP (``plan.bound_time_s``; the issue sets it no budget of its own).
+- the balance bound's LP (``plan.bound_time_s``, Clarabel's time, in a thread beside the plan's QP;
+  the issue sets it no budget of its own).
 
 Commands (fresh processes, wall time; ``/usr/bin/time`` for the max RSS where it is there):
 
@@ -74,9 +75,9 @@ def stages(repeats: int) -> None:
         check = check_campaign(campaign, reference)
         plan = check.plan.wall_time_s if check.plan is not None else 0.0
         bound = check.plan.bound_time_s if check.plan is not None else 0.0
-        # check.wall_time_s is the collision check's with the plan and the bound; the tension plan
-        # the check adds after it is the tension stage's again
-        check_t.append(check.wall_time_s - plan - bound)
+        # check.wall_time_s is the collision check's with the plan (the bound's LP runs beside the
+        # plan's QP, in a thread); the tension plan the check adds after it is the tension stage's again
+        check_t.append(check.wall_time_s - plan)
         plan_t.append(plan)
         bound_t.append(bound)
     print(f"stages of the default campaign ({bare.samples} samples), in process:")
@@ -84,7 +85,7 @@ def stages(repeats: int) -> None:
     _line("tension plan", tension_t, 0.5)
     _line("collision check (without the plan)", check_t, 1.5)
     _line("plan", plan_t, 2.0)
-    print(f"{'balance bound LP (no budget of its own)':44s} {statistics.median(bound_t):7.2f} s")
+    print(f"{'balance bound LP, beside the plan (no budget)':44s} {statistics.median(bound_t):7.2f} s")
 
 
 def _timed(cmd: list[str], cwd: Path) -> tuple[float, float | None]:

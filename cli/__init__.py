@@ -458,9 +458,11 @@ def _campaign_inputs(campaign) -> list[Path]:
 
 def _cmd_rehearse(args: argparse.Namespace) -> int:
     import os
+    from contextlib import nullcontext
 
     from gravcomp.mpc.faults import jumped_reference
     from gravcomp.mpc.sweep import check_jobs
+    from gravcomp.mpc.workers import Workers
     from gravcomp.mpc.workflow import check_any, check_fault_windows, output_entries, rehearse, verdict_of_check
     from gravcomp.pipeline.campaign import parse_fault
     from gravcomp.pipeline.errors import InputError
@@ -486,16 +488,19 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
         _check_output_dir(args.output / name / "metrics.json")
     reference = build_reference(campaign, args.retime)
     check_fault_windows(faults_given, reference, "command line")
-    with StagedFolder(args.output, stale=output_entries(names)) as out:   # the lock, then the work
+    jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
+    # the processes the controllers and then the outputs run in, started while the check runs here
+    with StagedFolder(args.output, stale=output_entries(names)) as out, \
+            (Workers(jobs) if jobs > 1 else nullcontext()) as workers:   # the lock, then the work
         with Progress("check", quiet=args.quiet) as bar:
             bar.stage(0, 1, "the plan and the tensions")
             feasibility = check_any(campaign, jumped_reference(reference, (*campaign.faults, *faults_given)))
         print(f"check: {verdict_of_check(feasibility, campaign)}")
-        jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
         rehearsal = rehearse(campaign, names, faults_given, reference=reference, feasibility=feasibility,
-                             progress=not args.quiet, preset=args.preset, jobs=jobs)
+                             progress=not args.quiet, preset=args.preset, jobs=jobs, workers=workers)
         with Progress("outputs", quiet=args.quiet) as bar:
-            frames = rehearsal.write_staged(out, animate=args.animate, progress=bar.stage, jobs=jobs)
+            frames = rehearsal.write_staged(out, animate=args.animate, progress=bar.stage, jobs=jobs,
+                                            workers=workers)
         out.commit()
     for name, metrics in rehearsal.metrics.items():
         print(summarise_rehearsal(metrics, args.output / name, name))

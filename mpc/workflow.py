@@ -29,6 +29,7 @@ from gravcomp.mpc.rehearsal import (
     rehearse_controller,
     simulated_plant,
 )
+from gravcomp.mpc.workers import Workers
 from gravcomp.pipeline.campaign import Campaign, Fault, parse_fault
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.feasibility import Check, Feasibility, check_campaign, check_campaign_units
@@ -103,13 +104,14 @@ class Rehearsal:
         return self.feasibility.feasible and not self.stopped
 
     def write(self, out_dir: str | Path, animate: bool | str | Sequence[str] = False,
-              progress: Callable[[int, int, str], None] | None = None, jobs: int = 1) -> Path:
+              progress: Callable[[int, int, str], None] | None = None, jobs: int = 1,
+              workers: Workers | None = None) -> Path:
         """Write every output into ``out_dir`` (created if needed), replacing an earlier run's all
         together or not at all (other files there are kept); return ``out_dir``. ``animate``,
-        ``progress``, ``jobs``: :meth:`write_staged`."""
+        ``progress``, ``jobs``, ``workers``: :meth:`write_staged`."""
         out = Path(out_dir)
         with StagedFolder(out, stale=output_entries(list(self.runs))) as staged:
-            self.write_staged(staged, animate, progress, jobs)
+            self.write_staged(staged, animate, progress, jobs, workers)
             staged.commit()
         return out
 
@@ -132,7 +134,8 @@ class Rehearsal:
         return names
 
     def write_staged(self, staged: StagedFolder, animate: bool | str | Sequence[str] = False,
-                     progress: Callable[[int, int, str], None] | None = None, jobs: int = 1) -> dict[str, int]:
+                     progress: Callable[[int, int, str], None] | None = None, jobs: int = 1,
+                     workers: Workers | None = None) -> dict[str, int]:
         """Write every output into an open :class:`gravcomp.pipeline.files.StagedFolder` (its
         caller commits it): ``check/``, ``<name>/`` per controller, the comparison beside them,
         ``<name>/topview.gif`` for each controller ``animate`` names (:meth:`animated`), then
@@ -140,7 +143,8 @@ class Rehearsal:
         count by controller. ``progress(done, total, what)`` is told each part before it is written
         (with ``jobs`` > 1, as it is finished). ``jobs`` > 1: the parts before ``report.html`` are
         written side by side in that many spawned processes (the same files; never inside a process
-        that cannot have children, such as a Dask worker)."""
+        that cannot have children, such as a Dask worker), or in ``workers``
+        (:class:`gravcomp.mpc.workers.Workers`, already started: ``jobs`` is then theirs)."""
         from gravcomp._version import __version__
         from gravcomp.mpc.comparison import GIF_FRAMES, write_comparison
         from gravcomp.mpc.comparison import animate as animate_run
@@ -168,9 +172,10 @@ class Rehearsal:
               for name in gifs)]
         total = len(parts) + 1
         tell = progress or (lambda done, total, what: None)
+        jobs = jobs if workers is None else workers.jobs
         if jobs > 1 and len(parts) > 1:
-            results = _in_pool(jobs, [(function, args) for _, function, args in parts],
-                               lambda i, finished: tell(finished, total, f"{parts[i][0]} written"))
+            results = _in_workers(workers, jobs, [(function, args) for _, function, args in parts],
+                                  lambda i, finished: tell(finished, total, f"{parts[i][0]} written"))
         else:
             results = []
             for i, (what, function, args) in enumerate(parts):
@@ -245,35 +250,21 @@ def _rehearse_named(name: str, campaign: Campaign, reference: Reference, feasibi
 R = TypeVar("R")
 
 
-def _in_pool(jobs: int, work: Sequence[tuple[Callable[..., R], tuple[object, ...]]],
-             done: Callable[[int, int], None] | None = None) -> list[R]:
-    """Each ``(function, args)`` of ``work`` run in a pool of ``jobs`` spawned processes; the results
-    in ``work``'s order. ``done(i, finished)`` is told as item i finishes, the ``finished``-th. An
-    exception in one is raised here (the others are cancelled or run out: a staged output is not
-    committed)."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    results: dict[int, R] = {}
-    with ProcessPoolExecutor(max_workers=max(1, min(jobs, len(work))),
-                             mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(function, *args): i for i, (function, args) in enumerate(work)}
-        try:
-            for future in as_completed(futures):
-                results[futures[future]] = future.result()
-                if done is not None:
-                    done(futures[future], len(results))
-        except BaseException:
-            pool.shutdown(cancel_futures=True)
-            raise
-    return [results[i] for i in range(len(work))]
+def _in_workers(workers: Workers | None, jobs: int, work: Sequence[tuple[Callable[..., R], tuple[object, ...]]],
+                done: Callable[[int, int], None] | None = None) -> list[R]:
+    """``work`` run by :meth:`Workers.run` in ``workers``, or in ``jobs`` processes started for it."""
+    if workers is not None:
+        return workers.run(work, done)
+    with Workers(min(jobs, len(work))) as started:
+        return started.run(work, done)
 
 
 def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Controller] = CONTROLLERS,
              faults: Sequence[Fault | str] = (), reference: Reference | None = None,
              feasibility: Check | None = None, plant: PlantFactory | None = None,
              progress: bool | Callable[[str], Callable[[int, int], None]] = False,
-             preset: str | None = None, retime: str | None = None, jobs: int = 1) -> Rehearsal:
+             preset: str | None = None, retime: str | None = None, jobs: int = 1,
+             workers: Workers | None = None) -> Rehearsal:
     """Rehearse a campaign: the check, then every controller closed-loop on its own plant under
     the supervisor, over the whole reference.
 
@@ -298,6 +289,8 @@ def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Contr
             (the same runs as one by one: the same seeds and sums; only the wall and step times
             differ). Never inside a process that cannot have children (a Dask worker is a daemon):
             the sweeps run each rehearsal with one. A progress bar then counts the controllers.
+        workers: already started processes (:class:`gravcomp.mpc.workers.Workers`) to run the
+            controllers in instead (``jobs`` is then theirs); the outputs can reuse them.
 
     Raises:
         InputError: a controller name or object that cannot be rehearsed, a fault window beyond
@@ -323,13 +316,14 @@ def rehearse(campaign: Campaign, controllers: Sequence[str] | Mapping[str, Contr
     bars: Callable[[str], Callable[[int, int], None]] | None
     bars = Progress if progress is True else (progress or None)
     done: dict[str, ControllerRun] = {}
+    jobs = jobs if workers is None else workers.jobs
     if jobs > 1 and plant is None and not isinstance(controllers, (str, Mapping)) and len(controllers) > 1:
         names = _names(controllers)      # each built in its own process
         bar = bars(f"rehearse {', '.join(names)}") if bars is not None else None
         work = [(_rehearse_named, (n, campaign, reference, feasibility, every_fault, preset)) for n in names]
         with bar if isinstance(bar, Progress) else nullcontext():
             tick = None if bar is None else (lambda i, finished, show=bar: show(finished, len(names)))
-            done = dict(zip(names, _in_pool(jobs, work, tick), strict=True))
+            done = dict(zip(names, _in_workers(workers, jobs, work, tick), strict=True))
     else:
         for name, controller in _controllers(controllers, campaign, reference, feasibility, preset).items():
             bar = bars(f"rehearse {name}") if bars is not None else None

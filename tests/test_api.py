@@ -72,17 +72,21 @@ def test_the_differences_of_metrics_are_found() -> None:
 
 
 def test_controllers_and_outputs_side_by_side_are_the_serial_ones(campaign, reference, tmp_path: Path) -> None:
-    """``jobs=2``: the controllers run in two processes, each built there, and the outputs written
-    in two: the same logs to the bit, the same metrics but the machine's timings, the same files
+    """Two processes started before (as ``gravcomp rehearse`` starts them, ``jobs=2`` starts its own
+    the same way): the controllers run in them, each built there, and then the outputs are written
+    in them: the same logs to the bit, the same metrics but the machine's timings, the same files
     (the logs' step times aside)."""
     import csv
 
     from gravcomp.mpc.sweep import window
+    from gravcomp.mpc.workers import Workers
 
     ref = window(reference, 0.0, 40.0)     # the arm at rest at both ends
     names = ["mpc", "pid"]
     serial = gravcomp.rehearse(campaign, names, reference=ref)
-    side = gravcomp.rehearse(campaign, names, reference=ref, jobs=2)
+    with Workers(2) as workers:
+        side = gravcomp.rehearse(campaign, names, reference=ref, workers=workers)
+        two = side.write(tmp_path / "two", workers=workers)
     assert list(side.runs) == names
     for name in names:
         a, b = serial.runs[name].log, side.runs[name].log
@@ -92,7 +96,7 @@ def test_controllers_and_outputs_side_by_side_are_the_serial_ones(campaign, refe
         untimed = [{k: v for k, v in r.runs[name].metrics.to_dict().items() if k not in TIMING_KEYS}
                    for r in (serial, side)]
         assert _differences(*untimed) == [] and untimed[0] == untimed[1]
-    one, two = serial.write(tmp_path / "one"), side.write(tmp_path / "two", jobs=2)
+    one = serial.write(tmp_path / "one")
     files = sorted(p.relative_to(one) for p in one.rglob("*") if p.is_file())
     assert files == sorted(p.relative_to(two) for p in two.rglob("*") if p.is_file())
     assert len(files) > 20

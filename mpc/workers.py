@@ -1,0 +1,80 @@
+"""Spawned worker processes, shared by a rehearsal's controllers and its outputs.
+
+``Workers(jobs)`` starts its ``jobs`` processes at once and has each import what a rehearsal's
+work needs (the controllers, the plant, the outputs, matplotlib: about 3 s a process on a slow
+machine, where nothing is compiled to bytecode ahead), so that this overlaps whatever the caller does
+next (``gravcomp rehearse``: the reference and the check). :meth:`Workers.run` then runs a list of
+``(function, args)`` in them, the results in the list's order; the controllers and then the
+outputs run in the same processes, started once.
+
+Never inside a process that cannot have children (a Dask worker is a daemon): the sweeps run each
+rehearsal in one process.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future
+from types import TracebackType
+from typing import TypeVar
+
+R = TypeVar("R")
+
+
+def _warm() -> None:
+    """In a worker: import the modules a rehearsal's controllers and outputs run in."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot
+
+    import gravcomp.mpc.comparison
+    import gravcomp.mpc.outputs
+    import gravcomp.mpc.rehearsal
+    import gravcomp.pipeline.feasibility_report  # noqa: F401
+
+
+class Workers:
+    """``jobs`` (≥ 1) spawned processes, started and warmed on construction; a context manager
+    (leaving it waits for the work in flight and stops the processes)."""
+
+    def __init__(self, jobs: int) -> None:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.jobs = max(1, int(jobs))
+        self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"))
+        # one warm-up each: a process still importing leaves the next to the other
+        self._warming = [self._pool.submit(_warm) for _ in range(self.jobs)]
+
+    def run(self, work: Sequence[tuple[Callable[..., R], tuple[object, ...]]],
+            done: Callable[[int, int], None] | None = None) -> list[R]:
+        """Each ``(function, args)`` of ``work`` run in the workers; the results in ``work``'s order.
+        ``done(i, finished)`` is told as item i finishes, the ``finished``-th. An exception in one is
+        raised here, the items not started cancelled (a staged output is then not committed)."""
+        from concurrent.futures import as_completed
+
+        futures: dict[Future[R], int] = {self._pool.submit(function, *args): i
+                                         for i, (function, args) in enumerate(work)}
+        results: dict[int, R] = {}
+        try:
+            for future in as_completed(futures):
+                results[futures[future]] = future.result()
+                if done is not None:
+                    done(futures[future], len(results))
+        except BaseException:
+            for future in futures:
+                future.cancel()
+            raise
+        return [results[i] for i in range(len(work))]
+
+    def close(self, cancel: bool = False) -> None:
+        """Stop the processes, after the work in flight (``cancel``: the work not started is dropped)."""
+        self._pool.shutdown(wait=True, cancel_futures=cancel)
+
+    def __enter__(self) -> Workers:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close(cancel=exc_type is not None)
