@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gravcomp.mpc.estimator import Estimator
-from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, rate_limited
+from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, clip, rate_limited
 from gravcomp.mpc.safety import SafetyLayer
 from gravcomp.pipeline.axes import AxisArrays, tracked
 from gravcomp.pipeline.campaign import Campaign
@@ -118,7 +118,7 @@ class PIDController:
         self.estimator = Estimator(self.safety.delay_steps, self.u_prev)
 
     def _limit(self, u: np.ndarray) -> np.ndarray:
-        return np.clip(rate_limited(u, self.u_prev, self.du_prev, self.du_max, self.ddu_max), self.u_min, self.u_max)
+        return clip(rate_limited(u, self.u_prev, self.du_prev, self.du_max, self.ddu_max), self.u_min, self.u_max)
 
     def _offset_step(self, xb: np.ndarray, X: np.ndarray, k: int) -> np.ndarray:
         """Move the offsets toward ``xb`` (N,) only as fast as both the winch and its beam allow,
@@ -141,14 +141,14 @@ class PIDController:
                                 dX - dxa_prev - self.ddu_max[a]])
         hi = np.minimum.reduce([speed, dX + self.du_max[a], dprev + self.ddu_max[b],
                                 dX - dxa_prev + self.ddu_max[a]])
-        return prev + np.clip(xb - prev, lo, np.maximum(lo, hi))
+        return prev + clip(xb - prev, lo, np.maximum(lo, hi))
 
     def offsets(self, k: int, X_command: np.ndarray) -> np.ndarray:
         """(N,) winch offset commands [m]: zero; where the safety layer has moved them, they return
         to zero at :data:`BACK_OFF_SPEED_SHARE` of the winch speed."""
         xb = self.u_prev[self.XB]
         rate = BACK_OFF_SPEED_SHARE * self.du_max[self.XB[0]]
-        return xb - np.clip(xb, -rate, rate)
+        return xb - clip(xb, -rate, rate)
 
     def describe(self) -> ControllerDescription:
         """The baseline's name as its preset; no QP solver."""

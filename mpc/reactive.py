@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from gravcomp.mpc.interface import clip
 from gravcomp.mpc.pid import BACK_OFF_SPEED_SHARE, PIDController, PIDGains
 from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.reference import Reference
@@ -68,5 +69,5 @@ class ReactiveController(PIDController):
                 target, rate = need, step
             else:
                 target, rate = xb[unit], step
-            xb[unit] += np.clip(target - xb[unit], -rate, rate)
-        return np.clip(xb, -self.travel, self.travel)
+            xb[unit] += clip(target - xb[unit], -rate, rate)
+        return clip(xb, -self.travel, self.travel)

@@ -63,7 +63,8 @@ row the solution breaks is added and the QP solved again, so the result holds at
 can hold within the winches' limits (reserved as the plan's). Margins and beam limits are left out,
 which can only lower it, so it bounds every schedule the plan could choose; it is what the plan's
 and a controller's balance are measured against. It is solved in a thread beside the plan's QP
-(Clarabel releases the GIL), so on two cores it adds no wall time.
+(Clarabel releases the GIL), so on two cores it adds no wall time (after it on a campaign longer than
+:data:`BOUND_BESIDE_MAX_SAMPLES`, whose memory the two would double).
 """
 
 from __future__ import annotations
@@ -124,6 +125,11 @@ LAZY_WINDOW = 25
 
 LAZY_ROUNDS = 12
 """Most constraint-generation rounds."""
+
+BOUND_BESIDE_MAX_SAMPLES = 100_000
+"""The balance bound's LP is solved beside the plan's QP up to this many samples (the default
+campaign has 33,201), after it beyond: side by side, ten times that campaign peaked at 2.59 GB
+where one after the other it takes the larger of the two alone."""
 
 
 def within(marked: np.ndarray, reach: int) -> np.ndarray:
@@ -645,9 +651,12 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, setti
     near = None if supervisor is None else near_speed(best, rr, supervisor)
     if near is not None and near.min() >= rr.winch.speed_max_m_s:
         near = None   # no margin small enough: the limit's rows, to the bit
+    solve_bound = bound and units == THREE_UNITS
+    # the bound's LP beside the QP (Clarabel releases the GIL): its own problem, the same result; after
+    # it on a long campaign, where the two solvers' memory would add up
+    beside = solve_bound and n <= BOUND_BESIDE_MAX_SAMPLES
     with ThreadPoolExecutor(max_workers=1) as pool:
-        # the bound's LP beside the QP (Clarabel releases the GIL): its own problem, the same result
-        lp = pool.submit(balance_bound, d[:, 0] - d[:, 1], grid, rr) if bound and units == THREE_UNITS else None
+        lp = pool.submit(balance_bound, d[:, 0] - d[:, 1], grid, rr) if beside else None
         try:
             v, rows, rounds, iterations, solve_time = _plan_targets(grid, xc, d, target, floor, tight, rr, rig,
                                                                     settings, units, near)
@@ -657,7 +666,8 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, setti
             v, rows, rounds, iterations, solve_time = _plan_targets(grid, xc, d, target, floor, tight, rr, rig,
                                                                     settings, units, None)
         wall = time.perf_counter() - start
-        least, bound_time = (-np.inf, 0.0) if lp is None else lp.result()
+        least, bound_time = (lp.result() if lp is not None else balance_bound(d[:, 0] - d[:, 1], grid, rr)
+                             if solve_bound else (-np.inf, 0.0))
     U = units.n_units
     xb_k = v[:U * nk].reshape(U, nk).T
     xb = np.asarray(J @ xb_k)
