@@ -336,10 +336,25 @@ class ArmModel:
             v_full: (N, 3 + n) their time derivatives (base rates in A, then joint rates).
             progress: optional callable ``progress(done, total)``.
 
-        Velocities are the frames' velocities ``J(q) v`` (``getFrameVelocity(..., LOCAL_WORLD_ALIGNED)``
-        after ``forwardKinematics(q, v)``: the same as ``getFrameJacobian(...)[:3] @ v`` to 3e-16 m/s
-        on the default campaign, in half the time, since no Jacobian is formed).
+        Batched over the samples (:func:`gravcomp.pipeline.batched_kinematics.interface_motion`:
+        the same as :meth:`interface_states_pinocchio` to rounding, in a sixth of the time), or
+        sample by sample with Pinocchio where a joint is of a kind the batched form does not know.
         """
+        from gravcomp.pipeline.batched_kinematics import interface_motion
+
+        states = interface_motion(self, q_full, v_full)
+        if states is None:
+            return self.interface_states_pinocchio(q_full, v_full, progress)
+        if progress is not None:
+            progress(len(states.position), len(states.position))
+        return states
+
+    def interface_states_pinocchio(self, q_full: np.ndarray, v_full: np.ndarray,
+                                   progress: Callable[[int, int], None] | None = None) -> InterfaceStates:
+        """:meth:`interface_states` sample by sample with Pinocchio: velocities are the frames'
+        ``J(q) v`` (``getFrameVelocity(..., LOCAL_WORLD_ALIGNED)`` after ``forwardKinematics(q, v)``:
+        the same as ``getFrameJacobian(...)[:3] @ v`` to 3e-16 m/s on the default campaign, in half
+        the time, since no Jacobian is formed)."""
         model, data = self.model, self.data
         n_samples = q_full.shape[0]
         fids = self.frame_ids

@@ -665,17 +665,17 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, setti
                 raise
             v, rows, rounds, iterations, solve_time = _plan_targets(grid, xc, d, target, floor, tight, rr, rig,
                                                                     settings, units, None)
+        U = units.n_units
+        xb_k = v[:U * nk].reshape(U, nk).T
+        xb = np.asarray(J @ xb_k)
+        rate = np.asarray(grid.rate @ xb_k)
+        xa = xc - xb
+        m = units.margins(xa, xb, f)
+        balance = np.column_stack([m[:, a] - m[:, b] for a, b in units.balance_pairs()]) if U > 2 \
+            else np.zeros((n, 0))
         wall = time.perf_counter() - start
         least, bound_time = (lp.result() if lp is not None else balance_bound(d[:, 0] - d[:, 1], grid, rr)
                              if solve_bound else (-np.inf, 0.0))
-    U = units.n_units
-    xb_k = v[:U * nk].reshape(U, nk).T
-    xb = np.asarray(J @ xb_k)
-    rate = np.asarray(grid.rate @ xb_k)
-    xa = xc - xb
-    m = units.margins(xa, xb, f)
-    balance = np.column_stack([m[:, a] - m[:, b] for a, b in units.balance_pairs()]) if U > 2 \
-        else np.zeros((n, 0))
     return Plan(t_s=t_s, xb=xb, xb_rate=rate, xa=xa, margins=m, best_m=best, target_m=target, floor_m=floor,
                 balance=balance, shortfall_windows=_windows(t_s, target - m.min(axis=1)), balance_bound_m=least,
                 margin_target_m=settings.margin_target_m, knot_step_s=grid.h, variables=U * nk,

@@ -17,8 +17,8 @@ written in. ``(r − o) × ŷ = (−d_z, 0, d_x)`` for ``d = r − o``: vertical
 about y. The base carries what the cables do not: its vertical force is ``m g − Σ F_i`` [N].
 
 :func:`static_loads` computes ``M0`` and ``B`` with a forward kinematics of the joint origins and
-bodies' centres of mass batched over the samples (NumPy, from the Pinocchio model's joint axes,
-placements and inertias); :func:`static_loads_pinocchio` does the same sample by sample with
+bodies' centres of mass batched over the samples (:mod:`gravcomp.pipeline.batched_kinematics`, and
+the Pinocchio model's inertias); :func:`static_loads_pinocchio` does the same sample by sample with
 Pinocchio's own kinematics and centre-of-mass computations (the reference the batched form is
 tested against, and the path for a joint kind the batched form does not know).
 """
@@ -30,13 +30,11 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from gravcomp.pipeline.batched_kinematics import kinematics
 from gravcomp.pipeline.kinematics import ArmModel
 
 UP = np.array([0.0, 1.0, 0.0])
 """ŷ, the cables' direction in frame A (up) [-]."""
-
-_AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
-
 
 @dataclass(frozen=True)
 class StaticLoads:
@@ -61,102 +59,11 @@ class StaticLoads:
         return self.gravity_Nm + cables.reshape(K, J, 3)
 
 
-def _revolute(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """(K, 3, 3) rotations by ``angle`` (K,) [rad] about the unit ``axis`` (Rodrigues)."""
-    x, y, z = axis
-    c, s = np.cos(angle), np.sin(angle)
-    C = 1.0 - c
-    R = np.empty((len(angle), 3, 3))
-    R[:, 0, 0], R[:, 0, 1], R[:, 0, 2] = c + x * x * C, x * y * C - z * s, x * z * C + y * s
-    R[:, 1, 0], R[:, 1, 1], R[:, 1, 2] = y * x * C + z * s, c + y * y * C, y * z * C - x * s
-    R[:, 2, 0], R[:, 2, 1], R[:, 2, 2] = z * x * C - y * s, z * y * C + x * s, c + z * z * C
-    return R
-
-
-def _times(R: np.ndarray, M: np.ndarray) -> np.ndarray:
-    """(K, 3, 3) each ``R[k] @ M`` for one (3, 3) M, as a single matrix product (NumPy's batched
-    ``@`` broadcasting a constant matrix is several times slower, and Pinocchio's matrices are
-    column-major views: copied to row-major first, the product is 20 times faster)."""
-    return (R.reshape(-1, 3) @ np.ascontiguousarray(M)).reshape(R.shape)
-
-
-def _one_dof(joint: pin.JointModel) -> tuple[str, np.ndarray] | None:
-    """("R" or "P", the unit axis in the joint's frame) of a one-DOF revolute or prismatic joint;
-    None for any other kind."""
-    name = joint.shortname()
-    for kind, prefix in (("R", "JointModelR"), ("P", "JointModelP")):
-        if name in (prefix + "X", prefix + "Y", prefix + "Z"):
-            return kind, _AXES[name[-1]]
-    if name in ("JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned"):
-        axis = np.asarray(joint.extract().axis, dtype=float)
-        return name[10], axis / np.linalg.norm(axis)
-    return None
-
-
-def _chain(joint: pin.JointModel) -> list[tuple[pin.SE3, str, np.ndarray, int]] | None:
-    """The joint as a chain of one-DOF joints: (placement before it, kind, axis, its q index); a
-    composite joint is its parts in order; None when a part is of another kind."""
-    if joint.shortname() == "JointModelComposite":
-        comp = joint.extract()
-        parts: list[tuple[pin.SE3, str, np.ndarray, int]] = []
-        for placement, part in zip(comp.jointPlacements, comp.joints, strict=True):
-            one = _one_dof(part)
-            if one is None:
-                return None
-            parts.append((placement, one[0], one[1], joint.idx_q + len(parts)))
-        return parts
-    one = _one_dof(joint)
-    return None if one is None else [(pin.SE3.Identity(), one[0], one[1], joint.idx_q)]
-
-
-@dataclass(frozen=True)
-class _Kinematics:
-    """The batched forward kinematics of every joint (frame A): rotations R (njoints, K, 3, 3),
-    origins p (njoints, K, 3) [m]; the interfaces r (K, U, 3) [m]; each joint's chain of one-DOF
-    parts (:func:`_chain`)."""
-
-    R: np.ndarray
-    p: np.ndarray
-    r: np.ndarray
-    chains: list[list[tuple[pin.SE3, str, np.ndarray, int]]]
-
-
-def _kinematics(arm: ArmModel, q_full: np.ndarray) -> _Kinematics | None:
-    """The batched forward kinematics at every sample of ``q_full`` (K, 3 + n); None when a joint
-    is of a kind it does not know."""
-    model = arm.model
-    chains = [_chain(model.joints[j]) for j in range(1, model.njoints)]
-    known = [c for c in chains if c is not None]
-    if len(known) != len(chains):
-        return None
-    q = np.atleast_2d(np.asarray(q_full, dtype=float))
-    K = len(q)
-    R = np.empty((model.njoints, K, 3, 3))
-    p = np.empty((model.njoints, K, 3))
-    R[0], p[0] = np.eye(3), 0.0
-    for j, chain in zip(range(1, model.njoints), known, strict=True):
-        placement = model.jointPlacements[j]          # the joint in its parent's frame at q = 0
-        parent = model.parents[j]
-        Rj, pj = _times(R[parent], placement.rotation), p[parent] + R[parent] @ np.array(placement.translation)
-        for inner, kind, axis, iq in chain:
-            pj = pj + Rj @ np.array(inner.translation)
-            Rj = _times(Rj, inner.rotation)
-            if kind == "R":
-                Rj = Rj @ _revolute(axis, q[:, iq])
-            else:
-                pj = pj + (Rj @ axis) * q[:, iq][:, None]
-        R[j], p[j] = Rj, pj
-    frames = [model.frames[fid] for fid in arm.frame_ids]
-    r = np.stack([p[f.parentJoint] + R[f.parentJoint] @ np.array(f.placement.translation) for f in frames],
-                 axis=1)                                                                          # (K, U, 3)
-    return _Kinematics(R=R, p=p, r=r, chains=known)
-
-
 def static_loads(arm: ArmModel, q_full: np.ndarray, gravity_m_s2: float) -> StaticLoads:
     """The joints' static moments at every sample of ``q_full`` (K, 3 + n) (module docstring),
     gravity ``gravity_m_s2`` [m/s²] along −y of frame A; batched over the samples (falls back to
     :func:`static_loads_pinocchio` for a joint kind it does not know)."""
-    kin = _kinematics(arm, q_full)
+    kin = kinematics(arm, q_full)
     if kin is None:
         return static_loads_pinocchio(arm, q_full, gravity_m_s2)
     model = arm.model
@@ -171,7 +78,7 @@ def joint_torques(arm: ArmModel, q_full: np.ndarray, force_N: np.ndarray) -> np.
     o_j) × f_i)`` over the interfaces joint j carries (``Σ_i a_j · f_i`` prismatic), the same as
     ``Σ_i J_iᵀ f_i`` with the interfaces' translational Jacobians."""
     model = arm.model
-    kin = _kinematics(arm, q_full)
+    kin = kinematics(arm, q_full)
     force_N = np.asarray(force_N, dtype=float)
     if kin is None:
         return _joint_torques_pinocchio(arm, q_full, force_N)

@@ -192,6 +192,25 @@ def test_interface_velocity_matches_central_differences_and_jacobians(arm: str, 
         np.testing.assert_allclose(m.interface_jacobians(q0) @ v, states.velocity[1], atol=POSITION_TOL_M)
 
 
+@pytest.mark.parametrize("arm", ["default", "panda"])
+def test_batched_interface_states_are_pinocchio_s(arm: str, model: ArmModel, panda: ArmModel,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """The batched positions and velocities (three chunks and a part) against Pinocchio's, sample by
+    sample, at random configurations and rates (the base's composite joint and unaligned axes too)."""
+    from gravcomp.pipeline import batched_kinematics
+
+    m = model if arm == "default" else panda
+    monkeypatch.setattr(batched_kinematics, "CHUNK_SAMPLES", 64)
+    rng = np.random.default_rng(5)
+    K = 3 * 64 + 17
+    q = np.column_stack([rng.uniform(-2, 2, (K, 3)), rng.uniform(m.lower, m.upper, (K, len(m.lower)))])
+    v = rng.uniform(-1, 1, q.shape)
+    assert batched_kinematics.interface_motion(m, q, v) is not None
+    batched, sampled = m.interface_states(q, v), m.interface_states_pinocchio(q, v)
+    np.testing.assert_allclose(batched.position, sampled.position, rtol=0, atol=POSITION_TOL_M)
+    np.testing.assert_allclose(batched.velocity, sampled.velocity, rtol=0, atol=POSITION_TOL_M)
+
+
 def test_missing_interface_link_is_bad_input(campaign) -> None:
     bad = (Interface(1, "sp1"), Interface(3, "no_such_link"), Interface(5, "sp5"))
     with pytest.raises(InputError, match="no_such_link"):
