@@ -44,7 +44,6 @@ pos_{xa,xb,za}{1,3,5}_m; s7_m … s11_m; a1_m, a2_m, b1_m, b2_m; path, status, s
 from __future__ import annotations
 
 import dataclasses
-import io
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -55,12 +54,15 @@ from gravcomp.mpc.rehearsal import ControllerRun
 from gravcomp.pipeline.axes import AXIS_KINDS, THREE_UNITS, UnitLayout
 from gravcomp.pipeline.campaign import PRESETS
 from gravcomp.pipeline.envelope import envelope, path_envelope
-from gravcomp.pipeline.files import finite_or_raise, json_text, write_outputs
+from gravcomp.pipeline.files import csv_lines, finite_or_raise, json_text, write_outputs
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from gravcomp.pipeline.feasibility import Check
+
+LOG_FORMAT = "%.10g"
+"""Number format of ``log.csv`` (10 significant digits: 0.1 µm on 1 km)."""
 
 FIGURES = ("fig10_x.png", "fig11_z.png", "fig12_xz.png", "fig13_error_x.png", "fig14_error_z.png",
            "fig17_states_7_9.png", "fig18_states_10_11.png", "fig21_inputs_xa.png", "fig22_inputs_xb.png",
@@ -114,9 +116,7 @@ def log_csv(result: ControllerRun) -> str:
     numeric = np.column_stack([log.t_s, log.ref_x, log.ref_z, _by_axis(log.command, lay),
                                _by_axis(log.position, lay), log.states, log.margins])
     finite_or_raise(numeric, log_columns(lay), "log.csv")
-    buf = io.StringIO()
-    np.savetxt(buf, numeric, delimiter=",", fmt="%.10g")
-    lines = buf.getvalue().splitlines()
+    lines = csv_lines(numeric, LOG_FORMAT)
     rows = [f"{line},{p},{s},{ms:.4f}" for line, p, s, ms in zip(lines, log.path, log.status, log.step_ms,
                                                                    strict=True)]
     return ",".join(log_columns(lay)) + "\n" + "\n".join(rows) + "\n"

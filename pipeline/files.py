@@ -446,15 +446,37 @@ class StagedFolder:
             self._lock = None
 
 
+CSV_BLOCK_ROWS = 4096
+""":func:`csv_lines` formats this many rows by one ``%`` (a few MB of text at a time)."""
+
+
+def csv_lines(table: np.ndarray, fmt: str) -> list[str]:
+    """Each row of ``table`` (K, C) as its cells in ``fmt``, comma-separated: the lines
+    ``np.savetxt(..., delimiter=",", fmt=fmt)`` writes (its ``fmt % tuple(row)`` per row), formatted
+    :data:`CSV_BLOCK_ROWS` rows at a time by one ``%`` each instead of a Python call per row."""
+    table = np.asarray(table, dtype=float)
+    row = ",".join([fmt] * table.shape[1])
+    lines: list[str] = []
+    for start in range(0, table.shape[0], CSV_BLOCK_ROWS):
+        block = table[start:start + CSV_BLOCK_ROWS]
+        lines += ("\n".join([row] * len(block)) % tuple(block.ravel().tolist())).split("\n")
+    return lines
+
+
+PNG_COMPRESS_LEVEL = 1
+"""zlib level of the PNG figures: the same pixels (PNG is lossless) in 40 % of level 6's encoding time
+(PIL's default), for files about 15 % larger."""
+
+
 def png_bytes(fig: Figure, dpi: int = 100) -> bytes:
-    """``fig`` as PNG bytes at ``dpi``, drawn once.
+    """``fig`` as PNG bytes at ``dpi`` (:data:`PNG_COMPRESS_LEVEL`), drawn once.
 
     A figure laid out by ``tight_layout()`` keeps a placeholder layout engine, and ``savefig``
     draws a figure with any engine twice (the first draw only lays it out, which the placeholder
     does not do): without the engine the same bytes come out in about 60 % of the time."""
     fig.set_layout_engine(None)
     out = io.BytesIO()
-    fig.savefig(out, format="png", dpi=dpi)
+    fig.savefig(out, format="png", dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     return out.getvalue()
 
 

@@ -33,7 +33,7 @@ import numpy as np
 from gravcomp.pipeline.axes import AXIS_KINDS, UNITS, UnitLayout
 from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.errors import InputError
-from gravcomp.pipeline.files import AtomicBatch, check_file, finite_or_raise, json_text, sha256_file
+from gravcomp.pipeline.files import AtomicBatch, check_file, csv_lines, finite_or_raise, json_text, sha256_file
 from gravcomp.pipeline.keyframes import Keyframes, excerpt, load_keyframes
 from gravcomp.pipeline.kinematics import ArmModel
 from gravcomp.pipeline.timing import SAMPLES_MAX, Motion, keyframe_speed_warning, quintic_motion, toppra_motion
@@ -344,8 +344,7 @@ def write_reference(reference: Reference, path: str | Path, meta: dict) -> Path:
     finite_or_raise(reference.table(), reference.columns, path)
     with AtomicBatch() as batch:
         csv_fh, meta_fh = batch.open(path), batch.open(sidecar)
-        np.savetxt(csv_fh, reference.table(), delimiter=",", header=header, comments="",
-                   fmt=CSV_FORMAT)
+        csv_fh.write("\n".join([header, *csv_lines(reference.table(), CSV_FORMAT)]) + "\n")
         meta_fh.write(json_text(meta, sidecar))
     return path
 

@@ -1,4 +1,5 @@
-"""The min/max envelope long time series are drawn with (pipeline/envelope.py)."""
+"""Faster outputs with the same content: the min/max envelope and the path samples long series are
+drawn with (pipeline/envelope.py), PNGs drawn once, CSV rows formatted in blocks (pipeline/files.py)."""
 
 from __future__ import annotations
 
@@ -86,10 +87,12 @@ def test_a_path_with_a_gap_or_standing_still() -> None:
 
 def test_a_figure_is_drawn_once_and_gives_the_same_png() -> None:
     """``png_bytes`` (the layout engine tight_layout leaves dropped) writes the very bytes a plain
-    ``savefig`` does, and draws the figure once where savefig draws it twice."""
+    ``savefig`` at its compression does, the same pixels as savefig's default compression, and draws
+    the figure once where savefig draws it twice."""
     import io
 
     import matplotlib
+    from PIL import Image
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -107,12 +110,42 @@ def test_a_figure_is_drawn_once_and_gives_the_same_png() -> None:
         fig.canvas.mpl_connect("draw_event", lambda _: draws.append(1))
         return fig, draws
 
+    from gravcomp.pipeline.files import PNG_COMPRESS_LEVEL
+
     fig, plain_draws = figure()
-    plain = io.BytesIO()
-    fig.savefig(plain, format="png", dpi=80)
+    plain, default = io.BytesIO(), io.BytesIO()
+    fig.savefig(plain, format="png", dpi=80, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+    fig.savefig(default, format="png", dpi=80)
     plt.close(fig)
     fig, once_draws = figure()
     once = png_bytes(fig, dpi=80)
     plt.close(fig)
     assert once == plain.getvalue()
-    assert len(once_draws) == 1 and len(plain_draws) == 2
+    pixels = [np.asarray(Image.open(io.BytesIO(data))) for data in (once, default.getvalue())]
+    assert pixels[0].shape == pixels[1].shape and np.array_equal(*pixels)
+    assert len(once_draws) == 1 and len(plain_draws) == 4   # two savefig calls, two draws each
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), rows=st.integers(1, 300), cols=st.integers(1, 12), block=st.integers(1, 64),
+       fmt=st.sampled_from(["%.10g", "%.12g", "%.17g"]))
+def test_csv_lines_are_the_lines_savetxt_writes(seed: int, rows: int, cols: int, block: int, fmt: str) -> None:
+    """The block-formatted CSV rows equal ``np.savetxt``'s, byte for byte, over blocks of any size
+    (values across magnitudes, signed zeros, integers)."""
+    import io
+
+    from gravcomp.pipeline import files
+
+    rng = np.random.default_rng(seed)
+    table = rng.normal(size=(rows, cols)) * 10.0 ** rng.integers(-12, 12, (rows, cols))
+    table[rng.uniform(size=table.shape) < 0.1] = -0.0
+    table[rng.uniform(size=table.shape) < 0.1] = 3.0
+    buf = io.StringIO()
+    np.savetxt(buf, table, delimiter=",", fmt=fmt)
+    old = files.CSV_BLOCK_ROWS
+    files.CSV_BLOCK_ROWS = block
+    try:
+        lines = files.csv_lines(table, fmt)
+    finally:
+        files.CSV_BLOCK_ROWS = old
+    assert lines == buf.getvalue().splitlines()
