@@ -489,18 +489,23 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     reference = build_reference(campaign, args.retime)
     check_fault_windows(faults_given, reference, "command line")
     jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
-    # the processes the controllers and then the outputs run in, started while the check runs here
-    with StagedFolder(args.output, stale=output_entries(names)) as out, \
-            (Workers(jobs) if jobs > 1 else nullcontext()) as workers:   # the lock, then the work
-        with Progress("check", quiet=args.quiet) as bar:
-            bar.stage(0, 1, "the plan and the tensions")
-            feasibility = check_any(campaign, jumped_reference(reference, (*campaign.faults, *faults_given)))
-        print(f"check: {verdict_of_check(feasibility, campaign)}")
-        rehearsal = rehearse(campaign, names, faults_given, reference=reference, feasibility=feasibility,
-                             progress=not args.quiet, preset=args.preset, jobs=jobs, workers=workers)
-        with Progress("outputs", quiet=args.quiet) as bar:
-            frames = rehearsal.write_staged(out, animate=args.animate, progress=bar.stage, jobs=jobs,
-                                            workers=workers)
+    # no more processes than parts of the work: the controllers, and the outputs (check/, each
+    # controller's folder and GIF, the comparison)
+    gifs = len(names) if args.animate is True else 1 if args.animate else 0
+    jobs = min(jobs, len(names) + 2 + gifs)
+    with StagedFolder(args.output, stale=output_entries(names)) as out:   # the lock, then the work
+        # the processes the controllers and then the outputs run in, started while the check runs
+        # here, and stopped before the outputs are swapped in (no helper thread of theirs alive then)
+        with Workers(jobs) if jobs > 1 else nullcontext() as workers:
+            with Progress("check", quiet=args.quiet) as bar:
+                bar.stage(0, 1, "the plan and the tensions")
+                feasibility = check_any(campaign, jumped_reference(reference, (*campaign.faults, *faults_given)))
+            print(f"check: {verdict_of_check(feasibility, campaign)}")
+            rehearsal = rehearse(campaign, names, faults_given, reference=reference, feasibility=feasibility,
+                                 progress=not args.quiet, preset=args.preset, jobs=jobs, workers=workers)
+            with Progress("outputs", quiet=args.quiet) as bar:
+                frames = rehearsal.write_staged(out, animate=args.animate, progress=bar.stage, jobs=jobs,
+                                                workers=workers)
         out.commit()
     for name, metrics in rehearsal.metrics.items():
         print(summarise_rehearsal(metrics, args.output / name, name))

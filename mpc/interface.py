@@ -192,8 +192,9 @@ def braking_speed(gap: np.ndarray, accel: np.ndarray | float, period: float = 1.
 
 
 def clip(a: np.ndarray | float, lo: np.ndarray | float, hi: np.ndarray | float) -> np.ndarray:
-    """``np.clip(a, lo, hi)``, by its own sums ``minimum(maximum(a, lo), hi)``, without the
-    microsecond its wrapper costs on a few-element array (the control step clips a dozen times)."""
+    """``np.clip(a, lo, hi)``'s values, by its own sums ``minimum(maximum(a, lo), hi)``, without the
+    microsecond its wrapper costs on a few-element array (the control step clips a dozen times); a
+    −0.0 clipped at a bound of +0.0 comes out +0.0 where np.clip keeps −0.0 (equal values)."""
     return np.minimum(np.maximum(a, lo), hi)
 
 

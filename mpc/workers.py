@@ -1,14 +1,18 @@
 """Spawned worker processes, shared by a rehearsal's controllers and its outputs.
 
-``Workers(jobs)`` starts its ``jobs`` processes at once and has each import what a rehearsal's
-work needs (the controllers, the plant, the outputs, matplotlib: about 3 s a process on a slow
-machine, where nothing is compiled to bytecode ahead), so that this overlaps whatever the caller does
-next (``gravcomp rehearse``: the reference and the check). :meth:`Workers.run` then runs a list of
+``Workers(jobs)`` starts its ``jobs`` processes at once and gives each a warm-up, importing what a
+rehearsal's work needs (the controllers, the plant, the outputs, matplotlib: about 2–3 s a process
+on a slow machine, where nothing is compiled to bytecode ahead), so that this overlaps whatever the
+caller does next (``gravcomp rehearse``: its check). A process still importing leaves the second
+warm-up to the other, though nothing guarantees it; a warm-up that fails is not reported (the work
+that follows fails the same way, and says so). :meth:`Workers.run` then runs a list of
 ``(function, args)`` in them, the results in the list's order; the controllers and then the
 outputs run in the same processes, started once.
 
-Never inside a process that cannot have children (a Dask worker is a daemon): the sweeps run each
-rehearsal in one process.
+The workers ignore SIGINT: a Ctrl-C reaches the whole process group, and the caller alone handles
+it (all or nothing, exit 130); leaving the context on an exception stops the processes at once,
+the work in flight with them. Never inside a process that cannot have children (a Dask worker is a
+daemon): the sweeps run each rehearsal in one process.
 """
 
 from __future__ import annotations
@@ -19,6 +23,13 @@ from types import TracebackType
 from typing import TypeVar
 
 R = TypeVar("R")
+
+
+def _ignore_interrupts() -> None:
+    """In a worker, first: SIGINT ignored (the caller handles a Ctrl-C for the whole group)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _warm() -> None:
@@ -36,14 +47,15 @@ def _warm() -> None:
 
 class Workers:
     """``jobs`` (≥ 1) spawned processes, started and warmed on construction; a context manager
-    (leaving it waits for the work in flight and stops the processes)."""
+    (leaving it waits for the work in flight and stops the processes; on an exception, at once)."""
 
     def __init__(self, jobs: int) -> None:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
         self.jobs = max(1, int(jobs))
-        self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"))
+        self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"),
+                                         initializer=_ignore_interrupts)
         # one warm-up each: a process still importing leaves the next to the other
         self._warming = [self._pool.submit(_warm) for _ in range(self.jobs)]
 
@@ -69,7 +81,13 @@ class Workers:
         return [results[i] for i in range(len(work))]
 
     def close(self, cancel: bool = False) -> None:
-        """Stop the processes, after the work in flight (``cancel``: the work not started is dropped)."""
+        """Stop the processes after the work in flight; ``cancel``: now, the work in flight and the
+        work not started dropped (the processes terminated: a controller's run is not waited for)."""
+        if cancel:
+            # ProcessPoolExecutor stops its processes only after their work (Python 3.14 adds
+            # terminate_workers()); its table of processes is the only way to them before that
+            for process in list(getattr(self._pool, "_processes", {}).values()):
+                process.terminate()
         self._pool.shutdown(wait=True, cancel_futures=cancel)
 
     def __enter__(self) -> Workers:

@@ -15,7 +15,9 @@ An interface at ``r_i = p_P + R_P s_i`` (``s_i`` its placement in its parent joi
     ṙ_i = Σ_e  (R_e a_e) × (r_i − o_e) q̇_e  (revolute part e)  or  (R_e a_e) q̇_e  (prismatic)
 
 over the parts e of the joints on the path from the root to P (``R_e a_e`` the part's axis in A,
-``o_e`` its origin): Pinocchio's ``J(q) v`` (LOCAL_WORLD_ALIGNED), column by column.
+``o_e`` its origin): Pinocchio's ``J(q) v`` (LOCAL_WORLD_ALIGNED), column by column. The values are
+Pinocchio's to rounding; a velocity Pinocchio gives as −0.0 may come out +0.0 (a reference CSV then
+reads ``0`` where it read ``-0``).
 """
 
 from __future__ import annotations
@@ -93,7 +95,8 @@ class Kinematics:
     """The batched forward kinematics of every joint (frame A): rotations R (njoints, K, 3, 3),
     origins p (njoints, K, 3) [m]; the interfaces r (K, U, 3) [m]; each joint's chain of one-DOF
     parts (:func:`_chain`); with ``axes``, each joint's parts as ``(kind, a, o, iv)``: the axis in A
-    (K, 3), the part's origin (K, 3) [m] and its velocity index (empty lists without)."""
+    (K, 3), the part's origin (K, 3) [m] and its index in q, which is its index in v too (:func:`kinematics`
+    returns None unless nq = nv) (empty lists without)."""
 
     R: np.ndarray
     p: np.ndarray
@@ -109,7 +112,7 @@ def kinematics(arm: ArmModel, q_full: np.ndarray, axes: bool = False) -> Kinemat
     model = arm.model
     chains = [_chain(model.joints[j]) for j in range(1, model.njoints)]
     known = [c for c in chains if c is not None]
-    if len(known) != len(chains) or model.nq != model.nv:
+    if len(known) != len(chains) or model.nq != model.nv:   # nq = nv: a part's q index is its v index
         return None
     parts: list[list[tuple[str, np.ndarray, np.ndarray, int]]] = [[] for _ in range(model.njoints)]
     q = np.atleast_2d(np.asarray(q_full, dtype=float))

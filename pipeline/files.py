@@ -451,9 +451,10 @@ CSV_BLOCK_ROWS = 4096
 
 
 def csv_lines(table: np.ndarray, fmt: str) -> list[str]:
-    """Each row of ``table`` (K, C) as its cells in ``fmt``, comma-separated: the lines
-    ``np.savetxt(..., delimiter=",", fmt=fmt)`` writes (its ``fmt % tuple(row)`` per row), formatted
-    :data:`CSV_BLOCK_ROWS` rows at a time by one ``%`` each instead of a Python call per row."""
+    """Each row of ``table`` (K, C) as its cells in ``fmt`` (one ``%`` spec for every cell),
+    comma-separated: the lines ``np.savetxt(..., delimiter=",", fmt=fmt)`` writes (its
+    ``fmt % tuple(row)`` per row), formatted :data:`CSV_BLOCK_ROWS` rows at a time by one ``%`` each
+    instead of a Python call per row."""
     table = np.asarray(table, dtype=float)
     row = ",".join([fmt] * table.shape[1])
     lines: list[str] = []
@@ -473,8 +474,14 @@ def png_bytes(fig: Figure, dpi: int = 100) -> bytes:
 
     A figure laid out by ``tight_layout()`` keeps a placeholder layout engine, and ``savefig``
     draws a figure with any engine twice (the first draw only lays it out, which the placeholder
-    does not do): without the engine the same bytes come out in about 60 % of the time."""
-    fig.set_layout_engine(None)
+    does not do): without the placeholder the same bytes come out in about 60 % of the time. A real
+    engine (constrained layout) is kept, and the rcParams that would install one are held off."""
+    import matplotlib
+    from matplotlib.layout_engine import PlaceHolderLayoutEngine
+
+    if isinstance(fig.get_layout_engine(), PlaceHolderLayoutEngine):
+        with matplotlib.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
+            fig.set_layout_engine(None)
     out = io.BytesIO()
     fig.savefig(out, format="png", dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     return out.getvalue()

@@ -337,7 +337,7 @@ class ArmModel:
             progress: optional callable ``progress(done, total)``.
 
         Batched over the samples (:func:`gravcomp.pipeline.batched_kinematics.interface_motion`:
-        the same as :meth:`interface_states_pinocchio` to rounding, in a sixth of the time), or
+        the same as :meth:`interface_states_pinocchio` to rounding, in a fifth of the time), or
         sample by sample with Pinocchio where a joint is of a kind the batched form does not know.
         """
         from gravcomp.pipeline.batched_kinematics import interface_motion
@@ -361,9 +361,9 @@ class ArmModel:
         position = np.empty((n_samples, len(fids), 3))
         velocity = np.empty((n_samples, len(fids), 3))
         step = max(1, n_samples // 100)
-        kinematics, placement, frame_velocity = pin.forwardKinematics, pin.updateFramePlacement, pin.getFrameVelocity
+        forward, placement, frame_velocity = pin.forwardKinematics, pin.updateFramePlacement, pin.getFrameVelocity
         for k in range(n_samples):
-            kinematics(model, data, q_full[k], v_full[k])
+            forward(model, data, q_full[k], v_full[k])
             for i, fid in enumerate(fids):
                 position[k, i] = placement(model, data, fid).translation
                 velocity[k, i] = frame_velocity(model, data, fid, _LWA).linear

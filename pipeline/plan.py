@@ -171,7 +171,8 @@ class Plan:
         knot_step_s: knot spacing [s]. variables, rows, rounds, iterations: of the QP (rows of
             its last round of constraint generation).
         solve_time_s: Clarabel's time for the QP [s]; bound_time_s: for the LP [s].
-        wall_time_s: the plan with assembly, without the bound [s].
+        wall_time_s: the plan with assembly, without the bound [s] (the bound's LP runs beside
+            the QP: on a single core both times include their contention).
     """
 
     t_s: np.ndarray
@@ -674,8 +675,12 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, setti
         balance = np.column_stack([m[:, a] - m[:, b] for a, b in units.balance_pairs()]) if U > 2 \
             else np.zeros((n, 0))
         wall = time.perf_counter() - start
-        least, bound_time = (lp.result() if lp is not None else balance_bound(d[:, 0] - d[:, 1], grid, rr)
-                             if solve_bound else (-np.inf, 0.0))
+        if lp is not None:
+            least, bound_time = lp.result()
+        elif solve_bound:
+            least, bound_time = balance_bound(d[:, 0] - d[:, 1], grid, rr)
+        else:
+            least, bound_time = -np.inf, 0.0
     return Plan(t_s=t_s, xb=xb, xb_rate=rate, xa=xa, margins=m, best_m=best, target_m=target, floor_m=floor,
                 balance=balance, shortfall_windows=_windows(t_s, target - m.min(axis=1)), balance_bound_m=least,
                 margin_target_m=settings.margin_target_m, knot_step_s=grid.h, variables=U * nk,

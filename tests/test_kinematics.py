@@ -26,6 +26,9 @@ FD_STEP_S = 1e-6
 FD_TOL_M_S = 1e-6
 """Agreement of Jacobian velocities and central differences [m/s]."""
 
+VELOCITY_TOL_M_S = 1e-9
+"""Agreement of two exact velocity implementations [m/s]."""
+
 # zero offsets of the default arm (urdf/README.md): joint angle + offset = 0 aligns every link
 OFFSETS_DEG = np.array([75.0, 55.0, 240.0, 300.0, 130.0, 0.0, 0.0])
 AXIS_SIGN = np.array([-1.0, -1.0, 1.0, 1.0, -1.0])  # J1..J5 about ∓y
@@ -208,7 +211,50 @@ def test_batched_interface_states_are_pinocchio_s(arm: str, model: ArmModel, pan
     assert batched_kinematics.interface_motion(m, q, v) is not None
     batched, sampled = m.interface_states(q, v), m.interface_states_pinocchio(q, v)
     np.testing.assert_allclose(batched.position, sampled.position, rtol=0, atol=POSITION_TOL_M)
-    np.testing.assert_allclose(batched.velocity, sampled.velocity, rtol=0, atol=POSITION_TOL_M)
+    np.testing.assert_allclose(batched.velocity, sampled.velocity, rtol=0, atol=VELOCITY_TOL_M_S)
+
+
+def test_batched_kinematics_of_every_part_kind_is_pinocchio_s() -> None:
+    """A synthetic model with every kind of part the batched form knows, at random placements: a
+    composite root (unaligned prismatic, unaligned revolute, PY, RX), an unaligned prismatic and an
+    RZ joint on it, a branch (RY), interfaces on each branch and on the root; positions and
+    velocities against Pinocchio's frames at random q and v."""
+    import types
+
+    import pinocchio as pin
+
+    from gravcomp.pipeline.batched_kinematics import interface_motion
+
+    rng = np.random.default_rng(0)
+
+    def placement() -> pin.SE3:
+        return pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(size=3))
+
+    m = pin.Model()
+    root = pin.JointModelComposite()
+    root.addJoint(pin.JointModelPrismaticUnaligned(np.array([1.0, 2.0, 3.0]) / np.sqrt(14.0)), placement())
+    root.addJoint(pin.JointModelRevoluteUnaligned(np.array([0.3, -1.0, 0.5]) / np.linalg.norm([0.3, -1.0, 0.5])),
+                  placement())
+    root.addJoint(pin.JointModelPY(), placement())
+    root.addJoint(pin.JointModelRX(), placement())
+    j1 = m.addJoint(0, root, placement(), "root")
+    j2 = m.addJoint(j1, pin.JointModelPrismaticUnaligned(np.array([0.0, 0.6, 0.8])), placement(), "slide")
+    j3 = m.addJoint(j2, pin.JointModelRZ(), placement(), "turn")
+    j4 = m.addJoint(j1, pin.JointModelRY(), placement(), "branch")
+    frames = [m.addFrame(pin.Frame(f"f{i}", j, 0, placement(), pin.FrameType.OP_FRAME))
+              for i, j in enumerate((j3, j4, j1))]
+    data = m.createData()
+    arm = types.SimpleNamespace(model=m, frame_ids=frames)
+    q, v = rng.normal(size=(50, m.nq)), rng.normal(size=(50, m.nv))
+    states = interface_motion(arm, q, v)   # type: ignore[arg-type]
+    assert states is not None
+    for k in range(len(q)):
+        pin.forwardKinematics(m, data, q[k], v[k])
+        pin.updateFramePlacements(m, data)
+        for i, fid in enumerate(frames):
+            np.testing.assert_allclose(states.position[k, i], data.oMf[fid].translation, rtol=0, atol=POSITION_TOL_M)
+            frame_velocity = pin.getFrameVelocity(m, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).linear
+            np.testing.assert_allclose(states.velocity[k, i], frame_velocity, rtol=0, atol=VELOCITY_TOL_M_S)
 
 
 def test_missing_interface_link_is_bad_input(campaign) -> None:

@@ -251,3 +251,16 @@ def test_the_sliding_extremes_are_scipy_ndimage_filters_at_the_centres(seed: int
     c = np.clip(centre, 0, n - 1)
     np.testing.assert_array_equal(lo, minimum_filter1d(values, 2 * half + 1, mode="nearest")[c])
     np.testing.assert_array_equal(hi, maximum_filter1d(values, 2 * half + 1, mode="nearest")[c])
+
+
+def test_the_bound_after_the_plan_is_the_bound_beside_it(campaign, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A long campaign solves the balance bound's LP after the plan's QP instead of beside it (the
+    two solvers' memory): the same plan and the same bound, to the bit."""
+    import gravcomp.pipeline.plan as plan
+
+    xc, zc = _crossing(0.6)
+    beside, _ = _plan(campaign, xc, zc)
+    monkeypatch.setattr(plan, "BOUND_BESIDE_MAX_SAMPLES", 0)
+    after, _ = _plan(campaign, xc, zc)
+    assert np.isfinite(beside.balance_bound_m) and after.balance_bound_m == beside.balance_bound_m
+    np.testing.assert_array_equal(after.xb, beside.xb)
