@@ -24,6 +24,7 @@ import tempfile
 import threading
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
+from types import CodeType, FrameType
 from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
@@ -38,10 +39,32 @@ _received: list[int] = []
 weak-reference callback is swallowed by Python; this remembers it)."""
 
 
-def interrupt(signum: int, frame: object = None) -> None:
-    """The CLI's handler of SIGINT and SIGTERM: remember the signal and raise :class:`Interrupted`."""
+_holding = 0
+"""How many :func:`held_signals` blocks the main thread is in."""
+
+
+_CLEANUP: set[CodeType] = set()
+"""The code of the outputs' clean-ups (a batch's and a staged folder's ``__exit__``): an interrupt
+that lands in one, even as it begins (outside any :func:`held_signals`), is remembered, not raised,
+so that the clean-up runs to its end."""
+
+
+def interrupt(signum: int, frame: FrameType | None = None) -> None:
+    """The CLI's handler of SIGINT and SIGTERM: remember the signal and raise :class:`Interrupted`;
+    inside :func:`held_signals` (the block raises it as it ends) or a clean-up (:data:`_CLEANUP`,
+    which raises it when it has finished) only remember it."""
     _received.append(signum)
+    if _holding or _in_cleanup(frame):
+        return
     raise Interrupted(signum)
+
+
+def _in_cleanup(frame: FrameType | None) -> bool:
+    while frame is not None:
+        if frame.f_code in _CLEANUP:
+            return True
+        frame = frame.f_back
+    return False
 
 
 def check_interrupt() -> None:
@@ -176,7 +199,7 @@ class AtomicBatch:
         if exc_type is not None:
             self._discard()
             return
-        try:
+        try:       # an interrupt that lands here is remembered and raised by check_interrupt()
             for _, dest, fh in self._pending:
                 try:
                     fh.close()
@@ -246,16 +269,27 @@ def _remove(path: Path) -> None:
 
 @contextlib.contextmanager
 def held_signals() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM back while the block runs (they are delivered after it)."""
+    """Hold SIGINT and SIGTERM back while the block runs (they are delivered after it).
+
+    The main thread blocks them; a signal the kernel hands to another thread (any thread that does
+    not block it: a BLAS or a process pool's helper thread) still runs :func:`interrupt` in the
+    main thread inside the block, which then only remembers it, and the block raises it as it
+    ends."""
+    global _holding
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     held = {signal.SIGINT, signal.SIGTERM}
     old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    _holding += 1
+    before = len(_received)
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        _holding -= 1
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)   # a signal the mask held is delivered here
+    if not _holding and len(_received) > before:
+        raise Interrupted(_received[before])
 
 
 def refuse_special(dest: Path) -> None:
@@ -433,6 +467,8 @@ class StagedFolder:
     def __exit__(self, exc_type, exc, tb) -> None:
         with held_signals():
             self._release()
+        if exc_type is None:
+            check_interrupt()      # one that landed here, remembered until the release was done
 
     def _release(self) -> None:
         if self.stage is not None:
@@ -444,6 +480,9 @@ class StagedFolder:
                 fcntl.flock(self._lock, fcntl.LOCK_UN)
             self._lock.close()
             self._lock = None
+
+
+_CLEANUP.update({AtomicBatch.__exit__.__code__, AtomicBatch._discard.__code__, StagedFolder.__exit__.__code__})
 
 
 CSV_BLOCK_ROWS = 4096

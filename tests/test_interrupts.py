@@ -218,12 +218,39 @@ def test_an_error_without_a_signal_stays_itself() -> None:
     assert run_interruptible(lambda _args: 3.0, None) == 3
 
 
+SIGNAL_TRIES = 40
+"""How many times the signal-at-``mkstemp`` test repeats itself with an idle thread beside the main
+one (without the clean-ups' guard, about one try in five left a stage: tried 200 times)."""
+
+
+@pytest.mark.parametrize("idle_thread", [False, True])
 def test_a_signal_as_a_temporary_file_or_the_stage_is_made_leaves_neither(tmp_path: Path,
-                                                                           monkeypatch: pytest.MonkeyPatch) -> None:
+                                                                           monkeypatch: pytest.MonkeyPatch,
+                                                                           idle_thread: bool) -> None:
     """SIGTERM delivered the instant ``mkstemp`` or ``mkdtemp`` returns (the CLI's handler raises
     :class:`Interrupted`): the batch still deletes the file, the staged folder its stage and its
     lock. Before they held the signals there, a ``check`` interrupted in CI left a
-    ``.schedule.png.*.tmp``."""
+    ``.schedule.png.*.tmp``. With another thread alive (a BLAS's or a pool's) the kernel may hand
+    the signal to it, and the handler then runs in the main thread even where the main thread holds
+    the signals, or as a clean-up begins: it must only be remembered there, and raised after."""
+    import threading
+
+    if not idle_thread:
+        _signal_at_mkstemp(tmp_path, monkeypatch)
+        return
+    stop = threading.Event()
+    idle = threading.Thread(target=stop.wait, daemon=True)
+    idle.start()
+    try:
+        for k in range(SIGNAL_TRIES):
+            (tmp_path / str(k)).mkdir()
+            _signal_at_mkstemp(tmp_path / str(k), monkeypatch)
+    finally:
+        stop.set()
+        idle.join()
+
+
+def _signal_at_mkstemp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import tempfile
 
     from gravcomp.pipeline.files import AtomicBatch
