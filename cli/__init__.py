@@ -4,15 +4,23 @@
 returns its exit code: 0 success, 1 a check that did not pass, 2 bad input (one line on stderr
 naming the file and the row, column or key, no traceback, nothing written). ``--debug`` shows the
 traceback. Heavy imports (Pinocchio, toppra, Clarabel, matplotlib) happen inside the commands.
+
+OpenBLAS runs single-threaded in the command and the processes it starts (``OPENBLAS_NUM_THREADS``
+set to 1 before NumPy loads, unless already set): every matrix here is small, and its threads
+spinning for work took the cores from the plan's QP, the threads beside it and a rehearsal's
+workers (``gravcomp check`` 4.87 s to 4.40 s, medians of 5, ``bench/budgets.py``).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # before NumPy, which the next imports load
 
 from gravcomp._version import __version__
 from gravcomp.mpc.interface import CONTROLLERS
@@ -332,6 +340,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
     from gravcomp.pipeline.errors import InputError
     from gravcomp.pipeline.feasibility import check_campaign
     from gravcomp.pipeline.feasibility_report import verdict_line, write_report
+    from gravcomp.pipeline.files import load_figures
     from gravcomp.pipeline.progress import Progress
     from gravcomp.pipeline.reference import build_reference, check_reference, load_reference
 
@@ -362,7 +371,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
     _check_outputs([args.output / n for n in ("report.md", "report.json", *FIGURES, *GRAVITY_FIGURES)], inputs)
     with Progress("check", quiet=args.quiet) as bar:
         bar.stage(0, 2, "the plan and the tensions")
-        result = check_campaign(campaign, reference)
+        result = check_campaign(campaign, reference, beside=(load_figures,))
         bar.stage(1, 2, "the report and its figures")
         _prepare_output_dir(args.output / "report.json")
         data = write_report(result, campaign, args.output, args.reference)
@@ -373,6 +382,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 def _check_units(campaign, reference, output: Path, inputs: list[Path], quiet: bool = False) -> int:
     from gravcomp.pipeline.feasibility import check_campaign_units
+    from gravcomp.pipeline.files import load_figures
     from gravcomp.pipeline.gravity_report import FIGURES as GRAVITY_FIGURES
     from gravcomp.pipeline.progress import Progress
     from gravcomp.pipeline.units_report import FIGURES, units_verdict, write_units_report
@@ -380,7 +390,7 @@ def _check_units(campaign, reference, output: Path, inputs: list[Path], quiet: b
     _check_outputs([output / n for n in ("report.md", "report.json", *FIGURES, *GRAVITY_FIGURES)], inputs)
     with Progress("check", quiet=quiet) as bar:
         bar.stage(0, 2, "the plan and the tensions")
-        result = check_campaign_units(campaign, reference)
+        result = check_campaign_units(campaign, reference, beside=(load_figures,))
         bar.stage(1, 2, "the report and its figures")
         _prepare_output_dir(output / "report.json")
         data = write_units_report(result, campaign, output)

@@ -39,8 +39,9 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -581,7 +582,8 @@ def _plan_schedule(plan: Plan) -> Schedule:
 
 def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarray, rig: Rig,
                       plan: PlanSettings | None = None, clearance_m: float = 0.0,
-                      supervisor: SupervisorSettings | None = None) -> Feasibility:
+                      supervisor: SupervisorSettings | None = None,
+                      on_solve: Callable[[], None] | None = None) -> Feasibility:
     """Feasibility of a reference: closed form per sample, the plan, axis limits.
 
     Args:
@@ -592,6 +594,7 @@ def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarra
         clearance_m: every margin must be ≥ this for FEASIBLE (the controller's clearance) [m].
         supervisor: the interlock's ``[supervisor]`` (the plan's winches slow near a small margin,
             :func:`gravcomp.pipeline.plan.plan_offsets`; None: not).
+        on_solve: called as the plan's QP starts solving (:func:`~gravcomp.pipeline.plan.plan_offsets`).
     """
     start = time.perf_counter()
     xc = position[:, :, 0]
@@ -605,7 +608,7 @@ def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarra
     plan_status = "Solved"
     try:
         planned: Plan | None = plan_offsets(t_s, x_rig, np.column_stack([bounds.f31, bounds.f53]), rig,
-                                            settings, clearance_m, supervisor=supervisor)
+                                            settings, clearance_m, supervisor=supervisor, on_solve=on_solve)
     except SolverError as exc:   # no plan: the elastic schedule locates the windows
         planned, plan_status = None, exc.status
     schedule = _plan_schedule(planned) if planned is not None else offset_schedule(t_s, xc, point, rig)
@@ -632,23 +635,56 @@ def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarra
         plan=planned, clearance_m=clearance_m, wall_time_s=time.perf_counter() - start, followed=followed)
 
 
-def check_campaign(campaign: Campaign, reference: Reference) -> Feasibility:
-    """:func:`check_feasibility` of a campaign's reference with its ``[plan]`` and clearance.
+def check_campaign(campaign: Campaign, reference: Reference, beside: Sequence[Callable[[], object]] = ()
+                   ) -> Feasibility:
+    """:func:`check_feasibility` of a campaign's reference with its ``[plan]`` and clearance, and
+    its tension plan (computed beside the plan's QP, with ``beside``: :func:`_with_tensions`).
 
     Raises:
         InputError: the solver failed on the schedule even without the plan (naming the campaign's
             ``[plan]`` and ``[rig]`` tables, whose limits pose the problem, and the solver's status).
     """
     campaign.require_three_units("the feasibility check")
-    try:
-        result = check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig,
-                                   campaign.plan, campaign.controller.clearance_m, campaign.supervisor)
-    except SolverError as exc:
-        raise InputError(campaign.path, "[plan], [rig]", f"limits under which the offset schedule can be "
-                         f"solved ({exc})") from None
+
+    def check(on_solve: Callable[[], None]) -> Feasibility:
+        try:
+            return check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig,
+                                     campaign.plan, campaign.controller.clearance_m, campaign.supervisor,
+                                     on_solve=on_solve)
+        except SolverError as exc:
+            raise InputError(campaign.path, "[plan], [rig]", f"limits under which the offset schedule can be "
+                             f"solved ({exc})") from None
+
+    return _with_tensions(campaign, reference, check, beside)
+
+
+C = TypeVar("C", "Feasibility", "UnitsCheck")
+
+
+def _with_tensions(campaign: Campaign, reference: Reference, check: Callable[[Callable[[], None]], C],
+                   beside: Sequence[Callable[[], object]]) -> C:
+    """``check(on_solve)`` with the reference's tension plan as its ``gravity``; the tension plan
+    and then each of ``beside`` (a caller's own work: ``gravcomp check`` imports matplotlib there)
+    run in a thread started as the plan's QP starts solving (``on_solve``: Clarabel releases the GIL while
+    it solves; started earlier, they slowed the QP's assembly by as much as they took), or after
+    the check where no QP was solved. An exception of ``beside`` is raised here."""
+    from concurrent.futures import Future, ThreadPoolExecutor
+
     from gravcomp.pipeline.reference import tension_plan
 
-    return dataclasses.replace(result, gravity=tension_plan(reference, campaign))
+    work: list[Callable[[], object]] = [lambda: tension_plan(reference, campaign), *beside]
+    # one thread, one item after the other: with the QP and the bound's LP that is one thread per
+    # core (a thread each slowed the QP by 0.3–0.6 s on two cores)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        started: list[Future[object]] = []
+
+        def on_solve() -> None:
+            if not started:
+                started.extend(pool.submit(w) for w in work)
+
+        result = check(on_solve)
+        done = [f.result() for f in started] if started else [w() for w in work]
+        return dataclasses.replace(result, gravity=done[0])
 
 
 @dataclass(frozen=True)
@@ -715,11 +751,12 @@ class UnitsCheck:
 
 
 def check_units(reference: Reference, rig: Rig, settings: PlanSettings | None = None, clearance_m: float = 0.0,
-                plan: bool = True, supervisor: SupervisorSettings | None = None) -> UnitsCheck:
+                plan: bool = True, supervisor: SupervisorSettings | None = None,
+                on_solve: Callable[[], None] | None = None) -> UnitsCheck:
     """Per sample, the best worst margin over the winch offsets for the reference's units
     (:meth:`gravcomp.pipeline.axes.UnitLayout.best_offsets`), the offsets that reach it and the
     margins with every offset at zero; then (``plan``) the offset plan over the campaign, along the
-    reference as the rig can follow it (``supervisor``: as :func:`check_feasibility`'s)."""
+    reference as the rig can follow it (``supervisor``, ``on_solve``: as :func:`check_feasibility`'s)."""
     lay = reference.layout
     xc = reference.position[:, :, 0]
     f = pair_boundaries(reference.position[:, :, 2], reference.velocity[:, :, 2], rig)
@@ -734,7 +771,8 @@ def check_units(reference: Reference, rig: Rig, settings: PlanSettings | None = 
     if plan:
         try:
             planned, status = plan_offsets(reference.t_s, x_rig, f, rig, settings, clearance_m,
-                                           bound=False, units=lay, supervisor=supervisor), "Solved"
+                                           bound=False, units=lay, supervisor=supervisor, on_solve=on_solve), \
+                "Solved"
         except SolverError as exc:
             status = exc.status
     windows = windows_of(reference.t_s, clearance_m - best, "best margin")
@@ -749,13 +787,14 @@ def check_units(reference: Reference, rig: Rig, settings: PlanSettings | None = 
                       min_margin_t_s=float(reference.t_s[k]), followed=followed)
 
 
-def check_campaign_units(campaign: Campaign, reference: Reference) -> UnitsCheck:
-    """:func:`check_units` of a campaign's reference with its ``[plan]``, clearance and tension plan."""
-    from gravcomp.pipeline.reference import tension_plan
-
-    result = check_units(reference, campaign.rig, campaign.plan, campaign.controller.clearance_m,
-                         supervisor=campaign.supervisor)
-    return dataclasses.replace(result, gravity=tension_plan(reference, campaign))
+def check_campaign_units(campaign: Campaign, reference: Reference, beside: Sequence[Callable[[], object]] = ()
+                         ) -> UnitsCheck:
+    """:func:`check_units` of a campaign's reference with its ``[plan]``, clearance and tension plan
+    (``beside``: as :func:`check_campaign`'s)."""
+    return _with_tensions(campaign, reference,
+                          lambda on_solve: check_units(reference, campaign.rig, campaign.plan,
+                                                       campaign.controller.clearance_m,
+                                                       supervisor=campaign.supervisor, on_solve=on_solve), beside)
 
 
 Check = Feasibility | UnitsCheck

@@ -503,6 +503,16 @@ def csv_lines(table: np.ndarray, fmt: str) -> list[str]:
     return lines
 
 
+def load_figures() -> None:
+    """Import matplotlib with its Agg backend, and pyplot (0.5 s here): what every figure function
+    imports first, done ahead where it can overlap other work (``gravcomp check`` runs it beside
+    the plan's QP: :func:`gravcomp.pipeline.feasibility.check_campaign`)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot
+
+
 PNG_COMPRESS_LEVEL = 1
 """zlib level of the PNG figures: the same pixels (PNG is lossless) in 40 % of level 6's encoding time
 (PIL's default), for files about 15 % larger."""

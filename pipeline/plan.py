@@ -34,6 +34,15 @@ when ``d31 − d53`` is large, and safety must come first.
   inside the MPC's braking envelope (:func:`_braking_rows`), so that the MPC can follow it;
 - minimising ``balance_weight · mean(s10² + s11²) + motion_weight · mean((dxb/dt)²)`` [m²].
 
+**What is unique.** The balance sees ``xb1 + xb5`` and ``xb3``; along ``xb1 − xb5`` (every margin
+grows with it) only the motion term and the rows act, and where the margin target does not bind
+the optimum is flat along it (a shift of 2.6 mm there changes the cost by 1e-9 m²): the plan is
+the interior point's choice on that face, to its tolerance. A tie-breaker toward the outward layout
+was tried: it made the plan unique (3e-5 m) and raised its worst margin to 324.9 mm, but any pull
+strong enough to fix that direction trades balance where the winches cannot follow the balance
+(11.5 mm of |s11| at 311 s, where m* is 1.2 m, for a pull of 1e-2 of the balance), so it is not
+used; a second solve along that direction alone would be exact.
+
 **Slow near a small margin.** The interlock (:mod:`gravcomp.mpc.supervisor`) stops the rig when a
 margin could fall below its floor within a stop: every axis free for its lag ``L``, then braking.
 A winch moving at ``v`` travels ``v L + v² / (2a)`` in a stop, and two winches can close one margin
@@ -71,7 +80,8 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -512,22 +522,30 @@ def _balance_map(lay: _Layout, J: sp.csr_matrix, d: np.ndarray, units: UnitLayou
 
 def _solve(P: sp.spmatrix, q: np.ndarray, G: sp.spmatrix, h: np.ndarray) -> Solution:
     """``min ½ vᵀ P v + qᵀ v  s.t.  G v ≤ h`` by Clarabel without its equilibration (half the
-    iterations on these QPs, whose rows are in metres already), and with it when that fails short
-    of an infeasibility certificate."""
+    iterations on these QPs, whose rows are in metres already) and without iterative refinement
+    (the same iterations in 55 % of the time on the default campaign's QP); with refinement, then
+    with equilibration, when that fails short of an infeasibility certificate.
+
+    Without refinement the default campaign's plan moves by 5.4e-4 m in ``xb1 − xb5``, the one
+    direction its cost hardly sees (the module docstring), and by 2.5e-6 and 1e-6 m in the
+    balance's ``xb1 + xb5`` and ``xb3``; Clarabel's own tolerance leaves either solution 5.3e-3 m
+    and 5.7e-5 m from a 1e-11-tolerance solve in those (``bench/plan_solver.py``)."""
     problem = Problem(P=P, q=q, G=G, h=h)
-    try:
-        return solve_problem(problem, equilibrate=False)
-    except SolverError as exc:
-        if exc.status in INFEASIBLE:
-            raise
-        return solve_problem(problem, equilibrate=True)
+    for refine, equilibrate in ((False, False), (True, False)):
+        try:
+            return solve_problem(problem, equilibrate=equilibrate, refine=refine)
+        except SolverError as exc:
+            if exc.status in INFEASIBLE:
+                raise
+    return solve_problem(problem, equilibrate=True)
 
 
-def _solve_lazy(P: sp.spmatrix, q: np.ndarray, families: list[_Rows], nvar: int
-                ) -> tuple[np.ndarray, int, int, int, float]:
+def _solve_lazy(P: sp.spmatrix, q: np.ndarray, families: list[_Rows], nvar: int,
+                on_solve: Callable[[], None] | None = None) -> tuple[np.ndarray, int, int, int, float]:
     """Constraint generation: solve with the first rows of each family, add the rows the solution
     breaks (with :data:`LAZY_WINDOW` neighbours), until it breaks none; the result is then the
-    optimum of the whole problem. Returns ``(x, rows, rounds, iterations, solve_time_s)``.
+    optimum of the whole problem. ``on_solve()`` is called before each solve, once the rows are
+    assembled. Returns ``(x, rows, rounds, iterations, solve_time_s)``.
 
     Raises:
         SolverError: Clarabel failed (``PrimalInfeasible``: the rows admit no solution).
@@ -537,7 +555,10 @@ def _solve_lazy(P: sp.spmatrix, q: np.ndarray, families: list[_Rows], nvar: int
     active = [f.initial() for f in families]
     for rounds in range(1, LAZY_ROUNDS + 1):
         con = _stack([_select(f.G, f.h, a) for f, a in zip(families, active, strict=True)], nvar)
-        sol = _solve(P, q, sp.csc_matrix(con.G), con.h)
+        G = sp.csc_matrix(con.G)
+        if on_solve is not None:
+            on_solve()
+        sol = _solve(P, q, G, con.h)
         iterations += sol.iterations
         solve_time += sol.solve_time_s
         grown = False
@@ -565,13 +586,23 @@ def _windows(t_s: np.ndarray, short: np.ndarray) -> tuple[PlanWindow, ...]:
 
 def _plan_qp(grid: _Grid, xc: np.ndarray, d: np.ndarray, target: np.ndarray, floor: np.ndarray,
              tight: np.ndarray, rig: Rig, full: Rig, settings: PlanSettings, soft: bool, units: UnitLayout,
-             near: np.ndarray | None = None) -> tuple[np.ndarray, int, int, int, float]:
-    """The plan's QP; ``soft``: the margin target may fall short (down to the floor), at a price.
+             near: np.ndarray | None = None, on_solve: Callable[[], None] | None = None
+             ) -> tuple[np.ndarray, int, int, int, float]:
+    """The plan's QP (:func:`_plan_rows`) solved by constraint generation (:func:`_solve_lazy`)."""
+    return _solve_lazy(*_plan_rows(grid, xc, d, target, floor, tight, rig, full, settings, soft, units, near),
+                       on_solve=on_solve)
+
+
+def _plan_rows(grid: _Grid, xc: np.ndarray, d: np.ndarray, target: np.ndarray, floor: np.ndarray,
+                 tight: np.ndarray, rig: Rig, full: Rig, settings: PlanSettings, soft: bool, units: UnitLayout,
+                 near: np.ndarray | None = None) -> tuple[sp.spmatrix, np.ndarray, list[_Rows], int]:
+    """The plan's QP ``(P, q, row families, variables)``; ``soft``: the margin target may fall
+    short (down to the floor), at a price.
 
     Soft: a shortfall ``e_pair ≥ 0`` on the same spline (``J e`` at the samples), each control point
     at most ``target − floor`` over the samples in its support, so that ``margin + J e ≥ target``
     implies ``margin ≥ floor`` (no floor rows are needed).
-    Returns what :func:`_solve_lazy` does; the offsets are the first ``U nk`` entries of x.
+    The offsets are the first ``U nk`` entries of the variables.
     """
     nk, J, n = grid.nk, grid.J, grid.J.shape[0]
     B = rig.slider_travel_m
@@ -602,24 +633,58 @@ def _plan_qp(grid: _Grid, xc: np.ndarray, d: np.ndarray, target: np.ndarray, flo
         Di = lay.unit(i, grid.speed)
         P = P + 2.0 * settings.motion_weight_s2 / (nk - 1) * (Di.T @ Di)
     q = q + np.concatenate([np.zeros(units.n_units * nk), q_extra])
-    return _solve_lazy(P, q, families, lay.n)
+    return P, q, families, lay.n
 
 
 def _plan_targets(grid: _Grid, xc: np.ndarray, d: np.ndarray, target: np.ndarray, floor: np.ndarray,
                   tight: np.ndarray, rr: Rig, rig: Rig, settings: PlanSettings, units: UnitLayout,
-                  near: np.ndarray | None) -> tuple[np.ndarray, int, int, int, float]:
+                  near: np.ndarray | None, on_solve: Callable[[], None] | None = None
+                  ) -> tuple[np.ndarray, int, int, int, float]:
     """The plan's QP with the target held hard (the usual case, and the smaller QP), else soft."""
     try:
-        return _plan_qp(grid, xc, d, target, floor, tight, rr, rig, settings, soft=False, units=units, near=near)
+        return _plan_qp(grid, xc, d, target, floor, tight, rr, rig, settings, soft=False, units=units, near=near,
+                        on_solve=on_solve)
     except SolverError as exc:
         if exc.status not in INFEASIBLE:
             raise
-        return _plan_qp(grid, xc, d, target, floor, tight, rr, rig, settings, soft=True, units=units, near=near)
+        return _plan_qp(grid, xc, d, target, floor, tight, rr, rig, settings, soft=True, units=units, near=near,
+                        on_solve=on_solve)
+
+
+def _plan_inputs(xc: np.ndarray, f: np.ndarray, rig: Rig, settings: PlanSettings, clearance_m: float,
+                 units: UnitLayout, supervisor: SupervisorSettings | None
+                 ) -> tuple[Rig, _Grid, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """What the plan's QP is built from (arguments as :func:`plan_offsets`'s): ``(reserved rig,
+    grid, gaps d (N, U−1), m* (N,), floor (N,), target (N,), tight (N,), v_near (N,) or None)``."""
+    rr = reserved_rig(rig, settings)
+    grid = _Grid.of(len(xc), max(1, round(settings.knot_step_s / rig.period_s)), rig.period_s)
+    d = units.gaps(xc, f)
+    best = units.best_margin(xc, f, rr.slider_travel_m)
+    # the clearance (held FLOOR_TOL_M above), or just below m* where m* itself is below it
+    floor = np.minimum(clearance_m + FLOOR_TOL_M, best - FLOOR_TOL_M)
+    target = np.maximum(floor, np.minimum(best - settings.backoff_m, settings.margin_target_m))
+    tight = target < settings.margin_target_m   # the target is m* − backoff there: those rows bind
+    near = None if supervisor is None else near_speed(best, rr, supervisor)
+    if near is not None and near.min() >= rr.winch.speed_max_m_s:
+        near = None   # no margin small enough: the limit's rows, to the bit
+    return rr, grid, d, best, floor, target, tight, near
+
+
+def plan_problem(xc: np.ndarray, f: np.ndarray, rig: Rig, settings: PlanSettings, clearance_m: float,
+                 units: UnitLayout = THREE_UNITS, supervisor: SupervisorSettings | None = None) -> Problem:
+    """The first QP :func:`plan_offsets` solves (arguments as its): the margin target held hard,
+    the first round's rows of constraint generation. Where the target can be met and that round
+    breaks no other row (the default campaign) it is the plan's one QP; for measuring the solver
+    on it (``bench/plan_solver.py``). Its first ``U nk`` variables are the offsets' control points."""
+    rr, grid, d, _, floor, target, tight, near = _plan_inputs(xc, f, rig, settings, clearance_m, units, supervisor)
+    P, q, families, nvar = _plan_rows(grid, xc, d, target, floor, tight, rr, rig, settings, False, units, near)
+    rows = _stack([_select(fam.G, fam.h, fam.initial()) for fam in families], nvar)
+    return Problem(P=sp.csc_matrix(P), q=q, G=sp.csc_matrix(rows.G), h=rows.h)
 
 
 def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, settings: PlanSettings,
                  clearance_m: float, bound: bool = True, units: UnitLayout = THREE_UNITS,
-                 supervisor: SupervisorSettings | None = None) -> Plan:
+                 supervisor: SupervisorSettings | None = None, on_solve: Callable[[], None] | None = None) -> Plan:
     """The offset plan (see the module docstring), for any number of units.
 
     Args:
@@ -632,6 +697,10 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, setti
         units: the units (:class:`gravcomp.pipeline.axes.UnitLayout`).
         supervisor: the interlock's ``[supervisor]``: the winches slow near a small margin (module
             docstring; None: not).
+        on_solve: called once, as the first QP is handed to Clarabel (which releases the GIL
+            while it solves): where a caller starts work of its own in threads, so that it overlaps
+            the solve and not the assembly (the bound's LP starts there too). Not called when the
+            plan fails before any solve.
 
     Raises:
         SolverError: no schedule keeps the hard floor within the reserved limits
@@ -639,33 +708,35 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, setti
     """
     start = time.perf_counter()
     n = len(t_s)
-    rr = reserved_rig(rig, settings)
-    B = rr.slider_travel_m
-    grid = _Grid.of(n, max(1, round(settings.knot_step_s / rig.period_s)), rig.period_s)
+    rr, grid, d, best, floor, target, tight, near = _plan_inputs(xc, f, rig, settings, clearance_m, units,
+                                                                  supervisor)
     nk, J = grid.nk, grid.J
-    d = units.gaps(xc, f)
-    best = units.best_margin(xc, f, B)
-    # the clearance (held FLOOR_TOL_M above), or just below m* where m* itself is below it
-    floor = np.minimum(clearance_m + FLOOR_TOL_M, best - FLOOR_TOL_M)
-    target = np.maximum(floor, np.minimum(best - settings.backoff_m, settings.margin_target_m))
-    tight = target < settings.margin_target_m   # the target is m* − backoff there: those rows bind
-    near = None if supervisor is None else near_speed(best, rr, supervisor)
-    if near is not None and near.min() >= rr.winch.speed_max_m_s:
-        near = None   # no margin small enough: the limit's rows, to the bit
     solve_bound = bound and units == THREE_UNITS
-    # the bound's LP beside the QP (Clarabel releases the GIL): its own problem, the same result; after
-    # it on a long campaign, where the two solvers' memory would add up
+    # the bound's LP beside the QP as its solve starts (Clarabel releases the GIL): its own problem, the
+    # same result; after it on a long campaign, where the two solvers' memory would add up
     beside = solve_bound and n <= BOUND_BESIDE_MAX_SAMPLES
     with ThreadPoolExecutor(max_workers=1) as pool:
-        lp = pool.submit(balance_bound, d[:, 0] - d[:, 1], grid, rr) if beside else None
+        lp: list[Future[tuple[float, float]]] = []
+        started = False
+
+        def solving() -> None:   # the first QP is assembled: the LP and the caller's work beside its solve
+            nonlocal started
+            if started:
+                return
+            started = True
+            if beside:
+                lp.append(pool.submit(balance_bound, d[:, 0] - d[:, 1], grid, rr))
+            if on_solve is not None:
+                on_solve()
+
         try:
             v, rows, rounds, iterations, solve_time = _plan_targets(grid, xc, d, target, floor, tight, rr, rig,
-                                                                    settings, units, near)
+                                                                    settings, units, near, solving)
         except SolverError as exc:
             if near is None or exc.status not in INFEASIBLE:
                 raise
             v, rows, rounds, iterations, solve_time = _plan_targets(grid, xc, d, target, floor, tight, rr, rig,
-                                                                    settings, units, None)
+                                                                    settings, units, None, solving)
         U = units.n_units
         xb_k = v[:U * nk].reshape(U, nk).T
         xb = np.asarray(J @ xb_k)
@@ -675,8 +746,8 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, setti
         balance = np.column_stack([m[:, a] - m[:, b] for a, b in units.balance_pairs()]) if U > 2 \
             else np.zeros((n, 0))
         wall = time.perf_counter() - start
-        if lp is not None:
-            least, bound_time = lp.result()
+        if lp:
+            least, bound_time = lp[0].result()
         elif solve_bound:
             least, bound_time = balance_bound(d[:, 0] - d[:, 1], grid, rr)
         else:

@@ -35,7 +35,7 @@ def _status(sol: Any) -> str:
 
 
 def solve_clarabel(problem: Problem, *, verbose: bool = False, accept_almost: bool = False,
-                   equilibrate: bool = True) -> Solution:
+                   equilibrate: bool = True, refine: bool = True) -> Solution:
     """Solve ``problem`` once with Clarabel, its matrices made sparse (CSC).
 
     Args:
@@ -45,6 +45,9 @@ def solve_clarabel(problem: Problem, *, verbose: bool = False, accept_almost: bo
         accept_almost: also accept ``AlmostSolved`` (reduced accuracy) as found.
         equilibrate: Clarabel's row/column scaling (False halves the iterations of the plan's QP,
             whose rows are already in metres).
+        refine: Clarabel's iterative refinement of each linear solve (False: 40 % less time on the
+            plan's QP, the same solution there to its tolerance; a caller falls back to True on a
+            failure).
 
     Returns:
         The solution; ``found`` False (objective nan) on any other status. ``z``: (m,)
@@ -68,6 +71,7 @@ def solve_clarabel(problem: Problem, *, verbose: bool = False, accept_almost: bo
     settings = clarabel.DefaultSettings()
     settings.verbose = verbose
     settings.equilibrate_enable = equilibrate
+    settings.iterative_refinement_enable = refine
     solver = clarabel.DefaultSolver(P, np.asarray(problem.q, dtype=float), rows,
                                     np.concatenate(rhs) if rhs else np.zeros(0), cones, settings)
     sol = solver.solve()

@@ -27,15 +27,16 @@ def _unknown(solver: str) -> ValueError:
 
 
 def solve_problem(problem: Problem, solver: str = "clarabel", *, verbose: bool = False,
-                  accept_almost: bool = False, equilibrate: bool = True) -> Solution:
+                  accept_almost: bool = False, equilibrate: bool = True, refine: bool = True) -> Solution:
     """Solve ``problem`` once.
 
     Args:
         problem: the QP (dense or sparse matrices).
         solver: ``"clarabel"`` (sparse interior point) or ``"daqp"`` (dense active set).
-        verbose, accept_almost, equilibrate: Clarabel's settings (see
+        verbose, accept_almost, equilibrate, refine: Clarabel's settings (see
             :func:`~gravcomp.pipeline.qp.clarabel_solver.solve_clarabel`). DAQP has no scaling
-            step (``equilibrate`` has no effect there), no printout and no reduced-accuracy status.
+            step and no refinement (``equilibrate`` and ``refine`` have no effect there), no
+            printout and no reduced-accuracy status.
 
     Returns:
         The solution, ``found`` True.
@@ -45,7 +46,8 @@ def solve_problem(problem: Problem, solver: str = "clarabel", *, verbose: bool =
         ValueError: an unknown solver, or ``verbose``/``accept_almost`` asked of DAQP.
     """
     if solver == "clarabel":
-        sol = solve_clarabel(problem, verbose=verbose, accept_almost=accept_almost, equilibrate=equilibrate)
+        sol = solve_clarabel(problem, verbose=verbose, accept_almost=accept_almost, equilibrate=equilibrate,
+                             refine=refine)
     elif solver == "daqp":
         if verbose or accept_almost:
             raise ValueError("verbose and accept_almost are Clarabel settings; DAQP has neither")
