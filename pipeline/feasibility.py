@@ -672,19 +672,22 @@ def _with_tensions(campaign: Campaign, reference: Reference, check: Callable[[Ca
 
     from gravcomp.pipeline.reference import tension_plan
 
-    work: list[Callable[[], object]] = [lambda: tension_plan(reference, campaign), *beside]
     # one thread, one item after the other: with the QP and the bound's LP that is one thread per
     # core (a thread each slowed the QP by 0.3–0.6 s on two cores)
     with ThreadPoolExecutor(max_workers=1) as pool:
-        started: list[Future[object]] = []
+        gravity: list[Future[TensionPlan | None]] = []
+        others: list[Future[object]] = []
 
         def on_solve() -> None:
-            if not started:
-                started.extend(pool.submit(w) for w in work)
+            if not gravity:
+                gravity.append(pool.submit(tension_plan, reference, campaign))
+                others.extend(pool.submit(w) for w in beside)
 
         result = check(on_solve)
-        done = [f.result() for f in started] if started else [w() for w in work]
-        return dataclasses.replace(result, gravity=done[0])
+        on_solve()      # where no QP was solved: now
+        for f in others:
+            f.result()
+        return dataclasses.replace(result, gravity=gravity[0].result())
 
 
 @dataclass(frozen=True)

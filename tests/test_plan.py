@@ -264,3 +264,52 @@ def test_the_bound_after_the_plan_is_the_bound_beside_it(campaign, monkeypatch: 
     after, _ = _plan(campaign, xc, zc)
     assert np.isfinite(beside.balance_bound_m) and after.balance_bound_m == beside.balance_bound_m
     np.testing.assert_array_equal(after.xb, beside.xb)
+
+
+def test_on_solve_is_called_once_as_the_first_qp_is_solved(campaign) -> None:
+    """``on_solve`` runs once, after the rows are assembled and before the plan is done (the soft
+    retry and the near-speed fallback do not call it again); work started there leaves the plan as
+    it is, to the bit."""
+    import threading
+
+    xc, zc = _crossing(0.6)
+    t, _, vel = synthetic(xc, zc)
+    b = boundaries(zc, vel[:, :, 2], campaign.rig)
+    f = np.column_stack([b.f31, b.f53])
+    calls: list[int] = []
+    spins: list[threading.Thread] = []
+
+    def started() -> None:
+        calls.append(threading.get_ident())
+        spin = threading.Thread(target=lambda: sum(range(2_000_000)))   # GIL-bound work beside the solve
+        spin.start()
+        spins.append(spin)
+
+    with_work = plan_offsets(t, xc, f, campaign.rig, campaign.plan, campaign.controller.clearance_m,
+                             supervisor=campaign.supervisor, on_solve=started)
+    for spin in spins:
+        spin.join()
+    alone = plan_offsets(t, xc, f, campaign.rig, campaign.plan, campaign.controller.clearance_m,
+                         supervisor=campaign.supervisor)
+    assert calls == [threading.get_ident()]
+    np.testing.assert_array_equal(with_work.xb, alone.xb)
+    assert with_work.balance_bound_m == alone.balance_bound_m
+
+
+def test_plan_problem_is_the_qp_the_plan_solves(campaign) -> None:
+    """:func:`plan_problem` (what ``bench/plan_solver.py`` measures) solved by Clarabel gives the
+    plan's offsets: its first ``3 nk`` variables are the control points the plan evaluates."""
+    from gravcomp.pipeline.plan import _solve, plan_problem
+
+    xc, zc = _crossing(0.3)
+    t, _, vel = synthetic(xc, zc)
+    b = boundaries(zc, vel[:, :, 2], campaign.rig)
+    f = np.column_stack([b.f31, b.f53])
+    p = plan_offsets(t, xc, f, campaign.rig, campaign.plan, campaign.controller.clearance_m)
+    assert p.rounds == 1        # the first round's rows are the whole QP here
+    qp = plan_problem(xc, f, campaign.rig, campaign.plan, campaign.controller.clearance_m)
+    assert qp.G.shape[0] == p.rows and qp.n == p.variables
+    nk = p.variables // 3
+    J, _ = spline_basis(len(t), round(campaign.plan.knot_step_s / campaign.rig.period_s))
+    xb = np.asarray(J @ _solve(qp.P, qp.q, qp.G, qp.h).x[:3 * nk].reshape(3, nk).T)
+    np.testing.assert_array_equal(xb, p.xb)
