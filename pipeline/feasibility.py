@@ -661,15 +661,22 @@ def check_campaign(campaign: Campaign, reference: Reference, beside: Sequence[Ca
 C = TypeVar("C", "Feasibility", "UnitsCheck")
 
 
+def _nothing() -> None:
+    """An ``on_solve`` that starts nothing."""
+
+
 def _with_tensions(campaign: Campaign, reference: Reference, check: Callable[[Callable[[], None]], C],
                    beside: Sequence[Callable[[], object]]) -> C:
     """``check(on_solve)`` with the reference's tension plan as its ``gravity``; the tension plan
     and then each of ``beside`` (a caller's own work: ``gravcomp check`` imports matplotlib there)
-    run in a thread started as the plan's QP starts solving (``on_solve``: Clarabel releases the GIL while
-    it solves; started earlier, they slowed the QP's assembly by as much as they took), or after
-    the check where no QP was solved. An exception of ``beside`` is raised here."""
+    run in a thread started as the plan's QP starts solving (``on_solve``: Clarabel releases the GIL
+    while it solves; started earlier, they slowed the QP's assembly by as much as they took), or
+    after the check where no QP was solved or the campaign is longer than
+    :data:`~gravcomp.pipeline.plan.BESIDE_MAX_SAMPLES` (the two memory peaks would add up). An
+    exception of ``beside`` is raised here."""
     from concurrent.futures import Future, ThreadPoolExecutor
 
+    from gravcomp.pipeline.plan import BESIDE_MAX_SAMPLES
     from gravcomp.pipeline.reference import tension_plan
 
     # one thread, one item after the other: with the QP and the bound's LP that is one thread per
@@ -678,13 +685,13 @@ def _with_tensions(campaign: Campaign, reference: Reference, check: Callable[[Ca
         gravity: list[Future[TensionPlan | None]] = []
         others: list[Future[object]] = []
 
-        def on_solve() -> None:
+        def start() -> None:
             if not gravity:
                 gravity.append(pool.submit(tension_plan, reference, campaign))
                 others.extend(pool.submit(w) for w in beside)
 
-        result = check(on_solve)
-        on_solve()      # where no QP was solved: now
+        result = check(start if len(reference.t_s) <= BESIDE_MAX_SAMPLES else _nothing)
+        start()      # where no QP was solved, or on a long campaign: after it
         for f in others:
             f.result()
         return dataclasses.replace(result, gravity=gravity[0].result())

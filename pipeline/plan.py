@@ -73,7 +73,7 @@ can hold within the winches' limits (reserved as the plan's). Margins and beam l
 which can only lower it, so it bounds every schedule the plan could choose; it is what the plan's
 and a controller's balance are measured against. It is solved in a thread beside the plan's QP
 (Clarabel releases the GIL), so on two cores it adds no wall time (after it on a campaign longer than
-:data:`BOUND_BESIDE_MAX_SAMPLES`, whose memory the two would double).
+:data:`BESIDE_MAX_SAMPLES`, whose memory the two would double).
 """
 
 from __future__ import annotations
@@ -136,10 +136,12 @@ LAZY_WINDOW = 25
 LAZY_ROUNDS = 12
 """Most constraint-generation rounds."""
 
-BOUND_BESIDE_MAX_SAMPLES = 100_000
-"""The balance bound's LP is solved beside the plan's QP up to this many samples (the default
+BESIDE_MAX_SAMPLES = 100_000
+"""Work beside the plan's QP, in threads (the balance bound's LP; the check's tension plan,
+:func:`gravcomp.pipeline.feasibility.check_campaign`), up to this many samples (the default
 campaign has 33,201), after it beyond: side by side, ten times that campaign peaked at 2.59 GB
-where one after the other it takes the larger of the two alone."""
+with the LP and 2.45 GB with the tension plan, where one after the other it takes the largest of
+them alone."""
 
 
 def within(marked: np.ndarray, reach: int) -> np.ndarray:
@@ -714,7 +716,7 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, setti
     solve_bound = bound and units == THREE_UNITS
     # the bound's LP beside the QP as its solve starts (Clarabel releases the GIL): its own problem, the
     # same result; after it on a long campaign, where the two solvers' memory would add up
-    beside = solve_bound and n <= BOUND_BESIDE_MAX_SAMPLES
+    beside = solve_bound and n <= BESIDE_MAX_SAMPLES
     with ThreadPoolExecutor(max_workers=1) as pool:
         lp: list[Future[tuple[float, float]]] = []
         started = False

@@ -254,21 +254,26 @@ def test_sample_times_cover_the_duration() -> None:
     assert sample_times(1.005, 0.01)[-1] == pytest.approx(1.01)
 
 
-def test_work_beside_the_check_runs_once_and_changes_nothing(campaign, reference) -> None:
+def test_work_beside_the_check_runs_once_and_changes_nothing(campaign, reference,
+                                                             monkeypatch: pytest.MonkeyPatch) -> None:
     """``check_campaign(..., beside=...)`` (``gravcomp check`` imports matplotlib there) runs each
-    item once, in another thread, while the plan's QP solves; the check is the one without it, to
-    the bit, tension plan included; an item that raises is raised by the check."""
+    item once, in another thread, while the plan's QP solves (after it on a campaign longer than
+    BESIDE_MAX_SAMPLES); the check is the one without it, to the bit, tension plan included; an
+    item that raises is raised by the check."""
     import threading
 
+    import gravcomp.pipeline.plan as plan
     from gravcomp.pipeline.feasibility import check_campaign
 
-    ran: list[int] = []
     alone = check_campaign(campaign, reference)
-    with_work = check_campaign(campaign, reference, beside=(lambda: ran.append(threading.get_ident()),))
-    assert len(ran) == 1 and ran[0] != threading.get_ident()
-    np.testing.assert_array_equal(with_work.plan.xb, alone.plan.xb)
-    np.testing.assert_array_equal(with_work.gravity.tension_N, alone.gravity.tension_N)
-    assert with_work.plan.balance_bound_m == alone.plan.balance_bound_m
+    for most in (plan.BESIDE_MAX_SAMPLES, 0):
+        monkeypatch.setattr(plan, "BESIDE_MAX_SAMPLES", most)
+        ran: list[int] = []
+        with_work = check_campaign(campaign, reference, beside=(lambda ran=ran: ran.append(threading.get_ident()),))
+        assert len(ran) == 1 and ran[0] != threading.get_ident()
+        np.testing.assert_array_equal(with_work.plan.xb, alone.plan.xb)
+        np.testing.assert_array_equal(with_work.gravity.tension_N, alone.gravity.tension_N)
+        assert with_work.plan.balance_bound_m == alone.plan.balance_bound_m
 
     def fails() -> None:
         raise RuntimeError("beside")

@@ -260,7 +260,7 @@ def test_the_bound_after_the_plan_is_the_bound_beside_it(campaign, monkeypatch: 
 
     xc, zc = _crossing(0.6)
     beside, _ = _plan(campaign, xc, zc)
-    monkeypatch.setattr(plan, "BOUND_BESIDE_MAX_SAMPLES", 0)
+    monkeypatch.setattr(plan, "BESIDE_MAX_SAMPLES", 0)
     after, _ = _plan(campaign, xc, zc)
     assert np.isfinite(beside.balance_bound_m) and after.balance_bound_m == beside.balance_bound_m
     np.testing.assert_array_equal(after.xb, beside.xb)
