@@ -128,7 +128,8 @@ leaves no room above the interlock's floor the plan must still reach the layout 
 
 LAZY_TOL_M = 1e-7
 """A row left out of a QP is added when the solution breaks it by more than this (in the row's
-own unit: m, m/s or m/s²)."""
+own unit: m, m/s or m/s²); a margin row, by more than its :data:`SAMPLING_ALLOWANCE_M` (the
+margin then below its bound)."""
 
 LAZY_WINDOW = 25
 """Rows on each side of a broken row that are added with it."""
@@ -315,12 +316,14 @@ def reserved_rig(rig: Rig, settings: PlanSettings) -> Rig:
 
 @dataclass(frozen=True)
 class _Rows:
-    """Sparse rows ``G v ≤ h`` of one kind of constraint (so G and h cannot drift apart), and
-    which of them the first round of constraint generation takes (``first``; None: all)."""
+    """Sparse rows ``G v ≤ h`` of one kind of constraint (so G and h cannot drift apart), which of
+    them the first round of constraint generation takes (``first``; None: all), and by how much a
+    row left out may be broken before it is added (``tol``, in the row's unit)."""
 
     G: sp.csr_matrix
     h: np.ndarray
     first: np.ndarray | None = None
+    tol: float = LAZY_TOL_M
 
     def initial(self) -> np.ndarray:
         return np.ones(len(self.h), dtype=bool) if self.first is None else self.first.copy()
@@ -333,10 +336,12 @@ def _stack(rows: list[_Rows], nvar: int) -> _Rows:
     return _Rows(sp.vstack([r.G for r in rows], format="csr"), np.concatenate([r.h for r in rows]))
 
 
-def _select(G: sp.spmatrix, h: np.ndarray, keep: np.ndarray, first: np.ndarray | None = None) -> _Rows:
-    """The rows ``keep`` of ``G v ≤ h``; ``first`` (same length as h) marks the first round's."""
+def _select(G: sp.spmatrix, h: np.ndarray, keep: np.ndarray, first: np.ndarray | None = None,
+            tol: float = LAZY_TOL_M) -> _Rows:
+    """The rows ``keep`` of ``G v ≤ h``; ``first`` (same length as h) marks the first round's;
+    ``tol`` as :class:`_Rows`'s."""
     idx = np.flatnonzero(keep)
-    return _Rows(sp.csr_matrix(G)[idx], h[idx], None if first is None else first[idx])
+    return _Rows(sp.csr_matrix(G)[idx], h[idx], None if first is None else first[idx], tol)
 
 
 class _Layout:
@@ -501,7 +506,11 @@ def _margin_rows(lay: _Layout, grid: _Grid, d: np.ndarray, bound: np.ndarray, B:
         lowest = h - B * np.abs(gain).sum()   # the row's slack at its worst offsets
         # and every sample where the row's bound moves fast (a slider pass): the knots miss it
         fast = np.abs(np.gradient(h)) > FAST_ROW_M
-        out.append(_select(G, h, lowest < 0, first | fast))
+        # a row left out is added only where the margin itself falls below its bound: the
+        # allowance is there to spare that second round, not to cause it (on ten times the default
+        # campaign 102 rows broke their allowance by less than 1e-6 m, and a second round doubled
+        # the plan's 22 s)
+        out.append(_select(G, h, lowest < 0, first | fast, tol=SAMPLING_ALLOWANCE_M))
     return out
 
 
@@ -565,7 +574,7 @@ def _solve_lazy(P: sp.spmatrix, q: np.ndarray, families: list[_Rows], nvar: int,
         solve_time += sol.solve_time_s
         grown = False
         for f, a in zip(families, active, strict=True):
-            broken = (f.G @ sol.x - f.h > LAZY_TOL_M) & ~a
+            broken = (f.G @ sol.x - f.h > f.tol) & ~a
             if broken.any():
                 grown = True
                 a |= within(broken, LAZY_WINDOW)
