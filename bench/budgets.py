@@ -18,7 +18,7 @@ Commands (fresh processes, wall time; ``/usr/bin/time`` for the max RSS where it
   (≤ 20 s, ≤ 500 MB); ``gravcomp rehearse --controllers mpc`` (≤ 5 s) and ``gravcomp rehearse``
   (≤ 10 s), with ``--quiet``.
 
-    python bench/budgets.py [--repeats 3] [--skip-commands] [--skip-long]
+    python bench/budgets.py [--repeats 3] [--skip-commands] [--skip-long | --only-long]
 """
 
 from __future__ import annotations
@@ -119,12 +119,12 @@ def _long_campaign(tmp: Path, times: int) -> Path:
     return path
 
 
-def commands(repeats: int, long: bool) -> None:
+def commands(repeats: int, long: bool, short: bool = True) -> None:
     g = _gravcomp()
     print("commands, fresh processes (wall; max RSS):")
     with tempfile.TemporaryDirectory() as name:
         tmp = Path(name)
-        for label, args, target in (("gravcomp model", ["model"], 0.5),
+        for label, args, target in () if not short else (("gravcomp model", ["model"], 0.5),
                                     ("gravcomp reference", ["reference", "-o", str(tmp / "ref.csv")], 1.0),
                                     ("gravcomp check", ["check", "-o", str(tmp / "check")], 3.5),
                                     ("gravcomp rehearse --controllers mpc",
@@ -148,7 +148,11 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--skip-commands", action="store_true")
     parser.add_argument("--skip-long", action="store_true", help="not the ten-times-longer campaign's check")
+    parser.add_argument("--only-long", action="store_true", help="the ten-times-longer campaign's check alone")
     args = parser.parse_args()
+    if args.only_long:
+        commands(args.repeats, True, short=False)
+        return
     stages(args.repeats)
     if not args.skip_commands:
         commands(args.repeats, not args.skip_long)
