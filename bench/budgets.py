@@ -147,8 +147,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--skip-commands", action="store_true")
-    parser.add_argument("--skip-long", action="store_true", help="not the ten-times-longer campaign's check")
-    parser.add_argument("--only-long", action="store_true", help="the ten-times-longer campaign's check alone")
+    long = parser.add_mutually_exclusive_group()
+    long.add_argument("--skip-long", action="store_true", help="not the ten-times-longer campaign's check")
+    long.add_argument("--only-long", action="store_true", help="the ten-times-longer campaign's check alone")
     args = parser.parse_args()
     if args.only_long:
         commands(args.repeats, True, short=False)

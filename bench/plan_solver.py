@@ -33,6 +33,9 @@ from gravcomp.pipeline.reference import build_reference
 TIGHT_TOL = 1e-11
 """The reference solve's gap and feasibility tolerances [-]."""
 
+TIGHT_KTRATIO = 1e-8
+"""The reference solve's KKT-ratio tolerance (Clarabel's default is 1e-6) [-]."""
+
 
 def _solve(problem: Problem, **settings: float | bool) -> tuple[np.ndarray, float, int, str, float]:
     import clarabel
@@ -67,7 +70,7 @@ def main() -> None:
                            campaign.controller.clearance_m, supervisor=campaign.supervisor)
     nk = problem.n // 3
     print(f"plan QP: {problem.n} variables, {problem.G.shape[0]} rows")
-    tight = dict(tol_gap_abs=TIGHT_TOL, tol_gap_rel=TIGHT_TOL, tol_feas=TIGHT_TOL, tol_ktratio=1e3 * TIGHT_TOL)
+    tight = dict(tol_gap_abs=TIGHT_TOL, tol_gap_rel=TIGHT_TOL, tol_feas=TIGHT_TOL, tol_ktratio=TIGHT_KTRATIO)
     cases = {"shipped (no refinement)": dict(iterative_refinement_enable=False),
              "with refinement": {}, f"tolerances {TIGHT_TOL:g}": tight}
     out = {}

@@ -34,11 +34,9 @@ def _ignore_interrupts() -> None:
 
 def _warm() -> None:
     """In a worker: import the modules a rehearsal's controllers and outputs run in."""
-    import matplotlib
+    from gravcomp.pipeline.files import load_figures
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot
-
+    load_figures()
     import gravcomp.mpc.comparison
     import gravcomp.mpc.outputs
     import gravcomp.mpc.rehearsal

@@ -658,15 +658,15 @@ def check_campaign(campaign: Campaign, reference: Reference, beside: Sequence[Ca
     return _with_tensions(campaign, reference, check, beside)
 
 
-C = TypeVar("C", "Feasibility", "UnitsCheck")
+_Check = TypeVar("_Check", "Feasibility", "UnitsCheck")
 
 
 def _nothing() -> None:
     """An ``on_solve`` that starts nothing."""
 
 
-def _with_tensions(campaign: Campaign, reference: Reference, check: Callable[[Callable[[], None]], C],
-                   beside: Sequence[Callable[[], object]]) -> C:
+def _with_tensions(campaign: Campaign, reference: Reference, check: Callable[[Callable[[], None]], _Check],
+                   beside: Sequence[Callable[[], object]]) -> _Check:
     """``check(on_solve)`` with the reference's tension plan as its ``gravity``; the tension plan
     and then each of ``beside`` (a caller's own work: ``gravcomp check`` imports matplotlib there)
     run in a thread started as the plan's QP starts solving (``on_solve``: Clarabel releases the GIL
@@ -679,8 +679,8 @@ def _with_tensions(campaign: Campaign, reference: Reference, check: Callable[[Ca
     from gravcomp.pipeline.plan import BESIDE_MAX_SAMPLES
     from gravcomp.pipeline.reference import tension_plan
 
-    # one thread, one item after the other: with the QP and the bound's LP that is one thread per
-    # core (a thread each slowed the QP by 0.3–0.6 s on two cores)
+    # one thread, one item after the other, beside the QP's and the bound LP's (a thread each
+    # slowed the QP by 0.3–0.6 s on two cores)
     with ThreadPoolExecutor(max_workers=1) as pool:
         gravity: list[Future[TensionPlan | None]] = []
         others: list[Future[object]] = []
@@ -690,11 +690,16 @@ def _with_tensions(campaign: Campaign, reference: Reference, check: Callable[[Ca
                 gravity.append(pool.submit(tension_plan, reference, campaign))
                 others.extend(pool.submit(w) for w in beside)
 
-        result = check(start if len(reference.t_s) <= BESIDE_MAX_SAMPLES else _nothing)
+        try:
+            result = check(start if len(reference.t_s) <= BESIDE_MAX_SAMPLES else _nothing)
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)    # what has not started is dropped
+            raise
         start()      # where no QP was solved, or on a long campaign: after it
+        tensions = gravity[0].result()     # its error first (a bad rig is one line, exit 2)
         for f in others:
             f.result()
-        return dataclasses.replace(result, gravity=gravity[0].result())
+        return dataclasses.replace(result, gravity=tensions)
 
 
 @dataclass(frozen=True)

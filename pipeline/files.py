@@ -80,11 +80,13 @@ def run_interruptible(func: Callable[[Any], object], args: Any) -> int:
     raise its own error instead (matplotlib's Agg renderer answers with ``ValueError: Invalid
     bounding box`` when SIGINT lands mid-draw), which must not reach the user as a traceback."""
     try:
-        return int(func(args))   # type: ignore[call-overload]
+        code = int(func(args))   # type: ignore[call-overload]
     except Exception:
         if _received:
             raise Interrupted(_received[0]) from None
         raise
+    check_interrupt()      # one only remembered (in a clean-up, after the last swap): still the signal's exit
+    return code
 
 
 def reset_interrupts() -> None:
@@ -199,14 +201,14 @@ class AtomicBatch:
         if exc_type is not None:
             self._discard()
             return
-        try:       # an interrupt that lands here is remembered and raised by check_interrupt()
+        try:       # an interrupt that lands here is remembered, and raised before anything is swapped in
             for _, dest, fh in self._pending:
                 try:
                     fh.close()
                 except OSError as err:
                     raise OutputError(dest, f"cannot be written ({err.strerror or err})") from None
-            check_interrupt()
             with held_signals():
+                check_interrupt()     # inside the held block: none can come between it and the swap
                 swap_in([(Path(tmp), dest) for tmp, dest, _ in self._pending])
         finally:
             self._discard()
@@ -280,14 +282,16 @@ def held_signals() -> Iterator[None]:
         yield
         return
     held = {signal.SIGINT, signal.SIGTERM}
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
-    _holding += 1
     before = len(_received)
+    _holding += 1          # first: a signal handled as the mask is set (CPython checks there) is only remembered
+    old = None
     try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
         yield
     finally:
         _holding -= 1
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)   # a signal the mask held is delivered here
+        if old is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)   # a signal the mask held is delivered here
     if not _holding and len(_received) > before:
         raise Interrupted(_received[before])
 
@@ -437,10 +441,10 @@ class StagedFolder:
             with held_signals():   # the stage recorded as it is made: a signal then cannot orphan it
                 self.stage = Path(tempfile.mkdtemp(prefix=".gravcomp-stage-", dir=self.folder))
         except OSError as err:
-            self.__exit__(None, None, None)
+            self._close()
             raise OutputError(self.folder, f"cannot be written ({err.strerror})") from None
         except BaseException:      # a signal before the block began: the lock and the stage go with it
-            self.__exit__(None, None, None)
+            self._close()
             raise
         return self
 
@@ -457,18 +461,22 @@ class StagedFolder:
         built = sorted(p.name for p in self.stage.iterdir())
         for name in built:
             refuse_special(self.folder / name)
-        check_interrupt()
         with held_signals():
+            check_interrupt()     # inside the held block: none can come between it and the swap
             swap_in([(self.stage / name, self.folder / name) for name in built])
             for name in self.stale:
                 if name not in built:
                     _remove(self.folder / name)
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        with held_signals():
-            self._release()
+        self._close()
         if exc_type is None:
             check_interrupt()      # one that landed here, remembered until the release was done
+
+    def _close(self) -> None:
+        """The stage and the lock released, signals held back meanwhile."""
+        with held_signals():
+            self._release()
 
     def _release(self) -> None:
         if self.stage is not None:
@@ -482,7 +490,8 @@ class StagedFolder:
             self._lock = None
 
 
-_CLEANUP.update({AtomicBatch.__exit__.__code__, AtomicBatch._discard.__code__, StagedFolder.__exit__.__code__})
+_CLEANUP.update({AtomicBatch.__exit__.__code__, AtomicBatch._discard.__code__, StagedFolder.__exit__.__code__,
+                 StagedFolder._close.__code__})
 
 
 CSV_BLOCK_ROWS = 4096

@@ -535,19 +535,24 @@ def _solve(P: sp.spmatrix, q: np.ndarray, G: sp.spmatrix, h: np.ndarray) -> Solu
     """``min ½ vᵀ P v + qᵀ v  s.t.  G v ≤ h`` by Clarabel without its equilibration (half the
     iterations on these QPs, whose rows are in metres already) and without iterative refinement
     (the same iterations in 55 % of the time on the default campaign's QP); with refinement, then
-    with equilibration, when that fails short of an infeasibility certificate.
+    with equilibration, when that fails short of an infeasibility certificate (an "almost"
+    infeasible verdict without refinement is solved again with it).
 
     Without refinement the default campaign's plan moves by 5.4e-4 m in ``xb1 − xb5``, the one
     direction its cost hardly sees (the module docstring), and by 2.5e-6 and 1e-6 m in the
     balance's ``xb1 + xb5`` and ``xb3``; Clarabel's own tolerance leaves either solution 5.3e-3 m
     and 5.7e-5 m from a 1e-11-tolerance solve in those (``bench/plan_solver.py``)."""
     problem = Problem(P=P, q=q, G=G, h=h)
-    for refine, equilibrate in ((False, False), (True, False)):
-        try:
-            return solve_problem(problem, equilibrate=equilibrate, refine=refine)
-        except SolverError as exc:
-            if exc.status in INFEASIBLE:
-                raise
+    try:
+        return solve_problem(problem, equilibrate=False, refine=False)
+    except SolverError as exc:
+        if exc.status == INFEASIBLE[0]:       # a certificate; an "almost" one is looked at again, refined
+            raise
+    try:
+        return solve_problem(problem, equilibrate=False)
+    except SolverError as exc:
+        if exc.status in INFEASIBLE:
+            raise
     return solve_problem(problem, equilibrate=True)
 
 
@@ -555,8 +560,10 @@ def _solve_lazy(P: sp.spmatrix, q: np.ndarray, families: list[_Rows], nvar: int,
                 on_solve: Callable[[], None] | None = None) -> tuple[np.ndarray, int, int, int, float]:
     """Constraint generation: solve with the first rows of each family, add the rows the solution
     breaks (with :data:`LAZY_WINDOW` neighbours), until it breaks none; the result is then the
-    optimum of the whole problem. ``on_solve()`` is called before each solve, once the rows are
-    assembled. Returns ``(x, rows, rounds, iterations, solve_time_s)``.
+    optimum of the whole problem, but for the rows left out, which may break it by their own
+    tolerance (:attr:`_Rows.tol`: a margin row its sampling allowance, never its bound).
+    ``on_solve()`` is called before each solve, once the rows are assembled. Returns ``(x, rows,
+    rounds, iterations, solve_time_s)``.
 
     Raises:
         SolverError: Clarabel failed (``PrimalInfeasible``: the rows admit no solution).
@@ -605,8 +612,8 @@ def _plan_qp(grid: _Grid, xc: np.ndarray, d: np.ndarray, target: np.ndarray, flo
 
 
 def _plan_rows(grid: _Grid, xc: np.ndarray, d: np.ndarray, target: np.ndarray, floor: np.ndarray,
-                 tight: np.ndarray, rig: Rig, full: Rig, settings: PlanSettings, soft: bool, units: UnitLayout,
-                 near: np.ndarray | None = None) -> tuple[sp.spmatrix, np.ndarray, list[_Rows], int]:
+               tight: np.ndarray, rig: Rig, full: Rig, settings: PlanSettings, soft: bool, units: UnitLayout,
+               near: np.ndarray | None = None) -> tuple[sp.spmatrix, np.ndarray, list[_Rows], int]:
     """The plan's QP ``(P, q, row families, variables)``; ``soft``: the margin target may fall
     short (down to the floor), at a price.
 
@@ -688,7 +695,8 @@ def plan_problem(xc: np.ndarray, f: np.ndarray, rig: Rig, settings: PlanSettings
     breaks no other row (the default campaign) it is the plan's one QP; for measuring the solver
     on it (``bench/plan_solver.py``). Its first ``U nk`` variables are the offsets' control points."""
     rr, grid, d, _, floor, target, tight, near = _plan_inputs(xc, f, rig, settings, clearance_m, units, supervisor)
-    P, q, families, nvar = _plan_rows(grid, xc, d, target, floor, tight, rr, rig, settings, False, units, near)
+    P, q, families, nvar = _plan_rows(grid, xc, d, target, floor, tight, rr, rig, settings, soft=False,
+                                      units=units, near=near)
     rows = _stack([_select(fam.G, fam.h, fam.initial()) for fam in families], nvar)
     return Problem(P=sp.csc_matrix(P), q=q, G=sp.csc_matrix(rows.G), h=rows.h)
 

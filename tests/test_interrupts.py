@@ -282,3 +282,24 @@ def _signal_at_mkstemp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     finally:
         signal.signal(signal.SIGTERM, old)
         reset_interrupts()
+
+
+def test_a_signal_only_remembered_still_ends_the_command_as_interrupted(tmp_path: Path) -> None:
+    """A signal that lands in a clean-up is only remembered there (the clean-up runs to its end);
+    if no later step raises it, :func:`run_interruptible` does as the command ends: the exit is
+    the signal's, not a success; and a remembered signal keeps a batch from swapping its files in."""
+    from gravcomp.pipeline import files
+    from gravcomp.pipeline.files import AtomicBatch
+
+    def remembered_in_a_clean_up(args) -> int:
+        files._received.append(signal.SIGTERM)      # as interrupt() does inside a clean-up
+        return 0
+
+    try:
+        with pytest.raises(Interrupted):
+            run_interruptible(remembered_in_a_clean_up, None)
+        with pytest.raises(Interrupted), AtomicBatch() as batch:
+            batch.open(tmp_path / "report.md").write("never\n")
+        assert list(tmp_path.iterdir()) == []
+    finally:
+        reset_interrupts()

@@ -268,8 +268,7 @@ def test_the_bound_after_the_plan_is_the_bound_beside_it(campaign, monkeypatch: 
 
 def test_on_solve_is_called_once_as_the_first_qp_is_solved(campaign) -> None:
     """``on_solve`` runs once, after the rows are assembled and before the plan is done (the soft
-    retry and the near-speed fallback do not call it again); work started there leaves the plan as
-    it is, to the bit."""
+    retry does not call it again); work started there leaves the plan as it is, to the bit."""
     import threading
 
     xc, zc = _crossing(0.6)
@@ -294,6 +293,13 @@ def test_on_solve_is_called_once_as_the_first_qp_is_solved(campaign) -> None:
     assert calls == [threading.get_ident()]
     np.testing.assert_array_equal(with_work.xb, alone.xb)
     assert with_work.balance_bound_m == alone.balance_bound_m
+    # no back-off: the target is m*, which only the outward layout holds and the braking room
+    # leaves out, so the hard QP is infeasible and the soft one is solved: still one call
+    calls.clear()
+    soft = plan_offsets(t, xc, f, campaign.rig, dataclasses.replace(campaign.plan, backoff_m=0.0),
+                        campaign.controller.clearance_m, supervisor=campaign.supervisor,
+                        on_solve=lambda: calls.append(threading.get_ident()))
+    assert soft.shortfall_windows and calls == [threading.get_ident()]
 
 
 def test_plan_problem_is_the_qp_the_plan_solves(campaign) -> None:

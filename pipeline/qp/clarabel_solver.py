@@ -45,7 +45,7 @@ def solve_clarabel(problem: Problem, *, verbose: bool = False, accept_almost: bo
         accept_almost: also accept ``AlmostSolved`` (reduced accuracy) as found.
         equilibrate: Clarabel's row/column scaling (False halves the iterations of the plan's QP,
             whose rows are already in metres).
-        refine: Clarabel's iterative refinement of each linear solve (False: 40 % less time on the
+        refine: Clarabel's iterative refinement of each linear solve (False: 45 % less time on the
             plan's QP, the same solution there to its tolerance; a caller falls back to True on a
             failure).
 
