@@ -83,6 +83,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -669,11 +670,29 @@ def _plan_targets(grid: _Grid, xc: np.ndarray, d: np.ndarray, target: np.ndarray
                         on_solve=on_solve)
 
 
+class _PlanInputs(NamedTuple):
+    """What the plan's QP is built from (:func:`_plan_inputs`)."""
+
+    reserved: Rig
+    """The rig less the plan's reserves (:func:`reserved_rig`)."""
+    grid: _Grid
+    d: np.ndarray
+    """(N, U−1) the pairs' gaps [m]."""
+    best_m: np.ndarray
+    """(N,) m*, the best worst margin [m]."""
+    floor_m: np.ndarray
+    """(N,) the hard floor of every margin [m]."""
+    target_m: np.ndarray
+    """(N,) the margin target [m]."""
+    tight: np.ndarray
+    """(N,) where the target is m* less the back-off (those rows bind)."""
+    near: np.ndarray | None
+    """(N,) the winches' speed near a small margin [m/s] (None: the limit everywhere)."""
+
+
 def _plan_inputs(xc: np.ndarray, f: np.ndarray, rig: Rig, settings: PlanSettings, clearance_m: float,
-                 units: UnitLayout, supervisor: SupervisorSettings | None
-                 ) -> tuple[Rig, _Grid, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-    """What the plan's QP is built from (arguments as :func:`plan_offsets`'s): ``(reserved rig,
-    grid, gaps d (N, U−1), m* (N,), floor (N,), target (N,), tight (N,), v_near (N,) or None)``."""
+                 units: UnitLayout, supervisor: SupervisorSettings | None) -> _PlanInputs:
+    """What the plan's QP is built from (arguments as :func:`plan_offsets`'s)."""
     rr = reserved_rig(rig, settings)
     grid = _Grid.of(len(xc), max(1, round(settings.knot_step_s / rig.period_s)), rig.period_s)
     d = units.gaps(xc, f)
@@ -685,7 +704,7 @@ def _plan_inputs(xc: np.ndarray, f: np.ndarray, rig: Rig, settings: PlanSettings
     near = None if supervisor is None else near_speed(best, rr, supervisor)
     if near is not None and near.min() >= rr.winch.speed_max_m_s:
         near = None   # no margin small enough: the limit's rows, to the bit
-    return rr, grid, d, best, floor, target, tight, near
+    return _PlanInputs(rr, grid, d, best, floor, target, tight, near)
 
 
 def plan_problem(xc: np.ndarray, f: np.ndarray, rig: Rig, settings: PlanSettings, clearance_m: float,
