@@ -646,7 +646,7 @@ def check_campaign(campaign: Campaign, reference: Reference, beside: Sequence[Ca
     """
     campaign.require_three_units("the feasibility check")
 
-    def check(on_solve: Callable[[], None]) -> Feasibility:
+    def check(on_solve: Callable[[], None] | None) -> Feasibility:
         try:
             return check_feasibility(reference.t_s, reference.position, reference.velocity, campaign.rig,
                                      campaign.plan, campaign.controller.clearance_m, campaign.supervisor,
@@ -661,11 +661,7 @@ def check_campaign(campaign: Campaign, reference: Reference, beside: Sequence[Ca
 _Check = TypeVar("_Check", "Feasibility", "UnitsCheck")
 
 
-def _nothing() -> None:
-    """An ``on_solve`` that starts nothing."""
-
-
-def _with_tensions(campaign: Campaign, reference: Reference, check: Callable[[Callable[[], None]], _Check],
+def _with_tensions(campaign: Campaign, reference: Reference, check: Callable[[Callable[[], None] | None], _Check],
                    beside: Sequence[Callable[[], object]]) -> _Check:
     """``check(on_solve)`` with the reference's tension plan as its ``gravity``; the tension plan
     and then each of ``beside`` (a caller's own work: ``gravcomp check`` imports matplotlib there)
@@ -691,7 +687,7 @@ def _with_tensions(campaign: Campaign, reference: Reference, check: Callable[[Ca
                 others.extend(pool.submit(w) for w in beside)
 
         try:
-            result = check(start if len(reference.t_s) <= BESIDE_MAX_SAMPLES else _nothing)
+            result = check(start if len(reference.t_s) <= BESIDE_MAX_SAMPLES else None)
         except BaseException:
             pool.shutdown(wait=False, cancel_futures=True)    # what has not started is dropped
             raise

@@ -337,6 +337,11 @@ def _stack(rows: list[_Rows], nvar: int) -> _Rows:
     return _Rows(sp.vstack([r.G for r in rows], format="csr"), np.concatenate([r.h for r in rows]))
 
 
+def _chosen(families: list[_Rows], active: list[np.ndarray], nvar: int) -> _Rows:
+    """The rows ``active`` (one mask per family) of every family, stacked: a round's QP rows."""
+    return _stack([_select(f.G, f.h, a) for f, a in zip(families, active, strict=True)], nvar)
+
+
 def _select(G: sp.spmatrix, h: np.ndarray, keep: np.ndarray, first: np.ndarray | None = None,
             tol: float = LAZY_TOL_M) -> _Rows:
     """The rows ``keep`` of ``G v ≤ h``; ``first`` (same length as h) marks the first round's;
@@ -573,7 +578,7 @@ def _solve_lazy(P: sp.spmatrix, q: np.ndarray, families: list[_Rows], nvar: int,
     P = sp.csc_matrix(P)
     active = [f.initial() for f in families]
     for rounds in range(1, LAZY_ROUNDS + 1):
-        con = _stack([_select(f.G, f.h, a) for f, a in zip(families, active, strict=True)], nvar)
+        con = _chosen(families, active, nvar)
         G = sp.csc_matrix(con.G)
         if on_solve is not None:
             on_solve()
@@ -716,7 +721,7 @@ def plan_problem(xc: np.ndarray, f: np.ndarray, rig: Rig, settings: PlanSettings
     rr, grid, d, _, floor, target, tight, near = _plan_inputs(xc, f, rig, settings, clearance_m, units, supervisor)
     P, q, families, nvar = _plan_rows(grid, xc, d, target, floor, tight, rr, rig, settings, soft=False,
                                       units=units, near=near)
-    rows = _stack([_select(fam.G, fam.h, fam.initial()) for fam in families], nvar)
+    rows = _chosen(families, [fam.initial() for fam in families], nvar)
     return Problem(P=sp.csc_matrix(P), q=q, G=sp.csc_matrix(rows.G), h=rows.h)
 
 
@@ -752,7 +757,7 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, setti
     solve_bound = bound and units == THREE_UNITS
     # the bound's LP beside the QP as its solve starts (Clarabel releases the GIL): its own problem, the
     # same result; after it on a long campaign, where the two solvers' memory would add up
-    beside = solve_bound and n <= BESIDE_MAX_SAMPLES
+    lp_beside = solve_bound and n <= BESIDE_MAX_SAMPLES
     with ThreadPoolExecutor(max_workers=1) as pool:
         lp: list[Future[tuple[float, float]]] = []
         started = False
@@ -762,7 +767,7 @@ def plan_offsets(t_s: np.ndarray, xc: np.ndarray, f: np.ndarray, rig: Rig, setti
             if started:
                 return
             started = True
-            if beside:
+            if lp_beside:
                 lp.append(pool.submit(balance_bound, d[:, 0] - d[:, 1], grid, rr))
             if on_solve is not None:
                 on_solve()
