@@ -84,6 +84,7 @@ from numba import njit
 
 from gravcomp.mpc.compiled import margin_terms, state_pair
 from gravcomp.mpc.compiled import state as sample_state
+from gravcomp.mpc.condensed import condense
 from gravcomp.mpc.estimator import Estimator, ResponseEstimate
 from gravcomp.mpc.guard import StopGuard
 from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, clip, rate_limited
@@ -93,7 +94,6 @@ from gravcomp.pipeline.axes import AxisArrays, tracked
 from gravcomp.pipeline.campaign import PRESETS, Campaign
 from gravcomp.pipeline.collision import pair_boundaries
 from gravcomp.pipeline.errors import InputError
-from gravcomp.pipeline.plan import BRAKE_ACCEL_SHARE
 from gravcomp.pipeline.qp import ParametricQP, Solution
 from gravcomp.pipeline.reference import Reference
 
@@ -573,83 +573,29 @@ class MPCController:
         accel[0::2] = CORRECTION_ACCEL_SHARE * rig.beam.accel_max_m_s2 * self.T**2
         accel[1::2] = CORRECTION_ACCEL_SHARE * rig.slider.accel_max_m_s2 * self.T**2
         self._correction_accel = accel
-        self.brake_gain = lim.speed / (BRAKE_ACCEL_SHARE * lim.accel * self.T)   # v_max / (a_b T) [-]
+        self.brake_gain = lim.brake_gain(self.T)   # v_max / (a_b T) [-]
         # second differences of u_P over the horizon (the i = 0 row uses the last command's step)
         self.ddu_P = np.vstack([np.zeros((1, na)), np.diff(self.du_P, axis=0)])
 
     def _prepare_qp(self, Q: np.ndarray, R: np.ndarray) -> None:
-        """H, A, the gains of g and of b: everything that does not change per step."""
-        m, N = self.model, self.N
-        na, nu = self.n_axes, self.n_units
-        XA, XB, ZA = self.XA, self.XB, self.ZA
-        Qb = np.kron(np.eye(N), Q)
-        Rb = np.kron(np.eye(N), R)
-        H = 2.0 * (m.W.T @ Qb @ m.W + Rb)
-        G_lam = 2.0 * m.W.T @ Qb @ m.V           # g = G_lam λ + G_D D
-        G_D = 2.0 * m.W.T @ Qb @ m.Z
-        # the input bias, held over the horizon, shifts every predicted margin by C δ (the cost stays
-        # on the nominal states: chasing a bias a saturated axis shows would feed it)
-        self._margin_delta = np.tile(self.C_margin, (N, 1))
-        L = np.kron(np.tril(np.ones((N, N))), np.eye(na))
-        eye = np.eye(na * N)
-        Dif = np.kron(np.eye(N) - np.eye(N, k=-1), np.eye(na))   # Δũ_{k+i} − Δũ_{k+i−1}
-        CM = np.kron(np.eye(N), self.C_margin)
-        # braking: u + (v_max / a_b) · Δu/T within travel, a_b = BRAKE_ACCEL_SHARE · a. The set is
-        # invariant under braking at a_b (Δ' = Δ − a_b T² keeps u' + gΔ' ≤ u + gΔ whenever
-        # Δ ≤ v_max T), so an axis heading for a stop can always brake in time and the next QP
-        # stays feasible; the rest of a is left to the reference's own acceleration (a beam must
-        # mirror its winch's braking on top of following the unit)
-        brake = L + np.kron(np.eye(N), np.diag(self.brake_gain))
-        blocks = [L, -L, eye, -eye, Dif, -Dif, brake, -brake] + ([-CM @ m.W] if self.hard_margins else [])
-        A_full = np.vstack(blocks)
-        self._CM_V, self._CM_Z = CM @ m.V, CM @ m.Z
-        if self.preset == "tracking-priority":
-            M = np.zeros((na * N, nu * N))
-            for j in range(N):
-                for i in range(nu):
-                    M[na * j + XB[i], nu * j + i] = 1.0
-                    M[na * j + XA[i], nu * j + i] = -1.0
-            self._c_cols = np.concatenate([XA, ZA])  # one step's entries of c: units' x, then z
-            self._c_cols_all = np.concatenate([na * j + self._c_cols for j in range(N)])
-            self.M: np.ndarray | None = M
-            Hb = M.T @ H @ M
-            self._g_lam, self._g_D = M.T @ G_lam, M.T @ G_D
-            self._g_c = (M.T @ H)[:, self._c_cols_all]
-            Ab = A_full @ M
-            self._A_c = A_full[:, self._c_cols_all]      # b_b = b − A_full c
-            keep = np.any(np.abs(Ab) > 0, axis=1)        # slider rows do not depend on the offsets
-            self._keep = keep
-            self.H, self.A = Hb, Ab[keep]
-        else:
-            self.M = None
-            self._g_lam, self._g_D = G_lam, G_D
-            self._keep = np.ones(A_full.shape[0], dtype=bool)
-            self.H, self.A = H, A_full
-        self.A_full = A_full
-        self.A_eq = None
-        if self.M is not None and not self.eliminate:
-            # the full nine-input QP with the tracking equalities: Δũ_xa + Δũ_xb = c_x, Δũ_za = c_z
-            A_eq = np.zeros((2 * nu * N, na * N))
-            for j in range(N):
-                for i in range(nu):
-                    A_eq[2 * nu * j + i, [na * j + XA[i], na * j + XB[i]]] = 1.0
-                    A_eq[2 * nu * j + nu + i, na * j + ZA[i]] = 1.0
-            self.A_eq = A_eq
-            self.H, self.A, self._keep = H, A_full, np.ones(A_full.shape[0], dtype=bool)
-            self._g_lam, self._g_D = G_lam, G_D
+        """H, A, the gains of g and of b: everything that does not change per step
+        (:func:`gravcomp.mpc.condensed.condense`; the controller keeps its fields under the names
+        its step reads), the solvers set up on them."""
+        m, N, nu = self.model, self.N, self.n_units
+        cq = self.condensed = condense(m.V, m.W, m.Z, self.C_margin, self.layout, N, Q, R, self.brake_gain,
+                                       self.preset == "tracking-priority", self.hard_margins, self.eliminate)
+        self.H, self.A, self.A_eq, self.A_full, self.M = cq.H, cq.A, cq.A_eq, cq.A_full, cq.M
+        self._keep, self._A_c, self._eliminated = cq.keep, cq.A_c, cq.eliminated
+        self._c_cols, self._c_cols_all = cq.c_cols, cq.c_cols_all
+        self._g_lam, self._g_D, self._g_c = cq.g_lam, cq.g_D, cq.g_c
+        self.K_lam, self.K_D, self.K_c = cq.K_lam, cq.K_D, (cq.K_c if cq.eliminated else None)
+        self._CM_V, self._CM_Z, self._margin_delta = cq.CM_V, cq.CM_Z, cq.margin_delta
+        if self.A_eq is not None:
             self.fast_path = False
-        self.H_inv_neg = -np.linalg.inv(self.H)
-        self.K_lam = self.H_inv_neg @ self._g_lam        # z* = K_lam λ + K_D D (+ K_c c)
-        self.K_D = self.H_inv_neg @ self._g_D
-        self.K_c = self.H_inv_neg @ self._g_c if self.M is not None and self.eliminate else None
         # what _formulate takes: the kept rows, and their dependence on the eliminated correction
         # (A_full[:, c_cols][keep], in CSR: 1 to 2 in 10 of its entries are not zero)
-        self._eliminated = self.M is not None and self.A_eq is None
         self._keep_rows = np.flatnonzero(self._keep)
-        A_c = self._A_c[self._keep] if self._eliminated else np.zeros((len(self._keep_rows), 0))
-        self._c_csr = _csr(A_c)
-        self._g_c_k = np.ascontiguousarray(self._g_c) if self._eliminated else np.zeros((self.H.shape[0], 0))
-        self._K_c_k = self.K_c if self.K_c is not None else np.zeros((self.H.shape[0], 0))
+        self._c_csr = _csr(self._A_c[self._keep])
         self._A_csr = _csr(self.A)
         self._no_target = np.zeros((0, self.layout.n_margins))        # _formulate: the clearance's rows
         self._no_deviation = np.zeros(2 * nu)                          # _formulate: the arm on its reference
@@ -674,7 +620,7 @@ class MPCController:
             self.qp_soft = ParametricQP(H_soft, A_soft, A_eq_soft, solver=self.solver_name)
         self.qp_yield: ParametricQP | None = None
         if n_margin and self.M is not None and self.A_eq is None:
-            self._prepare_yield(A_full, n_margin)
+            self._prepare_yield(self.A_full, n_margin)
         self._solver_fault: Callable[[float], bool] | None = None
 
     def _prepare_yield(self, A_full: np.ndarray, n_margin: int) -> None:
@@ -764,9 +710,9 @@ class MPCController:
             k, w, self.N, x_true, x, self.u_prev, self.fb_rate, has_dev, dev, at, arm, target, self.u_P, self.x_P,
             self.d, self.lead_error, self.clearance, self.r_margin, self.du_P, self.ddu_P, self.u_max, self.u_min,
             self.du_prev, self.du_max, self.ddu_max, self.brake_gain, self._CM_V, self._CM_Z, self._margin_delta,
-            self._g_lam, self._g_D, self._g_c_k, *self._c_csr, self._keep_rows, self._correction_accel, self.XA,
+            self._g_lam, self._g_D, self._g_c, *self._c_csr, self._keep_rows, self._correction_accel, self.XA,
             self.XB, self.ZA, self.A_full.shape[0], self.M is not None, self._eliminated, self.hard_margins,
-            self.fast_path, self.K_lam, self.K_D, self._K_c_k, *self._A_csr, FAST_PATH_TOL)
+            self.fast_path, self.K_lam, self.K_D, self.condensed.K_c, *self._A_csr, FAST_PATH_TOL)
         if self.M is None:
             fb, c = self.fb, None
         else:
@@ -924,6 +870,5 @@ class MPCController:
         return u_tilde + f.uP
 
     def _unconstrained(self, lam: np.ndarray, D: np.ndarray, c_vals: np.ndarray | None) -> np.ndarray:
-        """``z* = −H⁻¹ g``, through the precomputed gains."""
-        z = self.K_lam @ lam + self.K_D @ D
-        return z + self.K_c @ c_vals if c_vals is not None else z
+        """``z* = −H⁻¹ g``, through the precomputed gains (:meth:`CondensedQP.unconstrained`)."""
+        return self.condensed.unconstrained(lam, D, c_vals)

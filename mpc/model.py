@@ -21,8 +21,11 @@ references ``σ10, σ11`` in states 10–11, rows 1–9 of F vanish and
 Without a plan (xb = σ = 0, the paper's references) both are ``2ẋc3 − ẋc1 − ẋc5``. With the plan's
 own balance (``σ10 = s10`` along the planned positions) ``F10 = F11 = ḟ31 − ḟ53`` and ``E + F = 0``:
 the plan is a trajectory of the model.
-ZOH with period T by one augmented matrix exponential gives ``Ad``, ``Bd`` and
-``Γ = ∫₀ᵀ e^{Aσ} dσ``, ``d_k = Γ (E + F)_k``. The Δu model on ``λ_k = [x̃_k; ũ_{k−1}]`` (20) is
+ZOH with period T gives ``Ad = e^{AT}``, ``Bd = Γ B`` and ``Γ = ∫₀ᵀ e^{Aσ} dσ``, ``d_k = Γ (E +
+F)_k``. They are closed forms: ``A² = a A`` with ``a = −1/τ`` (A's block rows ``[−I/τ, 0]`` and
+``[S, 0]``), so ``Aⁱ = aⁱ⁻¹ A`` and ``e^{Aσ} = I + A (e^{aσ} − 1)/a``, hence
+``Ad = I + A φ``, ``Γ = T I + A (φ − T)/a`` with ``φ = (e^{aT} − 1)/a`` (tested against SciPy's
+``cont2discrete`` and ``expm``). The Δu model on ``λ_k = [x̃_k; ũ_{k−1}]`` (20) is
 ``λ_{k+1} = Ã λ_k + B̃ Δũ_k + d̃_k`` with ``Ã = [[Ad, Bd], [0, I]]``, ``B̃ = [Bd; I]``,
 ``d̃ = [d; 0]``; stacked over N steps ``Ŷ = V λ_k + W ΔU + Z D`` where ``D`` stacks
 ``d_k … d_{k+N−1}`` (the disturbance is known from the reference; the paper's constant ``d̃_k`` is
@@ -35,12 +38,15 @@ combinations of states 1–9 plus the f terms (outputs, not independent states).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from gravcomp.pipeline.axes import THREE_UNITS, UnitLayout
+
+SQUARE_TOL = 1e-12
+"""``A @ A`` equals ``a A`` to this share of ``a²`` (rounding) for A to be the delay model's [-]."""
 
 
 def unit_state_map(layout: UnitLayout = THREE_UNITS) -> np.ndarray:
@@ -102,17 +108,19 @@ def continuous_matrices(delay_s: float, layout: UnitLayout = THREE_UNITS) -> tup
 
 
 def discretize(A: np.ndarray, B: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """ZOH by one augmented matrix exponential: ``Ad``, ``Bd`` and ``Γ = ∫₀ᵀ e^{Aσ} dσ``.
-
-    ``expm(T [[A, B, I], [0, 0, 0], [0, 0, 0]]) = [[Ad, Bd, Γ], [0, I, 0], [0, 0, I]]``.
-    """
-    n, m = B.shape
-    M = np.zeros((2 * n + m, 2 * n + m))
-    M[:n, :n] = A
-    M[:n, n:n + m] = B
-    M[:n, n + m:] = np.eye(n)
-    Phi = expm(M * period_s)
-    return Phi[:n, :n], Phi[:n, n:n + m], Phi[:n, n + m:]
+    """ZOH of the model's ``A`` (n, n), ``B`` (n, m) over ``period_s`` [s]: ``Ad = e^{AT}``,
+    ``Bd = Γ B`` and ``Γ = ∫₀ᵀ e^{Aσ} dσ``, in closed form (module docstring: ``A² = a A``,
+    ``a = A[0, 0] = −1/τ``). Raises ValueError for an A not of that form."""
+    n = A.shape[0]
+    a = float(A[0, 0])
+    if a >= 0.0 or np.max(np.abs(A @ A - a * A), initial=0.0) > SQUARE_TOL * a * a:
+        raise ValueError("A is not the delay model's (A @ A = a A with a = A[0, 0] < 0)")
+    T = float(period_s)
+    phi = math.expm1(a * T) / a                 # ∫₀ᵀ e^{aσ} dσ
+    eye = np.eye(n)
+    Ad = eye + A * phi
+    Gamma = T * eye + A * ((phi - T) / a)
+    return Ad, Gamma @ B, Gamma
 
 
 def reference_disturbance(x_P_rate: np.ndarray, f_rate: np.ndarray, layout: UnitLayout = THREE_UNITS) -> np.ndarray:

@@ -305,6 +305,14 @@ STATE_NAMES: tuple[str, ...] = THREE_UNITS.state_names
 """The extended model's states in order (the paper's states 1–11)."""
 
 
+BRAKE_ACCEL_SHARE = 0.95
+"""Share of an axis's acceleration limit the MPC's braking rows count on (:mod:`gravcomp.mpc.condensed`:
+``u + (v_max / a_b) · Δu/T`` within travel, ``a_b`` this share of the limit) [-]: the share the
+plan's default ``limit_reserve`` leaves. The plan keeps its winches inside the same envelope, so
+that the MPC can follow it up to the travel limits (with 0.8 the MPC could not follow the plan in
+1,483 steps of the default campaign, and the plan's balance rose from 635 to 680 mm)."""
+
+
 @dataclass(frozen=True)
 class AxisArrays:
     """Per-axis limits in input order, each (3N,): travel [m], speed [m/s], acceleration [m/s²]."""
@@ -324,6 +332,12 @@ class AxisArrays:
             arr["speed"][axes] = lim.speed_max_m_s
             arr["accel"][axes] = lim.accel_max_m_s2
         return cls(**arr)
+
+    def brake_gain(self, period_s: float) -> np.ndarray:
+        """(3N,) ``v_max / (a_b T)`` [-] of each axis, ``a_b`` :data:`BRAKE_ACCEL_SHARE` of its
+        acceleration limit and T ``period_s`` [s]: the braking rows' weight on an increment
+        (``u + g_b Δu`` within travel)."""
+        return self.speed / (BRAKE_ACCEL_SHARE * self.accel * period_s)
 
 
 def global_x(positions: np.ndarray) -> np.ndarray:

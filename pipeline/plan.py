@@ -88,7 +88,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
-from gravcomp.pipeline.axes import THREE_UNITS, UNITS, UnitLayout
+from gravcomp.pipeline.axes import BRAKE_ACCEL_SHARE, THREE_UNITS, UNITS, UnitLayout
 from gravcomp.pipeline.campaign import AxisLimits, PlanSettings, Rig, SupervisorSettings
 from gravcomp.pipeline.errors import SolverError
 from gravcomp.pipeline.qp import Problem, Solution, solve_problem
@@ -115,13 +115,6 @@ the first round of constraint generation leaves out, rarely need a second round 
 FAST_ROW_M = 1e-3
 """A margin row whose bound moves more than this per sample is taken in the first round of
 constraint generation at every sample, not only at the knots [m]."""
-
-BRAKE_ACCEL_SHARE = 0.95
-"""Share of an axis's acceleration limit the MPC's braking rows count on (:mod:`gravcomp.mpc.controller`:
-``u + (v_max / a_b) · Δu/T`` within travel, ``a_b`` this share of the limit) [-]: the share the
-plan's default ``limit_reserve`` leaves. The plan keeps its winches inside the same envelope, so
-that the MPC can follow it up to the travel limits (with 0.8 the MPC could not follow the plan in
-1,483 steps of the default campaign, and the plan's balance rose from 635 to 680 mm)."""
 
 SLOW_SPEED_SHARE = 0.1
 """Near a small margin a winch keeps at least this share of its (reserved) speed limit [-]: where m*

@@ -29,6 +29,18 @@ def test_model_readable_summary(capsys) -> None:
     assert "controllability rank: extended 9 of 11" in out and "90 variables" in out
 
 
+def test_model_loads_neither_the_kernels_nor_scipy_nor_pinocchio() -> None:
+    """``gravcomp model`` reads the condensed QP (``mpc.condensed``), not the controller: numba,
+    SciPy and Pinocchio are 0.7 s of imports it does not need (issue 16's budget of 0.5 s)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from gravcomp.cli import main; assert main(['model']) == 0; "
+            "print(sorted(m for m in ('numba', 'scipy', 'pinocchio', 'gravcomp.mpc.controller') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.splitlines()[-1] == "[]"
+
+
 @pytest.fixture(scope="module")
 def rehearsal(tmp_path_factory):
     out = tmp_path_factory.mktemp("rehearse")

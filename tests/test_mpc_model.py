@@ -72,6 +72,37 @@ def test_zoh_against_scipy_cont2discrete() -> None:
     assert Ad[0, 0] == pytest.approx(np.exp(-T / TAU))
 
 
+@settings(max_examples=30, deadline=None)
+@given(units=st.integers(2, 6), delay_s=st.floats(1e-3, 0.5), period_s=st.floats(1e-3, 0.1))
+def test_the_closed_form_zoh_is_the_augmented_matrix_exponential(units: int, delay_s: float,
+                                                                   period_s: float) -> None:
+    """``discretize``'s closed forms (``A² = a A``) against SciPy's ``expm`` of
+    ``T [[A, B, I], [0, 0, 0], [0, 0, 0]]`` (its blocks are Ad, Bd and Γ) for any number of units."""
+    from scipy.linalg import expm
+
+    from gravcomp.pipeline.axes import UnitLayout
+
+    layout = UnitLayout(tuple(2 * i + 1 for i in range(units)))
+    A, B = continuous_matrices(delay_s, layout)
+    n, m = B.shape
+    aug = np.zeros((2 * n + m, 2 * n + m))
+    aug[:n, :n], aug[:n, n:n + m], aug[:n, n + m:] = A, B, np.eye(n)
+    phi = expm(aug * period_s)
+    for got, want in zip(discretize(A, B, period_s), (phi[:n, :n], phi[:n, n:n + m], phi[:n, n + m:]), strict=True):
+        scale = max(1.0, float(np.abs(want).max()))
+        np.testing.assert_allclose(got, want, atol=MATRIX_TOL * scale, rtol=0)
+
+
+def test_discretize_refuses_a_matrix_that_is_not_the_delay_models() -> None:
+    A, B = continuous_matrices(TAU)
+    rotated = A.copy()
+    rotated[0, 1] = 1.0 / TAU      # a coupling the delay model has not: A @ A is no longer a A
+    with pytest.raises(ValueError, match="delay model"):
+        discretize(rotated, B, T)
+    with pytest.raises(ValueError, match="delay model"):
+        discretize(-A, B, T)       # a > 0: not a delay
+
+
 @settings(max_examples=20, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), horizon=st.integers(1, 12))
 def test_stacked_prediction_equals_stepping_the_delta_u_model(seed: int, horizon: int) -> None:
