@@ -339,8 +339,7 @@ def summarise_reference(reference, path: Path) -> str:
 def _cmd_check(args: argparse.Namespace) -> int:
     from gravcomp.pipeline.errors import InputError
     from gravcomp.pipeline.feasibility import check_campaign
-    from gravcomp.pipeline.feasibility_report import verdict_line, write_report
-    from gravcomp.pipeline.files import load_figures
+    from gravcomp.pipeline.feasibility_report import early_pngs, verdict_line, write_report
     from gravcomp.pipeline.progress import Progress
     from gravcomp.pipeline.reference import build_reference, check_reference, load_reference
 
@@ -357,7 +356,8 @@ def _cmd_check(args: argparse.Namespace) -> int:
         campaign = _load_campaign(args.campaign if args.campaign is not None else args.campaign_opt)
         bar = Progress("reference", quiet=args.quiet)
         try:
-            reference = build_reference(campaign, args.retime, progress=bar)
+            # the tension plan comes with the check, beside its QP (the same plan)
+            reference = build_reference(campaign, args.retime, progress=bar, tensions=False)
         finally:
             bar.close()
     from gravcomp.pipeline.feasibility_report import FIGURES
@@ -369,12 +369,14 @@ def _cmd_check(args: argparse.Namespace) -> int:
     from gravcomp.pipeline.feasibility_report import GRAVITY_FIGURES
 
     _check_outputs([args.output / n for n in ("report.md", "report.json", *FIGURES, *GRAVITY_FIGURES)], inputs)
+    drawn: dict[str, bytes] = {}   # the figures that do not depend on the plan, drawn beside its QP
     with Progress("check", quiet=args.quiet) as bar:
         bar.stage(0, 2, "the plan and the tensions")
-        result = check_campaign(campaign, reference, beside=(load_figures,))
+        result = check_campaign(campaign, reference,
+                                beside=(lambda gravity: drawn.update(early_pngs(reference, campaign, gravity)),))
         bar.stage(1, 2, "the report and its figures")
         _prepare_output_dir(args.output / "report.json")
-        data = write_report(result, campaign, args.output, args.reference)
+        data = write_report(result, campaign, args.output, args.reference, images=drawn)
     print(verdict_line(data))
     print(f"report: {args.output / 'report.md'}")
     return EXIT_OK if data["feasible"] else EXIT_FAILED_CHECK
@@ -382,18 +384,21 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 def _check_units(campaign, reference, output: Path, inputs: list[Path], quiet: bool = False) -> int:
     from gravcomp.pipeline.feasibility import check_campaign_units
-    from gravcomp.pipeline.files import load_figures
+    from gravcomp.pipeline.files import REPORT_DPI, pngs
     from gravcomp.pipeline.gravity_report import FIGURES as GRAVITY_FIGURES
+    from gravcomp.pipeline.gravity_report import gravity_figures
     from gravcomp.pipeline.progress import Progress
     from gravcomp.pipeline.units_report import FIGURES, units_verdict, write_units_report
 
     _check_outputs([output / n for n in ("report.md", "report.json", *FIGURES, *GRAVITY_FIGURES)], inputs)
     with Progress("check", quiet=quiet) as bar:
         bar.stage(0, 2, "the plan and the tensions")
-        result = check_campaign_units(campaign, reference, beside=(load_figures,))
+        drawn: dict[str, bytes] = {}   # the gravity section's figures, drawn beside the plan's QP
+        result = check_campaign_units(
+            campaign, reference, beside=(lambda gravity: drawn.update(pngs(gravity_figures(gravity), REPORT_DPI)),))
         bar.stage(1, 2, "the report and its figures")
         _prepare_output_dir(output / "report.json")
-        data = write_units_report(result, campaign, output)
+        data = write_units_report(result, campaign, output, images=drawn)
     print(units_verdict(result))
     print(f"report: {output / 'report.md'}")
     return EXIT_OK if data["feasible"] else EXIT_FAILED_CHECK

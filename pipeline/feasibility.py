@@ -55,6 +55,8 @@ from gravcomp.pipeline.plan import Plan, plan_offsets, within
 from gravcomp.pipeline.qp import Problem, Solution, solve_problem
 
 if TYPE_CHECKING:
+    from concurrent.futures import Future
+
     from gravcomp.pipeline.reference import Reference
     from gravcomp.pipeline.tension import TensionPlan
 
@@ -635,10 +637,10 @@ def check_feasibility(t_s: np.ndarray, position: np.ndarray, velocity: np.ndarra
         plan=planned, clearance_m=clearance_m, wall_time_s=time.perf_counter() - start, followed=followed)
 
 
-def check_campaign(campaign: Campaign, reference: Reference, beside: Sequence[Callable[[], object]] = ()
-                   ) -> Feasibility:
+def check_campaign(campaign: Campaign, reference: Reference, beside: Sequence[Beside] = ()) -> Feasibility:
     """:func:`check_feasibility` of a campaign's reference with its ``[plan]`` and clearance, and
-    its tension plan (computed beside the plan's QP, with ``beside``: :func:`_with_tensions`).
+    its tension plan (computed beside the plan's QP, then each of ``beside`` called with it:
+    :func:`_with_tensions`).
 
     Raises:
         InputError: the solver failed on the schedule even without the plan (naming the campaign's
@@ -660,17 +662,26 @@ def check_campaign(campaign: Campaign, reference: Reference, beside: Sequence[Ca
 
 _Check = TypeVar("_Check", "Feasibility", "UnitsCheck")
 
+Beside = Callable[["TensionPlan | None"], object]
+"""A caller's work beside the plan's QP, called with the reference's tension plan (None: no plan;
+``gravcomp check`` draws the report's figures that do not depend on the plan there)."""
+
+
+def _after(work: Beside, tensions: Future[TensionPlan | None]) -> object:
+    """``work`` called with the tension plan ``tensions`` computes (done by then: the same one worker)."""
+    return work(tensions.result())
+
 
 def _with_tensions(campaign: Campaign, reference: Reference, check: Callable[[Callable[[], None] | None], _Check],
-                   beside: Sequence[Callable[[], object]]) -> _Check:
+                   beside: Sequence[Beside]) -> _Check:
     """``check(on_solve)`` with the reference's tension plan as its ``gravity``; the tension plan
-    and then each of ``beside`` (a caller's own work: ``gravcomp check`` imports matplotlib there)
-    run in a thread started as the plan's QP starts solving (``on_solve``: Clarabel releases the GIL
-    while it solves; started earlier, they slowed the QP's assembly by as much as they took), or
-    after the check where no QP was solved or the campaign is longer than
-    :data:`~gravcomp.pipeline.plan.BESIDE_MAX_SAMPLES` (the two memory peaks would add up). An
-    exception of ``beside`` is raised here."""
-    from concurrent.futures import Future, ThreadPoolExecutor
+    and then each of ``beside`` called with it (a caller's own work: ``gravcomp check`` draws the
+    report's figures that do not depend on the plan there) run in a thread started as the plan's
+    QP starts solving (``on_solve``: Clarabel releases the GIL while it solves; started earlier,
+    they slowed the QP's assembly by as much as they took), or after the check where no QP was
+    solved or the campaign is longer than :data:`~gravcomp.pipeline.plan.BESIDE_MAX_SAMPLES` (the
+    two memory peaks would add up). An exception of ``beside`` is raised here."""
+    from concurrent.futures import ThreadPoolExecutor
 
     from gravcomp.pipeline.plan import BESIDE_MAX_SAMPLES
     from gravcomp.pipeline.reference import tension_plan
@@ -684,7 +695,8 @@ def _with_tensions(campaign: Campaign, reference: Reference, check: Callable[[Ca
         def start() -> None:
             if not gravity:
                 gravity.append(pool.submit(tension_plan, reference, campaign))
-                others.extend(pool.submit(w) for w in beside)
+                # the one worker runs them after the tension plan: its result is there
+                others.extend(pool.submit(_after, w, gravity[0]) for w in beside)
 
         try:
             result = check(start if len(reference.t_s) <= BESIDE_MAX_SAMPLES else None)
@@ -798,7 +810,7 @@ def check_units(reference: Reference, rig: Rig, settings: PlanSettings | None = 
                       min_margin_t_s=float(reference.t_s[k]), followed=followed)
 
 
-def check_campaign_units(campaign: Campaign, reference: Reference, beside: Sequence[Callable[[], object]] = ()
+def check_campaign_units(campaign: Campaign, reference: Reference, beside: Sequence[Beside] = ()
                          ) -> UnitsCheck:
     """:func:`check_units` of a campaign's reference with its ``[plan]``, clearance and tension plan
     (``beside``: as :func:`check_campaign`'s)."""

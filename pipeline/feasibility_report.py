@@ -39,6 +39,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -48,13 +49,17 @@ import numpy as np
 from gravcomp.pipeline import gravity_report
 from gravcomp.pipeline.axes import AXIS_NAMES, MARGINS, UNITS
 from gravcomp.pipeline.campaign import Campaign
+from gravcomp.pipeline.collision import Boundaries, boundaries
 from gravcomp.pipeline.envelope import envelope, path_envelope
 from gravcomp.pipeline.feasibility import Feasibility, Window
-from gravcomp.pipeline.files import json_text, sha256_file, write_outputs
+from gravcomp.pipeline.files import REPORT_DPI, json_text, pngs, sha256_file, write_outputs
 from gravcomp.pipeline.followable import departures_of
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
+
+    from gravcomp.pipeline.reference import Reference
+    from gravcomp.pipeline.tension import TensionPlan
 
 SCHEMA = "gravcomp.feasibility/1"
 
@@ -364,7 +369,8 @@ def _shade(ax, windows: list[Window], color: str, label: str) -> None:
         ax.axvspan(w.start_s, w.end_s, color=color, alpha=0.25, lw=0, label=label if k == 0 else None)
 
 
-def _figures(result: Feasibility) -> dict[str, Figure]:
+def _plan_figures(result: Feasibility) -> dict[str, Figure]:
+    """``margins.png`` and ``schedule.png``: the plan's margins against m* and its offsets."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -395,29 +401,6 @@ def _figures(result: Feasibility) -> dict[str, Figure]:
     ax.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.14))   # below, off the data
     figs["margins.png"] = fig
 
-    fig, ax = plt.subplots(figsize=(7, 7))
-    for i, u in enumerate(UNITS):
-        ax.plot(*path_envelope(1e3 * result.xc[:, i], 1e3 * result.zc[:, i]), lw=0.9, label=f"sp{u}")
-    for name, (i, j) in (("31", (0, 1)), ("53", (1, 2))):
-        crossed = result.xc[:, i] > result.xc[:, j]
-        k = np.flatnonzero(np.diff(crossed.astype(np.int8))) + 1
-        if k.size:
-            ax.plot(1e3 * result.xc[k, i], 1e3 * result.zc[k, i], "x", ms=7, label=f"x crossing {name}")
-    ax.set(xlabel="x [mm]", ylabel="z [mm]", title="Interface paths, top view (frame A)", aspect="equal")
-    ax.legend(fontsize=8)
-    figs["topview.png"] = fig
-
-    fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
-    axes[0].plot(*envelope(t, 1e3 * result.bounds.f31), lw=0.8, label="f31")
-    axes[0].plot(*envelope(t, 1e3 * result.bounds.f53), lw=0.8, label="f53")
-    axes[0].set(ylabel="f [mm]", title="Collision boundaries f: the least x distance neighbouring beams must keep")
-    axes[0].legend(fontsize=8)
-    axes[1].plot(*envelope(t, 1e3 * result.bounds.z31), lw=0.8, label="z31 = za3 − za1")
-    axes[1].plot(*envelope(t, 1e3 * result.bounds.z53), lw=0.8, label="z53 = za5 − za3")
-    axes[1].set(xlabel="t [s]", ylabel="z distance [mm]")
-    axes[1].legend(fontsize=8)
-    figs["boundaries.png"] = fig
-
     fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
     for i, u in enumerate(UNITS):
         axes[0].plot(*envelope(t, 1e3 * result.schedule.xb[:, i]), lw=0.9, label=f"xb{u}")
@@ -435,9 +418,72 @@ def _figures(result: Feasibility) -> dict[str, Figure]:
     return figs
 
 
-def write_report(result: Feasibility, campaign: Campaign, out_dir: Path, reference_path: Path | None = None) -> dict:
-    """Write ``report.md``, ``report.json`` and the figures into ``out_dir``, all or nothing."""
+def _reference_figures(t_s: np.ndarray, xc: np.ndarray, zc: np.ndarray, bounds: Boundaries) -> dict[str, Figure]:
+    """``topview.png`` and ``boundaries.png``: the interface paths (x, z (K, 3) [m] in frame A) and
+    the collision boundaries over ``t_s`` (K,) [s], which do not depend on the plan."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figs: dict[str, Figure] = {}
+    fig, ax = plt.subplots(figsize=(7, 7))
+    for i, u in enumerate(UNITS):
+        ax.plot(*path_envelope(1e3 * xc[:, i], 1e3 * zc[:, i]), lw=0.9, label=f"sp{u}")
+    for name, (i, j) in (("31", (0, 1)), ("53", (1, 2))):
+        crossed = xc[:, i] > xc[:, j]
+        k = np.flatnonzero(np.diff(crossed.astype(np.int8))) + 1
+        if k.size:
+            ax.plot(1e3 * xc[k, i], 1e3 * zc[k, i], "x", ms=7, label=f"x crossing {name}")
+    ax.set(xlabel="x [mm]", ylabel="z [mm]", title="Interface paths, top view (frame A)", aspect="equal")
+    ax.legend(fontsize=8)
+    figs["topview.png"] = fig
+
+    fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+    axes[0].plot(*envelope(t_s, 1e3 * bounds.f31), lw=0.8, label="f31")
+    axes[0].plot(*envelope(t_s, 1e3 * bounds.f53), lw=0.8, label="f53")
+    axes[0].set(ylabel="f [mm]", title="Collision boundaries f: the least x distance neighbouring beams must keep")
+    axes[0].legend(fontsize=8)
+    axes[1].plot(*envelope(t_s, 1e3 * bounds.z31), lw=0.8, label="z31 = za3 − za1")
+    axes[1].plot(*envelope(t_s, 1e3 * bounds.z53), lw=0.8, label="z53 = za5 − za3")
+    axes[1].set(xlabel="t [s]", ylabel="z distance [mm]")
+    axes[1].legend(fontsize=8)
+    figs["boundaries.png"] = fig
+
+    for fig in figs.values():
+        fig.tight_layout()
+    return figs
+
+
+def _figures(result: Feasibility) -> dict[str, Figure]:
+    """Every figure of the report, in :data:`FIGURES`' order."""
+    figs = {**_plan_figures(result), **_reference_figures(result.t_s, result.xc, result.zc, result.bounds)}
+    return {name: figs[name] for name in FIGURES}
+
+
+def early_pngs(reference: Reference, campaign: Campaign, gravity: TensionPlan | None) -> dict[str, bytes]:
+    """The report's PNGs that do not depend on the plan, drawn from the reference and its tension
+    plan ``gravity``: ``topview.png``, ``boundaries.png`` and the gravity section's. ``gravcomp
+    check`` draws them beside the plan's QP (:func:`~gravcomp.pipeline.feasibility.check_campaign`'s
+    ``beside``) and hands them to :func:`write_report`: the same bytes as it draws from the check's
+    result (tested), since the check's paths and boundaries are the reference's."""
+    position = reference.position
+    bounds = boundaries(position[:, :, 2], reference.velocity[:, :, 2], campaign.rig)
+    return pngs({**_reference_figures(reference.t_s, position[:, :, 0], position[:, :, 2], bounds),
+                 **gravity_report.gravity_figures(gravity)}, REPORT_DPI)
+
+
+def write_report(result: Feasibility, campaign: Campaign, out_dir: Path, reference_path: Path | None = None,
+                 images: Mapping[str, bytes] | None = None) -> dict:
+    """Write ``report.md``, ``report.json`` and the figures into ``out_dir``, all or nothing;
+    ``images``: figures already drawn (:func:`early_pngs`), by name, written as they are."""
     data = report_dict(result, campaign, reference_path)
     texts = {"report.json": json_text(data, out_dir / "report.json"), "report.md": report_markdown(data)}
-    write_outputs(out_dir, texts, {**_figures(result), **gravity_report.gravity_figures(result.gravity)}, dpi=110)
+    drawn = dict(images or {})
+    figures = _plan_figures(result)
+    if not {"topview.png", "boundaries.png"} <= drawn.keys():
+        figures.update(_reference_figures(result.t_s, result.xc, result.zc, result.bounds))
+    if not set(GRAVITY_FIGURES) <= drawn.keys():
+        figures.update(gravity_report.gravity_figures(result.gravity))
+    write_outputs(out_dir, texts, {n: f for n, f in figures.items() if n not in drawn}, dpi=REPORT_DPI, images=drawn)
     return data

@@ -545,6 +545,23 @@ def png_bytes(fig: Figure, dpi: int = 100) -> bytes:
     return out.getvalue()
 
 
+def pngs(figures: Mapping[str, Figure], dpi: int = 100) -> dict[str, bytes]:
+    """Each of ``figures`` as PNG bytes at ``dpi`` (:func:`png_bytes`), by name; the figures are
+    closed afterwards either way (what a figure drawn ahead of its report needs: ``gravcomp
+    check`` draws those that do not depend on the plan beside the plan's QP)."""
+    import matplotlib.pyplot as plt
+
+    try:
+        return {name: png_bytes(fig, dpi) for name, fig in figures.items()}
+    finally:
+        for fig in figures.values():
+            plt.close(fig)
+
+
+REPORT_DPI = 110
+"""The check reports' figures are drawn at this resolution [dpi]."""
+
+
 def write_outputs(out_dir: Path, texts: dict[str, str], figures: Mapping[str, Figure], dpi: int = 100,
                   images: Mapping[str, bytes] | None = None) -> None:
     """Write text files, matplotlib figures (as PNG, :func:`png_bytes`) and already rendered

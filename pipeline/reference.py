@@ -240,13 +240,16 @@ def campaign_keyframes(campaign: Campaign, model: ArmModel) -> Keyframes:
 
 
 def build_reference(campaign: Campaign, mode: str | None = None,
-                    progress: Callable[[int, int], None] | None = None) -> Reference:
+                    progress: Callable[[int, int], None] | None = None, tensions: bool = True) -> Reference:
     """Keyframes → timed motion → interface reference, for a whole campaign.
 
     Args:
         campaign: the campaign.
         mode: ``"keyframes"`` or ``"toppra"``; default the campaign's ``timing.mode``.
         progress: optional callable ``progress(done, total)`` for the FK sweep.
+        tensions: with the cables' tension plan (:func:`with_tensions`); False leaves it to the
+            caller (``gravcomp check`` plans it beside the offset plan's QP, and the check's
+            :func:`tension_plan` of this reference is the same plan).
     """
     model = campaign_model(campaign)
     keyframes = campaign_keyframes(campaign, model)
@@ -269,7 +272,7 @@ def build_reference(campaign: Campaign, mode: str | None = None,
                       f"(y in frame A), more than rig.winch.vertical_travel_max_m = "
                       f"{campaign.rig.cables.vertical_travel_max_m:g} m: the rig follows x and z, the cable takes y; "
                       "is the arm upright? (frame A is y up; a ROS arm is z up: [mount] up_axis = \"z\")", stacklevel=2)
-    return with_tensions(reference, campaign, model)
+    return with_tensions(reference, campaign, model) if tensions else reference
 
 
 def with_tensions(reference: Reference, campaign: Campaign, model: ArmModel) -> Reference:

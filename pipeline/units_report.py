@@ -19,13 +19,14 @@ times in seconds.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from gravcomp.pipeline import gravity_report
 from gravcomp.pipeline.axes import UnitLayout
 from gravcomp.pipeline.envelope import envelope
-from gravcomp.pipeline.files import json_text, write_outputs
+from gravcomp.pipeline.files import REPORT_DPI, json_text, write_outputs
 from gravcomp.pipeline.followable import departures_of
 
 if TYPE_CHECKING:
@@ -133,11 +134,18 @@ def _figures(result: UnitsCheck) -> dict[str, Figure]:
     return {"margins.png": fig}
 
 
-def write_units_report(result: UnitsCheck, campaign: Campaign, out_dir: Path) -> dict:
-    """Write ``report.md``, ``report.json`` and the figure into ``out_dir``, all or nothing."""
+def write_units_report(result: UnitsCheck, campaign: Campaign, out_dir: Path,
+                       images: Mapping[str, bytes] | None = None) -> dict:
+    """Write ``report.md``, ``report.json`` and the figures into ``out_dir``, all or nothing;
+    ``images``: the gravity section's figures already drawn (``pngs(gravity_figures(…))``, beside
+    the plan's QP), by name, written as they are."""
     data = units_report_dict(result, campaign)
     verdict = units_verdict(result)
+    drawn = dict(images or {})
+    figures = _figures(result)
+    if not set(gravity_report.FIGURES) <= drawn.keys():
+        figures.update(gravity_report.gravity_figures(result.gravity))
     write_outputs(out_dir, {"report.json": json_text(data, out_dir / "report.json"),
                             "report.md": units_report_markdown(data, verdict)},
-                  {**_figures(result), **gravity_report.gravity_figures(result.gravity)}, dpi=110)
+                  {n: f for n, f in figures.items() if n not in drawn}, dpi=REPORT_DPI, images=drawn)
     return data

@@ -101,3 +101,31 @@ def test_margins_png_draws_equal_margins_once_and_the_travel_lines_are_named(cam
     finally:
         for fig in figs.values():
             plt.close(fig)
+
+
+def test_the_figures_drawn_beside_the_plan_are_the_ones_the_report_draws(campaign, reference, tmp_path: Path) -> None:
+    """``gravcomp check`` builds its reference without the tension plan and draws the figures that
+    do not depend on the plan (the paths, the boundaries, the gravity section's) from the reference
+    beside the plan's QP (``early_pngs``): the tension plan is the reference's own, and every file
+    of the report is the same bytes as when ``write_report`` draws everything from the check."""
+    from gravcomp.pipeline.feasibility import check_campaign
+    from gravcomp.pipeline.feasibility_report import FIGURES, GRAVITY_FIGURES, early_pngs, write_report
+    from gravcomp.pipeline.reference import build_reference
+
+    bare = build_reference(campaign, tensions=False)
+    assert bare.tension_N is None
+    np.testing.assert_array_equal(bare.position, reference.position)
+    short = bare.head(3000)
+    drawn: dict[str, bytes] = {}
+    result = check_campaign(campaign, short,
+                            beside=(lambda gravity: drawn.update(early_pngs(short, campaign, gravity)),))
+    assert set(drawn) == {"topview.png", "boundaries.png", *GRAVITY_FIGURES}
+    np.testing.assert_array_equal(result.gravity.tension_N, reference.tension_N[:3000])
+    (tmp_path / "beside").mkdir()
+    (tmp_path / "after").mkdir()
+    write_report(result, campaign, tmp_path / "beside", images=drawn)
+    write_report(result, campaign, tmp_path / "after")
+    names = sorted(p.name for p in (tmp_path / "after").iterdir())
+    assert names == sorted(["report.md", "report.json", *FIGURES, *GRAVITY_FIGURES])
+    for name in names:
+        assert (tmp_path / "beside" / name).read_bytes() == (tmp_path / "after" / name).read_bytes(), name

@@ -256,8 +256,8 @@ def test_sample_times_cover_the_duration() -> None:
 
 def test_work_beside_the_check_runs_once_and_changes_nothing(campaign, reference,
                                                              monkeypatch: pytest.MonkeyPatch) -> None:
-    """``check_campaign(..., beside=...)`` (``gravcomp check`` imports matplotlib there) runs each
-    item once, in another thread, while the plan's QP solves (after it on a campaign longer than
+    """``check_campaign(..., beside=...)`` (``gravcomp check`` draws figures there) runs each
+    item once, with the tension plan, in another thread, while the plan's QP solves (after it on a campaign longer than
     BESIDE_MAX_SAMPLES); the check is the one without it, to the bit, tension plan included; an
     item that raises is raised by the check."""
     import threading
@@ -269,13 +269,20 @@ def test_work_beside_the_check_runs_once_and_changes_nothing(campaign, reference
     for most in (plan.BESIDE_MAX_SAMPLES, 0):
         monkeypatch.setattr(plan, "BESIDE_MAX_SAMPLES", most)
         ran: list[int] = []
-        with_work = check_campaign(campaign, reference, beside=(lambda ran=ran: ran.append(threading.get_ident()),))
+        given: list[object] = []
+
+        def work(gravity: object, ran: list[int] = ran, given: list[object] = given) -> None:
+            ran.append(threading.get_ident())
+            given.append(gravity)
+
+        with_work = check_campaign(campaign, reference, beside=(work,))
         assert len(ran) == 1 and ran[0] != threading.get_ident()
+        assert given == [with_work.gravity]          # called with the check's own tension plan
         np.testing.assert_array_equal(with_work.plan.xb, alone.plan.xb)
         np.testing.assert_array_equal(with_work.gravity.tension_N, alone.gravity.tension_N)
         assert with_work.plan.balance_bound_m == alone.plan.balance_bound_m
 
-    def fails() -> None:
+    def fails(gravity: object) -> None:
         raise RuntimeError("beside")
 
     with pytest.raises(RuntimeError, match="beside"):
