@@ -53,7 +53,7 @@ from gravcomp.mpc.metrics import TRACKING_TRADE_MM, CheckSummary, Metrics
 from gravcomp.mpc.rehearsal import ControllerRun
 from gravcomp.pipeline.axes import AXIS_KINDS, THREE_UNITS, UnitLayout
 from gravcomp.pipeline.campaign import PRESETS
-from gravcomp.pipeline.envelope import envelope, path_envelope
+from gravcomp.pipeline.envelope import envelope, path_envelope, plot_series
 from gravcomp.pipeline.files import csv_lines, finite_or_raise, json_text, write_outputs
 
 if TYPE_CHECKING:
@@ -214,7 +214,7 @@ def _figures(result: ControllerRun) -> dict[str, Figure]:
     def series(name: str, title: str, ylabel: str, curves: list[tuple[np.ndarray, str, dict]]) -> None:
         fig, ax = plt.subplots(figsize=(11, 4))
         for y, label, style in curves:
-            ax.plot(*envelope(t, y), label=label, **style)
+            plot_series(ax, t, y, label=label, **style)
         mark_events(ax, result.metrics)
         ax.set(xlabel="t [s]", ylabel=ylabel, title=title)
         if curves:
@@ -229,7 +229,7 @@ def _figures(result: ControllerRun) -> dict[str, Figure]:
         for i, u in enumerate(UNITS):
             ax.plot(*envelope(t, 1e3 * ref[:, i]), color=f"C{i}", lw=1.2, label=f"{label}{u} reference")
             ax.plot(*envelope(t, 1e3 * actual[:, i]), color=f"C{i}", lw=1.0, ls="--", label=f"{label}{u} rig")
-            err_ax.plot(*envelope(t, 1e3 * (actual[:, i] - ref[:, i])), color=f"C{i}", lw=0.5, ls=":",
+            plot_series(err_ax, t, 1e3 * (actual[:, i] - ref[:, i]), color=f"C{i}", lw=0.5, ls=":",
                         label=f"{label}{u} error")
         mark_events(ax, result.metrics)
         ax.set(xlabel="t [s]", ylabel=f"{label} [mm]", title=title)
@@ -272,9 +272,9 @@ def _figures(result: ControllerRun) -> dict[str, Figure]:
     if dist is not None:
         fig, axes2 = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
         for j, joint in enumerate(dist.joint_names):
-            axes2[0].plot(*envelope(dist.t_s, dist.torque_Nm[:, j]), lw=0.8, label=joint)
+            plot_series(axes2[0], dist.t_s, dist.torque_Nm[:, j], lw=0.8, label=joint)
         for i, u in enumerate(dist.units):
-            axes2[1].plot(*envelope(dist.t_s, np.linalg.norm(dist.force_N[:, i], axis=1)), lw=0.8, label=f"sp{u}")
+            plot_series(axes2[1], dist.t_s, np.linalg.norm(dist.force_N[:, i], axis=1), lw=0.8, label=f"sp{u}")
         axes2[0].set(ylabel="torque [N·m]", title="What the tracking error costs the arm: joint torques (Jᵀ f)")
         axes2[1].set(xlabel="t [s]", ylabel="|force| [N]", title="Horizontal force of each tilted cable (F e / L)")
         for ax in axes2:

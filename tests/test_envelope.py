@@ -9,7 +9,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gravcomp.pipeline.envelope import envelope, path_envelope, path_samples
+from gravcomp.pipeline.envelope import BAND_TRAVEL, envelope, envelope_band, path_envelope, path_samples, plot_series
 
 ROUNDING = 1e-12
 """Relative rounding allowed on a path's arc length and span (sums of thousands of steps) [-]."""
@@ -153,3 +153,57 @@ def test_csv_lines_are_the_lines_savetxt_writes(seed: int, rows: int, cols: int,
     finally:
         files.CSV_BLOCK_ROWS = old
     assert lines == buf.getvalue().splitlines()
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 4000), bins=st.integers(1, 300), noise=st.floats(0.0, 1.0))
+def test_a_band_holds_every_chunks_extremes_and_only_noise_is_one(seed: int, n: int, bins: int, noise: float) -> None:
+    """Brute force over each chunk of a ramp plus noise: the band's low and high are its least and
+    largest sample, at its middle sample's time, between the first and last samples; a band exactly
+    where the envelope travels at least BAND_TRAVEL times the range (and the series is long)."""
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.001, 0.02, n))
+    y = np.linspace(0.0, 1.0, n) + noise * rng.normal(size=n)
+    band = envelope_band(t, y, bins)
+    _, ye = envelope(t, y, bins)
+    dense = n > 2 * bins and np.ptp(y) > 0 and np.abs(np.diff(ye)).sum() >= BAND_TRAVEL * np.ptp(y)
+    assert (band is not None) == dense
+    if band is None:
+        return
+    tb, low, high = band
+    edges = np.linspace(0, n, bins + 1).astype(int)
+    assert len(tb) == len(low) == len(high) == bins + 2
+    assert (tb[0], low[0], high[0], tb[-1], low[-1], high[-1]) == (t[0], y[0], y[0], t[-1], y[-1], y[-1])
+    for b, (lo, hi) in enumerate(itertools.pairwise(edges)):
+        assert low[b + 1] == y[lo:hi].min() and high[b + 1] == y[lo:hi].max()
+        assert tb[b + 1] == t[(lo + hi - 1) // 2]
+
+
+def test_noise_is_drawn_as_a_band_that_keeps_its_peaks_and_a_curve_as_its_envelope() -> None:
+    """plot_series: a long noisy series becomes a filled band whose data limits are the series'
+    extremes (no peak lost), with a legend line of the label, colour and style and no data (dotted:
+    a translucent fill); a curve is the envelope's line, as before."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rng = np.random.default_rng(3)
+    t = np.arange(33_000) * 0.01
+    noisy = 1e-3 * rng.normal(size=t.size)
+    curve = np.sin(t / 30.0)
+    fig, ax = plt.subplots()
+    try:
+        line = plot_series(ax, t, noisy, color="C2", lw=0.5, ls=":", label="error")
+        assert line.get_label() == "error" and line.get_linestyle() == ":" and len(line.get_xdata()) == 0
+        (band,) = ax.collections
+        assert band.get_facecolor()[0][3] < 1.0 and band.get_linestyle()[0][1] is not None   # dashes: dotted
+        assert ax.dataLim.y0 == noisy.min() and ax.dataLim.y1 == noisy.max()
+        assert ax.dataLim.x0 == t[0] and ax.dataLim.x1 == t[-1]
+        drawn = plot_series(ax, t, curve, lw=1.0, label="curve")
+        te, ye = envelope(t, curve)
+        np.testing.assert_array_equal(drawn.get_xdata(), te)
+        np.testing.assert_array_equal(drawn.get_ydata(), ye)
+        assert len(ax.collections) == 1
+    finally:
+        plt.close(fig)
