@@ -478,7 +478,14 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     from gravcomp.mpc.faults import jumped_reference
     from gravcomp.mpc.sweep import check_jobs
     from gravcomp.mpc.workers import Workers
-    from gravcomp.mpc.workflow import check_any, check_fault_windows, output_entries, rehearse, verdict_of_check
+    from gravcomp.mpc.workflow import (
+        check_any,
+        check_fault_windows,
+        output_entries,
+        rehearse,
+        start_check_report,
+        verdict_of_check,
+    )
     from gravcomp.pipeline.campaign import parse_fault
     from gravcomp.pipeline.errors import InputError
     from gravcomp.pipeline.files import StagedFolder, refuse_inputs
@@ -516,11 +523,14 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
                 bar.stage(0, 1, "the plan and the tensions")
                 feasibility = check_any(campaign, jumped_reference(reference, (*campaign.faults, *faults_given)))
             print(f"check: {verdict_of_check(feasibility, campaign)}")
+            # one controller's loop runs here (rehearse()), the workers idle: they write check/ meanwhile
+            early = (start_check_report(out, feasibility, campaign, workers)
+                     if workers is not None and len(names) == 1 else None)
             rehearsal = rehearse(campaign, names, faults_given, reference=reference, feasibility=feasibility,
                                  progress=not args.quiet, preset=args.preset, jobs=jobs, workers=workers)
             with Progress("outputs", quiet=args.quiet) as bar:
                 frames = rehearsal.write_staged(out, animate=args.animate, progress=bar.stage, jobs=jobs,
-                                                workers=workers)
+                                                workers=workers, check_written=early)
         out.commit()
     for name, metrics in rehearsal.metrics.items():
         print(summarise_rehearsal(metrics, args.output / name, name))

@@ -290,9 +290,11 @@ def completed_metrics(metrics: Metrics, feasibility: Check) -> Metrics:
                                                                  min_margin_m=feasibility.min_margin_m))
 
 
-def write_rehearsal(result: ControllerRun, out_dir: Path, verdict: str) -> None:
-    """Write ``metrics.json``, ``log.csv``, ``report.md`` and the figures into ``out_dir``;
-    ``verdict``: the check's first line."""
-    write_outputs(out_dir, {"metrics.json": json_text(result.metrics.to_dict(), out_dir / "metrics.json"),
-                            "log.csv": log_csv(result), "report.md": report_markdown(result, verdict)},
-                  _figures(result), dpi=100)
+def write_rehearsal(result: ControllerRun, out_dir: Path, verdict: str, texts: bool = True,
+                    figures: bool = True) -> None:
+    """Write ``metrics.json``, ``log.csv``, ``report.md`` (``texts``) and the figures (``figures``)
+    into ``out_dir``, all or none; ``verdict``: the check's first line. The two halves apart are
+    what :meth:`gravcomp.mpc.workflow.Rehearsal.write_staged` runs side by side."""
+    written = {"metrics.json": json_text(result.metrics.to_dict(), out_dir / "metrics.json"),
+               "log.csv": log_csv(result), "report.md": report_markdown(result, verdict)} if texts else {}
+    write_outputs(out_dir, written, _figures(result) if figures else {}, dpi=100)

@@ -57,6 +57,11 @@ class Workers:
         # one warm-up each: a process still importing leaves the next to the other
         self._warming = [self._pool.submit(_warm) for _ in range(self.jobs)]
 
+    def submit(self, function: Callable[..., R], *args: object) -> Future[R]:
+        """``function(*args)`` queued in the workers now, behind the work already queued; its result
+        (or its exception) from the future returned."""
+        return self._pool.submit(function, *args)
+
     def run(self, work: Sequence[tuple[Callable[..., R], tuple[object, ...]]],
             done: Callable[[int, int], None] | None = None) -> list[R]:
         """Each ``(function, args)`` of ``work`` run in the workers; the results in ``work``'s order.

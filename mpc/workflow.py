@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import re
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future
 from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
@@ -135,7 +136,7 @@ class Rehearsal:
 
     def write_staged(self, staged: StagedFolder, animate: bool | str | Sequence[str] = False,
                      progress: Callable[[int, int, str], None] | None = None, jobs: int = 1,
-                     workers: Workers | None = None) -> dict[str, int]:
+                     workers: Workers | None = None, check_written: Future[object] | None = None) -> dict[str, int]:
         """Write every output into an open :class:`gravcomp.pipeline.files.StagedFolder` (its
         caller commits it): ``check/``, ``<name>/`` per controller, the comparison beside them,
         ``<name>/topview.gif`` for each controller ``animate`` names (:meth:`animated`), then
@@ -144,35 +145,41 @@ class Rehearsal:
         (with ``jobs`` > 1, as it is finished). ``jobs`` > 1: the parts before ``report.html`` are
         written side by side in that many spawned processes (the same files; never inside a process
         that cannot have children, such as a Dask worker), or in ``workers``
-        (:class:`gravcomp.mpc.workers.Workers`, already started: ``jobs`` is then theirs)."""
+        (:class:`gravcomp.mpc.workers.Workers`, already started: ``jobs`` is then theirs).
+        ``check_written``: ``check/`` is being written already (:func:`start_check_report`), and is
+        waited for here (its error raised)."""
         from gravcomp._version import __version__
         from gravcomp.mpc.comparison import GIF_FRAMES, write_comparison
         from gravcomp.mpc.comparison import animate as animate_run
         from gravcomp.mpc.outputs import write_rehearsal
         from gravcomp.mpc.report import noise_floor_mm, rehearsal_report
-        from gravcomp.pipeline.feasibility_report import write_report
         from gravcomp.pipeline.files import write_outputs
-        from gravcomp.pipeline.units_report import write_units_report
 
         names = list(self.runs)
         gifs = self.animated(animate)
-        for name in [*names, "check"]:
+        for name in names if check_written is not None else [*names, "check"]:
             staged.path(name).mkdir()
-        check_report: Callable[..., object] = (write_report if isinstance(self.feasibility, Feasibility)
-                                               else write_units_report)
+        check: list[tuple[str, Callable[..., object], tuple[object, ...]]] = [] if check_written is not None else [
+            ("check/", _check_report(self.feasibility), (self.feasibility, self.campaign, staged.path("check")))]
+        jobs = jobs if workers is None else workers.jobs
+        apart = jobs > 1        # side by side: each run's figures apart from its texts, the longest parts first
+        runs: list[tuple[str, Callable[..., object], tuple[object, ...]]] = [
+            (f"{name}/ (figures)" if apart else f"{name}/ (log.csv, figures)", write_rehearsal,
+             (run, staged.path(name), self.verdict, not apart, True)) for name, run in self.runs.items()]
+        texts: list[tuple[str, Callable[..., object], tuple[object, ...]]] = [
+            (f"{name}/ (log.csv)", write_rehearsal, (run, staged.path(name), self.verdict, True, False))
+            for name, run in self.runs.items()] if apart else []
+        comparison: tuple[str, Callable[..., object], tuple[object, ...]] = (
+            "the comparison", write_comparison, (self.runs, self.metrics, staged.path(""), self.verdict,
+                                                 noise_floor_mm(self.campaign)))
         parts: list[tuple[str, Callable[..., object], tuple[object, ...]]] = [
-            ("check/", check_report, (self.feasibility, self.campaign, staged.path("check"))),
-            *((f"{name}/ (log.csv, figures)", write_rehearsal, (run, staged.path(name), self.verdict))
-              for name, run in self.runs.items()),
-            ("the comparison", write_comparison, (self.runs, self.metrics, staged.path(""), self.verdict,
-                                                  noise_floor_mm(self.campaign))),
+            *([*runs, comparison, *check, *texts] if apart else [*check, *runs, comparison]),
             *((f"{name}/topview.gif", animate_run, (self.runs[name], self.feasibility.f_m,
                                                     staged.path(name) / "topview.gif",
                                                     GIF_FRAMES, self.campaign.rig.slider_travel_m))
               for name in gifs)]
         total = len(parts) + 1
         tell = progress or (lambda done, total, what: None)
-        jobs = jobs if workers is None else workers.jobs
         if jobs > 1 and len(parts) > 1:
             results = _in_workers(workers, jobs, [(function, args) for _, function, args in parts],
                                   lambda i, finished: tell(finished, total, f"{parts[i][0]} written"))
@@ -182,11 +189,31 @@ class Rehearsal:
                 tell(i, total, what)
                 results.append(function(*args))
         frames = {name: cast(int, results[len(parts) - len(gifs) + i]) for i, name in enumerate(gifs)}
+        if check_written is not None:
+            check_written.result()
         tell(total - 1, total, "report.html")
         page = rehearsal_report(self.campaign, self.feasibility, self.verdict, self.runs, self.metrics,
                                 staged.path(""), self.faults, __version__)
         write_outputs(staged.path(""), {"report.html": page}, {})
         return frames
+
+
+def _check_report(check: Check) -> Callable[[Check, Campaign, Path], object]:
+    """The writer of ``check/``: the three units' report or the N-unit one."""
+    from gravcomp.pipeline.feasibility_report import write_report
+    from gravcomp.pipeline.units_report import write_units_report
+
+    return cast(Callable[[Check, Campaign, Path], object],
+                write_report if isinstance(check, Feasibility) else write_units_report)
+
+
+def start_check_report(staged: StagedFolder, check: Check, campaign: Campaign, workers: Workers) -> Future[object]:
+    """``check/`` of a rehearsal written now in ``workers``, into ``staged`` (the check's report:
+    it needs no run; :meth:`Rehearsal.write_staged` waits for it with ``check_written``).
+    ``gravcomp rehearse`` starts it where its one controller's loop runs in this process and the
+    workers would be idle."""
+    staged.path("check").mkdir()
+    return workers.submit(_check_report(check), check, campaign, staged.path("check"))
 
 
 def check_any(campaign: Campaign, reference: Reference) -> Check:
