@@ -25,11 +25,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from gravcomp.mpc.estimator import Estimator
-from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, clip, rate_limited
+from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, clip
 from gravcomp.mpc.safety import SafetyLayer
-from gravcomp.pipeline.axes import AxisArrays, tracked
+from gravcomp.pipeline.axes import AxisArrays
 from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.collision import pair_boundaries
 from gravcomp.pipeline.reference import Reference
@@ -43,6 +44,83 @@ winch's acceleration [-] (plus the target's own motion)."""
 
 BACK_OFF_SPEED_SHARE = 0.5
 """Offsets the safety layer moved return to zero at this share of the winch speed [-]."""
+
+
+@njit(cache=True, inline="always")
+def _max(a: float, b: float) -> float:
+    """``np.maximum(a, b)`` of two floats, by its rule (a NaN ``a`` propagates; of two equal, ``b``)."""
+    return a if (a > b or a != a) else b
+
+
+@njit(cache=True, inline="always")
+def _min(a: float, b: float) -> float:
+    """``np.minimum(a, b)`` of two floats, by its rule."""
+    return a if (a < b or a != a) else b
+
+
+@njit(cache=True)
+def _pid_law(y: np.ndarray, r_k: np.ndarray, dev: np.ndarray, has_dev: bool, cv_prev: np.ndarray,
+             has_prev: bool, u_ff_k: np.ndarray, kp: float, kd: float, integral: np.ndarray,
+             T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The PID law of :meth:`PIDController.step` (compiled, numba; the same sums in the same
+    order): at the positions ``y`` (3N,) [m] the tracked ``cv`` (2N,) ``[X1, Z1, …]``, the error
+    ``e = r_k − cv (+ dev)`` and ``u_ff + Kp e + I − Kd (cv − cv_prev)/T`` (the last term zero
+    without ``cv_prev``)."""
+    n2 = r_k.shape[0]
+    cv, e, out = np.empty(n2), np.empty(n2), np.empty(n2)
+    for u in range(n2 // 2):
+        cv[2 * u] = y[3 * u] + y[3 * u + 1]
+        cv[2 * u + 1] = y[3 * u + 2]
+    for j in range(n2):
+        ej = r_k[j] - cv[j]
+        if has_dev:
+            ej = ej + dev[j]
+        e[j] = ej
+        dcv = (cv[j] - cv_prev[j]) / T if has_prev else 0.0
+        out[j] = ((u_ff_k[j] + kp * ej) + integral[j]) - kd * dcv
+    return cv, e, out
+
+
+@njit(cache=True)
+def _offsets_within(xb: np.ndarray, X: np.ndarray, u_prev: np.ndarray, du_prev: np.ndarray, XA: np.ndarray,
+                    XB: np.ndarray, du_max: np.ndarray, ddu_max: np.ndarray, speed: np.ndarray) -> np.ndarray:
+    """:meth:`PIDController._offset_step`'s limits (compiled, numba; the same sums): each offset
+    moved toward ``xb`` (N,) by at most ``speed`` (N,) and the winch's acceleration, its beam
+    carrying ``X − xb`` within the beam's speed and acceleration [m per period, per period²]."""
+    n = XB.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        a, b = XA[i], XB[i]
+        prev, dprev = u_prev[b], du_prev[b]
+        dX = X[i] - (u_prev[a] + prev)
+        dxa_prev = du_prev[a]
+        lo = _max(_max(_max(-speed[i], dX - du_max[a]), dprev - ddu_max[b]), (dX - dxa_prev) - ddu_max[a])
+        hi = _min(_min(_min(speed[i], dX + du_max[a]), dprev + ddu_max[b]), (dX - dxa_prev) + ddu_max[a])
+        out[i] = prev + _min(_max(xb[i] - prev, lo), _max(lo, hi))
+    return out
+
+
+@njit(cache=True)
+def _pid_sent(command: np.ndarray, u_prev: np.ndarray, du_prev: np.ndarray, du_max: np.ndarray,
+              ddu_max: np.ndarray, u_min: np.ndarray, u_max: np.ndarray, out: np.ndarray, e: np.ndarray,
+              integral: np.ndarray, kiT: float, XA: np.ndarray, XB: np.ndarray,
+              ZA: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The end of :meth:`PIDController.step` (compiled, numba; the same sums): ``command`` (3N,)
+    rate-limited (:func:`~gravcomp.mpc.interface.rate_limited`) and clipped to the travel, and the
+    integral (2N,) after back-calculation: where what is sent differs from the PID's ``out`` by
+    more than :data:`WINDUP_TOL_M`, that difference, else ``Ki T e``."""
+    na = command.shape[0]
+    limited = np.empty(na)
+    for j in range(na):
+        step = _min(_max(command[j] - u_prev[j], du_prev[j] - ddu_max[j]), du_prev[j] + ddu_max[j])
+        moved = u_prev[j] + _min(_max(step, -du_max[j]), du_max[j])
+        limited[j] = _min(_max(moved, u_min[j]), u_max[j])
+    new = np.empty(integral.shape[0])
+    for u in range(XA.shape[0]):
+        for j, sent in ((2 * u, limited[XA[u]] + limited[XB[u]]), (2 * u + 1, limited[ZA[u]])):
+            gap = sent - out[j]
+            new[j] = integral[j] + (gap if abs(gap) > WINDUP_TOL_M else kiT * e[j])
+    return limited, new
 
 
 @dataclass(frozen=True)
@@ -116,32 +194,26 @@ class PIDController:
         self.cv_prev: np.ndarray | None = None
         self._last_target: np.ndarray | None = None
         self.estimator = Estimator(self.safety.delay_steps, self.u_prev)
-
-    def _limit(self, u: np.ndarray) -> np.ndarray:
-        return clip(rate_limited(u, self.u_prev, self.du_prev, self.du_max, self.ddu_max), self.u_min, self.u_max)
+        self._no_deviation = np.zeros(2 * self.unit_layout.n_units)   # _pid_law: the arm on its reference
 
     def _offset_step(self, xb: np.ndarray, X: np.ndarray, k: int) -> np.ndarray:
         """Move the offsets toward ``xb`` (N,) only as fast as both the winch and its beam allow,
-        the beam carrying ``X − xb`` (speed per period, acceleration per period²), at sample k."""
-        a, b = self.XA, self.XB
-        prev, dprev = self.u_prev[b], self.du_prev[b]
-        dX = X - (self.u_prev[a] + prev)
-        dxa_prev = self.du_prev[a]
+        the beam carrying ``X − xb`` (speed per period, acceleration per period²), at sample k
+        (:func:`_offsets_within`)."""
+        b = self.XB
         speed = self.du_max[b]
         if self.safety.envelope is not None:
             # four or more units: approach the target on a braking curve at ARRIVAL_ACCEL_SHARE of
             # the winch's acceleration, plus the target's own motion per period, so that the winches
             # arrive slowly where the target stands and keep up where it moves
+            prev = self.u_prev[b]
             centre = np.mean(self.safety.bounds(k), axis=0)      # where the envelope itself goes
             moved = np.zeros_like(xb) if self._last_target is None else np.abs(centre - self._last_target)
             self._last_target = centre
             curve = np.sqrt(2 * ARRIVAL_ACCEL_SHARE * self.ddu_max[b] * np.abs(xb - prev))
             speed = np.minimum(speed, curve + moved)
-        lo = np.maximum.reduce([-speed, dX - self.du_max[a], dprev - self.ddu_max[b],
-                                dX - dxa_prev - self.ddu_max[a]])
-        hi = np.minimum.reduce([speed, dX + self.du_max[a], dprev + self.ddu_max[b],
-                                dX - dxa_prev + self.ddu_max[a]])
-        return prev + clip(xb - prev, lo, np.maximum(lo, hi))
+        return _offsets_within(np.asarray(xb, dtype=float), np.asarray(X, dtype=float), self.u_prev, self.du_prev,
+                               self.XA, b, self.du_max, self.ddu_max, np.asarray(speed, dtype=float))
 
     def offsets(self, k: int, X_command: np.ndarray) -> np.ndarray:
         """(N,) winch offset commands [m]: zero; where the safety layer has moved them, they return
@@ -160,14 +232,14 @@ class PIDController:
         k = min(measurement.k, self.K - 1)
         rec = StepInfo(path=self.preset, status=self.preset)
         y, rec.estimated = self.estimator.positions(measurement)
-        cv = tracked(y)
-        e = self.r[k] - cv
-        if measurement.deviation_m is not None:   # the arm where the rig measures it, not the plan
-            e = e + measurement.deviation_m.reshape(-1)
-        dcv = np.zeros(len(cv)) if self.cv_prev is None else (cv - self.cv_prev) / self.T
-        self.cv_prev = cv
+        # the arm where the rig measures it (its deviation), not the plan
+        dev = measurement.deviation_m
         g = self.gains
-        out6 = self.u_ff[k] + g.kp * e + self.integral - g.kd * dcv
+        deviation = self._no_deviation if dev is None else np.ascontiguousarray(dev, dtype=float).reshape(-1)
+        before = self._no_deviation if self.cv_prev is None else self.cv_prev
+        cv, e, out6 = _pid_law(np.asarray(y, dtype=float), self.r[k], deviation, dev is not None, before,
+                               self.cv_prev is not None, self.u_ff[k], g.kp, g.kd, self.integral, self.T)
+        self.cv_prev = cv
         xb = self.offsets(k, out6[0::2])
         # the safety layer's look-ahead floors, applied here so that the offsets never fight it
         xb = self.safety.target(k, xb, keep=self.keeps_layout)
@@ -177,14 +249,12 @@ class PIDController:
         command[XA] = out6[0::2] - xb
         command[ZA] = out6[1::2]
         command = self.safety.correct(command, k, self.u_prev, self.du_prev, rec)
-        command = self._limit(command)
-        # anti-windup by back-calculation: where what was sent differs from the PID's own command,
-        # the integral takes up the difference instead of integrating the error further
-        sent = np.empty(len(cv))
-        sent[0::2] = command[XA] + command[XB]
-        sent[1::2] = command[ZA]
-        gap = sent - out6
-        self.integral = self.integral + np.where(np.abs(gap) > WINDUP_TOL_M, gap, g.ki * self.T * e)
+        # within the drives' limits; anti-windup by back-calculation: where what was sent differs
+        # from the PID's own command, the integral takes up the difference instead of integrating
+        # the error further
+        command, self.integral = _pid_sent(np.asarray(command, dtype=float), self.u_prev, self.du_prev, self.du_max,
+                                           self.ddu_max, self.u_min, self.u_max, out6, e, self.integral,
+                                           g.ki * self.T, XA, XB, ZA)
         self.du_prev = command - self.u_prev
         self.u_prev = command
         self.estimator.sent(command)

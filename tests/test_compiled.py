@@ -713,3 +713,83 @@ def test_the_safety_layers_compiled_check_is_the_array_versions(campaign, refere
                 assert out is command
             corrected += rec.corrected
         assert 0 < corrected < 300      # both paths taken
+
+
+# ---------------------------------------------------------------------------------- the PID family
+
+
+def _pid_law_numpy(y, r_k, dev, cv_prev, u_ff_k, kp, kd, integral, T):
+    """PIDController.step's law as it was (numpy), verbatim."""
+    from gravcomp.pipeline.axes import tracked
+
+    cv = tracked(y)
+    e = r_k - cv
+    if dev is not None:
+        e = e + dev.reshape(-1)
+    dcv = np.zeros(len(cv)) if cv_prev is None else (cv - cv_prev) / T
+    return cv, e, u_ff_k + kp * e + integral - kd * dcv
+
+
+def _offsets_within_numpy(xb, X, u_prev, du_prev, a, b, du_max, ddu_max, speed):
+    """PIDController._offset_step's limits as they were (numpy), verbatim."""
+    from gravcomp.mpc.interface import clip
+
+    prev, dprev = u_prev[b], du_prev[b]
+    dX = X - (u_prev[a] + prev)
+    dxa_prev = du_prev[a]
+    lo = np.maximum.reduce([-speed, dX - du_max[a], dprev - ddu_max[b], dX - dxa_prev - ddu_max[a]])
+    hi = np.minimum.reduce([speed, dX + du_max[a], dprev + ddu_max[b], dX - dxa_prev + ddu_max[a]])
+    return prev + clip(xb - prev, lo, np.maximum(lo, hi))
+
+
+def _pid_sent_numpy(command, u_prev, du_prev, du_max, ddu_max, u_min, u_max, out6, e, integral, ki, T, XA, XB, ZA):
+    """PIDController.step's end as it was (numpy), verbatim."""
+    from gravcomp.mpc.interface import clip, rate_limited
+    from gravcomp.mpc.pid import WINDUP_TOL_M
+
+    command = clip(rate_limited(command, u_prev, du_prev, du_max, ddu_max), u_min, u_max)
+    sent = np.empty(len(out6))
+    sent[0::2] = command[XA] + command[XB]
+    sent[1::2] = command[ZA]
+    gap = sent - out6
+    return command, integral + np.where(np.abs(gap) > WINDUP_TOL_M, gap, ki * T * e)
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), units=st.integers(2, 6), first=st.booleans(), deviated=st.booleans(),
+       saturated=st.booleans())
+def test_the_pid_kernels_are_their_numpy_versions_to_the_bit(seed: int, units: int, first: bool, deviated: bool,
+                                                              saturated: bool) -> None:
+    """_pid_law, _offsets_within and _pid_sent (mpc/pid.py) against the numpy code they replaced,
+    on random states of 2 to 6 units: equal to the bit (the first step without a previous
+    measurement, with and without the arm's deviation, commands inside and beyond the limits)."""
+    from gravcomp.mpc.pid import _offsets_within, _pid_law, _pid_sent
+    from gravcomp.pipeline.axes import UnitLayout
+
+    rng = np.random.default_rng(seed)
+    lay = UnitLayout(tuple(range(1, units + 1)))
+    na, n2, T = lay.n_axes, 2 * units, 0.01
+    y, r_k, u_ff, integral = rng.normal(size=na), rng.normal(size=n2), rng.normal(size=n2), 1e-3 * rng.normal(size=n2)
+    dev = 1e-3 * rng.normal(size=(units, 2)) if deviated else None
+    cv_prev = None if first else y[:n2] + 1e-4 * rng.normal(size=n2)
+    kp, kd, ki = rng.uniform(0, 2), rng.uniform(0, 0.1), rng.uniform(0, 50)
+    want = _pid_law_numpy(y, r_k, dev, cv_prev, u_ff, kp, kd, integral, T)
+    got = _pid_law(y, r_k, np.zeros(n2) if dev is None else dev.reshape(-1), dev is not None,
+                   np.zeros(n2) if cv_prev is None else cv_prev, cv_prev is not None, u_ff, kp, kd, integral, T)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)
+    scale = 1.0 if saturated else 1e-3        # moves beyond the limits, or within them
+    u_prev, du_prev = rng.normal(size=na), scale * rng.normal(size=na) * 1e-2
+    du_max, ddu_max = rng.uniform(1e-3, 1e-2, na), rng.uniform(1e-5, 1e-4, na)
+    xb, X = u_prev[lay.xb] + scale * rng.normal(size=units), rng.normal(size=units)
+    speed = du_max[lay.xb] * rng.uniform(0.2, 1.0, units)
+    np.testing.assert_array_equal(_offsets_within(xb, X, u_prev, du_prev, lay.xa, lay.xb, du_max, ddu_max, speed),
+                                  _offsets_within_numpy(xb, X, u_prev, du_prev, lay.xa, lay.xb, du_max, ddu_max, speed))
+    command, out6, e = u_prev + scale * rng.normal(size=na), want[2], want[1]
+    u_min, u_max = -np.abs(rng.normal(size=na)) - 0.5, np.abs(rng.normal(size=na)) + 0.5
+    got_sent = _pid_sent(command, u_prev, du_prev, du_max, ddu_max, u_min, u_max, out6, e, integral, ki * T,
+                         lay.xa, lay.xb, lay.za)
+    want_sent = _pid_sent_numpy(command, u_prev, du_prev, du_max, ddu_max, u_min, u_max, out6, e, integral, ki, T,
+                                lay.xa, lay.xb, lay.za)
+    for g, w in zip(got_sent, want_sent, strict=True):
+        np.testing.assert_array_equal(g, w)
