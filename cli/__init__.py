@@ -384,7 +384,8 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 def _check_units(campaign, reference, output: Path, inputs: list[Path], quiet: bool = False) -> int:
     from gravcomp.pipeline.feasibility import check_campaign_units
-    from gravcomp.pipeline.files import REPORT_DPI, pngs
+    from gravcomp.pipeline.feasibility_report import REPORT_DPI
+    from gravcomp.pipeline.files import pngs
     from gravcomp.pipeline.gravity_report import FIGURES as GRAVITY_FIGURES
     from gravcomp.pipeline.gravity_report import gravity_figures
     from gravcomp.pipeline.progress import Progress

@@ -10,8 +10,9 @@ disturbance (5n−4)N), the cost ``Σ ŷᵀ Q ŷ + Δuᵀ R Δu`` is ``½ ΔUᵀ
 and down (``L ΔU`` and ``−L ΔU``, L the cumulative sum over the horizon), the increments (``±I``),
 their changes (``±Dif``, ``Δũ_{k+i} − Δũ_{k+i−1}``), braking (``±(L + g_b)``, ``g_b = v_max / (a_b
 T)`` per axis, :meth:`gravcomp.pipeline.axes.AxisArrays.brake_gain`) and, with hard margins, the
-margins of the predicted states (``−C_M W ΔU ≤ C_M (V λ + Z D) + C δ − target``, C_M the margin
-rows of the state over the horizon, δ the input bias in state space).
+margins of the predicted states (``−C_M W ΔU ≤ r_M − target + C_M (V λ + Z D) + C δ``, r_M the
+margins along the reference, C_M the margin rows of the state over the horizon, δ the input bias in
+state space).
 
 ``tracking-priority`` eliminates the tracking equalities: each unit's global x and its slider's z
 move by the correction's increments c, so ``ΔU = M z + c`` with z the winch offsets' increments
@@ -20,8 +21,9 @@ move by the correction's increments c, so ``ΔU = M z + c`` with z the winch off
 do not depend on z. The unconstrained minimiser ``z* = −H⁻¹ g`` is ``K_λ λ + K_D D (+ K_c c)``.
 
 This module is NumPy alone (no compiled kernels, no solver): the design review
-(:mod:`gravcomp.mpc.review`) reads it without loading the controller's kernels, and
-:class:`gravcomp.mpc.controller.MPCController` builds its step from it.
+(:mod:`gravcomp.mpc.review`) reads it, and the settings it is built from (:func:`mpc_preset`),
+without loading the controller's kernels, and :class:`gravcomp.mpc.controller.MPCController`
+builds its step from it.
 """
 
 from __future__ import annotations
@@ -31,6 +33,38 @@ from dataclasses import dataclass
 import numpy as np
 
 from gravcomp.pipeline.axes import UnitLayout
+from gravcomp.pipeline.campaign import PRESETS, Campaign
+from gravcomp.pipeline.errors import InputError
+
+
+def tracking_gain_is_stable(gain: float, delay_steps: int) -> bool:
+    """The input-bias estimate of gain ``gain`` (:mod:`gravcomp.mpc.estimator`), whose correction
+    the rig sees d periods later than the model assumes, is stable iff every root of
+    ``z^{d+1} − z^d + gain`` lies inside the unit circle (the same polynomial as an integral
+    feedback ``fb += gain · e`` through a pure delay of d periods); checked with d the model's
+    delay, so a rig up to twice as late is covered."""
+    coeffs = np.zeros(delay_steps + 2)
+    coeffs[0], coeffs[1], coeffs[-1] = 1.0, -1.0, gain
+    return bool(np.max(np.abs(np.roots(coeffs))) < 1.0)
+
+
+def mpc_preset(campaign: Campaign, preset: str | None = None) -> str:
+    """The preset the MPC of ``campaign`` runs (``preset``, else the campaign's), checked: one of
+    :data:`~gravcomp.pipeline.campaign.PRESETS`, and for ``tracking-priority`` a tracking gain
+    that is stable through the rig's delay (:func:`tracking_gain_is_stable`). The controller and
+    the design review both build on it.
+
+    Raises:
+        InputError: naming the preset or ``controller.tracking_gain``.
+    """
+    chosen = preset or campaign.controller.preset
+    if chosen not in PRESETS:
+        raise InputError("controller", "preset", f"tracking-priority or paper, got {chosen!r}")
+    gain, delay = campaign.controller.tracking_gain, campaign.rig.delay_steps
+    if chosen == "tracking-priority" and not tracking_gain_is_stable(gain, delay):
+        raise InputError(campaign.path, "controller.tracking_gain",
+                         f"a gain that is stable through a delay of {delay} period(s), got {gain}")
+    return chosen
 
 
 @dataclass(frozen=True)

@@ -44,7 +44,8 @@ reference is read between samples where it falls between them):
 Constraints over the horizon: inputs within travel, input increments within ``speed · T``, their
 changes within ``accel · T²``, both less :data:`DRIVE_RESERVE` (so the drives never saturate on a
 planned move, whatever the model does not know), braking rows
-(``u + v v_max / a_b`` within travel, ``a_b`` 80 % of the axis's acceleration: an invariant set,
+(``u + v v_max / a_b`` within travel, ``a_b`` :data:`~gravcomp.pipeline.axes.BRAKE_ACCEL_SHARE`
+(95 %) of the axis's acceleration: an invariant set,
 so no axis runs into a stop it cannot brake for beyond the horizon), and the four margins of the
 predicted states ≥ ``clearance_m`` plus what a protective stop there would take from them
 (:func:`gravcomp.mpc.safety.braking_allowance`, so the supervisor need not stop a rig the MPC holds at
@@ -84,14 +85,14 @@ from numba import njit
 
 from gravcomp.mpc.compiled import margin_terms, state_pair
 from gravcomp.mpc.compiled import state as sample_state
-from gravcomp.mpc.condensed import condense
+from gravcomp.mpc.condensed import condense, mpc_preset
 from gravcomp.mpc.estimator import Estimator, ResponseEstimate
 from gravcomp.mpc.guard import StopGuard
 from gravcomp.mpc.interface import Command, ControllerDescription, Measurement, StepInfo, clip, rate_limited
 from gravcomp.mpc.model import Prediction, build_prediction, margin_state_matrix, reference_disturbance
 from gravcomp.mpc.safety import BEST_BACKOFF_M, SafetyLayer, braking_allowance
 from gravcomp.pipeline.axes import AxisArrays, tracked
-from gravcomp.pipeline.campaign import PRESETS, Campaign
+from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.collision import pair_boundaries
 from gravcomp.pipeline.errors import InputError
 from gravcomp.pipeline.qp import ParametricQP, Solution
@@ -404,17 +405,6 @@ def _csr(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.searchsorted(rows, np.arange(A.shape[0] + 1)).astype(np.int64), cols.astype(np.int64), A[rows, cols]
 
 
-def tracking_gain_is_stable(gain: float, delay_steps: int) -> bool:
-    """The input-bias estimate of gain ``gain`` (:mod:`gravcomp.mpc.estimator`), whose correction
-    the rig sees d periods later than the model assumes, is stable iff every root of
-    ``z^{d+1} − z^d + gain`` lies inside the unit circle (the same polynomial as an integral
-    feedback ``fb += gain · e`` through a pure delay of d periods); checked with d the model's
-    delay, so a rig up to twice as late is covered."""
-    coeffs = np.zeros(delay_steps + 2)
-    coeffs[0], coeffs[1], coeffs[-1] = 1.0, -1.0, gain
-    return bool(np.max(np.abs(np.roots(coeffs))) < 1.0)
-
-
 class MPCController:
     """The state-extended MPC for one campaign and its reference.
 
@@ -447,19 +437,13 @@ class MPCController:
         self.eliminate = eliminate
         self.hard_margins = hard_margins
         rig, settings = campaign.rig, campaign.controller
-        self.preset = preset or settings.preset
-        if self.preset not in PRESETS:
-            raise InputError("controller", "preset", f"tracking-priority or paper, got {self.preset!r}")
+        self.preset = mpc_preset(campaign, preset)
         self.solver_name = solver or settings.solver
         self.rig = rig
         self.T = rig.period_s
         self.delay_steps = rig.delay_steps
         self.N = N = settings.horizon_steps
         self.gain = settings.tracking_gain
-        if self.preset == "tracking-priority" and not tracking_gain_is_stable(self.gain, self.delay_steps):
-            raise InputError(campaign.path, "controller.tracking_gain",
-                             f"a gain that is stable through a delay of {self.delay_steps} period(s), "
-                             f"got {self.gain}")
         self.layout = lay = reference.layout
         self.XA, self.XB, self.ZA = lay.xa, lay.xb, lay.za
         self.n_axes, self.n_units = lay.n_axes, lay.n_units
@@ -588,6 +572,8 @@ class MPCController:
         self._keep, self._A_c, self._eliminated = cq.keep, cq.A_c, cq.eliminated
         self._c_cols, self._c_cols_all = cq.c_cols, cq.c_cols_all
         self._g_lam, self._g_D, self._g_c = cq.g_lam, cq.g_D, cq.g_c
+        # without elimination g_c, A_c and the condensed K_c have no columns (no correction in the
+        # variables); K_c here is None then (_unconstrained), and _formulate takes the condensed one
         self.K_lam, self.K_D, self.K_c = cq.K_lam, cq.K_D, (cq.K_c if cq.eliminated else None)
         self._CM_V, self._CM_Z, self._margin_delta = cq.CM_V, cq.CM_Z, cq.margin_delta
         if self.A_eq is not None:

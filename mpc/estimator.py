@@ -21,7 +21,7 @@ sent.
   delay, ``y_k − c_{k−D}`` does not depend on the commands at all, so the estimate feeds nothing
   back: the filter is stable for every α in (0, 1]. With a delay m periods longer than modelled
   the loop through the tracking correction has the characteristic polynomial
-  ``z^{m+1} − z^m + α`` (:func:`gravcomp.mpc.controller.tracking_gain_is_stable`).
+  ``z^{m+1} − z^m + α`` (:func:`gravcomp.mpc.condensed.tracking_gain_is_stable`).
 - **Gain and delay** (:class:`ResponseEstimate`). A gain error makes the bias grow with every move
   (``(g − 1)`` times the distance), so it changes as fast as the offsets swing and a bias held over
   the horizon mispredicts the margins. The gain each axis shows is learnt from its moves, ``ĝ = Σ

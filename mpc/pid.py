@@ -186,6 +186,21 @@ class PIDController:
         start = np.zeros(lay.n_axes)
         start[self.XA], start[self.ZA] = self.u_ff[0, 0::2], self.u_ff[0, 1::2]
         self.reset(start)
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Load the step's compiled kernels (numba: from ``__pycache__``, or compiled the first
+        time) with the types the steps call them with, so that the first step is timed as every
+        other (loading them there took 17 ms, compiling them 1 s: a step-time overrun in every
+        report). Pure calls on the rig at rest: no state changes."""
+        n2 = 2 * self.unit_layout.n_units
+        rest = np.zeros(n2)
+        _, e, out = _pid_law(self.u_prev, self.r[0], rest, False, rest, False, self.u_ff[0], 0.0, 0.0, rest, self.T)
+        xb = np.ascontiguousarray(self.u_prev[self.XB])
+        _offsets_within(xb, np.ascontiguousarray(out[0::2]), self.u_prev, self.du_prev, self.XA, self.XB,
+                        self.du_max, self.ddu_max, np.ascontiguousarray(self.du_max[self.XB]))
+        _pid_sent(self.u_prev, self.u_prev, self.du_prev, self.du_max, self.ddu_max, self.u_min, self.u_max, out, e,
+                  rest, 0.0, self.XA, self.XB, self.ZA)
 
     def reset(self, command: np.ndarray) -> None:
         self.u_prev = np.asarray(command, dtype=float).copy()
@@ -212,8 +227,10 @@ class PIDController:
             self._last_target = centre
             curve = np.sqrt(2 * ARRIVAL_ACCEL_SHARE * self.ddu_max[b] * np.abs(xb - prev))
             speed = np.minimum(speed, curve + moved)
-        return _offsets_within(np.asarray(xb, dtype=float), np.asarray(X, dtype=float), self.u_prev, self.du_prev,
-                               self.XA, b, self.du_max, self.ddu_max, np.asarray(speed, dtype=float))
+        # contiguous arrays: the types the kernel was loaded with (_warm_up)
+        return _offsets_within(np.ascontiguousarray(xb, dtype=float), np.ascontiguousarray(X, dtype=float),
+                               self.u_prev, self.du_prev, self.XA, b, self.du_max, self.ddu_max,
+                               np.ascontiguousarray(speed, dtype=float))
 
     def offsets(self, k: int, X_command: np.ndarray) -> np.ndarray:
         """(N,) winch offset commands [m]: zero; where the safety layer has moved them, they return
@@ -237,7 +254,7 @@ class PIDController:
         g = self.gains
         deviation = self._no_deviation if dev is None else np.ascontiguousarray(dev, dtype=float).reshape(-1)
         before = self._no_deviation if self.cv_prev is None else self.cv_prev
-        cv, e, out6 = _pid_law(np.asarray(y, dtype=float), self.r[k], deviation, dev is not None, before,
+        cv, e, out6 = _pid_law(np.ascontiguousarray(y, dtype=float), self.r[k], deviation, dev is not None, before,
                                self.cv_prev is not None, self.u_ff[k], g.kp, g.kd, self.integral, self.T)
         self.cv_prev = cv
         xb = self.offsets(k, out6[0::2])
@@ -252,8 +269,8 @@ class PIDController:
         # within the drives' limits; anti-windup by back-calculation: where what was sent differs
         # from the PID's own command, the integral takes up the difference instead of integrating
         # the error further
-        command, self.integral = _pid_sent(np.asarray(command, dtype=float), self.u_prev, self.du_prev, self.du_max,
-                                           self.ddu_max, self.u_min, self.u_max, out6, e, self.integral,
+        command, self.integral = _pid_sent(np.ascontiguousarray(command, dtype=float), self.u_prev, self.du_prev,
+                                           self.du_max, self.ddu_max, self.u_min, self.u_max, out6, e, self.integral,
                                            g.ki * self.T, XA, XB, ZA)
         self.du_prev = command - self.u_prev
         self.u_prev = command

@@ -44,14 +44,14 @@ class ReactiveController(PIDController):
         # each pair's margins its mover's offset enters, and the units no pair moves (held at zero)
         self._rows = [[m for m, p in enumerate(self.pair_of) if p == pair and self.gain_of[m, unit] != 0.0]
                       for pair, unit in enumerate(self.mover)]
-        self._held = np.array([u for u in range(n) if u not in set(self.mover)], dtype=int)
+        self._unmoved = np.array([u for u in range(n) if u not in set(self.mover)], dtype=int)
 
     def offsets(self, k: int, X_command: np.ndarray) -> np.ndarray:
         j = min(k + self.delay_steps, self.K - 1)
         xb = self.u_prev[self.XB].copy()
         D = self.unit_layout.gaps(X_command, self.safety.f[j])
         step = self.du_max[self.XB[0]]
-        xb[self._held] = 0.0
+        xb[self._unmoved] = 0.0
         for pair, unit in enumerate(self.mover):
             # the pair's least margin, and the offset of its mover that brings it to the threshold
             # (for three units, pair 31: min(a1, b1) = d31 + xb1 (xb3 = 0); pair 53: d53 − xb5)

@@ -6,11 +6,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from gravcomp.mpc.condensed import CondensedQP, condense
+from gravcomp.mpc.condensed import CondensedQP, condense, mpc_preset
 from gravcomp.mpc.model import Prediction, build_prediction, controllability_ranks, margin_state_matrix
 from gravcomp.pipeline.axes import AxisArrays, UnitLayout
-from gravcomp.pipeline.campaign import PRESETS, Campaign
-from gravcomp.pipeline.errors import InputError
+from gravcomp.pipeline.campaign import Campaign
 
 if TYPE_CHECKING:
     from gravcomp.pipeline.reference import Reference
@@ -55,9 +54,7 @@ def design_review(campaign: Campaign, preset: str | None = None, reference: Refe
     keyframes, the controller's compiled kernels or a solver)."""
     if reference is None:
         lay, rig, settings = campaign.layout, campaign.rig, campaign.controller
-        chosen = preset or settings.preset
-        if chosen not in PRESETS:
-            raise InputError("controller", "preset", f"tracking-priority or paper, got {chosen!r}")
+        chosen = mpc_preset(campaign, preset)
         m = build_prediction(rig.delay_s, rig.period_s, settings.horizon_steps, lay)
         qp = condense(m.V, m.W, m.Z, margin_state_matrix(lay), lay, settings.horizon_steps,
                       np.diag(settings.state_weights(lay)), np.diag(settings.input_weights(lay)),

@@ -157,12 +157,14 @@ class Rehearsal:
 
         names = list(self.runs)
         gifs = self.animated(animate)
+        if check_written is not None and check_written.done():
+            check_written.result()               # check/ failed already: nothing more is written
         for name in names if check_written is not None else [*names, "check"]:
             staged.path(name).mkdir()
         check: list[tuple[str, Callable[..., object], tuple[object, ...]]] = [] if check_written is not None else [
             ("check/", _check_report(self.feasibility), (self.feasibility, self.campaign, staged.path("check")))]
         jobs = jobs if workers is None else workers.jobs
-        apart = jobs > 1        # side by side: each run's figures apart from its texts, the longest parts first
+        apart = jobs > 1        # side by side: each run's figures apart from its texts, the figures first
         runs: list[tuple[str, Callable[..., object], tuple[object, ...]]] = [
             (f"{name}/ (figures)" if apart else f"{name}/ (log.csv, figures)", write_rehearsal,
              (run, staged.path(name), self.verdict, not apart, True)) for name, run in self.runs.items()]

@@ -52,7 +52,7 @@ from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.collision import Boundaries, boundaries
 from gravcomp.pipeline.envelope import envelope, path_envelope
 from gravcomp.pipeline.feasibility import Feasibility, Window
-from gravcomp.pipeline.files import REPORT_DPI, json_text, pngs, sha256_file, write_outputs
+from gravcomp.pipeline.files import given_images, json_text, pngs, sha256_file, write_outputs
 from gravcomp.pipeline.followable import departures_of
 
 if TYPE_CHECKING:
@@ -68,6 +68,12 @@ PEAK_TOL = 1e-9
 per-period differences of a schedule at its limit round to it)."""
 FIGURES = ("margins.png", "topview.png", "boundaries.png", "schedule.png")
 """The collision check's figures (the gravity section adds :data:`GRAVITY_FIGURES` when available)."""
+
+REPORT_DPI = 110
+"""The check reports' figures are drawn at this resolution [dpi] (the N-unit report's too)."""
+
+REFERENCE_FIGURES = ("topview.png", "boundaries.png")
+"""Those of :data:`FIGURES` that do not depend on the plan (:func:`early_pngs` draws them ahead)."""
 
 CAPTIONS = {
     "margins.png": "The four collision margins along the plan, against the best any offsets allow per sample (black) "
@@ -455,12 +461,6 @@ def _reference_figures(t_s: np.ndarray, xc: np.ndarray, zc: np.ndarray, bounds: 
     return figs
 
 
-def _figures(result: Feasibility) -> dict[str, Figure]:
-    """Every figure of the report, in :data:`FIGURES`' order."""
-    figs = {**_plan_figures(result), **_reference_figures(result.t_s, result.xc, result.zc, result.bounds)}
-    return {name: figs[name] for name in FIGURES}
-
-
 def early_pngs(reference: Reference, campaign: Campaign, gravity: TensionPlan | None) -> dict[str, bytes]:
     """The report's PNGs that do not depend on the plan, drawn from the reference and its tension
     plan ``gravity``: ``topview.png``, ``boundaries.png`` and the gravity section's. ``gravcomp
@@ -479,11 +479,11 @@ def write_report(result: Feasibility, campaign: Campaign, out_dir: Path, referen
     ``images``: figures already drawn (:func:`early_pngs`), by name, written as they are."""
     data = report_dict(result, campaign, reference_path)
     texts = {"report.json": json_text(data, out_dir / "report.json"), "report.md": report_markdown(data)}
-    drawn = dict(images or {})
+    drawn = given_images(images, (REFERENCE_FIGURES, GRAVITY_FIGURES))
     figures = _plan_figures(result)
-    if not {"topview.png", "boundaries.png"} <= drawn.keys():
+    if not drawn.keys() & set(REFERENCE_FIGURES):
         figures.update(_reference_figures(result.t_s, result.xc, result.zc, result.bounds))
-    if not set(GRAVITY_FIGURES) <= drawn.keys():
+    if not drawn.keys() & set(GRAVITY_FIGURES):
         figures.update(gravity_report.gravity_figures(result.gravity))
-    write_outputs(out_dir, texts, {n: f for n, f in figures.items() if n not in drawn}, dpi=REPORT_DPI, images=drawn)
+    write_outputs(out_dir, texts, figures, dpi=REPORT_DPI, images=drawn)
     return data

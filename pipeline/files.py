@@ -22,7 +22,7 @@ import signal
 import stat
 import tempfile
 import threading
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from types import CodeType, FrameType
 from typing import IO, TYPE_CHECKING, Any
@@ -514,8 +514,8 @@ def csv_lines(table: np.ndarray, fmt: str) -> list[str]:
 
 def load_figures() -> None:
     """Import matplotlib with its Agg backend, and pyplot (0.5 s here): what every figure function
-    imports first, done ahead where it can overlap other work (``gravcomp check`` runs it beside
-    the plan's QP: :func:`gravcomp.pipeline.feasibility.check_campaign`)."""
+    imports first, done ahead where it can overlap other work (``gravcomp rehearse``'s workers
+    warm up with it: :mod:`gravcomp.mpc.workers`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -558,8 +558,18 @@ def pngs(figures: Mapping[str, Figure], dpi: int = 100) -> dict[str, bytes]:
             plt.close(fig)
 
 
-REPORT_DPI = 110
-"""The check reports' figures are drawn at this resolution [dpi]."""
+def given_images(images: Mapping[str, bytes] | None, groups: Sequence[Sequence[str]]) -> dict[str, bytes]:
+    """``images`` (figures drawn ahead, by name) checked against the figures a report may take
+    drawn: each of ``groups`` given whole or not at all, and no other name (ValueError: a caller's
+    mistake, not the user's)."""
+    drawn = dict(images or {})
+    known = {name for group in groups for name in group}
+    unknown = sorted(drawn.keys() - known)
+    partial = [group for group in groups if drawn.keys() & set(group) and not set(group) <= drawn.keys()]
+    if unknown or partial:
+        raise ValueError(f"images: figures drawn ahead must be whole groups of {list(map(list, groups))}; "
+                         f"got {sorted(drawn)}")
+    return drawn
 
 
 def write_outputs(out_dir: Path, texts: dict[str, str], figures: Mapping[str, Figure], dpi: int = 100,

@@ -26,7 +26,8 @@ from typing import TYPE_CHECKING
 from gravcomp.pipeline import gravity_report
 from gravcomp.pipeline.axes import UnitLayout
 from gravcomp.pipeline.envelope import envelope
-from gravcomp.pipeline.files import REPORT_DPI, json_text, write_outputs
+from gravcomp.pipeline.feasibility_report import REPORT_DPI
+from gravcomp.pipeline.files import given_images, json_text, write_outputs
 from gravcomp.pipeline.followable import departures_of
 
 if TYPE_CHECKING:
@@ -141,11 +142,10 @@ def write_units_report(result: UnitsCheck, campaign: Campaign, out_dir: Path,
     the plan's QP), by name, written as they are."""
     data = units_report_dict(result, campaign)
     verdict = units_verdict(result)
-    drawn = dict(images or {})
+    drawn = given_images(images, (gravity_report.FIGURES,))
     figures = _figures(result)
-    if not set(gravity_report.FIGURES) <= drawn.keys():
+    if not drawn:
         figures.update(gravity_report.gravity_figures(result.gravity))
     write_outputs(out_dir, {"report.json": json_text(data, out_dir / "report.json"),
-                            "report.md": units_report_markdown(data, verdict)},
-                  {n: f for n, f in figures.items() if n not in drawn}, dpi=REPORT_DPI, images=drawn)
+                            "report.md": units_report_markdown(data, verdict)}, figures, dpi=REPORT_DPI, images=drawn)
     return data

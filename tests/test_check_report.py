@@ -8,6 +8,7 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -84,12 +85,12 @@ def test_margins_png_draws_equal_margins_once_and_the_travel_lines_are_named(cam
     import matplotlib.pyplot as plt
 
     from gravcomp.pipeline.feasibility import check_campaign
-    from gravcomp.pipeline.feasibility_report import _figures
+    from gravcomp.pipeline.feasibility_report import _plan_figures
 
     result = check_campaign(campaign, reference.head(2000))
     m = result.schedule.margins.copy()
     m[:, 2], m[:, 3] = m[:, 0], m[:, 1]                 # [a1, a2, b1, b2] with xb3 = 0
-    figs = _figures(dataclasses.replace(result, schedule=dataclasses.replace(result.schedule, margins=m)))
+    figs = _plan_figures(dataclasses.replace(result, schedule=dataclasses.replace(result.schedule, margins=m)))
     try:
         labels = [line.get_label() for line in figs["margins.png"].axes[0].get_lines()]
         assert "a1 = b1 (plan)" in labels and "a2 = b2 (plan)" in labels
@@ -129,3 +130,9 @@ def test_the_figures_drawn_beside_the_plan_are_the_ones_the_report_draws(campaig
     assert names == sorted(["report.md", "report.json", *FIGURES, *GRAVITY_FIGURES])
     for name in names:
         assert (tmp_path / "beside" / name).read_bytes() == (tmp_path / "after" / name).read_bytes(), name
+    # figures drawn ahead are whole groups of the ones that do not depend on the plan, nothing else
+    (tmp_path / "wrong").mkdir()
+    for images in ({"topview.png": drawn["topview.png"]}, {**drawn, "margins.png": b""}, {"other.png": b""}):
+        with pytest.raises(ValueError, match="whole groups"):
+            write_report(result, campaign, tmp_path / "wrong", images=images)
+    assert not list((tmp_path / "wrong").iterdir())

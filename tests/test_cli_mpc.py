@@ -29,6 +29,18 @@ def test_model_readable_summary(capsys) -> None:
     assert "controllability rank: extended 9 of 11" in out and "90 variables" in out
 
 
+def test_model_refuses_a_tracking_gain_the_delay_makes_unstable(campaign_copy, capsys) -> None:
+    """The review checks the settings the MPC would refuse (mpc_preset): a tracking gain of 1.0
+    through the default rig's delay is unstable (z² − z + 1 has roots on the unit circle), one line,
+    exit 2; the paper's preset has no such estimate and is reviewed."""
+    text = campaign_copy.read_text()
+    campaign_copy.write_text(text.replace("tracking_gain = 0.25", "tracking_gain = 1.0", 1))
+    assert main(["model", str(campaign_copy)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "controller.tracking_gain" in err[0] and "stable through a delay" in err[0]
+    assert main(["model", str(campaign_copy), "--preset", "paper"]) == 0
+
+
 def test_model_loads_neither_the_kernels_nor_scipy_nor_pinocchio() -> None:
     """``gravcomp model`` reads the condensed QP (``mpc.condensed``), not the controller: numba,
     SciPy and Pinocchio are 0.7 s of imports it does not need (issue 16's budget of 0.5 s)."""

@@ -793,3 +793,32 @@ def test_the_pid_kernels_are_their_numpy_versions_to_the_bit(seed: int, units: i
                                 lay.xa, lay.xb, lay.za)
     for g, w in zip(got_sent, want_sent, strict=True):
         np.testing.assert_array_equal(g, w)
+
+
+def test_a_baseline_loads_its_kernels_as_it_is_built_with_the_types_its_steps_use() -> None:
+    """In a fresh process (the baselines each run in a worker of their own): once a PID baseline is
+    built its step's kernels are loaded (a first step timed as the rest, not a step-time overrun),
+    and a rehearsal adds no other specialisation of them (the warm-up's types are the step's)."""
+    import subprocess
+    import sys
+
+    code = """
+import warnings; warnings.simplefilter("ignore")
+from gravcomp.mpc import pid
+from gravcomp.mpc.rehearsal import make_controller, rehearse_controller
+from gravcomp.mpc.sweep import window
+from gravcomp.mpc.workflow import check_any
+from gravcomp.pipeline.campaign import default_campaign_path, load_campaign
+from gravcomp.pipeline.reference import build_reference
+campaign = load_campaign(default_campaign_path())
+reference = window(build_reference(campaign), 0.0, 5.0)
+check = check_any(campaign, reference)
+kernels = (pid._pid_law, pid._offsets_within, pid._pid_sent)
+for name in ("pid", "reactive", "spread"):
+    controller = make_controller(name, campaign, reference, check)
+    built = [len(k.signatures) for k in kernels]
+    rehearse_controller(name, controller, campaign, reference, check)
+    print(name, built, [len(k.signatures) for k in kernels])
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.split("\n")[:3] == [f"{name} [1, 1, 1] [1, 1, 1]" for name in ("pid", "reactive", "spread")]

@@ -9,7 +9,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from gravcomp.mpc.controller import MPCController, tracking_gain_is_stable
+from gravcomp.mpc.condensed import tracking_gain_is_stable
+from gravcomp.mpc.controller import MPCController
 from gravcomp.mpc.interface import Measurement, StepInfo
 from gravcomp.mpc.plant import Plant
 from gravcomp.mpc.rehearsal import initial_positions, planned_reference, rehearse_controller

@@ -9,7 +9,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gravcomp.pipeline.envelope import BAND_TRAVEL, envelope, envelope_band, path_envelope, path_samples, plot_series
+from gravcomp.pipeline.envelope import envelope, envelope_band, path_envelope, path_samples, plot_series
 
 ROUNDING = 1e-12
 """Relative rounding allowed on a path's arc length and span (sums of thousands of steps) [-]."""
@@ -157,17 +157,16 @@ def test_csv_lines_are_the_lines_savetxt_writes(seed: int, rows: int, cols: int,
 
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 4000), bins=st.integers(1, 300), noise=st.floats(0.0, 1.0))
-def test_a_band_holds_every_chunks_extremes_and_only_noise_is_one(seed: int, n: int, bins: int, noise: float) -> None:
-    """Brute force over each chunk of a ramp plus noise: the band's low and high are its least and
-    largest sample, at its middle sample's time, between the first and last samples; a band exactly
-    where the envelope travels at least BAND_TRAVEL times the range (and the series is long)."""
+def test_a_band_holds_every_chunks_extremes(seed: int, n: int, bins: int, noise: float) -> None:
+    """Brute force over each chunk of a ramp plus noise, wherever a band is drawn: its low and high
+    are the chunk's least and largest sample, at its middle sample's time, between the first and
+    the last samples; never for a series of at most 2 bins samples."""
     rng = np.random.default_rng(seed)
     t = np.cumsum(rng.uniform(0.001, 0.02, n))
     y = np.linspace(0.0, 1.0, n) + noise * rng.normal(size=n)
     band = envelope_band(t, y, bins)
-    _, ye = envelope(t, y, bins)
-    dense = n > 2 * bins and np.ptp(y) > 0 and np.abs(np.diff(ye)).sum() >= BAND_TRAVEL * np.ptp(y)
-    assert (band is not None) == dense
+    if n <= 2 * bins:
+        assert band is None
     if band is None:
         return
     tb, low, high = band
@@ -177,6 +176,21 @@ def test_a_band_holds_every_chunks_extremes_and_only_noise_is_one(seed: int, n: 
     for b, (lo, hi) in enumerate(itertools.pairwise(edges)):
         assert low[b + 1] == y[lo:hi].min() and high[b + 1] == y[lo:hi].max()
         assert tb[b + 1] == t[(lo + hi - 1) // 2]
+
+
+def test_only_noise_is_a_band() -> None:
+    """Known answers: white noise, and noise on a slow curve, are bands; a ramp, a slow sine, a
+    curve with noise far below a pixel, a short series and one with a NaN are lines."""
+    rng = np.random.default_rng(5)
+    t = np.arange(33_000) * 0.01
+    curve = np.sin(t / 40.0)
+    assert envelope_band(t, rng.normal(size=t.size)) is not None
+    assert envelope_band(t, curve + 0.3 * rng.normal(size=t.size)) is not None
+    for line in (t.copy(), curve, curve + 1e-6 * rng.normal(size=t.size), curve[:4000]):
+        assert envelope_band(t[:len(line)], line) is None
+    nan = rng.normal(size=t.size)
+    nan[100] = np.nan
+    assert envelope_band(t, nan) is None
 
 
 def test_noise_is_drawn_as_a_band_that_keeps_its_peaks_and_a_curve_as_its_envelope() -> None:

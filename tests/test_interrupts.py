@@ -70,17 +70,21 @@ def _assert_old_or_new(before: dict[str, int], after: dict[str, int]) -> bool:
     return True
 
 
-@pytest.mark.parametrize("command", [pytest.param(c, marks=pytest.mark.slow) for c in ("rehearse", "check")])
-def test_signals_at_random_instants_leave_old_or_new(campaign_copy: Path, tmp_path: Path, command: str) -> None:
+@pytest.mark.parametrize(("command", "controllers", "seed", "latest_s"), [
+    pytest.param("rehearse", "mpc,pid", 10, 9.0, marks=pytest.mark.slow),
+    pytest.param("rehearse", "mpc", 12, 7.0, marks=pytest.mark.slow),     # check/ written beside the loop
+    pytest.param("check", None, 11, 2.5, marks=pytest.mark.slow)])
+def test_signals_at_random_instants_leave_old_or_new(campaign_copy: Path, tmp_path: Path, command: str,
+                                                     controllers: str | None, seed: int, latest_s: float) -> None:
     campaign = _short(campaign_copy)
     out = tmp_path / "out"
-    args = [command, str(campaign), "-o", str(out)] + (["--controllers", "mpc,pid"] if command == "rehearse" else [])
+    args = [command, str(campaign), "-o", str(out)] + (["--controllers", controllers] if controllers else [])
     _complete(args)
     (out / "keep.txt").write_text("not ours\n")
     before = _state(out)
     assert before
-    rng = random.Random(10 if command == "rehearse" else 11)
-    instants = sorted(rng.uniform(0.5, 9.0) if command == "rehearse" else rng.uniform(0.5, 2.5) for _ in range(4))
+    rng = random.Random(seed)
+    instants = sorted(rng.uniform(0.5, latest_s) for _ in range(4))
     interrupted = 0
     for i, instant in enumerate(instants):
         sig = (signal.SIGINT, signal.SIGTERM)[i % 2]

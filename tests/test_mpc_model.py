@@ -23,6 +23,10 @@ T = 0.01
 MATRIX_TOL = 1e-12
 """Two computations of the same matrix agree to rounding [-]."""
 
+CONDENSED_TOL = 1e-9
+"""The condensed QP's cost and rows agree with the ones built from the prediction to this share of
+their scale (sums of a few hundred products of the horizon's matrices) [-]."""
+
 
 def states_from_positions(p: np.ndarray, f31: float = 0.0, f53: float = 0.0) -> np.ndarray:
     """The 11 states from delayed axis positions p = [xa1, xb1, za1, xa3, …] by their definitions."""
@@ -165,9 +169,9 @@ def test_with_the_plan_f_rows_1_to_9_still_vanish_and_the_plan_is_a_model_trajec
 
 @pytest.mark.parametrize("preset", ["tracking-priority", "paper"])
 def test_the_design_review_at_rest_is_the_one_on_the_whole_reference(campaign, reference, preset) -> None:
-    """``gravcomp model`` reviews the MPC on the units at rest (no kinematics, no keyframes, no
-    kernels loaded): every matrix, rank and eigenvalue is the one of the MPC on the whole reference
-    with its own solver, to the bit."""
+    """``gravcomp model`` reviews the QP the MPC would build from the campaign's settings alone (no
+    kinematics, no keyframes, no controller): every matrix, rank and eigenvalue is the one of the
+    MPC built on the whole reference, to the bit (none of them depends on where the arm is)."""
     from gravcomp.mpc.review import design_review
 
     assert design_review(campaign, preset) == design_review(campaign, preset, reference)
@@ -182,3 +186,55 @@ def test_the_design_review_of_four_units_at_rest_is_the_one_on_their_reference()
 
     four = load_campaign(REPO / "examples" / "four_point" / "campaign.toml")
     assert design_review(four) == design_review(four, reference=build_reference(four).head(400))
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), units=st.integers(2, 5), horizon=st.integers(1, 8),
+       tracking=st.booleans())
+def test_the_condensed_qp_is_the_cost_and_rows_over_the_horizon(seed: int, units: int, horizon: int,
+                                                                 tracking: bool) -> None:
+    """condense() against the cost and rows it condenses, built here from the prediction alone: with
+    ``ΔU = M z + c`` (tracking-priority; ΔU = z for the paper's preset), ``Σ ŷᵀ Q ŷ + ΔUᵀ R ΔU``
+    minus ``½ zᵀ H z + gᵀ z`` is the same at every z (the two differ by a constant); the
+    unconstrained minimiser zeroes the gradient; the kept rows are ``A_full ΔU`` less their ``A_c
+    c``, and the rows dropped do not depend on z."""
+    from gravcomp.mpc.condensed import condense
+    from gravcomp.mpc.model import margin_state_matrix
+    from gravcomp.pipeline.axes import UnitLayout
+
+    rng = np.random.default_rng(seed)
+    lay = UnitLayout(tuple(range(1, units + 1)))
+    m = build_prediction(TAU, T, horizon, lay)
+    q, r = rng.uniform(0.1, 10.0, lay.n_states), rng.uniform(0.1, 10.0, lay.n_axes)
+    qp = condense(m.V, m.W, m.Z, margin_state_matrix(lay), lay, horizon, np.diag(q), np.diag(r),
+                  rng.uniform(0.5, 2.0, lay.n_axes), tracking, hard_margins=True, eliminate=True)
+    lam = rng.normal(size=lay.n_states + lay.n_axes)
+    D = 1e-3 * rng.normal(size=lay.n_states * horizon)
+    c = 1e-3 * rng.normal(size=len(qp.c_cols_all)) if tracking else None
+    Qb, Rb = np.kron(np.eye(horizon), np.diag(q)), np.kron(np.eye(horizon), np.diag(r))
+
+    def dU_of(z: np.ndarray) -> np.ndarray:
+        if qp.M is None:
+            return z
+        dU = qp.M @ z
+        dU[qp.c_cols_all] += c
+        return dU
+
+    def cost(z: np.ndarray) -> float:
+        dU = dU_of(z)
+        y = m.V @ lam + m.W @ dU + m.Z @ D
+        return float(y @ Qb @ y + dU @ Rb @ dU)
+
+    g = qp.g_lam @ lam + qp.g_D @ D + (qp.g_c @ c if c is not None else 0.0)
+    zs = [rng.normal(size=qp.H.shape[0]) for _ in range(4)]
+    gaps = [cost(z) - (0.5 * z @ qp.H @ z + g @ z) for z in zs]
+    scale = max(abs(cost(z)) for z in zs)
+    np.testing.assert_allclose(gaps, gaps[0], rtol=0, atol=CONDENSED_TOL * scale)
+    z_star = qp.unconstrained(lam, D, c)
+    np.testing.assert_allclose(qp.H @ z_star + g, 0.0, atol=CONDENSED_TOL * max(1.0, np.abs(g).max()))
+    z = zs[0]
+    rows = qp.A_full @ dU_of(z)
+    kept = qp.A @ z + (qp.A_c[qp.keep] @ c if c is not None else 0.0)
+    np.testing.assert_allclose(kept, rows[qp.keep], rtol=0, atol=CONDENSED_TOL * max(1.0, np.abs(rows).max()))
+    if qp.M is not None:
+        assert not np.any((qp.A_full @ qp.M)[~qp.keep])

@@ -78,6 +78,33 @@ def written(campaign, reference, tmp_path_factory):
     return out, result, told
 
 
+def test_a_runs_texts_and_figures_written_apart_are_the_files_written_together(written, tmp_path) -> None:
+    """write_rehearsal's two halves (side by side, each a part of its own) write the same files,
+    byte for byte, as one call; and the outputs written side by side in two processes, figures
+    apart from texts and check/ among them, are the ones written one by one (only report.html's
+    timings may differ: it is compared without them)."""
+    from gravcomp.mpc.outputs import write_rehearsal
+
+    out, result, _ = written
+    run = result.runs["mpc"]
+    together, apart = tmp_path / "together", tmp_path / "apart"
+    together.mkdir()
+    apart.mkdir()
+    write_rehearsal(run, together, result.verdict)
+    write_rehearsal(run, apart, result.verdict, texts=True, figures=False)
+    texts = sorted(p.name for p in apart.iterdir())
+    assert texts == ["log.csv", "metrics.json", "report.md"]
+    write_rehearsal(run, apart, result.verdict, texts=False, figures=True)
+    names = sorted(p.name for p in together.iterdir())
+    assert names == sorted(p.name for p in apart.iterdir()) and len(names) > len(texts)
+    for name in names:
+        assert (together / name).read_bytes() == (apart / name).read_bytes(), name
+    side = tmp_path / "side"
+    result.write(side, animate=True, jobs=2)
+    for path in sorted(p for p in out.rglob("*") if p.is_file() and p.name != "report.html"):
+        assert (side / path.relative_to(out)).read_bytes() == path.read_bytes(), path.relative_to(out)
+
+
 def test_the_verdict_comes_first_and_the_contents_name_every_section(written) -> None:
     out, result, _ = written
     text = (out / "report.html").read_text()
