@@ -502,13 +502,21 @@ def csv_lines(table: np.ndarray, fmt: str) -> list[str]:
     """Each row of ``table`` (K, C) as its cells in ``fmt`` (one ``%`` spec for every cell),
     comma-separated: the lines ``np.savetxt(..., delimiter=",", fmt=fmt)`` writes (its
     ``fmt % tuple(row)`` per row), formatted :data:`CSV_BLOCK_ROWS` rows at a time by one ``%`` each
-    instead of a Python call per row."""
+    instead of a Python call per row. A column whose every cell is the same number, sign of zero
+    included (a fixed base, a planar arm's y, offsets without a plan), is formatted once and
+    written into the rows' template (9 of the default reference's 41 columns)."""
     table = np.asarray(table, dtype=float)
-    row = ",".join([fmt] * table.shape[1])
+    if table.shape[0] == 0:
+        return []
+    first = table[0]
+    same = (table == first).all(axis=0) & (np.signbit(table) == np.signbit(first)).all(axis=0)
+    row = ",".join((fmt % first[j]).replace("%", "%%") if same[j] else fmt for j in range(table.shape[1]))
+    varying = table[:, ~same]
     lines: list[str] = []
     for start in range(0, table.shape[0], CSV_BLOCK_ROWS):
-        block = table[start:start + CSV_BLOCK_ROWS]
-        lines += ("\n".join([row] * len(block)) % tuple(block.ravel().tolist())).split("\n")
+        block = varying[start:start + CSV_BLOCK_ROWS]
+        count = min(CSV_BLOCK_ROWS, table.shape[0] - start)
+        lines += ("\n".join([row] * count) % tuple(block.ravel().tolist())).split("\n")
     return lines
 
 

@@ -135,7 +135,8 @@ def test_a_figure_is_drawn_once_and_gives_the_same_png() -> None:
        fmt=st.sampled_from(["%.10g", "%.12g", "%.17g"]))
 def test_csv_lines_are_the_lines_savetxt_writes(seed: int, rows: int, cols: int, block: int, fmt: str) -> None:
     """The block-formatted CSV rows equal ``np.savetxt``'s, byte for byte, over blocks of any size
-    (values across magnitudes, signed zeros, integers)."""
+    (values across magnitudes, signed zeros, integers; constant columns of a number, of 0.0, of
+    −0.0, of 0.0 and −0.0 mixed, of NaN and of infinities, which are written into the template)."""
     import io
 
     from gravcomp.pipeline import files
@@ -144,6 +145,13 @@ def test_csv_lines_are_the_lines_savetxt_writes(seed: int, rows: int, cols: int,
     table = rng.normal(size=(rows, cols)) * 10.0 ** rng.integers(-12, 12, (rows, cols))
     table[rng.uniform(size=table.shape) < 0.1] = -0.0
     table[rng.uniform(size=table.shape) < 0.1] = 3.0
+    constants = (1.5e-7, 0.0, -0.0, np.nan, np.inf, -np.inf, 2.0)
+    for j in range(cols):
+        kind = rng.integers(0, len(constants) + 3)
+        if kind < len(constants):
+            table[:, j] = constants[kind]
+        elif kind == len(constants):          # zeros of both signs: not one string, not constant
+            table[:, j] = np.where(rng.uniform(size=rows) < 0.5, 0.0, -0.0)
     buf = io.StringIO()
     np.savetxt(buf, table, delimiter=",", fmt=fmt)
     old = files.CSV_BLOCK_ROWS
