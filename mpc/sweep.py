@@ -40,15 +40,17 @@ import os
 import time
 import warnings
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.errors import InputError
+
+if TYPE_CHECKING:
+    from concurrent.futures import ProcessPoolExecutor
 
 DESIGNS: tuple[str, ...] = ("lhs", "sobol")
 """Space-filling designs: scrambled Latin hypercube (any number of runs) or scrambled Sobol."""
@@ -301,6 +303,7 @@ class LocalEngine:
 
     def map(self, tasks: list[SweepTask], shared: Shared) -> Iterator[list[dict[str, Any]]]:
         import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed  # here: every command imports this module
 
         self._pool = ProcessPoolExecutor(max_workers=self.jobs, initializer=_init_worker, initargs=(shared,),
                                          mp_context=multiprocessing.get_context("spawn"))

@@ -344,10 +344,11 @@ def write_reference(reference: Reference, path: str | Path, meta: dict) -> Path:
     path = Path(path)
     header = ",".join(reference.columns)
     sidecar = meta_path(path)
-    finite_or_raise(reference.table(), reference.columns, path)
+    table = reference.table()
+    finite_or_raise(table, reference.columns, path)
     with AtomicBatch() as batch:
         csv_fh, meta_fh = batch.open(path), batch.open(sidecar)
-        csv_fh.write("\n".join([header, *csv_lines(reference.table(), CSV_FORMAT)]) + "\n")
+        csv_fh.write("\n".join([header, *csv_lines(table, CSV_FORMAT)]) + "\n")
         meta_fh.write(json_text(meta, sidecar))
     return path
 
