@@ -119,9 +119,24 @@ def _long_campaign(tmp: Path, times: int) -> Path:
     return path
 
 
+def _bytecode() -> str:
+    """Whether a fresh process reads the project's modules compiled (their ``__pycache__``) or
+    compiles each from source: 0.1–0.2 s of a short command. Python writes that cache at the first
+    import unless ``PYTHONDONTWRITEBYTECODE`` is set (as on this project's machine, where a fresh
+    clone then compiles every module in every process)."""
+    import importlib.util
+    import os
+
+    sources = [p for d in ("cli", "mpc", "pipeline") for p in (REPO / d).rglob("*.py")]
+    cached = sum(Path(importlib.util.cache_from_source(str(p))).exists() for p in sources)
+    unset = "PYTHONDONTWRITEBYTECODE" not in os.environ
+    return (f"the project's bytecode: {cached} of {len(sources)} modules cached"
+            f"{'' if unset else ', PYTHONDONTWRITEBYTECODE set (none is written)'}")
+
+
 def commands(repeats: int, long: bool, short: bool = True) -> None:
     g = _gravcomp()
-    print("commands, fresh processes (wall; max RSS):")
+    print(f"commands, fresh processes (wall; max RSS); {_bytecode()}:")
     with tempfile.TemporaryDirectory() as name:
         tmp = Path(name)
         for label, args, target in () if not short else (("gravcomp model", ["model"], 0.5),
