@@ -54,6 +54,30 @@ jumped) is closed without overshoot; the sub-millimetre lag of normal tracking i
 acceleration limit alone."""
 
 
+NOISE_BLOCK_PERIODS = 1024
+"""A sensor's noise is drawn this many periods at a time [-]: the same numbers in the same order as
+one draw per period (one generator per sensor, read nowhere else), without a generator call each
+period."""
+
+
+class _Noise:
+    """A sensor's standard normal draws, ``n`` a period (its axes), from its own generator."""
+
+    def __init__(self, rng: np.random.Generator, n: int) -> None:
+        self.rng = rng
+        self.n = n
+        self.block = np.empty((0, n))
+        self.used = 0
+
+    def draw(self) -> np.ndarray:
+        """(n,) this period's draws [-] (the generator's next n standard normals)."""
+        if self.used == len(self.block):
+            self.block = self.rng.standard_normal((NOISE_BLOCK_PERIODS, self.n))
+            self.used = 0
+        self.used += 1
+        return self.block[self.used - 1]
+
+
 @dataclass(frozen=True)
 class Health:
     """The plant's state of health for one period (what faults change).
@@ -98,8 +122,9 @@ class Plant:
         self.last_target = self.position.copy()      # the target the axis headed for last period
         self.set_delay(delay_s)
         self.alpha = 1.0 - math.exp(-self.T / settings.servo_lag_s) if settings.servo_lag_s > 0 else 1.0
-        self.rng = np.random.default_rng(settings.seed)
-        self.interlock_rng = np.random.default_rng([settings.seed, 1])
+        self.noise = _Noise(np.random.default_rng(settings.seed), na)
+        self.interlock_noise = _Noise(np.random.default_rng([settings.seed, 1]), na)
+        self._quiet = np.zeros(na)                   # the draws of a sensor without noise
         self.t_s = 0.0
         self.k = 0
         self.brake_from: int | None = None           # the first sample the brake acts on
@@ -131,22 +156,19 @@ class Plant:
     def for_campaign(cls, campaign: Campaign, initial_m: np.ndarray) -> Plant:
         return cls(campaign.rig, campaign.plant, campaign.plant_delay_s, initial_m, campaign.layout)
 
-    def _sensed(self, rng: np.random.Generator) -> np.ndarray:
+    def _sensed(self, noise: _Noise) -> np.ndarray:
         s = self.settings
-        y = self.position
-        if s.noise_std_m > 0:
-            y = y + rng.normal(0.0, s.noise_std_m * self.noise_scale, self.n_axes)
-        if s.encoder_resolution_m > 0:
-            y = np.rint(y / s.encoder_resolution_m) * s.encoder_resolution_m   # np.round's sums, without its wrapper
-        return y
+        noisy = s.noise_std_m > 0
+        return _sensed(self.position, noise.draw() if noisy else self._quiet, noisy, s.noise_std_m * self.noise_scale,
+                       s.encoder_resolution_m)
 
     def measure(self) -> Measurement:
         """The controller's measurement: true positions plus noise, quantised."""
-        return Measurement(k=self.k, t_s=self.t_s, positions_m=self._sensed(self.rng))
+        return Measurement(k=self.k, t_s=self.t_s, positions_m=self._sensed(self.noise))
 
     def interlock(self) -> Measurement:
         """The interlock sensors' measurement: the same axes, their own noise."""
-        return Measurement(k=self.k, t_s=self.t_s, positions_m=self._sensed(self.interlock_rng))
+        return Measurement(k=self.k, t_s=self.t_s, positions_m=self._sensed(self.interlock_noise))
 
     def brake(self) -> None:
         """Start a protective stop now: from ``D`` later every axis brakes at its acceleration
@@ -189,6 +211,19 @@ class Plant:
         self.k += 1
         self.t_s = self.k * T
         return self.measure()
+
+
+@njit(cache=True)
+def _sensed(position: np.ndarray, draws: np.ndarray, noisy: bool, std_m: float, resolution_m: float) -> np.ndarray:
+    """(3n,) a sensor's reading [m] of the axes at ``position`` (3n,) [m]: plus ``std_m`` [m] times
+    its standard normal ``draws`` (3n,) when ``noisy``, quantised to ``resolution_m`` [m] when
+    positive (compiled, numba: numpy's ``normal`` is ``0 + std · z`` and ``np.round`` is
+    ``rint(y / r) · r``, the same sums, so the same readings to the bit)."""
+    out = np.empty(position.shape[0])
+    for j in range(position.shape[0]):
+        y = position[j] + (0.0 + std_m * draws[j]) if noisy else position[j]
+        out[j] = np.rint(y / resolution_m) * resolution_m if resolution_m > 0 else y
+    return out
 
 
 @njit(cache=True, error_model="numpy")

@@ -17,8 +17,8 @@ the other offsets where they are) is the threshold; the units no pair answers to
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from gravcomp.mpc.interface import clip
 from gravcomp.mpc.pid import BACK_OFF_SPEED_SHARE, PIDController, PIDGains
 from gravcomp.pipeline.campaign import Campaign
 from gravcomp.pipeline.reference import Reference
@@ -40,37 +40,75 @@ class ReactiveController(PIDController):
         n = lay.n_units
         self.pair_of, self.gain_of = lay.margin_offset_maps()       # margin m = D[pair] + G[m] · xb
         self.mover = [j if j < (n - 1) / 2 else j + 1 for j in range(n - 1)]
-        self.active = [False] * (n - 1)   # for three units, the pairs 31 and 53
-        # each pair's margins its mover's offset enters, and the units no pair moves (held at zero)
-        self._rows = [[m for m, p in enumerate(self.pair_of) if p == pair and self.gain_of[m, unit] != 0.0]
-                      for pair, unit in enumerate(self.mover)]
-        self._unmoved = np.array([u for u in range(n) if u not in set(self.mover)], dtype=int)
+        self.active = np.zeros(n - 1, dtype=bool)   # for three units, the pairs 31 and 53
+        self._mover = np.array(self.mover, dtype=np.int64)
+        # each pair's margins its mover's offset enters (padded with −1), and the units no pair
+        # moves (held at zero)
+        rows = [[m for m, p in enumerate(self.pair_of) if p == pair and self.gain_of[m, unit] != 0.0]
+                for pair, unit in enumerate(self.mover)]
+        self._rows = np.full((n - 1, max(map(len, rows))), -1, dtype=np.int64)
+        for pair, r in enumerate(rows):
+            self._rows[pair, :len(r)] = r
+        self._held = np.ones(n, dtype=bool)
+        self._held[self.mover] = False
+        self._gain_of = np.ascontiguousarray(self.gain_of, dtype=float)
+        # its kernel loaded now, as the PID's are (:meth:`PIDController._warm_up`)
+        self.offsets(0, self.u_prev[self.XA] + self.u_prev[self.XB], dry=True)
 
-    def offsets(self, k: int, X_command: np.ndarray) -> np.ndarray:
+    def offsets(self, k: int, X_command: np.ndarray, dry: bool = False) -> np.ndarray:
+        """(N,) the winch offsets (module docstring, compiled: :func:`_reactive_offsets`) from the
+        units' commanded global x ``X_command`` (N,) [m] at sample k; ``dry``: the pairs' states
+        are left as they were (the warm-up)."""
         j = min(k + self.delay_steps, self.K - 1)
-        xb = self.u_prev[self.XB].copy()
-        D = self.unit_layout.gaps(X_command, self.safety.f[j])
-        step = self.du_max[self.XB[0]]
-        xb[self._unmoved] = 0.0
-        for pair, unit in enumerate(self.mover):
-            # the pair's least margin, and the offset of its mover that brings it to the threshold
-            # (for three units, pair 31: min(a1, b1) = d31 + xb1 (xb3 = 0); pair 53: d53 − xb5)
-            rows = self._rows[pair]
-            values = [D[pair] + float(self.gain_of[m] @ xb) for m in rows]
-            margin = min(values)
-            sign = self.gain_of[rows[0], unit]
-            others = xb.copy()
-            others[unit] = 0.0
-            need = (self.threshold - min(D[pair] + float(self.gain_of[m] @ others) for m in rows)) / sign
-            if margin < self.threshold:
-                self.active[pair] = True
-            elif margin > self.threshold + self.hysteresis:
-                self.active[pair] = False
-            if not self.active[pair]:
-                target, rate = 0.0, BACK_OFF_SPEED_SHARE * step
-            elif margin < self.threshold:
-                target, rate = need, step
-            else:
-                target, rate = xb[unit], step
-            xb[unit] += clip(target - xb[unit], -rate, rate)
-        return clip(xb, -self.travel, self.travel)
+        active = self.active.copy() if dry else self.active
+        X = np.ascontiguousarray(X_command, dtype=float)   # the type its kernel was loaded with
+        return _reactive_offsets(self.u_prev, self.XB, X, self.safety.f[j], self._gain_of, self._rows, self._mover,
+                                 self._held, active, self.threshold, self.hysteresis, self.du_max[self.XB[0]],
+                                 BACK_OFF_SPEED_SHARE, self.travel)
+
+
+@njit(cache=True)
+def _reactive_offsets(u_prev: np.ndarray, XB: np.ndarray, X: np.ndarray, f: np.ndarray, gain_of: np.ndarray,
+                      rows: np.ndarray, mover: np.ndarray, held: np.ndarray, active: np.ndarray, threshold: float,
+                      hysteresis: float, step: float, back_share: float, travel: float) -> np.ndarray:
+    """(N,) the reactive offsets [m] (module docstring; compiled, numba): from the offsets last sent
+    ``u_prev[XB]``, the units ``held`` (N,) at zero, then pair by pair (N − 1; a pair sees the
+    pairs before it moved) its least margin over its ``rows`` (indices into ``gain_of`` (3N−5, N),
+    −1 padded) with the gaps ``D = diff(X) − f`` (f (N−1,) [m]), its state ``active`` (updated in
+    place) and its ``mover``'s step toward its target, at most ``step`` [m] a period (``back_share``
+    of it backing off toward zero); all within ``±travel`` [m]."""
+    n = XB.shape[0]
+    xb = np.empty(n)
+    for u in range(n):
+        xb[u] = 0.0 if held[u] else u_prev[XB[u]]
+    for pair in range(mover.shape[0]):
+        unit = mover[pair]
+        D = X[pair + 1] - X[pair] - f[pair]
+        # the pair's least margin, and the offset of its mover that brings it to the threshold
+        # (for three units, pair 31: min(a1, b1) = d31 + xb1 (xb3 = 0); pair 53: d53 − xb5)
+        margin, without = np.inf, np.inf
+        for i in range(rows.shape[1]):
+            m = rows[pair, i]
+            if m < 0:
+                break
+            total, others = 0.0, 0.0
+            for u in range(n):
+                total += gain_of[m, u] * xb[u]
+                others += gain_of[m, u] * (0.0 if u == unit else xb[u])
+            margin = min(margin, D + total)
+            without = min(without, D + others)
+        need = (threshold - without) / gain_of[rows[pair, 0], unit]
+        if margin < threshold:
+            active[pair] = True
+        elif margin > threshold + hysteresis:
+            active[pair] = False
+        if not active[pair]:
+            target, rate = 0.0, back_share * step
+        elif margin < threshold:
+            target, rate = need, step
+        else:
+            target, rate = xb[unit], step
+        xb[unit] += min(max(target - xb[unit], -rate), rate)
+    for u in range(n):
+        xb[u] = min(max(xb[u], -travel), travel)
+    return xb

@@ -7,6 +7,7 @@ from the first sample to the last; the rehearsal only wires them and logs what h
 from __future__ import annotations
 
 import dataclasses
+import operator
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -121,6 +122,9 @@ STEP_FLAGS: tuple[tuple[str, str], ...] = (("corrected", "safety_corrections"), 
                                            ("guard_braked", "guard_braked"))
 """Each :class:`StepInfo` flag (a column of the log) and the count it makes."""
 
+_step_flags = operator.attrgetter(*(flag for flag, _ in STEP_FLAGS))
+"""A :class:`StepInfo`'s flags in :data:`STEP_FLAGS`' order, as a tuple."""
+
 
 class _StepBuffers:
     """The per-step columns of the log, preallocated for ``K`` rows (the hot path writes into them)."""
@@ -132,7 +136,7 @@ class _StepBuffers:
         self.violation = np.zeros(K)
         self.iterations = np.zeros(K, dtype=int)
         self.solve_ms = np.zeros(K)
-        self.flags = np.zeros((len(STEP_FLAGS), K), dtype=bool)
+        self.flags = np.zeros((K, len(STEP_FLAGS)), dtype=bool)   # a row per step: one write
 
     def put(self, k: int, info: StepInfo | None, step_ms: float) -> None:
         self.step_ms[k] = step_ms
@@ -141,8 +145,7 @@ class _StepBuffers:
             return
         self.path[k], self.status[k] = info.path, info.status
         self.violation[k], self.iterations[k], self.solve_ms[k] = info.violation, info.iterations, info.solve_ms
-        for i, (flag, _) in enumerate(STEP_FLAGS):
-            self.flags[i, k] = getattr(info, flag)
+        self.flags[k] = _step_flags(info)
 
     def columns(self, controlled: int, rows: int) -> dict[str, np.ndarray]:
         """The columns of ``rows`` rows: the ``controlled`` ones, then the braking (``stop``)."""
@@ -155,7 +158,7 @@ class _StepBuffers:
             col = getattr(self, name)
             out[name] = np.concatenate([col[:C], np.zeros(extra, dtype=col.dtype)])
         for i, (flag, _) in enumerate(STEP_FLAGS):
-            out[flag] = np.concatenate([self.flags[i, :C], np.zeros(extra, dtype=bool)])
+            out[flag] = np.concatenate([self.flags[:C, i], np.zeros(extra, dtype=bool)])
         return out
 
 
@@ -359,7 +362,7 @@ def run(campaign: Campaign, reference: Reference, controller: Controller, plant:
     counts = log.counts()
     if decision is not None and error is None:   # the stop step's flags count; its path was not taken
         for i, (_, count) in enumerate(STEP_FLAGS):
-            counts[count] += int(buffers.flags[i, K - 1])
+            counts[count] += int(buffers.flags[K - 1, i])
         counts["failures"] += int(buffers.path[K - 1] == "fallback")   # a failed solve, though not sent
     best = lay.best_margin(ref_x[:controlled], f[:controlled], campaign.rig.slider_travel_m)
     efficiency = margin_efficiency(m[:controlled].min(axis=1), best, campaign.plan.margin_target_m)

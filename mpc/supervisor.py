@@ -186,6 +186,10 @@ class Supervisor:
         self.dv = NOISE_SIGMAS * math.sqrt(2.0) * sensed / self.T
         self.noise_margin = self.M_abs.sum(axis=1) * NOISE_SIGMAS * sensed   # (3N−5,) [m], per margin
         self.lag_max_used_s = 0.0
+        # the exact bound's kernel loaded now (numba: from __pycache__, or compiled the first time: 1 s)
+        # with the types the checks call it with, not in the period whose crude bound first fails
+        if len(self.f):
+            self.worst_margins(self.prev, self.prev_v, 0, self.lag_s, exact=True)
 
     @property
     def lag_s(self) -> float:
@@ -207,17 +211,18 @@ class Supervisor:
         if beta > -np.inf:   # an axis taught it
             self.lag_shown_s = max(self.lag_shown_s, self.T + beta)
 
-    def worst_margins(self, y: np.ndarray, v: np.ndarray, k: int, lag_s: float) -> np.ndarray:
+    def worst_margins(self, y: np.ndarray, v: np.ndarray, k: int, lag_s: float, exact: bool = False) -> np.ndarray:
         """(3N−5,) each margin's worst value [m] at any time of a stop whose brake starts ``lag_s``
-        [s] after the measurement ``y`` at sample ``k``."""
+        [s] after the measurement ``y`` at sample ``k``: the crude bound where it clears the floor,
+        else (or when ``exact``) the least over the axes' envelopes (:func:`stop_paths`)."""
         j = min(k + 1, len(self.f) - 1)
         # first the crude bound: every axis as far as it can get either way, all at once
         crude, lowest, f, v = _crude_bound(y, v, self.f[min(k, len(self.f) - 1)], self.f[j], self.noise_margin,
                                            self.dv, self.limits.accel, lag_s, self.T, self.M, self.M_abs)
-        if lowest >= self.settings.floor_m:
+        if lowest >= self.settings.floor_m and not exact:
             return crude
-        lo, hi = stop_paths(y, v, lag_s, self.limits, self.T)
-        return (lo @ self.M_pos + hi @ self.M_neg).min(axis=0) - f
+        lim = self.limits
+        return _through_stop(y, v, lag_s, lim.lower, lim.upper, lim.speed, lim.accel, self.T, self.M_pos, self.M_neg, f)
 
     def failed(self, k: int, measurement: Measurement, reason: str) -> StopDecision:
         """The stop when the rig has no command it can trust at ``k`` (the controller raised, or
@@ -256,6 +261,86 @@ class Supervisor:
                                 f"distance (floor {1e3 * self.settings.floor_m:g} mm, lag {1e3 * lag:.0f} ms)",
                                 name, float(worst[i]), lag)
         return None
+
+
+@njit(cache=True)
+def _path(y: float, v: float, t1: float, v1: float, t: float, lag_s: float, a: float, T: float) -> float:
+    """:func:`stop_paths`' ``path`` at one time ``t`` [s] of one axis (``hi``; ``lo`` is its mirror)."""
+    ta = min(t, t1)
+    tc = min(max(t - t1, 0.0), lag_s - t1)
+    tb = min(max(t - lag_s, 0.0), abs(v1) / a)
+    rest = lag_s + abs(v1) / a
+    sign = 1.0 if v1 > 0.0 else (-1.0 if v1 < 0.0 else 0.0)
+    return (y + v * ta + 0.5 * a * ta**2 + v1 * tc + v1 * tb - 0.5 * a * sign * tb**2
+            + 0.5 * a * T * (min(t, rest) + T))
+
+
+@njit(cache=True)
+def _back(t: float, t_h: float, lag_s: float, a: float, T: float) -> float:
+    """:func:`stop_paths`' ``rebound`` at one time ``t`` [s]: how far back from its hard stop an
+    axis that reached it at ``t_h`` [s] (inf: never) can be."""
+    if not (t_h <= lag_s):      # never within the lag (inf included)
+        return 0.0
+    free = min(max(t - t_h, 0.0), max(lag_s, 0.0))
+    back = 0.5 * a * free * (free + T) if t <= lag_s else a * max(lag_s - t_h, 0.0) ** 2
+    return back + 0.5 * a * T**2
+
+
+@njit(cache=True)
+def _through_stop(y: np.ndarray, v: np.ndarray, lag_s: float, lower: np.ndarray, upper: np.ndarray,
+                  speed: np.ndarray, accel: np.ndarray, T: float, M_pos: np.ndarray, M_neg: np.ndarray,
+                  f: np.ndarray) -> np.ndarray:
+    """(3N−5,) each margin's least value [m] over :func:`stop_paths`' envelopes of the axes at
+    ``y`` (3N,) [m] moving at ``v`` [m/s], sampled every period until at rest: ``min_j (lo_j M₊ +
+    hi_j M₋) − f`` (compiled, numba: the same envelopes axis by axis and sample by sample, without
+    their (J, 3N) arrays; ``M_pos``, ``M_neg`` (3N, 3N−5) the margin map's positive and negative
+    parts, ``f`` (3N−5,) [m] the boundaries with the sensors' allowance)."""
+    n, nm = y.shape[0], M_pos.shape[1]
+    t1, v1, s1, w1 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    longest = 0.0
+    for i in range(n):
+        a = accel[i]
+        t1[i] = min(max((speed[i] - v[i]) / a, 0.0), lag_s)     # accelerating, then at v_max until the lag ends
+        v1[i] = v[i] + a * t1[i]
+        s1[i] = min(max((speed[i] + v[i]) / a, 0.0), lag_s)     # the same, the other way
+        w1[i] = -v[i] + a * s1[i]
+        longest = max(longest, abs(v1[i]) / a, abs(w1[i]) / a)
+    J = math.ceil((lag_s + longest) / T) + 2
+    # the first sample at which each axis's hi reaches its upper stop, and its lo the lower one
+    t_up, t_down = np.full(n, np.inf), np.full(n, np.inf)
+    for i in range(n):
+        a = accel[i]
+        for j in range(J):
+            if _path(y[i], v[i], t1[i], v1[i], T * j, lag_s, a, T) - upper[i] >= 0.0:
+                t_up[i] = T * j
+                break
+        for j in range(J):
+            if -_path(-y[i], -v[i], s1[i], w1[i], T * j, lag_s, a, T) - lower[i] <= 0.0:
+                t_down[i] = T * j
+                break
+    worst = np.full(nm, np.inf)
+    lo, hi = np.empty(n), np.empty(n)
+    for j in range(J):
+        t = T * j
+        for i in range(n):
+            a = accel[i]
+            h = _path(y[i], v[i], t1[i], v1[i], t, lag_s, a, T)
+            low = -_path(-y[i], -v[i], s1[i], w1[i], t, lag_s, a, T)
+            up, down = _back(t, t_up[i], lag_s, a, T), _back(t, t_down[i], lag_s, a, T)
+            if up > 0:
+                low = min(low, upper[i] - up)
+            if down > 0:
+                h = max(h, lower[i] + down)
+            lo[i] = min(max(low, lower[i]), upper[i])
+            hi[i] = min(max(h, lower[i]), upper[i])
+        for m in range(nm):
+            s_lo, s_hi = 0.0, 0.0
+            for i in range(n):
+                s_lo += lo[i] * M_pos[i, m]
+            for i in range(n):
+                s_hi += hi[i] * M_neg[i, m]
+            worst[m] = min(worst[m], s_lo + s_hi)
+    return worst - f
 
 
 @njit(cache=True)

@@ -795,16 +795,83 @@ def test_the_pid_kernels_are_their_numpy_versions_to_the_bit(seed: int, units: i
         np.testing.assert_array_equal(g, w)
 
 
+def _reactive_offsets_numpy(xb_prev, D, gain_of, rows, mover, active, threshold, hysteresis, step, travel):
+    """ReactiveController.offsets' loop as it was (numpy), verbatim but for its inputs: the offsets
+    with the held units already at zero, the gaps, and ``rows`` as lists; ``active`` updated in place."""
+    from gravcomp.mpc.interface import clip
+    from gravcomp.mpc.pid import BACK_OFF_SPEED_SHARE
+
+    xb = xb_prev.copy()
+    for pair, unit in enumerate(mover):
+        r = rows[pair]
+        values = [D[pair] + float(gain_of[m] @ xb) for m in r]
+        margin = min(values)
+        sign = gain_of[r[0], unit]
+        others = xb.copy()
+        others[unit] = 0.0
+        need = (threshold - min(D[pair] + float(gain_of[m] @ others) for m in r)) / sign
+        if margin < threshold:
+            active[pair] = True
+        elif margin > threshold + hysteresis:
+            active[pair] = False
+        if not active[pair]:
+            target, rate = 0.0, BACK_OFF_SPEED_SHARE * step
+        elif margin < threshold:
+            target, rate = need, step
+        else:
+            target, rate = xb[unit], step
+        xb[unit] += clip(target - xb[unit], -rate, rate)
+    return clip(xb, -travel, travel)
+
+
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), units=st.integers(2, 6))
+def test_the_reactive_offsets_kernel_is_its_numpy_loop(seed: int, units: int) -> None:
+    """The reactive baseline's offsets (:func:`_reactive_offsets`, compiled) against the numpy loop
+    it replaced, as the oracle, to the bit: 2 to 6 units, margins about the threshold (each pair's
+    state switching on, held and backing off), offsets near their travel."""
+    from gravcomp.mpc.pid import BACK_OFF_SPEED_SHARE
+    from gravcomp.mpc.reactive import _reactive_offsets
+
+    rng = np.random.default_rng(seed)
+    lay = UnitLayout(tuple(range(1, 2 * units, 2)))
+    pair_of, gain_of = lay.margin_offset_maps()
+    mover = [j if j < (units - 1) / 2 else j + 1 for j in range(units - 1)]
+    rows = [[m for m, p in enumerate(pair_of) if p == pair and gain_of[m, unit] != 0.0]
+            for pair, unit in enumerate(mover)]
+    padded = np.full((units - 1, max(map(len, rows))), -1, dtype=np.int64)
+    for pair, r in enumerate(rows):
+        padded[pair, :len(r)] = r
+    held = np.ones(units, dtype=bool)
+    held[mover] = False
+    threshold, hysteresis, step, travel = 0.1, 0.02, 5e-3, 0.35
+    active = rng.random(units - 1) < 0.5
+    for _ in range(20):
+        u_prev = rng.normal(0, 0.2, lay.n_axes)
+        u_prev[lay.xb] = rng.uniform(-0.36, 0.36, units)
+        X = np.cumsum(rng.uniform(0.5, 1.5, units))
+        f = np.diff(X) - threshold + rng.normal(0, 0.03, units - 1)   # the margins about the threshold
+        want_active = active.copy()
+        want = _reactive_offsets_numpy(np.where(held, 0.0, u_prev[lay.xb]), np.diff(X) - f, gain_of, rows, mover,
+                                       want_active, threshold, hysteresis, step, travel)
+        got = _reactive_offsets(u_prev, lay.xb, X, f, np.ascontiguousarray(gain_of, dtype=float), padded,
+                                np.array(mover, dtype=np.int64), held, active, threshold, hysteresis, step,
+                                BACK_OFF_SPEED_SHARE, travel)
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(active, want_active)
+
+
 def test_a_baseline_loads_its_kernels_as_it_is_built_with_the_types_its_steps_use() -> None:
     """In a fresh process (the baselines each run in a worker of their own): once a PID baseline is
     built its step's kernels are loaded (a first step timed as the rest, not a step-time overrun),
-    and a rehearsal adds no other specialisation of them (the warm-up's types are the step's)."""
+    and a rehearsal adds no other specialisation of them (the warm-up's types are the step's); the
+    same for the supervisor's exact bound, which the crude bound calls only in some periods."""
     import subprocess
     import sys
 
     code = """
 import warnings; warnings.simplefilter("ignore")
-from gravcomp.mpc import pid
+from gravcomp.mpc import pid, reactive, supervisor
 from gravcomp.mpc.rehearsal import make_controller, rehearse_controller
 from gravcomp.mpc.sweep import window
 from gravcomp.mpc.workflow import check_any
@@ -814,11 +881,18 @@ campaign = load_campaign(default_campaign_path())
 reference = window(build_reference(campaign), 0.0, 5.0)
 check = check_any(campaign, reference)
 kernels = (pid._pid_law, pid._offsets_within, pid._pid_sent)
+from gravcomp.mpc.rehearsal import initial_positions
+supervisor.Supervisor(campaign.rig, campaign.supervisor, check.f_m, initial_positions(reference, check))
+print("supervisor built", len(supervisor._through_stop.signatures))
 for name in ("pid", "reactive", "spread"):
     controller = make_controller(name, campaign, reference, check)
     built = [len(k.signatures) for k in kernels]
     rehearse_controller(name, controller, campaign, reference, check)
     print(name, built, [len(k.signatures) for k in kernels])
+print("exact bound", len(supervisor._through_stop.signatures), "reactive", len(reactive._reactive_offsets.signatures))
 """
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert done.stdout.split("\n")[:3] == [f"{name} [1, 1, 1] [1, 1, 1]" for name in ("pid", "reactive", "spread")]
+    lines = done.stdout.split("\n")
+    assert lines[1:4] == [f"{name} [1, 1, 1] [1, 1, 1]" for name in ("pid", "reactive", "spread")]
+    # the supervisor's exact bound: loaded as a supervisor is built, one specialisation for all
+    assert (lines[0], lines[4]) == ("supervisor built 1", "exact bound 1 reactive 1")

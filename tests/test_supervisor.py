@@ -17,7 +17,7 @@ from gravcomp.mpc.faults import jumped_reference
 from gravcomp.mpc.interface import Measurement
 from gravcomp.mpc.plant import Plant
 from gravcomp.mpc.rehearsal import CONTROLLERS, make_controller, rehearse_controller
-from gravcomp.mpc.supervisor import Supervisor, stop_paths
+from gravcomp.mpc.supervisor import Supervisor, _through_stop, stop_paths
 from gravcomp.pipeline.axes import XA, XB, AxisArrays
 from gravcomp.pipeline.campaign import FAULT_NAMES, Campaign, Fault
 from gravcomp.pipeline.collision import margin_matrix, margins
@@ -30,6 +30,9 @@ STEPS = 3500
 
 PROPERTY_STEPS = 1800
 """The property test's campaign: the first 18 s (the crossings at 15 s)."""
+
+SUM_ORDER_TOL_M = 1e-12
+"""Two orders of the same sum of nine positions of at most a few metres agree within this [m]."""
 
 _CHECKS: dict[tuple, object] = {}
 
@@ -157,6 +160,35 @@ def test_every_admissible_stop_stays_inside_the_envelope(campaign, y: float, v: 
     for j, pj in enumerate(path):
         k = min(j, len(lo) - 1)
         assert lo[k, i] - 1e-12 <= pj <= hi[k, i] + 1e-12, (j, pj, lo[k, i], hi[k, i])
+
+
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), lag_steps=st.integers(1, 30), at_stop=st.lists(st.sampled_from([-1, 0, 1]),
+       min_size=9, max_size=9))
+@example(seed=25, lag_steps=3, at_stop=[0] * 9)
+def test_the_compiled_worst_margins_are_the_envelopes_least(campaign, seed: int, lag_steps: int,
+                                                            at_stop: list[int]) -> None:
+    """The supervisor's exact bound (:func:`_through_stop`, compiled) is ``min_j (lo_j M₊ + hi_j M₋)
+    − f`` of :func:`stop_paths`' envelopes: random states, some axes on or next to a hard stop and
+    heading into it (the rebound's branches). The same envelopes to the bit; the margins' sums of
+    ±1-weighted positions are BLAS's in the oracle, so equal to within a few ulps."""
+    rig = campaign.rig
+    T = rig.period_s
+    limits = AxisArrays.of(rig)
+    rng = np.random.default_rng(seed)
+    side = np.array(at_stop)
+    near = rng.uniform(0, 2e-3, 9)
+    y = np.where(side > 0, limits.upper - near,
+                 np.where(side < 0, limits.lower + near, rng.uniform(limits.lower, limits.upper)))
+    v = np.where(side != 0, side * rng.uniform(0, 1, 9), rng.uniform(-1, 1, 9)) * limits.speed
+    M = margin_matrix()
+    M_pos, M_neg = np.maximum(M, 0.0).T.copy(), np.minimum(M, 0.0).T.copy()
+    f = rng.uniform(0, 1, M.shape[0])
+    lag = lag_steps * T
+    lo, hi = stop_paths(y, v, lag, limits, T)
+    expected = (lo @ M_pos + hi @ M_neg).min(axis=0) - f
+    got = _through_stop(y, v, lag, limits.lower, limits.upper, limits.speed, limits.accel, T, M_pos, M_neg, f)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=SUM_ORDER_TOL_M)
 
 
 def test_the_plant_brakes_after_its_delay_and_at_its_limit(campaign) -> None:
