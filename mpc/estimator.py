@@ -179,6 +179,7 @@ class Estimator:
         history at the delay in use; nothing changes."""
         _delayed_one(self._sent, self._oldest, *self._split_now())
         _in_flight(self._sent, self._oldest, *self._model_split, *self._split_now())
+        _bias_step(self.bias.copy(), self._sent[0].copy(), self._sent, self._oldest, *self._split_now(), self.bias_gain)
 
     def positions(self, measurement: Measurement) -> tuple[np.ndarray, bool]:
         """(3n,) the positions [m], the axes that did not report replaced by :attr:`estimate`; and
@@ -196,10 +197,12 @@ class Estimator:
         self.extra_periods = float(extra_periods)
         if self.bias_gain == 0.0:
             return
-        residual = np.asarray(measurement.positions_m, dtype=float) - self._response() - self.bias
-        if measurement.valid is not None:
-            residual = np.where(measurement.valid, residual, 0.0)
-        self.bias += self.bias_gain * residual
+        positions = np.asarray(measurement.positions_m, dtype=float)
+        if measurement.valid is None:   # every axis reported: in place, compiled (the same sums)
+            _bias_step(self.bias, positions, self._sent, self._oldest, *self._split_now(), self.bias_gain)
+            return
+        residual = positions - self._response() - self.bias
+        self.bias += self.bias_gain * np.where(measurement.valid, residual, 0.0)
 
 
 class ResponseEstimate:
@@ -349,6 +352,17 @@ def _delayed_one(ring: np.ndarray, oldest: int, m: int, phi: float) -> np.ndarra
     for j in range(n):
         out[j] = (1.0 - phi) * ring[a, j] + phi * ring[b, j]
     return out
+
+
+@njit(cache=True)
+def _bias_step(bias: np.ndarray, y: np.ndarray, ring: np.ndarray, oldest: int, m: int, phi: float,
+               gain: float) -> None:
+    """:meth:`Estimator.observe` with every axis reporting (compiled, numba; the same sums): ``bias``
+    (3n,) [m] moves by ``gain`` times the residual ``y − c_{k−m−φ} − bias`` (``y`` (3n,) the
+    measured positions [m], ``ring`` the commands sent), in place."""
+    response = _delayed_one(ring, oldest, m, phi)
+    for j in range(bias.shape[0]):
+        bias[j] += gain * ((y[j] - response[j]) - bias[j])
 
 
 @njit(cache=True)
