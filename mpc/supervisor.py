@@ -190,6 +190,11 @@ class Supervisor:
         # with the types the checks call it with, not in the period whose crude bound first fails
         if len(self.f):
             self.worst_margins(self.prev, self.prev_v, 0, self.lag_s, exact=True)
+            rest = self.prev.copy()
+            _period(rest, rest.copy(), self.prev_v.copy(), rest, rest, False, self.sums.copy(), self.beta,
+                    self.settings.learn, 0, 0.0, self.settings.delay_max_s, self.T, self.limits.lower,
+                    self.limits.upper, self.limits.speed, self.limits.accel, self.f[0], self.f[0], self.noise_margin,
+                    self.dv, self.M, self.M_abs, self.M_pos, self.M_neg, self.settings.floor_m)
 
     @property
     def lag_s(self) -> float:
@@ -197,19 +202,6 @@ class Supervisor:
         when that is longer (never less than the prior: a rig within it is covered whatever its
         gain or servo lag make the residual look like)."""
         return max(self.settings.delay_max_s, self.lag_shown_s, self.T)
-
-    def _learn(self, y: np.ndarray, v: np.ndarray, last_command: np.ndarray) -> None:
-        """Update the lag the rig has shown from the residual ``r = c_{k−1} − y_k``, the measured
-        speed ``v`` [m/s] and position ``y`` [m] of each free, moving axis: the coefficient of v in
-        a windowed least-squares fit ``r ≈ α + β v + γ y`` is ``L − T`` (module docstring)."""
-        _lag_sums(y, v, last_command, self.prev_v, self.sums, self.beta, self.limits.speed, self.limits.accel, self.T)
-        self.prev_v = v
-        self.learnt += 1
-        if self.learnt % LEARN_EVERY:
-            return
-        beta = _lag_fit(self.sums, self.T)
-        if beta > -np.inf:   # an axis taught it
-            self.lag_shown_s = max(self.lag_shown_s, self.T + beta)
 
     def worst_margins(self, y: np.ndarray, v: np.ndarray, k: int, lag_s: float, exact: bool = False) -> np.ndarray:
         """(3N−5,) each margin's worst value [m] at any time of a stop whose brake starts ``lag_s``
@@ -232,35 +224,87 @@ class Supervisor:
     def check(self, k: int, measurement: Measurement, last_command: np.ndarray,
               command: np.ndarray, controller_unsafe: bool = False) -> StopDecision | None:
         """Whether to stop at sample ``k``, before ``command`` (3N,) is sent; ``measurement`` is the
-        interlock's, ``last_command`` (3N,) the command sent at k − 1."""
+        interlock's, ``last_command`` (3N,) the command sent at k − 1. The period's sums, the lag's
+        update and the bounds in one compiled call (:func:`_period`)."""
         t = measurement.t_s
-        y = np.asarray(measurement.positions_m, dtype=float)
-        lag = self.lag_s
         if measurement.valid is not None and not np.all(measurement.valid):
-            return StopDecision(k, t, "the interlock's sensors stopped reporting", "", float("nan"), lag)
-        if not all_finite(y):
+            return StopDecision(k, t, "the interlock's sensors stopped reporting", "", float("nan"), self.lag_s)
+        last = len(self.f) - 1
+        lim = self.limits
+        code, self.learnt, self.lag_shown_s, lag, i, worst = _period(
+            np.ascontiguousarray(measurement.positions_m, dtype=float), self.prev, self.prev_v,
+            np.ascontiguousarray(last_command, dtype=float), np.ascontiguousarray(command, dtype=float),
+            controller_unsafe, self.sums, self.beta, self.settings.learn, self.learnt, self.lag_shown_s,
+            self.settings.delay_max_s, self.T, lim.lower, lim.upper, lim.speed, lim.accel, self.f[min(k, last)],
+            self.f[min(k + 1, last)], self.noise_margin, self.dv, self.M, self.M_abs, self.M_pos, self.M_neg,
+            self.settings.floor_m)
+        if code == _SENSORS_NOT_FINITE:
             return StopDecision(k, t, "the interlock's sensors report a value that is not finite", "",
                                 float("nan"), lag)
-        v = (y - self.prev) / self.T
-        self.prev = y
-        if self.settings.learn:
-            self._learn(y, v, last_command)
-            lag = self.lag_s
         self.lag_max_used_s = max(self.lag_max_used_s, lag)
-        if controller_unsafe:
+        if code == _CONTROLLER_UNSAFE:
             return StopDecision(k, t, "the controller has no safe command (its safety layer could not keep every "
                                 "margin ≥ 0)", "", float("nan"), lag)
-        if not all_finite(command):
+        if code == _COMMAND_NOT_FINITE:
             return StopDecision(k, t, "the controller's command is not finite", "", float("nan"), lag)
-        # the plant acts on whole periods: a stop issued at k + 1 brakes from the sample after k + 1 + ⌈D/T⌉ − 1
-        worst = self.worst_margins(y, v, k, self.T * math.ceil(lag / self.T - WHOLE_PERIODS_TOL))
-        i, _ = least(worst)
-        if not worst[i] >= self.settings.floor_m:
+        if code == _MARGIN_BELOW_FLOOR:
             name = self.layout.margin_names[i]
-            return StopDecision(k, t, f"{name} could fall to {1e3 * worst[i]:.1f} mm within the braking "
+            return StopDecision(k, t, f"{name} could fall to {1e3 * worst:.1f} mm within the braking "
                                 f"distance (floor {1e3 * self.settings.floor_m:g} mm, lag {1e3 * lag:.0f} ms)",
-                                name, float(worst[i]), lag)
+                                name, worst, lag)
         return None
+
+
+_CLEAR, _SENSORS_NOT_FINITE, _CONTROLLER_UNSAFE, _COMMAND_NOT_FINITE, _MARGIN_BELOW_FLOOR = range(5)
+"""What :func:`_period` found, in the order :meth:`Supervisor.check` looks."""
+
+
+@njit(cache=True)
+def _period(y: np.ndarray, prev: np.ndarray, prev_v: np.ndarray, last_command: np.ndarray, command: np.ndarray,
+            unsafe: bool, sums: np.ndarray, beta: float, learn: bool, learnt: int, lag_shown_s: float,
+            prior_s: float, T: float, lower: np.ndarray, upper: np.ndarray, speed: np.ndarray, accel: np.ndarray,
+            f_now: np.ndarray, f_next: np.ndarray, noise_margin: np.ndarray, dv: float, M: np.ndarray,
+            M_abs: np.ndarray, M_pos: np.ndarray, M_neg: np.ndarray,
+            floor_m: float) -> tuple[int, int, float, float, int, float]:
+    """One period of :meth:`Supervisor.check` after the sensors' validity (compiled, numba): the
+    interlock's reading ``y`` (3N,) [m] finite; its speeds ``(y − prev) / T`` (``prev`` becomes y);
+    with ``learn``, the lag's sums (:func:`_lag_sums`, ``prev_v`` becomes the speeds) and every
+    :data:`LEARN_EVERY` periods the lag shown (:func:`_lag_fit`); ``unsafe`` (the controller's
+    safety layer gave up); the command finite; each margin's worst value through a stop one period
+    later, the crude bound (:func:`_crude_bound`) or where it falls below ``floor_m`` the envelopes'
+    (:func:`_through_stop`), with the lag ``max(prior, shown, T)`` in whole periods.
+
+    Returns ``(what, learnt, lag shown [s], lag [s], the least margin's index, its worst value [m])``,
+    ``what`` one of ``_CLEAR`` … ``_MARGIN_BELOW_FLOOR`` (the index −1 and the value NaN where the
+    margins were not bounded)."""
+    if not all_finite(y):
+        return _SENSORS_NOT_FINITE, learnt, lag_shown_s, max(prior_s, lag_shown_s, T), -1, np.nan
+    n = y.shape[0]
+    v = np.empty(n)
+    for j in range(n):
+        v[j] = (y[j] - prev[j]) / T
+        prev[j] = y[j]
+    if learn:
+        _lag_sums(y, v, last_command, prev_v, sums, beta, speed, accel, T)
+        for j in range(n):
+            prev_v[j] = v[j]
+        learnt += 1
+        if learnt % LEARN_EVERY == 0:
+            fitted = _lag_fit(sums, T)
+            if fitted > -np.inf:   # an axis taught it
+                lag_shown_s = max(lag_shown_s, T + fitted)
+    lag = max(prior_s, lag_shown_s, T)
+    if unsafe:
+        return _CONTROLLER_UNSAFE, learnt, lag_shown_s, lag, -1, np.nan
+    if not all_finite(command):
+        return _COMMAND_NOT_FINITE, learnt, lag_shown_s, lag, -1, np.nan
+    # the plant acts on whole periods: a stop issued at k + 1 brakes from the sample after k + 1 + ⌈D/T⌉ − 1
+    lag_stop = T * math.ceil(lag / T - WHOLE_PERIODS_TOL)
+    worst, lowest, f, speeds = _crude_bound(y, v, f_now, f_next, noise_margin, dv, accel, lag_stop, T, M, M_abs)
+    if not lowest >= floor_m:
+        worst = _through_stop(y, speeds, lag_stop, lower, upper, speed, accel, T, M_pos, M_neg, f)
+    i, value = least(worst)
+    return (_CLEAR if value >= floor_m else _MARGIN_BELOW_FLOOR), learnt, lag_shown_s, lag, i, value
 
 
 @njit(cache=True)
@@ -346,7 +390,7 @@ def _through_stop(y: np.ndarray, v: np.ndarray, lag_s: float, lower: np.ndarray,
 @njit(cache=True)
 def _lag_sums(y: np.ndarray, v: np.ndarray, last_command: np.ndarray, prev_v: np.ndarray, sums: np.ndarray,
               beta: float, speed: np.ndarray, accel: np.ndarray, T: float) -> None:
-    """One period of :meth:`Supervisor._learn`'s windowed sums (compiled, numba), ``sums`` (9, 3N)
+    """One period of the lag's windowed sums (:func:`_period`; compiled, numba), ``sums`` (9, 3N)
     in place: ``sums ← β sums + w · [1, v, y, r, v², v y, y², v r, y r]`` per axis, ``r = c_{k−1} −
     y_k`` [m], ``v`` [m/s], ``w`` 1 for a moving axis below :data:`SATURATED_SHARE` of its speed and
     acceleration limits (an axis at a limit trails its commands because it saturates, not because

@@ -516,6 +516,118 @@ def _crude_bound_of(sup: Supervisor, y, v, k, lag_s):
                         lag_s, sup.T, sup.M, sup.M_abs)
 
 
+class _PythonCheck:
+    """:meth:`Supervisor.check` as it was before its period was one kernel (Python around the same
+    kernels), verbatim, on a state of its own: the oracle."""
+
+    def __init__(self, sup: Supervisor) -> None:
+        self.sup = sup
+        self.prev, self.prev_v, self.sums = sup.prev.copy(), sup.prev_v.copy(), sup.sums.copy()
+        self.learnt, self.lag_shown_s, self.lag_max_used_s = sup.learnt, sup.lag_shown_s, sup.lag_max_used_s
+
+    def lag_s(self) -> float:
+        return max(self.sup.settings.delay_max_s, self.lag_shown_s, self.sup.T)
+
+    def check(self, k, measurement, last_command, command, controller_unsafe=False):
+        from gravcomp.mpc.supervisor import LEARN_EVERY, StopDecision, _lag_fit, _lag_sums
+        from gravcomp.pipeline.campaign import WHOLE_PERIODS_TOL
+
+        sup = self.sup
+        t = measurement.t_s
+        y = np.asarray(measurement.positions_m, dtype=float)
+        lag = self.lag_s()
+        if not all_finite(y):
+            return StopDecision(k, t, "the interlock's sensors report a value that is not finite", "",
+                                float("nan"), lag)
+        v = (y - self.prev) / sup.T
+        self.prev = y
+        if sup.settings.learn:
+            _lag_sums(y, v, last_command, self.prev_v, self.sums, sup.beta, sup.limits.speed, sup.limits.accel, sup.T)
+            self.prev_v = v
+            self.learnt += 1
+            if not self.learnt % LEARN_EVERY:
+                beta = _lag_fit(self.sums, sup.T)
+                if beta > -np.inf:
+                    self.lag_shown_s = max(self.lag_shown_s, sup.T + beta)
+            lag = self.lag_s()
+        self.lag_max_used_s = max(self.lag_max_used_s, lag)
+        if controller_unsafe:
+            return StopDecision(k, t, "the controller has no safe command (its safety layer could not keep every "
+                                "margin ≥ 0)", "", float("nan"), lag)
+        if not all_finite(command):
+            return StopDecision(k, t, "the controller's command is not finite", "", float("nan"), lag)
+        lag_stop = sup.T * math.ceil(lag / sup.T - WHOLE_PERIODS_TOL)
+        crude, lowest, f, speed = _crude_bound_of(sup, y, v, k, lag_stop)
+        if lowest >= sup.settings.floor_m:
+            worst = crude
+        else:
+            from gravcomp.mpc.supervisor import stop_paths
+
+            lo, hi = stop_paths(y, speed, lag_stop, sup.limits, sup.T)
+            worst = (lo @ sup.M_pos + hi @ sup.M_neg).min(axis=0) - f
+        i, _ = least(worst)
+        if not worst[i] >= sup.settings.floor_m:
+            name = sup.layout.margin_names[i]
+            return StopDecision(k, t, f"{name} could fall to {1e3 * worst[i]:.1f} mm within the braking "
+                                f"distance (floor {1e3 * sup.settings.floor_m:g} mm, lag {1e3 * lag:.0f} ms)",
+                                name, float(worst[i]), lag)
+        return None
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), learn=st.booleans())
+def test_the_supervisors_period_is_its_python_check(campaign, seed: int, learn: bool) -> None:
+    """:meth:`Supervisor.check` (one compiled period, :func:`_period`) against the Python check it
+    replaced, as the oracle, on a stream of interlock readings: axes moving (the lag learnt from a
+    late rig), margins falling through the floor (the exact bound and its stops), readings and
+    commands that are not finite, controllers without a safe command. Every decision equal, the
+    lag's state equal, at every period."""
+    rng = np.random.default_rng(seed)
+    rig = campaign.rig
+    T = rig.period_s
+    K = 300
+    f = np.column_stack([np.linspace(0.2, 1.4, K), np.linspace(1.4, 0.2, K)]) + rng.normal(0, 0.01, (K, 2))
+    settings_ = SupervisorSettings(learn=learn, floor_m=float(rng.uniform(0.0, 0.05)))
+    start = np.zeros(9)
+    start[[0, 3, 6]] = [-1.0, 0.0, 1.0]                    # the beams apart
+    sup = Supervisor(rig, settings_, f, start, 2e-6, 1e-6)
+    oracle = _PythonCheck(sup)
+    speed = rng.uniform(-0.2, 0.2, 9)
+    late = int(rng.integers(1, 6))                         # the rig trails its commands by this many periods
+    commands = [start.copy()] * late
+    position = start.copy()
+    decisions = 0
+    for k in range(K):
+        accel = rng.normal(0, 0.5, 9) * (rng.random(9) < 0.3)
+        speed = np.clip(speed + accel * T, -0.4, 0.4)
+        command = commands[-1] + speed * T
+        commands.append(command)
+        position = commands[-1 - late]
+        y = position + rng.normal(0, 2e-6, 9)
+        if rng.random() < 0.02:
+            y[rng.integers(9)] = rng.choice([np.nan, np.inf])
+        sent = command.copy()
+        if rng.random() < 0.02:
+            sent[rng.integers(9)] = np.nan
+        unsafe = bool(rng.random() < 0.02)
+        meas = Measurement(k=k, t_s=k * T, positions_m=y)
+        got = sup.check(k, meas, commands[-2], sent, unsafe)
+        want = oracle.check(k, meas, commands[-2], sent, unsafe)
+        if want is None:
+            assert got is None, (k, got)
+        else:
+            decisions += 1
+            assert got is not None, (k, want)
+            assert (got.k, got.t_s, got.reason, got.margin, got.lag_s) == (want.k, want.t_s, want.reason, want.margin,
+                                                                           want.lag_s)
+            assert got.predicted_m == pytest.approx(want.predicted_m, abs=ULP_TOL_M, nan_ok=True)
+        assert (sup.learnt, sup.lag_shown_s, sup.lag_max_used_s) == (oracle.learnt, oracle.lag_shown_s,
+                                                                     oracle.lag_max_used_s), k
+        np.testing.assert_array_equal(sup.sums, oracle.sums)
+        np.testing.assert_array_equal(sup.prev, oracle.prev)
+    assert decisions > 0
+
+
 def test_lag_sums_are_the_array_versions(campaign) -> None:
     from gravcomp.mpc.supervisor import LEARN_SPEED_M_S, SATURATED_SHARE, _lag_sums
 
@@ -631,14 +743,14 @@ def test_the_warm_up_loads_the_step_kernels_and_changes_nothing(campaign, refere
     rest), and warming it up again changes none of its state, nor its estimators'."""
     from gravcomp.mpc.compiled import clear_of, state_pair
     from gravcomp.mpc.controller import _command_sent, _formulate, _offsets_plan
-    from gravcomp.mpc.estimator import _in_flight, _learn
+    from gravcomp.mpc.estimator import _bias_step, _in_flight, _learn
     from gravcomp.mpc.supervisor import _crude_bound
     from gravcomp.mpc.sweep import window
     from gravcomp.pipeline.qp.two_sided import _bounds, _multipliers
 
     ctl = MPCController(campaign, window(reference, 0.0, 40.0))
     for kernel in (correction_profile, _rows, _limit_rhs, _formulate, state_pair, _offsets_plan, _command_sent,
-                   _in_flight, _learn, clear_of, _crude_bound, _bounds, _multipliers):
+                   _in_flight, _learn, _bias_step, clear_of, _crude_bound, _bounds, _multipliers):
         assert kernel.signatures, kernel
     ctl.estimator.bias[:] = 2e-5                    # a rig with a bias, later than the model
     ctl.estimator.extra_periods = 0.75
