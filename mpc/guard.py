@@ -116,6 +116,8 @@ class StopGuard:
         this command and the last take effect [m] (None: tracking is not checked)."""
         lag = self.lag_s(extra_periods)
         j = min(k + self.delay_steps, self.last)
+        if self.bound.crude_lowest(command, last, j, lag) >= self.floor_m:   # the bound is the crude one, clear
+            return None
         margins = self.bound.worst_margins(command, (command - last) / self.T, j, lag)
         wanted = float(least(margins)[1])     # margins.min(), NaN when any is
         if wanted >= self.floor_m:

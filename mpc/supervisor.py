@@ -191,6 +191,7 @@ class Supervisor:
         if len(self.f):
             self.worst_margins(self.prev, self.prev_v, 0, self.lag_s, exact=True)
             rest = self.prev.copy()
+            self.crude_lowest(rest, rest, 0, self.lag_s)
             _period(rest, rest.copy(), self.prev_v.copy(), rest, rest, False, self.sums.copy(), self.beta,
                     self.settings.learn, 0, 0.0, self.settings.delay_max_s, self.T, self.limits.lower,
                     self.limits.upper, self.limits.speed, self.limits.accel, self.f[0], self.f[0], self.noise_margin,
@@ -215,6 +216,15 @@ class Supervisor:
             return crude
         lim = self.limits
         return _through_stop(y, v, lag_s, lim.lower, lim.upper, lim.speed, lim.accel, self.T, self.M_pos, self.M_neg, f)
+
+    def crude_lowest(self, y: np.ndarray, last: np.ndarray, k: int, lag_s: float) -> float:
+        """The least margin [m] of the crude bound alone (:meth:`worst_margins`' first test: where
+        it clears the floor it is the bound) for the axes at ``y`` (3N,) [m], moved from ``last``
+        (3N,) [m] in the period before, at sample ``k``, a stop's brake ``lag_s`` [s] later (NaN when
+        any margin is); compiled, numba (:func:`_crude_lowest`)."""
+        last_k = len(self.f) - 1
+        return _crude_lowest(y, last, self.T, self.f[min(k, last_k)], self.f[min(k + 1, last_k)], self.noise_margin,
+                             self.dv, self.limits.accel, lag_s, self.M, self.M_abs)
 
     def failed(self, k: int, measurement: Measurement, reason: str) -> StopDecision:
         """The stop when the rig has no command it can trust at ``k`` (the controller raised, or
@@ -438,6 +448,18 @@ def _crude_bound(y: np.ndarray, v: np.ndarray, f_now: np.ndarray, f_next: np.nda
             away += M_abs[i, j] * reach[j]
         crude[i] = total - away - f[i]
     return crude, least(crude)[1], f, speed
+
+
+@njit(cache=True)
+def _crude_lowest(y: np.ndarray, last: np.ndarray, T: float, f_now: np.ndarray, f_next: np.ndarray,
+                  noise_margin: np.ndarray, dv: float, a: np.ndarray, lag_s: float, M: np.ndarray,
+                  M_abs: np.ndarray) -> float:
+    """:func:`_crude_bound`'s least entry for the axes at ``y`` moving at ``(y − last) / T`` (3N,),
+    the speeds differenced here as numpy would (compiled, numba)."""
+    v = np.empty(y.shape[0])
+    for j in range(y.shape[0]):
+        v[j] = (y[j] - last[j]) / T
+    return _crude_bound(y, v, f_now, f_next, noise_margin, dv, a, lag_s, T, M, M_abs)[1]
 
 
 @njit(cache=True)

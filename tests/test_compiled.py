@@ -508,6 +508,24 @@ def test_crude_stop_bound_is_the_array_versions(campaign, seed: int, lag_s: floa
     np.testing.assert_array_equal(speed, np.sign(v) * (np.abs(v) + sup.dv))
 
 
+@FAST
+@given(st.integers(0, 2**32 - 1), st.sampled_from([0.01, 0.03, 0.1]))
+def test_the_crude_bounds_least_is_the_crude_bounds(campaign, seed: int, lag_s: float) -> None:
+    """:meth:`Supervisor.crude_lowest` (the guard's first test, compiled with the speeds) is, to the
+    bit, the least entry of the crude bound at the speeds numpy differences (NaN where one is)."""
+    rng = np.random.default_rng(seed)
+    sup = Supervisor(campaign.rig, SupervisorSettings(), rng.normal(0.3, 0.05, (50, 2)), np.zeros(9), 2e-6, 1e-6)
+    y, last = rng.normal(0, 0.3, 9), rng.normal(0, 0.3, 9)
+    last = np.where(rng.random(9) < 0.3, y, last)            # some axes did not move
+    if rng.random() < 0.2:
+        y[rng.integers(9)] = np.nan
+    k = int(rng.integers(0, 60))
+    crude = _crude_bound_of(sup, y, (y - last) / sup.T, k, lag_s)[0]
+    want = least(crude)[1]
+    got = sup.crude_lowest(y, last, k, lag_s)
+    assert got == want or (np.isnan(got) and np.isnan(want))
+
+
 def _crude_bound_of(sup: Supervisor, y, v, k, lag_s):
     from gravcomp.mpc.supervisor import _crude_bound
 
