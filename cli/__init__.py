@@ -524,9 +524,10 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
                 bar.stage(0, 1, "the plan and the tensions")
                 feasibility = check_any(campaign, jumped_reference(reference, (*campaign.faults, *faults_given)))
             print(f"check: {verdict_of_check(feasibility, campaign)}")
-            # one controller's loop runs here (rehearse()), the workers idle: they write check/ meanwhile
-            early = (start_check_report(out, feasibility, campaign, workers)
-                     if workers is not None and len(names) == 1 else None)
+            # check/ is written in the workers while the loops run: one controller's loop runs here
+            # (rehearse()) and the workers are idle; with more, it is queued ahead of their loops, and the
+            # first worker writes it while the other starts the first (longest) loop
+            early = start_check_report(out, feasibility, campaign, workers) if workers is not None else None
             rehearsal = rehearse(campaign, names, faults_given, reference=reference, feasibility=feasibility,
                                  progress=not args.quiet, preset=args.preset, jobs=jobs, workers=workers)
             with Progress("outputs", quiet=args.quiet) as bar:
