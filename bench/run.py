@@ -45,7 +45,8 @@ def main() -> None:
     args = parser.parse_args()
 
     from gravcomp.mpc import arm, controller, estimator, guard, plant, safety, supervisor
-    from gravcomp.mpc.sweep import Shared, SweepSpec, default_vary, rehearse_task, tasks_of, window
+    from gravcomp.mpc.sweep import Shared, SweepSpec, rehearse_task, tasks_of, window
+    from gravcomp.mpc.sweep_space import default_vary
     from gravcomp.mpc.workflow import check_any
     from gravcomp.pipeline.campaign import default_campaign_path, load_campaign
     from gravcomp.pipeline.reference import build_reference

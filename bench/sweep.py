@@ -31,7 +31,8 @@ def timed(engine: str, jobs: int, runs: int, window: tuple[float, float] | None)
     the first finished run (the engine's start, the reference and the check, one run) plus the
     pace after it for the rest (a few runs' projection by wall / runs would count the start once a
     run)."""
-    from gravcomp.mpc.sweep import SweepSpec, default_vary, make_engine, run_sweep
+    from gravcomp.mpc.sweep import SweepSpec, make_engine, run_sweep
+    from gravcomp.mpc.sweep_space import default_vary
     from gravcomp.pipeline.campaign import default_campaign_path, load_campaign
 
     campaign = load_campaign(default_campaign_path())

@@ -24,8 +24,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # before NumPy, which the n
 
 from gravcomp._version import __version__
 from gravcomp.mpc.interface import CONTROLLERS
-from gravcomp.mpc.metrics import TRACKING_TRADE_MM
-from gravcomp.mpc.sweep import PARAMETERS as SWEEP_PARAMETERS
+from gravcomp.mpc.sweep_space import PARAMETERS as SWEEP_PARAMETERS
 from gravcomp.pipeline.axes import THREE_UNITS
 from gravcomp.pipeline.campaign import PRESETS
 
@@ -559,6 +558,8 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
 
 def summarise_rehearsal(metrics: Metrics, out_dir: Path, name: str = "mpc") -> str:
     """One line: steps, wall time, worst tracking errors, worst margin, solver use."""
+    from gravcomp.mpc.metrics import TRACKING_TRADE_MM
+
     err = metrics.tracking_error_mm
     ex = max(v.max for k, v in err.items() if k.startswith("xc"))
     ez = max(v.max for k, v in err.items() if k.startswith("zc"))
@@ -579,15 +580,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     import os
 
     from gravcomp.mpc.rehearsal import CONTROLLERS
-    from gravcomp.mpc.sweep import (
-        SweepSpec,
-        default_vary,
-        inputs_sha256,
-        make_engine,
-        parse_vary,
-        run_sweep,
-        write_report,
-    )
+    from gravcomp.mpc.sweep import SweepSpec, inputs_sha256, make_engine, run_sweep, write_report
+    from gravcomp.mpc.sweep_space import default_vary, parse_vary
     from gravcomp.pipeline.errors import InputError
     from gravcomp.pipeline.progress import Progress
 

@@ -792,11 +792,15 @@ class MPCController:
             command = self.safety.correct(command, k, self.u_prev, self.du_prev, rec, self.estimator.bias)
         if self.guard is not None:
             # judged where the axes will be: the commands plus the input bias (as the safety layer does)
-            nt, last_k, bias = 2 * self.n_units, len(self.x_P) - 1, self.estimator.bias
-            braked = self.guard.guard(k, command + bias, self.u_prev + bias, self.du_prev,
-                                      0.0 if self.response is None else self.response.extra_periods,
-                                      self.x_P[min(k + self.delay_steps, last_k), :nt],
-                                      self.x_P[min(max(k - 1, 0) + self.delay_steps, last_k), :nt])
+            bias = self.estimator.bias
+            extra = 0.0 if self.response is None else self.response.extra_periods
+            moved, last_moved = command + bias, self.u_prev + bias
+            braked = None
+            if not self.guard.clears(k, moved, last_moved, extra):
+                nt, last_k = 2 * self.n_units, len(self.x_P) - 1
+                braked = self.guard.guard(k, moved, last_moved, self.du_prev, extra,
+                                          self.x_P[min(k + self.delay_steps, last_k), :nt],
+                                          self.x_P[min(max(k - 1, 0) + self.delay_steps, last_k), :nt])
             if braked is not None:
                 command, rec.guard_braked = braked - bias, True
                 if self.M is not None:   # the correction as sent: the next profile starts from it

@@ -105,6 +105,14 @@ class StopGuard:
         du = np.sign(last_increment) * np.maximum(np.abs(last_increment) - self.decel, 0.0)
         return clip(last + du, self.lower, self.upper)
 
+    def clears(self, k: int, command: np.ndarray, last: np.ndarray, extra_periods: float = 0.0) -> bool:
+        """Whether ``command`` (3N,) [m], moved from ``last`` (3N,) [m], leaves the supervisor's
+        crude bound at ``k + D`` at or above the floor: :meth:`guard` then lets it go (its first
+        test, compiled; the step asks it first and builds the rest of :meth:`guard`'s inputs only
+        where it fails)."""
+        j = min(k + self.delay_steps, self.last)
+        return bool(self.bound.crude_lowest(command, last, j, self.lag_s(extra_periods)) >= self.floor_m)
+
     def guard(self, k: int, command: np.ndarray, last: np.ndarray, last_increment: np.ndarray,
               extra_periods: float = 0.0, target: np.ndarray | None = None,
               last_target: np.ndarray | None = None) -> np.ndarray | None:
@@ -114,10 +122,10 @@ class StopGuard:
         when ``command`` may go. ``last`` (3N,) the command sent at k − 1, ``last_increment`` (3N,) its
         increment [m]; ``target``, ``last_target`` (2N,) the units' reference ``[X1, Z1, …]`` where
         this command and the last take effect [m] (None: tracking is not checked)."""
+        if self.clears(k, command, last, extra_periods):   # the bound is the crude one, clear
+            return None
         lag = self.lag_s(extra_periods)
         j = min(k + self.delay_steps, self.last)
-        if self.bound.crude_lowest(command, last, j, lag) >= self.floor_m:   # the bound is the crude one, clear
-            return None
         margins = self.bound.worst_margins(command, (command - last) / self.T, j, lag)
         wanted = float(least(margins)[1])     # margins.min(), NaN when any is
         if wanted >= self.floor_m:

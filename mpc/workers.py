@@ -9,8 +9,10 @@ that follows fails the same way, and says so). :meth:`Workers.run` then runs a l
 ``(function, args)`` in them, the results in the list's order; the controllers and then the
 outputs run in the same processes, started once.
 
-The workers ignore SIGINT: a Ctrl-C reaches the whole process group, and the caller alone handles
-it (all or nothing, exit 130); leaving the context on an exception stops the processes at once,
+The workers run :data:`WORKER_NICENESS` nicer than the caller, whose own work (the check, one
+controller's loop) is on the critical path while they warm up or write ``check/``. They ignore
+SIGINT: a Ctrl-C reaches the whole process group, and the caller alone handles it (all or nothing,
+exit 130); leaving the context on an exception stops the processes at once,
 the work in flight with them. Never inside a process that cannot have children (a Dask worker is a
 daemon): the sweeps run each rehearsal in one process.
 """
@@ -25,11 +27,22 @@ from typing import TypeVar
 R = TypeVar("R")
 
 
-def _ignore_interrupts() -> None:
-    """In a worker, first: SIGINT ignored (the caller handles a Ctrl-C for the whole group)."""
+WORKER_NICENESS = 5
+"""The workers run this much nicer than the caller [-] (``os.nice``): where the caller has work of
+its own on the critical path (the check while the workers warm up; one controller's loop while they
+write ``check/``) the two cores go to it first; where it only waits (several controllers' loops, the
+outputs) they have the cores as before."""
+
+
+def _start_worker() -> None:
+    """In a worker, first: SIGINT ignored (the caller handles a Ctrl-C for the whole group), and
+    :data:`WORKER_NICENESS`."""
+    import os
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(os, "nice"):      # POSIX
+        os.nice(WORKER_NICENESS)
 
 
 def _warm() -> None:
@@ -53,7 +66,7 @@ class Workers:
 
         self.jobs = max(1, int(jobs))
         self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"),
-                                         initializer=_ignore_interrupts)
+                                         initializer=_start_worker)
         # one warm-up each: a process still importing leaves the next to the other
         self._warming = [self._pool.submit(_warm) for _ in range(self.jobs)]
 

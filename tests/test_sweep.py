@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from gravcomp.cli import main
-from gravcomp.mpc.sweep import PARAMETERS, SweepSpec, default_vary, design, run_campaign
+from gravcomp.mpc.sweep import SweepSpec, design, run_campaign
+from gravcomp.mpc.sweep_space import PARAMETERS, default_vary
 from gravcomp.pipeline.campaign import default_campaign_path, load_campaign
 from gravcomp.pipeline.errors import InputError
 from tests.conftest import REPO

@@ -1,6 +1,6 @@
 """The shared worker processes (mpc/workers.py): results in the work's order, each item told as it
 finishes, an exception raised where the work was asked for, and leaving on an exception stops the
-processes at once instead of waiting for the work in flight."""
+processes at once instead of waiting for the work in flight; the workers run nicer than their caller."""
 
 from __future__ import annotations
 
@@ -43,3 +43,22 @@ def test_leaving_on_an_exception_does_not_wait_for_the_work_in_flight() -> None:
         time.sleep(0.5)
         raise RuntimeError("the caller failed")
     assert time.perf_counter() - start < LONG_S / 2
+
+
+def _niceness() -> int:
+    import os
+
+    return os.nice(0)
+
+
+def test_the_workers_run_nicer_than_their_caller() -> None:
+    """Each worker runs :data:`WORKER_NICENESS` nicer than the process that started it (the caller's
+    own work first where it has some), at most the lowest priority there is."""
+    import os
+
+    from gravcomp.mpc.workers import WORKER_NICENESS
+
+    lowest_priority = 19
+    with Workers(2) as workers:
+        seen = workers.run([(_niceness, ()), (_niceness, ())])
+    assert seen == [min(os.nice(0) + WORKER_NICENESS, lowest_priority)] * 2
