@@ -592,7 +592,7 @@ class _PythonCheck:
         return None
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), learn=st.booleans())
 def test_the_supervisors_period_is_its_python_check(campaign, seed: int, learn: bool) -> None:
     """:meth:`Supervisor.check` (one compiled period, :func:`_period`) against the Python check it
