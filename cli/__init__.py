@@ -477,7 +477,7 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
 
     from gravcomp.mpc.faults import jumped_reference
     from gravcomp.mpc.sweep import check_jobs
-    from gravcomp.mpc.workers import Workers
+    from gravcomp.mpc.workers import WORKER_NICENESS, Workers
     from gravcomp.mpc.workflow import (
         check_any,
         check_fault_windows,
@@ -518,14 +518,17 @@ def _cmd_rehearse(args: argparse.Namespace) -> int:
     with StagedFolder(args.output, stale=output_entries(names)) as out:   # the lock, then the work
         # the processes the controllers and then the outputs run in, started while the check runs
         # here, and stopped before the outputs are swapped in (no helper thread of theirs alive then)
-        with Workers(jobs) if jobs > 1 else nullcontext() as workers:
+        # one controller: its loop runs here, on the critical path as the check is, so the workers
+        # (warming up, then writing check/) run nicer; several: the loops are theirs
+        niceness = WORKER_NICENESS if len(names) == 1 else 0
+        with Workers(jobs, niceness) if jobs > 1 else nullcontext() as workers:
             with Progress("check", quiet=args.quiet) as bar:
                 bar.stage(0, 1, "the plan and the tensions")
                 feasibility = check_any(campaign, jumped_reference(reference, (*campaign.faults, *faults_given)))
             print(f"check: {verdict_of_check(feasibility, campaign)}")
             # check/ is written in the workers while the loops run: one controller's loop runs here
             # (rehearse()) and the workers are idle; with more, it is queued ahead of their loops, and the
-            # first worker writes it while the other starts the first (longest) loop
+            # first worker writes it while the other starts the first loop
             early = start_check_report(out, feasibility, campaign, workers) if workers is not None else None
             rehearsal = rehearse(campaign, names, faults_given, reference=reference, feasibility=feasibility,
                                  progress=not args.quiet, preset=args.preset, jobs=jobs, workers=workers)

@@ -197,7 +197,9 @@ class Estimator:
         self.extra_periods = float(extra_periods)
         if self.bias_gain == 0.0:
             return
-        positions = np.asarray(measurement.positions_m, dtype=float)
+        positions = np.ascontiguousarray(measurement.positions_m, dtype=float)
+        if positions.shape != self.bias.shape:   # a plant of one's own that reads other axes
+            raise ValueError(f"the measurement has shape {positions.shape}, the rig's axes {self.bias.shape}")
         if measurement.valid is None:   # every axis reported: in place, compiled (the same sums)
             _bias_step(self.bias, positions, self._sent, self._oldest, *self._split_now(), self.bias_gain)
             return

@@ -92,6 +92,10 @@ class Health:
     stuck: np.ndarray | None = None
     speed_scale: np.ndarray | None = None
 
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.noise_scale) and self.noise_scale >= 0.0):
+            raise ValueError(f"noise_scale must be finite and ≥ 0, got {self.noise_scale}")
+
 
 NOMINAL = Health()
 """Every axis healthy."""
@@ -159,8 +163,8 @@ class Plant:
     def _sensed(self, noise: _Noise) -> np.ndarray:
         s = self.settings
         noisy = s.noise_std_m > 0
-        return _sensed(self.position, noise.draw() if noisy else self._quiet, noisy, s.noise_std_m * self.noise_scale,
-                       s.encoder_resolution_m)
+        return _reading(self.position, noise.draw() if noisy else self._quiet, noisy,
+                        float(s.noise_std_m * self.noise_scale), float(s.encoder_resolution_m))
 
     def measure(self) -> Measurement:
         """The controller's measurement: true positions plus noise, quantised."""
@@ -214,7 +218,7 @@ class Plant:
 
 
 @njit(cache=True)
-def _sensed(position: np.ndarray, draws: np.ndarray, noisy: bool, std_m: float, resolution_m: float) -> np.ndarray:
+def _reading(position: np.ndarray, draws: np.ndarray, noisy: bool, std_m: float, resolution_m: float) -> np.ndarray:
     """(3n,) a sensor's reading [m] of the axes at ``position`` (3n,) [m]: plus ``std_m`` [m] times
     its standard normal ``draws`` (3n,) when ``noisy``, quantised to ``resolution_m`` [m] when
     positive (compiled, numba: numpy's ``normal`` is ``0 + std · z`` and ``np.round`` is

@@ -38,31 +38,34 @@ class ReactiveController(PIDController):
         self.travel = campaign.rig.slider_travel_m
         lay = self.unit_layout
         n = lay.n_units
-        self.pair_of, self.gain_of = lay.margin_offset_maps()       # margin m = D[pair] + G[m] · xb
-        self.mover = [j if j < (n - 1) / 2 else j + 1 for j in range(n - 1)]
+        pair_of, gain_of = lay.margin_offset_maps()       # margin m = D[pair] + G[m] · xb
+        mover = [j if j < (n - 1) / 2 else j + 1 for j in range(n - 1)]
         self.active = np.zeros(n - 1, dtype=bool)   # for three units, the pairs 31 and 53
-        self._mover = np.array(self.mover, dtype=np.int64)
-        # each pair's margins its mover's offset enters (padded with −1), and the units no pair
-        # moves (held at zero)
-        rows = [[m for m, p in enumerate(self.pair_of) if p == pair and self.gain_of[m, unit] != 0.0]
-                for pair, unit in enumerate(self.mover)]
+        # each pair's mover; the margins its mover's offset enters (padded with −1); the units no
+        # pair moves (held at zero); G, contiguous (the kernel's arrays)
+        self.mover = np.array(mover, dtype=np.int64)
+        rows = [[m for m, p in enumerate(pair_of) if p == pair and gain_of[m, unit] != 0.0]
+                for pair, unit in enumerate(mover)]
         self._rows = np.full((n - 1, max(map(len, rows))), -1, dtype=np.int64)
         for pair, r in enumerate(rows):
             self._rows[pair, :len(r)] = r
         self._held = np.ones(n, dtype=bool)
-        self._held[self.mover] = False
-        self._gain_of = np.ascontiguousarray(self.gain_of, dtype=float)
-        # its kernel loaded now, as the PID's are (:meth:`PIDController._warm_up`)
-        self.offsets(0, self.u_prev[self.XA] + self.u_prev[self.XB], dry=True)
+        self._held[mover] = False
+        self.gain_of = np.ascontiguousarray(gain_of, dtype=float)
+        # its kernel loaded now, as the PID's are (:meth:`PIDController._warm_up`), on a copy of the
+        # pairs' states
+        self._offsets(0, self.u_prev[self.XA] + self.u_prev[self.XB], self.active.copy())
 
-    def offsets(self, k: int, X_command: np.ndarray, dry: bool = False) -> np.ndarray:
+    def offsets(self, k: int, X_command: np.ndarray) -> np.ndarray:
         """(N,) the winch offsets (module docstring, compiled: :func:`_reactive_offsets`) from the
-        units' commanded global x ``X_command`` (N,) [m] at sample k; ``dry``: the pairs' states
-        are left as they were (the warm-up)."""
+        units' commanded global x ``X_command`` (N,) [m] at sample k; the pairs' states updated."""
+        return self._offsets(k, X_command, self.active)
+
+    def _offsets(self, k: int, X_command: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """:meth:`offsets` with the pairs' states ``active`` (N − 1,) updated in place."""
         j = min(k + self.delay_steps, self.K - 1)
-        active = self.active.copy() if dry else self.active
         X = np.ascontiguousarray(X_command, dtype=float)   # the type its kernel was loaded with
-        return _reactive_offsets(self.u_prev, self.XB, X, self.safety.f[j], self._gain_of, self._rows, self._mover,
+        return _reactive_offsets(self.u_prev, self.XB, X, self.safety.f[j], self.gain_of, self._rows, self.mover,
                                  self._held, active, self.threshold, self.hysteresis, self.du_max[self.XB[0]],
                                  BACK_OFF_SPEED_SHARE, self.travel)
 

@@ -93,7 +93,9 @@ def stop_paths(y: np.ndarray, v: np.ndarray, lag_s: float, limits: AxisArrays,
                period_s: float) -> tuple[np.ndarray, np.ndarray]:
     """(J, 9), (J, 9) the least and largest position [m] each axis at ``y`` [m] moving at ``v``
     [m/s] can be at, at ``t_j = j T`` from now until it is at rest, when its brake starts ``lag_s``
-    [s] from now (module docstring): J covers the longest stop."""
+    [s] from now (module docstring): J covers the longest stop. The envelopes as arrays: the
+    definition whose margins the supervisor bounds compiled, sample by sample (:func:`_through_stop`,
+    tested against this), and what the tests hold the plant's stops to."""
     a, vmax = limits.accel, limits.speed
 
     def furthest(y: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -186,16 +188,15 @@ class Supervisor:
         self.dv = NOISE_SIGMAS * math.sqrt(2.0) * sensed / self.T
         self.noise_margin = self.M_abs.sum(axis=1) * NOISE_SIGMAS * sensed   # (3N−5,) [m], per margin
         self.lag_max_used_s = 0.0
-        # the exact bound's kernel loaded now (numba: from __pycache__, or compiled the first time: 1 s)
-        # with the types the checks call it with, not in the period whose crude bound first fails
+        # the period's kernels loaded now (numba: from __pycache__, or compiled the first time: 1 s)
+        # with the types the checks call them with, not in the period whose crude bound first fails;
+        # pure calls on copies of the state at rest
         if len(self.f):
-            self.worst_margins(self.prev, self.prev_v, 0, self.lag_s, exact=True)
-            rest = self.prev.copy()
-            self.crude_lowest(rest, rest, 0, self.lag_s)
-            _period(rest, rest.copy(), self.prev_v.copy(), rest, rest, False, self.sums.copy(), self.beta,
-                    self.settings.learn, 0, 0.0, self.settings.delay_max_s, self.T, self.limits.lower,
-                    self.limits.upper, self.limits.speed, self.limits.accel, self.f[0], self.f[0], self.noise_margin,
-                    self.dv, self.M, self.M_abs, self.M_pos, self.M_neg, self.settings.floor_m)
+            rest, lim, lag = self.prev.copy(), self.limits, float(self.lag_s)
+            _through_stop(rest, self.prev_v.copy(), lag, lim.lower, lim.upper, lim.speed, lim.accel, self.T,
+                          self.M_pos, self.M_neg, self.noise_margin)
+            self.crude_lowest(rest, rest, 0, lag)
+            self._period(rest, rest.copy(), self.prev_v.copy(), rest, rest, False, self.sums.copy(), 0, 0.0, 0)
 
     @property
     def lag_s(self) -> float:
@@ -204,15 +205,15 @@ class Supervisor:
         gain or servo lag make the residual look like)."""
         return max(self.settings.delay_max_s, self.lag_shown_s, self.T)
 
-    def worst_margins(self, y: np.ndarray, v: np.ndarray, k: int, lag_s: float, exact: bool = False) -> np.ndarray:
+    def worst_margins(self, y: np.ndarray, v: np.ndarray, k: int, lag_s: float) -> np.ndarray:
         """(3N−5,) each margin's worst value [m] at any time of a stop whose brake starts ``lag_s``
         [s] after the measurement ``y`` at sample ``k``: the crude bound where it clears the floor,
-        else (or when ``exact``) the least over the axes' envelopes (:func:`stop_paths`)."""
+        else the least over the axes' envelopes (:func:`stop_paths`, :func:`_through_stop`)."""
         j = min(k + 1, len(self.f) - 1)
         # first the crude bound: every axis as far as it can get either way, all at once
         crude, lowest, f, v = _crude_bound(y, v, self.f[min(k, len(self.f) - 1)], self.f[j], self.noise_margin,
                                            self.dv, self.limits.accel, lag_s, self.T, self.M, self.M_abs)
-        if lowest >= self.settings.floor_m and not exact:
+        if lowest >= self.settings.floor_m:
             return crude
         lim = self.limits
         return _through_stop(y, v, lag_s, lim.lower, lim.upper, lim.speed, lim.accel, self.T, self.M_pos, self.M_neg, f)
@@ -239,15 +240,12 @@ class Supervisor:
         t = measurement.t_s
         if measurement.valid is not None and not np.all(measurement.valid):
             return StopDecision(k, t, "the interlock's sensors stopped reporting", "", float("nan"), self.lag_s)
-        last = len(self.f) - 1
-        lim = self.limits
-        code, self.learnt, self.lag_shown_s, lag, i, worst = _period(
-            np.ascontiguousarray(measurement.positions_m, dtype=float), self.prev, self.prev_v,
-            np.ascontiguousarray(last_command, dtype=float), np.ascontiguousarray(command, dtype=float),
-            controller_unsafe, self.sums, self.beta, self.settings.learn, self.learnt, self.lag_shown_s,
-            self.settings.delay_max_s, self.T, lim.lower, lim.upper, lim.speed, lim.accel, self.f[min(k, last)],
-            self.f[min(k + 1, last)], self.noise_margin, self.dv, self.M, self.M_abs, self.M_pos, self.M_neg,
-            self.settings.floor_m)
+        y = np.ascontiguousarray(measurement.positions_m, dtype=float)
+        if y.shape != self.prev.shape:   # a plant of one's own that reads other axes: a caller's mistake
+            raise ValueError(f"the interlock's reading has shape {y.shape}, the rig's axes {self.prev.shape}")
+        code, self.learnt, self.lag_shown_s, lag, i, worst = self._period(
+            y, self.prev, self.prev_v, np.ascontiguousarray(last_command, dtype=float),
+            np.ascontiguousarray(command, dtype=float), controller_unsafe, self.sums, self.learnt, self.lag_shown_s, k)
         if code == _SENSORS_NOT_FINITE:
             return StopDecision(k, t, "the interlock's sensors report a value that is not finite", "",
                                 float("nan"), lag)
@@ -264,6 +262,16 @@ class Supervisor:
                                 name, worst, lag)
         return None
 
+    def _period(self, y: np.ndarray, prev: np.ndarray, prev_v: np.ndarray, last_command: np.ndarray,
+                command: np.ndarray, unsafe: bool, sums: np.ndarray, learnt: int, lag_shown_s: float,
+                k: int) -> tuple[int, int, float, float, int, float]:
+        """:func:`_period` with this supervisor's settings, limits and maps at sample ``k``."""
+        lim, last_k, s = self.limits, len(self.f) - 1, self.settings
+        return _period(y, prev, prev_v, last_command, command, unsafe, sums, self.beta, s.learn, learnt, lag_shown_s,
+                       float(s.delay_max_s), self.T, WHOLE_PERIODS_TOL, lim.lower, lim.upper, lim.speed, lim.accel,
+                       self.f[min(k, last_k)], self.f[min(k + 1, last_k)], self.noise_margin, self.dv, self.M,
+                       self.M_abs, self.M_pos, self.M_neg, float(s.floor_m))
+
 
 _CLEAR, _SENSORS_NOT_FINITE, _CONTROLLER_UNSAFE, _COMMAND_NOT_FINITE, _MARGIN_BELOW_FLOOR = range(5)
 """What :func:`_period` found, in the order :meth:`Supervisor.check` looks."""
@@ -272,9 +280,9 @@ _CLEAR, _SENSORS_NOT_FINITE, _CONTROLLER_UNSAFE, _COMMAND_NOT_FINITE, _MARGIN_BE
 @njit(cache=True)
 def _period(y: np.ndarray, prev: np.ndarray, prev_v: np.ndarray, last_command: np.ndarray, command: np.ndarray,
             unsafe: bool, sums: np.ndarray, beta: float, learn: bool, learnt: int, lag_shown_s: float,
-            prior_s: float, T: float, lower: np.ndarray, upper: np.ndarray, speed: np.ndarray, accel: np.ndarray,
-            f_now: np.ndarray, f_next: np.ndarray, noise_margin: np.ndarray, dv: float, M: np.ndarray,
-            M_abs: np.ndarray, M_pos: np.ndarray, M_neg: np.ndarray,
+            prior_s: float, T: float, whole_tol: float, lower: np.ndarray, upper: np.ndarray, speed: np.ndarray,
+            accel: np.ndarray, f_now: np.ndarray, f_next: np.ndarray, noise_margin: np.ndarray, dv: float,
+            M: np.ndarray, M_abs: np.ndarray, M_pos: np.ndarray, M_neg: np.ndarray,
             floor_m: float) -> tuple[int, int, float, float, int, float]:
     """One period of :meth:`Supervisor.check` after the sensors' validity (compiled, numba): the
     interlock's reading ``y`` (3N,) [m] finite; its speeds ``(y − prev) / T`` (``prev`` becomes y);
@@ -282,7 +290,9 @@ def _period(y: np.ndarray, prev: np.ndarray, prev_v: np.ndarray, last_command: n
     :data:`LEARN_EVERY` periods the lag shown (:func:`_lag_fit`); ``unsafe`` (the controller's
     safety layer gave up); the command finite; each margin's worst value through a stop one period
     later, the crude bound (:func:`_crude_bound`) or where it falls below ``floor_m`` the envelopes'
-    (:func:`_through_stop`), with the lag ``max(prior, shown, T)`` in whole periods.
+    (:func:`_through_stop`), with the lag ``max(prior, shown, T)`` in whole periods (less
+    ``whole_tol``, :data:`~gravcomp.pipeline.campaign.WHOLE_PERIODS_TOL`: passed, since numba's cache
+    would keep another module's constant as it was compiled).
 
     Returns ``(what, learnt, lag shown [s], lag [s], the least margin's index, its worst value [m])``,
     ``what`` one of ``_CLEAR`` … ``_MARGIN_BELOW_FLOOR`` (the index −1 and the value NaN where the
@@ -309,7 +319,7 @@ def _period(y: np.ndarray, prev: np.ndarray, prev_v: np.ndarray, last_command: n
     if not all_finite(command):
         return _COMMAND_NOT_FINITE, learnt, lag_shown_s, lag, -1, np.nan
     # the plant acts on whole periods: a stop issued at k + 1 brakes from the sample after k + 1 + ⌈D/T⌉ − 1
-    lag_stop = T * math.ceil(lag / T - WHOLE_PERIODS_TOL)
+    lag_stop = T * math.ceil(lag / T - whole_tol)
     worst, lowest, f, speeds = _crude_bound(y, v, f_now, f_next, noise_margin, dv, accel, lag_stop, T, M, M_abs)
     if not lowest >= floor_m:
         worst = _through_stop(y, speeds, lag_stop, lower, upper, speed, accel, T, M_pos, M_neg, f)
@@ -350,6 +360,8 @@ def _through_stop(y: np.ndarray, v: np.ndarray, lag_s: float, lower: np.ndarray,
     their (J, 3N) arrays; ``M_pos``, ``M_neg`` (3N, 3N−5) the margin map's positive and negative
     parts, ``f`` (3N−5,) [m] the boundaries with the sensors' allowance)."""
     n, nm = y.shape[0], M_pos.shape[1]
+    if not (all_finite(y) and all_finite(v)):   # a bound that is not a number is never taken for a safe one
+        return np.full(nm, np.nan)
     t1, v1, s1, w1 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     longest = 0.0
     for i in range(n):

@@ -9,12 +9,12 @@ that follows fails the same way, and says so). :meth:`Workers.run` then runs a l
 ``(function, args)`` in them, the results in the list's order; the controllers and then the
 outputs run in the same processes, started once.
 
-The workers run :data:`WORKER_NICENESS` nicer than the caller, whose own work (the check, one
-controller's loop) is on the critical path while they warm up or write ``check/``. They ignore
-SIGINT: a Ctrl-C reaches the whole process group, and the caller alone handles it (all or nothing,
-exit 130); leaving the context on an exception stops the processes at once,
-the work in flight with them. Never inside a process that cannot have children (a Dask worker is a
-daemon): the sweeps run each rehearsal in one process.
+The workers may run nicer than the caller (``gravcomp rehearse`` with one controller:
+:data:`WORKER_NICENESS`), whose own work (the check, the loop) is then the critical path while they
+warm up and write ``check/``. They ignore SIGINT: a Ctrl-C reaches the whole process group, and
+the caller alone handles it (all or nothing, exit 130); leaving the context on an exception stops
+the processes at once, the work in flight with them. Never inside a process that cannot have
+children (a Dask worker is a daemon): the sweeps run each rehearsal in one process.
 """
 
 from __future__ import annotations
@@ -28,21 +28,25 @@ R = TypeVar("R")
 
 
 WORKER_NICENESS = 5
-"""The workers run this much nicer than the caller [-] (``os.nice``): where the caller has work of
-its own on the critical path (the check while the workers warm up; one controller's loop while they
-write ``check/``) the two cores go to it first; where it only waits (several controllers' loops, the
-outputs) they have the cores as before."""
+"""How much nicer than its caller ``gravcomp rehearse`` runs its workers when it has one controller
+[-] (``os.nice``): its own work is then on the critical path all along (the check while they warm
+up, the loop while they write ``check/``) and has the cores first. With several controllers the
+loops run in the workers, which run as nice as the caller: a nicer loop would lose more of its
+periods to other processes on a shared machine, and its step times are reported."""
 
 
-def _start_worker() -> None:
+def _start_worker(niceness: int) -> None:
     """In a worker, first: SIGINT ignored (the caller handles a Ctrl-C for the whole group), and
-    :data:`WORKER_NICENESS`."""
+    ``niceness`` added to its own (where the system lets it: it is a preference)."""
+    import contextlib
     import os
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if hasattr(os, "nice"):      # POSIX
-        os.nice(WORKER_NICENESS)
+    if niceness and hasattr(os, "nice"):      # POSIX
+        # a system that does not let a process lower its priority: as nice as its caller
+        with contextlib.suppress(OSError):
+            os.nice(niceness)
 
 
 def _warm() -> None:
@@ -57,16 +61,17 @@ def _warm() -> None:
 
 
 class Workers:
-    """``jobs`` (≥ 1) spawned processes, started and warmed on construction; a context manager
-    (leaving it waits for the work in flight and stops the processes; on an exception, at once)."""
+    """``jobs`` (≥ 1) spawned processes, started and warmed on construction, ``niceness`` nicer than
+    the caller (``os.nice``; 0: as nice); a context manager (leaving it waits for the work in flight
+    and stops the processes; on an exception, at once)."""
 
-    def __init__(self, jobs: int) -> None:
+    def __init__(self, jobs: int, niceness: int = 0) -> None:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
         self.jobs = max(1, int(jobs))
         self._pool = ProcessPoolExecutor(max_workers=self.jobs, mp_context=multiprocessing.get_context("spawn"),
-                                         initializer=_start_worker)
+                                         initializer=_start_worker, initargs=(int(niceness),))
         # one warm-up each: a process still importing leaves the next to the other
         self._warming = [self._pool.submit(_warm) for _ in range(self.jobs)]
 

@@ -212,8 +212,8 @@ def _check_report(check: Check) -> Callable[[Check, Campaign, Path], object]:
 def start_check_report(staged: StagedFolder, check: Check, campaign: Campaign, workers: Workers) -> Future[object]:
     """``check/`` of a rehearsal written now in ``workers``, into ``staged`` (the check's report:
     it needs no run; :meth:`Rehearsal.write_staged` waits for it with ``check_written``).
-    ``gravcomp rehearse`` starts it where its one controller's loop runs in this process and the
-    workers would be idle."""
+    ``gravcomp rehearse`` starts it as the check is done: with one controller its loop runs in this
+    process and the workers would be idle; with several it is queued ahead of their loops."""
     staged.path("check").mkdir()
     return workers.submit(_check_report(check), check, campaign, staged.path("check"))
 

@@ -542,6 +542,7 @@ class _PythonCheck:
         self.sup = sup
         self.prev, self.prev_v, self.sums = sup.prev.copy(), sup.prev_v.copy(), sup.sums.copy()
         self.learnt, self.lag_shown_s, self.lag_max_used_s = sup.learnt, sup.lag_shown_s, sup.lag_max_used_s
+        self.exact_clear = 0       # periods the crude bound failed and the envelopes' cleared
 
     def lag_s(self) -> float:
         return max(self.sup.settings.delay_max_s, self.lag_shown_s, self.sup.T)
@@ -583,6 +584,7 @@ class _PythonCheck:
 
             lo, hi = stop_paths(y, speed, lag_stop, sup.limits, sup.T)
             worst = (lo @ sup.M_pos + hi @ sup.M_neg).min(axis=0) - f
+            self.exact_clear += bool(worst.min() >= sup.settings.floor_m)
         i, _ = least(worst)
         if not worst[i] >= sup.settings.floor_m:
             name = sup.layout.margin_names[i]
@@ -592,36 +594,32 @@ class _PythonCheck:
         return None
 
 
-@settings(max_examples=25, deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), learn=st.booleans())
-def test_the_supervisors_period_is_its_python_check(campaign, seed: int, learn: bool) -> None:
-    """:meth:`Supervisor.check` (one compiled period, :func:`_period`) against the Python check it
-    replaced, as the oracle, on a stream of interlock readings: axes moving (the lag learnt from a
-    late rig), margins falling through the floor (the exact bound and its stops), readings and
-    commands that are not finite, controllers without a safe command. Every decision equal, the
-    lag's state equal, at every period."""
+def _supervisor_stream(campaign, seed: int, learn: bool) -> tuple[int, int, int]:
+    """:meth:`Supervisor.check` and the oracle (:class:`_PythonCheck`) side by side on a stream of
+    interlock readings, every decision and the lag's state asserted equal at every period: the
+    beams moving (the rig late by a few periods: the lag learnt), the pairs' boundaries swept
+    through the margins' floor (one closing as the other opens), readings and commands that are not
+    finite, controllers without a safe command. Returns ``(decisions, margin stops, periods where the
+    crude bound failed and the envelopes' cleared)``."""
     rng = np.random.default_rng(seed)
     rig = campaign.rig
     T = rig.period_s
     K = 300
-    f = np.column_stack([np.linspace(0.2, 1.4, K), np.linspace(1.4, 0.2, K)]) + rng.normal(0, 0.01, (K, 2))
+    f = np.column_stack([np.linspace(0.0, 1.2, K), np.linspace(1.2, 0.0, K)]) + rng.normal(0, 0.01, (K, 2))
     settings_ = SupervisorSettings(learn=learn, floor_m=float(rng.uniform(0.0, 0.05)))
     start = np.zeros(9)
     start[[0, 3, 6]] = [-1.0, 0.0, 1.0]                    # the beams apart
     sup = Supervisor(rig, settings_, f, start, 2e-6, 1e-6)
     oracle = _PythonCheck(sup)
-    speed = rng.uniform(-0.2, 0.2, 9)
+    speed = rng.uniform(-0.05, 0.05, 9)
     late = int(rng.integers(1, 6))                         # the rig trails its commands by this many periods
     commands = [start.copy()] * late
-    position = start.copy()
-    decisions = 0
+    decisions = margin_stops = 0
     for k in range(K):
-        accel = rng.normal(0, 0.5, 9) * (rng.random(9) < 0.3)
-        speed = np.clip(speed + accel * T, -0.4, 0.4)
+        speed = np.clip(speed + rng.normal(0, 0.2, 9) * (rng.random(9) < 0.3) * T, -0.1, 0.1)
         command = commands[-1] + speed * T
         commands.append(command)
-        position = commands[-1 - late]
-        y = position + rng.normal(0, 2e-6, 9)
+        y = commands[-1 - late] + rng.normal(0, 2e-6, 9)
         if rng.random() < 0.02:
             y[rng.integers(9)] = rng.choice([np.nan, np.inf])
         sent = command.copy()
@@ -639,11 +637,78 @@ def test_the_supervisors_period_is_its_python_check(campaign, seed: int, learn: 
             assert (got.k, got.t_s, got.reason, got.margin, got.lag_s) == (want.k, want.t_s, want.reason, want.margin,
                                                                            want.lag_s)
             assert got.predicted_m == pytest.approx(want.predicted_m, abs=ULP_TOL_M, nan_ok=True)
+            margin_stops += bool(got.margin)
         assert (sup.learnt, sup.lag_shown_s, sup.lag_max_used_s) == (oracle.learnt, oracle.lag_shown_s,
                                                                      oracle.lag_max_used_s), k
         np.testing.assert_array_equal(sup.sums, oracle.sums)
         np.testing.assert_array_equal(sup.prev, oracle.prev)
-    assert decisions > 0
+    return decisions, margin_stops, oracle.exact_clear
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), learn=st.booleans())
+def test_the_supervisors_period_is_its_python_check(campaign, seed: int, learn: bool) -> None:
+    """:meth:`Supervisor.check` (one compiled period, :func:`_period`) against the Python check it
+    replaced, as the oracle, on random streams (:func:`_supervisor_stream`): every decision and the
+    lag's state equal at every period."""
+    _supervisor_stream(campaign, seed, learn)
+
+
+def test_the_supervisor_streams_reach_every_branch(campaign) -> None:
+    """The streams of the oracle test stop the rig on a margin, and clear periods on the envelopes
+    where the crude bound fails (with and without learning the lag): the exact bound is compared."""
+    totals = np.sum([_supervisor_stream(campaign, seed, learn) for seed in range(3) for learn in (False, True)],
+                    axis=0)
+    decisions, margin_stops, exact_clear = totals
+    assert decisions > margin_stops > 0 and exact_clear > 0
+
+
+def test_building_a_supervisor_changes_none_of_its_state(campaign) -> None:
+    """The warm-up of its kernels in :class:`Supervisor`'s constructor runs on copies: the state is
+    the rig at rest at the start, nothing learnt."""
+    start = np.random.default_rng(4).normal(0, 0.3, 9)
+    sup = Supervisor(campaign.rig, SupervisorSettings(), np.full((20, 2), 0.3), start, 2e-6, 1e-6)
+    np.testing.assert_array_equal(sup.prev, start)
+    assert not sup.prev_v.any() and not sup.sums.any()
+    assert (sup.learnt, sup.lag_shown_s, sup.lag_max_used_s) == (0, 0.0, 0.0)
+
+
+@FAST
+@given(st.integers(0, 2**32 - 1))
+def test_the_guard_clears_a_command_where_its_crude_bound_clears_the_floor(campaign, seed: int) -> None:
+    """:meth:`StopGuard.clears` is the guard's first test: true exactly where the crude bound of the
+    command at k + D clears the floor, and then :meth:`StopGuard.guard` lets the command go."""
+    from gravcomp.mpc.guard import StopGuard
+    from gravcomp.pipeline.axes import THREE_UNITS
+
+    rng = np.random.default_rng(seed)
+    f = np.column_stack([np.linspace(0.2, 1.2, 60), np.linspace(1.2, 0.2, 60)])
+    guard = StopGuard(campaign.rig, campaign.supervisor, f, THREE_UNITS)
+    last = np.zeros(9)
+    last[[0, 3, 6]] = [-1.0, 0.0, 1.0]
+    last += rng.normal(0, 0.1, 9)
+    command = last + rng.normal(0, 3e-3, 9)
+    k, extra = int(rng.integers(0, 60)), float(rng.choice([0.0, 1.0]))
+    j = min(k + guard.delay_steps, guard.last)
+    crude = least(_crude_bound_of(guard.bound, command, (command - last) / guard.T, j, guard.lag_s(extra))[0])[1]
+    assert guard.clears(k, command, last, extra) == (crude >= guard.floor_m)
+    if guard.clears(k, command, last, extra):
+        assert guard.guard(k, command, last, np.zeros(9), extra) is None
+
+
+@FAST
+@given(st.integers(0, 2**32 - 1))
+def test_the_bias_step_is_the_array_version(seed: int) -> None:
+    """:func:`_bias_step` (the offset-free bias, compiled) against the numpy it replaced, ``bias += g
+    (y − response − bias)`` with the response the command sent m + φ periods ago, to the bit."""
+    from gravcomp.mpc.estimator import _bias_step, _delayed_one
+
+    rng = np.random.default_rng(seed)
+    ring, bias, y = rng.normal(0, 0.3, (8, 9)), rng.normal(0, 1e-4, 9), rng.normal(0, 0.3, 9)
+    oldest, m, phi, gain = int(rng.integers(8)), int(rng.integers(1, 5)), float(rng.uniform(0, 1)), 0.3
+    want = bias + gain * (y - _delayed_one(ring, oldest, m, phi) - bias)
+    _bias_step(bias, y, ring, oldest, m, phi, gain)
+    np.testing.assert_array_equal(bias, want)
 
 
 def test_lag_sums_are_the_array_versions(campaign) -> None:
@@ -995,14 +1060,17 @@ def test_a_baseline_loads_its_kernels_as_it_is_built_with_the_types_its_steps_us
     """In a fresh process (the baselines each run in a worker of their own): once a PID baseline is
     built its step's kernels are loaded (a first step timed as the rest, not a step-time overrun),
     and a rehearsal adds no other specialisation of them (the warm-up's types are the step's); the
-    same for the supervisor's exact bound, which the crude bound calls only in some periods."""
+    same for the supervisor's period and exact bound (which the crude bound calls only in some
+    periods) as a supervisor is built, and after every controller, the MPC's included, for the
+    kernels the loop's frame calls: the plant's reading, the guard's crude test, the reactive
+    offsets, the offset-free bias."""
     import subprocess
     import sys
 
     code = """
 import warnings; warnings.simplefilter("ignore")
-from gravcomp.mpc import pid, reactive, supervisor
-from gravcomp.mpc.rehearsal import make_controller, rehearse_controller
+from gravcomp.mpc import estimator, pid, plant, reactive, supervisor
+from gravcomp.mpc.rehearsal import initial_positions, make_controller, rehearse_controller
 from gravcomp.mpc.sweep import window
 from gravcomp.mpc.workflow import check_any
 from gravcomp.pipeline.campaign import default_campaign_path, load_campaign
@@ -1011,18 +1079,20 @@ campaign = load_campaign(default_campaign_path())
 reference = window(build_reference(campaign), 0.0, 5.0)
 check = check_any(campaign, reference)
 kernels = (pid._pid_law, pid._offsets_within, pid._pid_sent)
-from gravcomp.mpc.rehearsal import initial_positions
+frame = (supervisor._period, supervisor._through_stop, supervisor._crude_lowest, plant._reading,
+         reactive._reactive_offsets, estimator._bias_step)
 supervisor.Supervisor(campaign.rig, campaign.supervisor, check.f_m, initial_positions(reference, check))
-print("supervisor built", len(supervisor._through_stop.signatures))
+print("supervisor built", [len(k.signatures) for k in frame[:3]])
 for name in ("pid", "reactive", "spread"):
     controller = make_controller(name, campaign, reference, check)
     built = [len(k.signatures) for k in kernels]
     rehearse_controller(name, controller, campaign, reference, check)
     print(name, built, [len(k.signatures) for k in kernels])
-print("exact bound", len(supervisor._through_stop.signatures), "reactive", len(reactive._reactive_offsets.signatures))
+rehearse_controller("mpc", make_controller("mpc", campaign, reference, check), campaign, reference, check)
+print("frame", [len(k.signatures) for k in frame])
 """
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     lines = done.stdout.split("\n")
     assert lines[1:4] == [f"{name} [1, 1, 1] [1, 1, 1]" for name in ("pid", "reactive", "spread")]
-    # the supervisor's exact bound: loaded as a supervisor is built, one specialisation for all
-    assert (lines[0], lines[4]) == ("supervisor built 1", "exact bound 1 reactive 1")
+    # the supervisor's: loaded as a supervisor is built; one specialisation of each for every run
+    assert (lines[0], lines[4]) == ("supervisor built [1, 1, 1]", "frame [1, 1, 1, 1, 1, 1]")

@@ -31,9 +31,6 @@ STEPS = 3500
 PROPERTY_STEPS = 1800
 """The property test's campaign: the first 18 s (the crossings at 15 s)."""
 
-SUM_ORDER_TOL_M = 1e-12
-"""Two orders of the same sum of nine positions of at most a few metres agree within this [m]."""
-
 _CHECKS: dict[tuple, object] = {}
 
 
@@ -169,9 +166,10 @@ def test_every_admissible_stop_stays_inside_the_envelope(campaign, y: float, v: 
 def test_the_compiled_worst_margins_are_the_envelopes_least(campaign, seed: int, lag_steps: int,
                                                             at_stop: list[int]) -> None:
     """The supervisor's exact bound (:func:`_through_stop`, compiled) is ``min_j (lo_j M₊ + hi_j M₋)
-    − f`` of :func:`stop_paths`' envelopes: random states, some axes on or next to a hard stop and
-    heading into it (the rebound's branches). The same envelopes to the bit; the margins' sums of
-    ±1-weighted positions are BLAS's in the oracle, so equal to within a few ulps."""
+    − f`` of :func:`stop_paths`' envelopes, to the bit (each margin sums at most two positions of
+    each sign, so in any order): random states, some axes on or next to a hard stop and heading
+    into it (the rebound's branches), the margin map's parts in the supervisor's layout; a state
+    that is not finite gives margins that are not numbers."""
     rig = campaign.rig
     T = rig.period_s
     limits = AxisArrays.of(rig)
@@ -182,13 +180,16 @@ def test_the_compiled_worst_margins_are_the_envelopes_least(campaign, seed: int,
                  np.where(side < 0, limits.lower + near, rng.uniform(limits.lower, limits.upper)))
     v = np.where(side != 0, side * rng.uniform(0, 1, 9), rng.uniform(-1, 1, 9)) * limits.speed
     M = margin_matrix()
-    M_pos, M_neg = np.maximum(M, 0.0).T.copy(), np.minimum(M, 0.0).T.copy()
+    M_pos, M_neg = np.maximum(M, 0.0).T, np.minimum(M, 0.0).T      # as the supervisor keeps them
     f = rng.uniform(0, 1, M.shape[0])
     lag = lag_steps * T
     lo, hi = stop_paths(y, v, lag, limits, T)
     expected = (lo @ M_pos + hi @ M_neg).min(axis=0) - f
     got = _through_stop(y, v, lag, limits.lower, limits.upper, limits.speed, limits.accel, T, M_pos, M_neg, f)
-    np.testing.assert_allclose(got, expected, rtol=0, atol=SUM_ORDER_TOL_M)
+    np.testing.assert_array_equal(got, expected)
+    y[int(rng.integers(9))] = np.nan
+    assert np.isnan(_through_stop(y, v, lag, limits.lower, limits.upper, limits.speed, limits.accel, T, M_pos,
+                                  M_neg, f)).all()
 
 
 def test_the_plant_brakes_after_its_delay_and_at_its_limit(campaign) -> None:

@@ -1,6 +1,6 @@
 """The shared worker processes (mpc/workers.py): results in the work's order, each item told as it
 finishes, an exception raised where the work was asked for, and leaving on an exception stops the
-processes at once instead of waiting for the work in flight; the workers run nicer than their caller."""
+processes at once instead of waiting for the work in flight; the workers run as nice as asked."""
 
 from __future__ import annotations
 
@@ -51,14 +51,16 @@ def _niceness() -> int:
     return os.nice(0)
 
 
-def test_the_workers_run_nicer_than_their_caller() -> None:
-    """Each worker runs :data:`WORKER_NICENESS` nicer than the process that started it (the caller's
-    own work first where it has some), at most the lowest priority there is."""
+def test_the_workers_run_as_nice_as_asked() -> None:
+    """Workers started ``niceness`` nicer run that much nicer than the process that started them (at
+    most the lowest priority there is), and as nice as it by default."""
     import os
 
     from gravcomp.mpc.workers import WORKER_NICENESS
 
     lowest_priority = 19
-    with Workers(2) as workers:
-        seen = workers.run([(_niceness, ()), (_niceness, ())])
-    assert seen == [min(os.nice(0) + WORKER_NICENESS, lowest_priority)] * 2
+    own = os.nice(0)
+    with Workers(2, WORKER_NICENESS) as workers:
+        assert workers.run([(_niceness, ()), (_niceness, ())]) == [min(own + WORKER_NICENESS, lowest_priority)] * 2
+    with Workers(1) as workers:
+        assert workers.run([(_niceness, ())]) == [own]
