@@ -296,3 +296,16 @@ def test_a_measurement_that_is_lost_by_the_interlock_stops_at_once(campaign) -> 
                        valid=np.array([True] * 8 + [False]))
     decision = sup.check(0, lost, np.zeros(9), np.zeros(9))
     assert decision is not None and "sensors" in decision.reason
+
+
+def test_a_reading_of_the_wrong_length_is_refused(campaign) -> None:
+    """The supervisor and the controller's estimator refuse a reading of other axes than the rig's
+    (a plant of one's own that reads them; the compiled period checks no bounds), naming both shapes."""
+    from gravcomp.mpc.estimator import Estimator
+
+    sup = Supervisor(campaign.rig, campaign.supervisor, np.full((10, 2), 0.3), np.zeros(9))
+    twelve = Measurement(k=0, t_s=0.0, positions_m=np.zeros(12))
+    with pytest.raises(ValueError, match=r"shape \(12,\).*\(9,\)"):
+        sup.check(0, twelve, np.zeros(9), np.zeros(9))
+    with pytest.raises(ValueError, match=r"shape \(12,\).*\(9,\)"):
+        Estimator(1, np.zeros(9), 0.5).observe(twelve)
