@@ -139,6 +139,7 @@ class Estimator:
         self._split = self._model_split = int(m), float(phi)
         self.bias = np.zeros(self._sent.shape[1])
         """(3n,) the estimated input bias b̂ [m] (module docstring)."""
+        self._all_valid = np.ones(self._sent.shape[1], dtype=bool)   # a measurement with every axis reporting
 
     def sent(self, command: np.ndarray) -> None:
         """Record the command (3n,) [m] sent this period."""
@@ -179,7 +180,8 @@ class Estimator:
         history at the delay in use; nothing changes."""
         _delayed_one(self._sent, self._oldest, *self._split_now())
         _in_flight(self._sent, self._oldest, *self._model_split, *self._split_now())
-        _bias_step(self.bias.copy(), self._sent[0].copy(), self._sent, self._oldest, *self._split_now(), self.bias_gain)
+        _bias_step(self.bias.copy(), self._sent[0].copy(), self._all_valid, self._sent, self._oldest,
+                   *self._split_now(), self.bias_gain)
 
     def positions(self, measurement: Measurement) -> tuple[np.ndarray, bool]:
         """(3n,) the positions [m], the axes that did not report replaced by :attr:`estimate`; and
@@ -200,11 +202,8 @@ class Estimator:
         positions = np.ascontiguousarray(measurement.positions_m, dtype=float)
         if positions.shape != self.bias.shape:   # a plant of one's own that reads other axes
             raise ValueError(f"the measurement has shape {positions.shape}, the rig's axes {self.bias.shape}")
-        if measurement.valid is None:   # every axis reported: in place, compiled (the same sums)
-            _bias_step(self.bias, positions, self._sent, self._oldest, *self._split_now(), self.bias_gain)
-            return
-        residual = positions - self._response() - self.bias
-        self.bias += self.bias_gain * np.where(measurement.valid, residual, 0.0)
+        valid = self._all_valid if measurement.valid is None else np.ascontiguousarray(measurement.valid, dtype=bool)
+        _bias_step(self.bias, positions, valid, self._sent, self._oldest, *self._split_now(), self.bias_gain)
 
 
 class ResponseEstimate:
@@ -357,14 +356,15 @@ def _delayed_one(ring: np.ndarray, oldest: int, m: int, phi: float) -> np.ndarra
 
 
 @njit(cache=True)
-def _bias_step(bias: np.ndarray, y: np.ndarray, ring: np.ndarray, oldest: int, m: int, phi: float,
-               gain: float) -> None:
-    """:meth:`Estimator.observe` with every axis reporting (compiled, numba; the same sums): ``bias``
-    (3n,) [m] moves by ``gain`` times the residual ``y − c_{k−m−φ} − bias`` (``y`` (3n,) the
-    measured positions [m], ``ring`` the commands sent), in place."""
+def _bias_step(bias: np.ndarray, y: np.ndarray, valid: np.ndarray, ring: np.ndarray, oldest: int, m: int,
+               phi: float, gain: float) -> None:
+    """:meth:`Estimator.observe` (compiled, numba; numpy's sums): ``bias`` (3n,) [m] moves by ``gain``
+    times the residual ``y − c_{k−m−φ} − bias`` on the axes that reported (``valid`` (3n,)), by
+    ``gain · 0`` on the others (``y`` (3n,) the measured positions [m], ``ring`` the commands sent),
+    in place."""
     response = _delayed_one(ring, oldest, m, phi)
     for j in range(bias.shape[0]):
-        bias[j] += gain * ((y[j] - response[j]) - bias[j])
+        bias[j] += gain * (((y[j] - response[j]) - bias[j]) if valid[j] else 0.0)
 
 
 @njit(cache=True)

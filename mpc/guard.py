@@ -107,9 +107,9 @@ class StopGuard:
 
     def clears(self, k: int, command: np.ndarray, last: np.ndarray, extra_periods: float = 0.0) -> bool:
         """Whether ``command`` (3N,) [m], moved from ``last`` (3N,) [m], leaves the supervisor's
-        crude bound at ``k + D`` at or above the floor: :meth:`guard` then lets it go (its first
-        test, compiled; the step asks it first and builds the rest of :meth:`guard`'s inputs only
-        where it fails)."""
+        crude bound at ``k + D`` at or above the floor: :meth:`guard` would then let it go (its first
+        test, compiled; the step asks it first and calls :meth:`guard`, building its other inputs,
+        only where it fails)."""
         j = min(k + self.delay_steps, self.last)
         return bool(self.bound.crude_lowest(command, last, j, self.lag_s(extra_periods)) >= self.floor_m)
 
@@ -122,8 +122,6 @@ class StopGuard:
         when ``command`` may go. ``last`` (3N,) the command sent at k − 1, ``last_increment`` (3N,) its
         increment [m]; ``target``, ``last_target`` (2N,) the units' reference ``[X1, Z1, …]`` where
         this command and the last take effect [m] (None: tracking is not checked)."""
-        if self.clears(k, command, last, extra_periods):   # the bound is the crude one, clear
-            return None
         lag = self.lag_s(extra_periods)
         j = min(k + self.delay_steps, self.last)
         margins = self.bound.worst_margins(command, (command - last) / self.T, j, lag)

@@ -195,6 +195,7 @@ class Supervisor:
             rest, lim, lag = self.prev.copy(), self.limits, float(self.lag_s)
             _through_stop(rest, self.prev_v.copy(), lag, lim.lower, lim.upper, lim.speed, lim.accel, self.T,
                           self.M_pos, self.M_neg, self.noise_margin)
+            self.worst_margins(rest, self.prev_v.copy(), 0, lag)
             self.crude_lowest(rest, rest, 0, lag)
             self._period(rest, rest.copy(), self.prev_v.copy(), rest, rest, False, self.sums.copy(), 0, 0.0, 0)
 
@@ -205,27 +206,28 @@ class Supervisor:
         gain or servo lag make the residual look like)."""
         return max(self.settings.delay_max_s, self.lag_shown_s, self.T)
 
+    def _boundaries(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(3N−5,), (3N−5,) each margin's boundary at sample ``k`` and at the next (the last sample's
+        beyond the reference) [m]: the arm moves on for a period before a stop holds it."""
+        last_k = len(self.f) - 1
+        return self.f[min(k, last_k)], self.f[min(k + 1, last_k)]
+
     def worst_margins(self, y: np.ndarray, v: np.ndarray, k: int, lag_s: float) -> np.ndarray:
         """(3N−5,) each margin's worst value [m] at any time of a stop whose brake starts ``lag_s``
         [s] after the measurement ``y`` at sample ``k``: the crude bound where it clears the floor,
-        else the least over the axes' envelopes (:func:`stop_paths`, :func:`_through_stop`)."""
-        j = min(k + 1, len(self.f) - 1)
-        # first the crude bound: every axis as far as it can get either way, all at once
-        crude, lowest, f, v = _crude_bound(y, v, self.f[min(k, len(self.f) - 1)], self.f[j], self.noise_margin,
-                                           self.dv, self.limits.accel, lag_s, self.T, self.M, self.M_abs)
-        if lowest >= self.settings.floor_m:
-            return crude
+        else the least over the axes' envelopes (:func:`_worst`)."""
         lim = self.limits
-        return _through_stop(y, v, lag_s, lim.lower, lim.upper, lim.speed, lim.accel, self.T, self.M_pos, self.M_neg, f)
+        return _worst(y, v, *self._boundaries(k), self.noise_margin, self.dv, lim.lower, lim.upper, lim.speed,
+                      lim.accel, lag_s, self.T, self.M, self.M_abs, self.M_pos, self.M_neg,
+                      float(self.settings.floor_m))
 
     def crude_lowest(self, y: np.ndarray, last: np.ndarray, k: int, lag_s: float) -> float:
         """The least margin [m] of the crude bound alone (:meth:`worst_margins`' first test: where
         it clears the floor it is the bound) for the axes at ``y`` (3N,) [m], moved from ``last``
         (3N,) [m] in the period before, at sample ``k``, a stop's brake ``lag_s`` [s] later (NaN when
         any margin is); compiled, numba (:func:`_crude_lowest`)."""
-        last_k = len(self.f) - 1
-        return _crude_lowest(y, last, self.T, self.f[min(k, last_k)], self.f[min(k + 1, last_k)], self.noise_margin,
-                             self.dv, self.limits.accel, lag_s, self.M, self.M_abs)
+        return _crude_lowest(y, last, self.T, *self._boundaries(k), self.noise_margin, self.dv, self.limits.accel,
+                             lag_s, self.M, self.M_abs)
 
     def failed(self, k: int, measurement: Measurement, reason: str) -> StopDecision:
         """The stop when the rig has no command it can trust at ``k`` (the controller raised, or
@@ -266,11 +268,11 @@ class Supervisor:
                 command: np.ndarray, unsafe: bool, sums: np.ndarray, learnt: int, lag_shown_s: float,
                 k: int) -> tuple[int, int, float, float, int, float]:
         """:func:`_period` with this supervisor's settings, limits and maps at sample ``k``."""
-        lim, last_k, s = self.limits, len(self.f) - 1, self.settings
+        lim, s = self.limits, self.settings
         return _period(y, prev, prev_v, last_command, command, unsafe, sums, self.beta, s.learn, learnt, lag_shown_s,
                        float(s.delay_max_s), self.T, WHOLE_PERIODS_TOL, lim.lower, lim.upper, lim.speed, lim.accel,
-                       self.f[min(k, last_k)], self.f[min(k + 1, last_k)], self.noise_margin, self.dv, self.M,
-                       self.M_abs, self.M_pos, self.M_neg, float(s.floor_m))
+                       *self._boundaries(k), self.noise_margin, self.dv, self.M, self.M_abs, self.M_pos, self.M_neg,
+                       float(s.floor_m))
 
 
 _CLEAR, _SENSORS_NOT_FINITE, _CONTROLLER_UNSAFE, _COMMAND_NOT_FINITE, _MARGIN_BELOW_FLOOR = range(5)
@@ -320,11 +322,23 @@ def _period(y: np.ndarray, prev: np.ndarray, prev_v: np.ndarray, last_command: n
         return _COMMAND_NOT_FINITE, learnt, lag_shown_s, lag, -1, np.nan
     # the plant acts on whole periods: a stop issued at k + 1 brakes from the sample after k + 1 + ⌈D/T⌉ − 1
     lag_stop = T * math.ceil(lag / T - whole_tol)
-    worst, lowest, f, speeds = _crude_bound(y, v, f_now, f_next, noise_margin, dv, accel, lag_stop, T, M, M_abs)
-    if not lowest >= floor_m:
-        worst = _through_stop(y, speeds, lag_stop, lower, upper, speed, accel, T, M_pos, M_neg, f)
+    worst = _worst(y, v, f_now, f_next, noise_margin, dv, lower, upper, speed, accel, lag_stop, T, M, M_abs, M_pos,
+                   M_neg, floor_m)
     i, value = least(worst)
     return (_CLEAR if value >= floor_m else _MARGIN_BELOW_FLOOR), learnt, lag_shown_s, lag, i, value
+
+
+@njit(cache=True)
+def _worst(y: np.ndarray, v: np.ndarray, f_now: np.ndarray, f_next: np.ndarray, noise_margin: np.ndarray, dv: float,
+           lower: np.ndarray, upper: np.ndarray, speed: np.ndarray, accel: np.ndarray, lag_s: float, T: float,
+           M: np.ndarray, M_abs: np.ndarray, M_pos: np.ndarray, M_neg: np.ndarray, floor_m: float) -> np.ndarray:
+    """:meth:`Supervisor.worst_margins` (compiled, numba; :func:`_period`'s too): first the crude bound,
+    every axis as far as it can get either way, all at once (:func:`_crude_bound`); where it does not
+    clear ``floor_m`` [m], the least over the axes' envelopes (:func:`_through_stop`)."""
+    crude, lowest, f, speeds = _crude_bound(y, v, f_now, f_next, noise_margin, dv, accel, lag_s, T, M, M_abs)
+    if lowest >= floor_m:
+        return crude
+    return _through_stop(y, speeds, lag_s, lower, upper, speed, accel, T, M_pos, M_neg, f)
 
 
 @njit(cache=True)

@@ -700,15 +700,19 @@ def test_the_guard_clears_a_command_where_its_crude_bound_clears_the_floor(campa
 @given(st.integers(0, 2**32 - 1))
 def test_the_bias_step_is_the_array_version(seed: int) -> None:
     """:func:`_bias_step` (the offset-free bias, compiled) against the numpy it replaced, ``bias += g
-    (y − response − bias)`` with the response the command sent m + φ periods ago, to the bit."""
+    · where(valid, y − response − bias, 0)`` with the response the command sent m + φ periods ago,
+    to the bit: every axis reporting, and some not (their readings not numbers)."""
     from gravcomp.mpc.estimator import _bias_step, _delayed_one
 
     rng = np.random.default_rng(seed)
-    ring, bias, y = rng.normal(0, 0.3, (8, 9)), rng.normal(0, 1e-4, 9), rng.normal(0, 0.3, 9)
+    ring, y = rng.normal(0, 0.3, (8, 9)), rng.normal(0, 0.3, 9)
     oldest, m, phi, gain = int(rng.integers(8)), int(rng.integers(1, 5)), float(rng.uniform(0, 1)), 0.3
-    want = bias + gain * (y - _delayed_one(ring, oldest, m, phi) - bias)
-    _bias_step(bias, y, ring, oldest, m, phi, gain)
-    np.testing.assert_array_equal(bias, want)
+    for valid in (np.ones(9, dtype=bool), rng.random(9) < 0.6):
+        bias = rng.normal(0, 1e-4, 9)
+        seen = np.where(valid, y, np.nan)
+        want = bias + gain * np.where(valid, seen - _delayed_one(ring, oldest, m, phi) - bias, 0.0)
+        _bias_step(bias, seen, valid, ring, oldest, m, phi, gain)
+        np.testing.assert_array_equal(bias, want)
 
 
 def test_lag_sums_are_the_array_versions(campaign) -> None:
@@ -1079,10 +1083,10 @@ campaign = load_campaign(default_campaign_path())
 reference = window(build_reference(campaign), 0.0, 5.0)
 check = check_any(campaign, reference)
 kernels = (pid._pid_law, pid._offsets_within, pid._pid_sent)
-frame = (supervisor._period, supervisor._through_stop, supervisor._crude_lowest, plant._reading,
-         reactive._reactive_offsets, estimator._bias_step)
+frame = (supervisor._period, supervisor._through_stop, supervisor._crude_lowest, supervisor._worst,
+         plant._reading, reactive._reactive_offsets, estimator._bias_step)
 supervisor.Supervisor(campaign.rig, campaign.supervisor, check.f_m, initial_positions(reference, check))
-print("supervisor built", [len(k.signatures) for k in frame[:3]])
+print("supervisor built", [len(k.signatures) for k in frame[:4]])
 for name in ("pid", "reactive", "spread"):
     controller = make_controller(name, campaign, reference, check)
     built = [len(k.signatures) for k in kernels]
@@ -1095,4 +1099,4 @@ print("frame", [len(k.signatures) for k in frame])
     lines = done.stdout.split("\n")
     assert lines[1:4] == [f"{name} [1, 1, 1] [1, 1, 1]" for name in ("pid", "reactive", "spread")]
     # the supervisor's: loaded as a supervisor is built; one specialisation of each for every run
-    assert (lines[0], lines[4]) == ("supervisor built [1, 1, 1]", "frame [1, 1, 1, 1, 1, 1]")
+    assert (lines[0], lines[4]) == ("supervisor built [1, 1, 1, 1]", "frame [1, 1, 1, 1, 1, 1, 1]")
